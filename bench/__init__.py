@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m bench [NAME …]`` prints every figure (see README)."""

@@ -1,0 +1,1 @@
+"""The ground station: records, replays and analyses missions, and launches them."""

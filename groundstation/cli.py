@@ -1,0 +1,89 @@
+"""``python -m groundstation SUBCOMMAND …``: argparse only.
+
+Each subcommand's module is imported when it is chosen, so a tool that needs Zenoh does
+not load it for ``simulate`` and the reverse. Handlers take typed values, never the
+``argparse.Namespace``. Exit codes (INTERFACES.md): 0 success, 1 the mission failed its
+goal, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from shared.errors import RangecoverError
+
+EXIT_OK = 0
+EXIT_GOAL_FAILED = 1
+EXIT_BAD_INPUT = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m groundstation", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("simulate", help="the whole mission in one process, deterministic")
+    sim.add_argument("scenario", type=Path, help="scenario TOML file")
+    sim.add_argument("--strategy", default=None, help="override [drone] strategy")
+    sim.add_argument("--seed", type=int, default=None, help="override [mission] seed")
+    sim.add_argument("--json", action="store_true", help="print only the JSON result")
+
+    run = sub.add_parser("run", help="the mission as separate processes over Zenoh")
+    run.add_argument("scenario", type=Path, help="scenario TOML file")
+    run.add_argument("--time-scale", type=float, default=1.0, help="mission time runs S× wall time")
+    run.add_argument("--out", type=Path, default=Path("logs"), help="folder for the MCAP file")
+    run.add_argument("--json", action="store_true", help="print only the JSON result")
+    run.add_argument("--strategy", default=None, help="override [drone] strategy")
+    run.add_argument("--seed", type=int, default=None, help="override [mission] seed")
+    run.add_argument(
+        "--beacons-per-process", type=int, default=1, metavar="K", help="host K beacons per process"
+    )
+    from shared.session import add_zenoh_arguments
+
+    record = sub.add_parser("record", help="record a mission's key space to MCAP")
+    record.add_argument("--mission", required=True, help="mission name")
+    record.add_argument("--out", type=Path, required=True, help="MCAP file to write")
+    record.add_argument("--scenario", type=Path, default=None, help="scenario (attached)")
+    add_zenoh_arguments(record)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "simulate":
+            from groundstation.simulate import run_simulate
+
+            return run_simulate(
+                args.scenario, strategy=args.strategy, seed=args.seed, json_only=args.json
+            )
+        if args.command == "run":
+            from groundstation.launcher import run_mission
+
+            return run_mission(
+                args.scenario,
+                time_scale=args.time_scale,
+                out_dir=args.out,
+                json_only=args.json,
+                strategy=args.strategy,
+                seed=args.seed,
+                beacons_per_process=args.beacons_per_process,
+            )
+        if args.command == "record":
+            from groundstation.recording.recorder import run_recorder
+            from shared.session import zenoh_options_from_args
+
+            return run_recorder(
+                mission=args.mission,
+                out=args.out,
+                scenario=args.scenario,
+                zenoh=zenoh_options_from_args(args),
+            )
+    except RangecoverError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    parser.error(f"unknown command {args.command!r}")
+    return EXIT_BAD_INPUT

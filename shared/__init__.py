@@ -1,0 +1,4 @@
+"""Code shared by the beacon, drone and ground-station programs.
+
+A leaf package: it imports none of the three programs.
+"""

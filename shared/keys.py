@@ -1,0 +1,101 @@
+"""Every Zenoh key expression of a mission, built in one place.
+
+The key space of a mission is ``rangecover/<mission>/…`` (INTERFACES.md). No other
+module writes a key as a string literal: they call these functions, so a rename is one
+edit and two missions on one machine can never share a key.
+"""
+
+from __future__ import annotations
+
+import re
+
+from shared.errors import KeyNameError
+
+ROOT = "rangecover"
+
+_NAME = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+"""Mission names and ids become key chunks: no '/', '*', '$', '?', '#' or spaces."""
+
+
+def check_name(kind: str, name: str) -> str:
+    """Return ``name`` if it is a valid key chunk, else raise :class:`KeyNameError`."""
+    if not _NAME.match(name):
+        raise KeyNameError(kind, name)
+    return name
+
+
+def mission_prefix(mission: str) -> str:
+    return f"{ROOT}/{check_name('mission', mission)}"
+
+
+def mission_all(mission: str) -> str:
+    """Everything a mission publishes (what the recorder subscribes to)."""
+    return f"{mission_prefix(mission)}/**"
+
+
+def beacon_rssi(mission: str, beacon: str) -> str:
+    return f"{mission_prefix(mission)}/beacon/{check_name('beacon', beacon)}/rssi"
+
+
+def all_beacon_rssi(mission: str) -> str:
+    return f"{mission_prefix(mission)}/beacon/*/rssi"
+
+
+def drone_state(mission: str, drone: str) -> str:
+    return f"{mission_prefix(mission)}/drone/{check_name('drone', drone)}/state"
+
+
+def drone_estimate(mission: str, drone: str) -> str:
+    return f"{mission_prefix(mission)}/drone/{check_name('drone', drone)}/estimate"
+
+
+def drone_cmd(mission: str, drone: str) -> str:
+    return f"{mission_prefix(mission)}/drone/{check_name('drone', drone)}/cmd"
+
+
+def truth_beacon(mission: str, beacon: str) -> str:
+    return f"{mission_prefix(mission)}/truth/beacon/{check_name('beacon', beacon)}"
+
+
+def all_truth_beacons(mission: str) -> str:
+    return f"{mission_prefix(mission)}/truth/beacon/*"
+
+
+def truth_drone(mission: str, drone: str) -> str:
+    return f"{mission_prefix(mission)}/truth/drone/{check_name('drone', drone)}"
+
+
+def alive(mission: str, role: str, ident: str) -> str:
+    return f"{mission_prefix(mission)}/alive/{check_name('role', role)}/{check_name('id', ident)}"
+
+
+def all_alive(mission: str) -> str:
+    return f"{mission_prefix(mission)}/alive/**"
+
+
+def all_alive_role(mission: str, role: str) -> str:
+    return f"{mission_prefix(mission)}/alive/{check_name('role', role)}/*"
+
+
+def chunks_after_prefix(mission: str, key: str) -> list[str] | None:
+    """Split ``key`` into its chunks after the mission prefix, or None if outside it."""
+    prefix = mission_prefix(mission) + "/"
+    if not key.startswith(prefix):
+        return None
+    return key[len(prefix) :].split("/")
+
+
+def beacon_of_rssi_key(mission: str, key: str) -> str | None:
+    """The beacon id of a ``beacon/<id>/rssi`` key, or None for any other key."""
+    chunks = chunks_after_prefix(mission, key)
+    if chunks is None or len(chunks) != 3 or chunks[0] != "beacon" or chunks[2] != "rssi":
+        return None
+    return chunks[1]
+
+
+def alive_of_key(mission: str, key: str) -> tuple[str, str] | None:
+    """(role, id) of an ``alive/<role>/<id>`` key, or None for any other key."""
+    chunks = chunks_after_prefix(mission, key)
+    if chunks is None or len(chunks) != 3 or chunks[0] != "alive":
+        return None
+    return chunks[1], chunks[2]

@@ -1,0 +1,143 @@
+"""The messages of a mission: one frozen, typed struct per message type.
+
+Payloads on the wire are UTF-8 JSON. ``encode`` and ``decode`` are the one pair of
+functions for every type; ``decode`` validates (types, ranges, finiteness) so that a
+value that reaches the algorithms is always a real number in a plausible range. A bad
+payload raises :class:`shared.errors.MessageError` naming the type and the field.
+
+``json_schema(T)`` gives the JSON Schema recorded in MCAP for each type; the schema
+name is the type's ``__name__``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Final, TypeVar
+
+import msgspec
+
+from shared.errors import MessageError
+
+# Bounds double as finiteness checks: NaN and ±inf fail any range constraint.
+Stamp = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+Seq = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+Coordinate = Annotated[float, msgspec.Meta(ge=-1e7, le=1e7)]
+Angle = Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]
+Rssi = Annotated[float, msgspec.Meta(ge=-200.0, le=50.0)]
+Distance = Annotated[float, msgspec.Meta(ge=0.0, le=1e7)]
+Rate = Annotated[float, msgspec.Meta(ge=-1e4, le=1e4)]
+Ident = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
+Count = Annotated[int, msgspec.Meta(ge=0)]
+
+
+class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """Base of every message: unknown fields are ignored so that newer senders that
+    add fields keep working with older receivers (INTERFACES.md: extend, don't break)."""
+
+
+class RssiSample(Message, frozen=True):
+    """One RSSI reading of a beacon, as measured at the drone's radio."""
+
+    beacon: Ident
+    seq: Seq
+    stamp_ns: Stamp
+    rssi_dbm: Rssi
+
+
+class DroneState(Message, frozen=True):
+    """The drone's own view of itself, published every control step."""
+
+    drone: Ident
+    seq: Seq
+    stamp_ns: Stamp
+    position: tuple[Coordinate, Coordinate, Coordinate]
+    heading_rad: Angle
+    speed_mps: Rate
+    mode: str
+    farthest: Ident | None = None
+    max_range_m: Distance | None = None
+    beacons: Count = 0
+    goal_reached: bool = False
+    dropped: dict[str, Count] = msgspec.field(default_factory=dict)
+    """Inputs dropped since start, per reason (e.g. ``rssi/decode``, ``rssi/stale``)."""
+
+
+class BeaconEstimate(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
+    """What the drone believes about one beacon."""
+
+    beacon: Ident
+    range_m: Distance
+    range_rate_mps: Rate
+    position: tuple[Coordinate, Coordinate] | None = None
+
+
+class DroneEstimate(Message, frozen=True):
+    """The drone's estimates of every beacon it hears, published every control step."""
+
+    drone: Ident
+    seq: Seq
+    stamp_ns: Stamp
+    beacons: tuple[BeaconEstimate, ...] = ()
+    center: tuple[Coordinate, Coordinate] | None = None
+    """Where the strategy believes the centre of the smallest circle is, if it does."""
+    radius_m: Distance | None = None
+
+
+class Truth(Message, frozen=True):
+    """A true position, published in simulation only. The drone never subscribes."""
+
+    id: Ident
+    stamp_ns: Stamp
+    position: tuple[Coordinate, ...]
+    heading_rad: Angle | None = None
+
+
+class Command(Message, frozen=True):
+    """A request to the drone's ``cmd`` queryable."""
+
+    command: str
+
+
+class CommandReply(Message, frozen=True):
+    """The drone's answer to a :class:`Command`: the mode it is in afterwards."""
+
+    ok: bool
+    mode: str
+    error: str | None = None
+
+
+MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (
+    RssiSample,
+    DroneState,
+    DroneEstimate,
+    Truth,
+    Command,
+    CommandReply,
+)
+
+M = TypeVar("M", bound=msgspec.Struct)
+
+_encoder = msgspec.json.Encoder()
+_decoders: dict[type[Any], msgspec.json.Decoder[Any]] = {}
+
+
+def encode(message: msgspec.Struct) -> bytes:
+    """The UTF-8 JSON payload of ``message``."""
+    return _encoder.encode(message)
+
+
+def decode(message_type: type[M], payload: bytes | bytearray | memoryview | str) -> M:
+    """Decode and validate ``payload`` as ``message_type``, or raise MessageError."""
+    decoder = _decoders.get(message_type)
+    if decoder is None:
+        decoder = _decoders[message_type] = msgspec.json.Decoder(message_type)
+    try:
+        result: M = decoder.decode(payload)
+    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
+        raise MessageError(message_type.__name__, str(exc)) from None
+    return result
+
+
+def json_schema(message_type: type[msgspec.Struct]) -> dict[str, Any]:
+    """The JSON Schema of ``message_type`` (self-contained, with ``$defs``)."""
+    schema: dict[str, Any] = msgspec.json.schema(message_type)
+    return schema

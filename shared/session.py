@@ -1,0 +1,138 @@
+"""Zenoh session set-up shared by every program.
+
+The flags are those of zenoh-python's examples (``common.py``): ``--zenoh-config FILE``
+(Zenoh JSON5), ``--mode``, ``--connect``, ``--listen``. The local default is a peer with
+multicast scouting off and explicit loopback endpoints only, so two missions on one
+machine never find each other by accident: processes meet only on the endpoints they
+are given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import zenoh
+
+from shared.errors import RangecoverError
+
+MODES = ("peer", "client", "router")
+
+
+class SessionConfigError(RangecoverError):
+    """The Zenoh configuration given on the command line cannot be used."""
+
+    def __init__(self, where: str, reason: str) -> None:
+        super().__init__(f"{where}: {reason}")
+
+
+@dataclass(frozen=True)
+class ZenohOptions:
+    """What a program needs to open its Zenoh session."""
+
+    config_file: Path | None = None
+    mode: str | None = None
+    connect: tuple[str, ...] = ()
+    listen: tuple[str, ...] = ()
+    extra: dict[str, object] = field(default_factory=dict)
+    """Further ``key: json-value`` settings inserted after the file (tests, launcher)."""
+
+    def to_argv(self) -> list[str]:
+        """The command-line flags that rebuild these options in a child process."""
+        argv: list[str] = []
+        if self.config_file is not None:
+            argv += ["--zenoh-config", str(self.config_file)]
+        if self.mode is not None:
+            argv += ["--mode", self.mode]
+        for endpoint in self.connect:
+            argv += ["--connect", endpoint]
+        for endpoint in self.listen:
+            argv += ["--listen", endpoint]
+        for key, value in self.extra.items():
+            argv += ["--zenoh-set", f"{key}={json.dumps(value)}"]
+        return argv
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("zenoh")
+    group.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
+                       help="Zenoh JSON5 configuration file")
+    group.add_argument("--mode", choices=MODES, default=None, help="Zenoh session mode")
+    group.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    group.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
+                       help="endpoint to listen on (repeatable)")
+    group.add_argument("--zenoh-set", action="append", default=[], metavar="KEY=JSON",
+                       help="set one Zenoh configuration key to a JSON5 value (repeatable)")
+
+
+def zenoh_options_from_args(args: argparse.Namespace) -> ZenohOptions:
+    extra: dict[str, object] = {}
+    for item in args.zenoh_set:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise SessionConfigError("--zenoh-set", f"{item!r} is not KEY=JSON")
+        try:
+            extra[key] = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise SessionConfigError(f"--zenoh-set {key}", f"value is not JSON: {exc}") from None
+    return ZenohOptions(
+        config_file=args.zenoh_config,
+        mode=args.mode,
+        connect=tuple(args.connect),
+        listen=tuple(args.listen),
+        extra=extra,
+    )
+
+
+def make_config(options: ZenohOptions) -> zenoh.Config:
+    """Build the Zenoh configuration: local defaults, then the file, then the flags."""
+    if options.config_file is not None:
+        try:
+            config = zenoh.Config.from_file(str(options.config_file))
+        except (OSError, zenoh.ZError, ValueError) as exc:
+            raise SessionConfigError(str(options.config_file), f"not a usable Zenoh config: {exc}") from None
+    else:
+        config = zenoh.Config()
+        _insert(config, "mode", "peer")
+        _insert(config, "scouting/multicast/enabled", False)
+    if options.mode is not None:
+        _insert(config, "mode", options.mode)
+    if options.connect:
+        _insert(config, "connect/endpoints", list(options.connect))
+    if options.listen:
+        _insert(config, "listen/endpoints", list(options.listen))
+    for key, value in options.extra.items():
+        _insert(config, key, value)
+    return config
+
+
+def _insert(config: zenoh.Config, key: str, value: object) -> None:
+    try:
+        config.insert_json5(key, json.dumps(value))
+    except (zenoh.ZError, ValueError) as exc:
+        raise SessionConfigError(f"zenoh config {key}", str(exc)) from None
+
+
+@contextmanager
+def open_session(options: ZenohOptions) -> Iterator[zenoh.Session]:
+    """Open a Zenoh session and always close it (an unclosed session with callback
+    subscribers keeps the process from exiting: FIELD-NOTES.md)."""
+    config = make_config(options)
+    try:
+        session = zenoh.open(config)
+    except zenoh.ZError as exc:
+        raise SessionConfigError("zenoh", f"cannot open session: {exc}") from None
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def endpoints_argv(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> list[str]:
+    """Flags for a child process that should connect to / listen on these endpoints."""
+    return ZenohOptions(connect=tuple(connect), listen=tuple(listen)).to_argv()
