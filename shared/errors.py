@@ -43,9 +43,7 @@ class KeyNameError(RangecoverError, ValueError):
     def __init__(self, kind: str, name: str) -> None:
         self.kind = kind
         self.name = name
-        super().__init__(
-            f"{kind} {name!r}: must be 1-64 characters of letters, digits, '_' or '-'"
-        )
+        super().__init__(f"{kind} {name!r}: must be 1-64 characters of letters, digits, '_' or '-'")
 
 
 class _Missing:

@@ -183,7 +183,12 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     radio = RadioConfig(
         tx_power_dbm=r.number(rd, "radio", "tx_power_dbm", rdf.tx_power_dbm),
         path_loss_exponent=r.number(
-            rd, "radio", "path_loss_exponent", rdf.path_loss_exponent, lambda x: x > 0, "must be > 0"
+            rd,
+            "radio",
+            "path_loss_exponent",
+            rdf.path_loss_exponent,
+            lambda x: x > 0,
+            "must be > 0",
         ),
         shadowing_sigma_db=r.number(
             rd,
@@ -290,7 +295,9 @@ class _Reader:
         for key in table:
             if key not in known:
                 where = f"[{section}] {key}" if section else key
-                raise self.fail(where, table[key], f"unknown key (known: {', '.join(sorted(known))})")
+                raise self.fail(
+                    where, table[key], f"unknown key (known: {', '.join(sorted(known))})"
+                )
 
     def number(
         self,
@@ -399,11 +406,17 @@ class _Reader:
         if "area" in table:
             x0, y0, x1, y1 = self.vec(table["area"], "[targets] area", 4)
             if not (x0 < x1 and y0 < y1):
-                raise self.fail("[targets] area", table["area"], "must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax")
+                raise self.fail(
+                    "[targets] area",
+                    table["area"],
+                    "must be [xmin, ymin, xmax, ymax] with xmin < xmax, ymin < ymax",
+                )
             area = (x0, y0, x1, y1)
         speed = self.vec2(table, "targets", "speed_range", (0.0, 0.0))
         if not 0 <= speed[0] <= speed[1]:
-            raise self.fail("[targets] speed_range", list(speed), "must be [lo, hi] with 0 <= lo <= hi")
+            raise self.fail(
+                "[targets] speed_range", list(speed), "must be [lo, hi] with 0 <= lo <= hi"
+            )
         direction = self.number(table, "targets", "direction_rad", 0.0)
         self.known_keys("targets", table, {"count", "area", "speed_range", "direction_rad"})
         return TargetsSpec(count=count, area=area, speed_range=speed, direction_rad=direction)

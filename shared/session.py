@@ -59,15 +59,37 @@ class ZenohOptions:
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE",
-                       help="Zenoh JSON5 configuration file")
+    group.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="Zenoh JSON5 configuration file",
+    )
     group.add_argument("--mode", choices=MODES, default=None, help="Zenoh session mode")
-    group.add_argument("--connect", "-e", action="append", default=[], metavar="ENDPOINT",
-                       help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    group.add_argument("--listen", "-l", action="append", default=[], metavar="ENDPOINT",
-                       help="endpoint to listen on (repeatable)")
-    group.add_argument("--zenoh-set", action="append", default=[], metavar="KEY=JSON",
-                       help="set one Zenoh configuration key to a JSON5 value (repeatable)")
+    group.add_argument(
+        "--connect",
+        "-e",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    group.add_argument(
+        "--listen",
+        "-l",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on (repeatable)",
+    )
+    group.add_argument(
+        "--zenoh-set",
+        action="append",
+        default=[],
+        metavar="KEY=JSON",
+        help="set one Zenoh configuration key to a JSON5 value (repeatable)",
+    )
 
 
 def zenoh_options_from_args(args: argparse.Namespace) -> ZenohOptions:
@@ -95,7 +117,9 @@ def make_config(options: ZenohOptions) -> zenoh.Config:
         try:
             config = zenoh.Config.from_file(str(options.config_file))
         except (OSError, zenoh.ZError, ValueError) as exc:
-            raise SessionConfigError(str(options.config_file), f"not a usable Zenoh config: {exc}") from None
+            raise SessionConfigError(
+                str(options.config_file), f"not a usable Zenoh config: {exc}"
+            ) from None
     else:
         config = zenoh.Config()
         _insert(config, "mode", "peer")
