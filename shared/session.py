@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import socket
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -21,6 +22,9 @@ import zenoh
 from shared.errors import RangecoverError
 
 MODES = ("peer", "client", "router")
+LOOPBACK = "127.0.0.1"
+LOCAL_LISTEN = f"tcp/{LOOPBACK}:0"
+"""The local default listen endpoint: loopback, any free port (no fixed port)."""
 
 
 class SessionConfigError(RangecoverError):
@@ -124,6 +128,10 @@ def make_config(options: ZenohOptions) -> zenoh.Config:
         config = zenoh.Config()
         _insert(config, "mode", "peer")
         _insert(config, "scouting/multicast/enabled", False)
+        if not options.listen and options.mode != "client":
+            # Listen on loopback only, on a port the system picks: peers that meet
+            # through a shared endpoint learn this one by gossip and link up directly.
+            _insert(config, "listen/endpoints", [LOCAL_LISTEN])
     if options.mode is not None:
         _insert(config, "mode", options.mode)
     if options.connect:
@@ -160,3 +168,15 @@ def open_session(options: ZenohOptions) -> Iterator[zenoh.Session]:
 def endpoints_argv(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> list[str]:
     """Flags for a child process that should connect to / listen on these endpoints."""
     return ZenohOptions(connect=tuple(connect), listen=tuple(listen)).to_argv()
+
+
+def loopback_endpoint(port: int) -> str:
+    return f"tcp/{LOOPBACK}:{port}"
+
+
+def free_loopback_port() -> int:
+    """A TCP port on loopback that is free now (the system picks it), for a hub endpoint."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind((LOOPBACK, 0))
+        port: int = sock.getsockname()[1]
+    return port
