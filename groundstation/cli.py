@@ -47,6 +47,11 @@ def build_parser() -> argparse.ArgumentParser:
     record.add_argument("--out", type=Path, required=True, help="MCAP file to write")
     record.add_argument("--scenario", type=Path, default=None, help="scenario (attached)")
     add_zenoh_arguments(record)
+    from shared.clock import add_clock_arguments
+    from shared.lifecycle import add_lifecycle_arguments
+
+    add_clock_arguments(record)
+    add_lifecycle_arguments(record)
     return parser
 
 
@@ -74,6 +79,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         if args.command == "record":
             from groundstation.recording.recorder import run_recorder
+            from shared.clock import clock_from_args
             from shared.session import zenoh_options_from_args
 
             return run_recorder(
@@ -81,6 +87,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 out=args.out,
                 scenario=args.scenario,
                 zenoh=zenoh_options_from_args(args),
+                clock=clock_from_args(args),
+                parent_pid=args.parent_pid,
             )
     except RangecoverError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -10,6 +10,7 @@ that started it dies (even by SIGKILL), so a mission never leaves orphans behind
 
 from __future__ import annotations
 
+import argparse
 import ctypes
 import os
 import signal
@@ -53,3 +54,14 @@ def die_with_parent(parent_pid: int | None) -> None:
     if os.getppid() != parent_pid:
         # The parent died before the request above took effect.
         os.kill(os.getpid(), signal.SIGTERM)
+
+
+def add_lifecycle_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--parent-pid PID``: stop when that process (the launcher) dies."""
+    parser.add_argument(
+        "--parent-pid",
+        type=int,
+        default=None,
+        metavar="PID",
+        help="stop (SIGTERM) when this process, the launcher, exits",
+    )

@@ -1,0 +1,1 @@
+"""Recording a mission to MCAP: :mod:`.writer` (the file), :mod:`.recorder` (Zenoh)."""

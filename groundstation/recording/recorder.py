@@ -1,0 +1,239 @@
+"""The Zenoh side of the recorder: ``python -m groundstation record``.
+
+:class:`Recorder` subscribes to everything a mission publishes (``rangecover/<m>/**``)
+and to its liveliness tokens (with history, so tokens declared before it are recorded
+too). Zenoh's callbacks do no work: samples wait in bounded FIFO channels, and the
+recorder's own threads take them out, check them, and write them to an
+:class:`~groundstation.recording.writer.McapSink`:
+
+- topic = the key expression; schema = the key's message type (topics.py);
+- ``log_time`` = when the recorder took the sample (mission clock, ns);
+- ``publish_time`` = the sample's own ``stamp_ns``.
+
+A payload that does not decode as its key's type, or a key outside the mission's
+schema, is not written: it is counted per reason and logged once per kind. Stopping
+(``stop()``, or leaving the ``with`` block) undeclares the subscribers; the threads
+write what is still queued, then the file is finished. SIGINT and SIGTERM stop
+``run_recorder`` this way.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections import Counter
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import msgspec
+import zenoh
+
+from groundstation.recording.topics import LivelinessChange, message_type_of_key
+from groundstation.recording.writer import McapSink, RecordingError
+from shared.clock import MissionClock
+from shared.errors import MessageError
+from shared.keys import alive, alive_of_key, all_alive, check_name, mission_all
+from shared.lifecycle import die_with_parent, stop_on_signals
+from shared.messages import Message, decode, encode
+from shared.session import ZenohOptions, open_session
+
+RECORDER_ROLE = "recorder"
+DEFAULT_CAPACITY = 1 << 16
+"""Samples a FIFO channel holds before Zenoh's thread waits for the recorder."""
+
+
+class Recorder:
+    """Subscribes to a mission and writes every sample to ``sink`` (see module doc)."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        mission: str,
+        sink: McapSink,
+        clock: MissionClock,
+        *,
+        ident: str = RECORDER_ROLE,
+        capacity: int = DEFAULT_CAPACITY,
+        on_error: threading.Event | None = None,
+    ) -> None:
+        self.session = session
+        self.mission = check_name("mission", mission)
+        self.ident = check_name("id", ident)
+        self.sink = sink
+        self.clock = clock
+        self.capacity = capacity
+        self.dropped: Counter[str] = Counter()
+        self.error: BaseException | None = None
+        self.on_error = on_error
+        """Set when writing fails (the recorder then only empties its channels)."""
+        self._lock = threading.Lock()
+        self._types: dict[str, type[Message] | None] = {}
+        self._logged: set[str] = set()
+        self._subscribers: list[zenoh.Subscriber[Any]] = []
+        self._threads: list[threading.Thread] = []
+        self._token: zenoh.LivelinessToken | None = None
+
+    # -- lifecycle ---------------------------------------------------------------------
+    def start(self) -> None:
+        data = self.session.declare_subscriber(
+            mission_all(self.mission), zenoh.handlers.FifoChannel(self.capacity)
+        )
+        live = self.session.liveliness().declare_subscriber(
+            all_alive(self.mission), zenoh.handlers.FifoChannel(self.capacity), history=True
+        )
+        self._subscribers = [data, live]
+        for name, sub, handle in (
+            ("data", data, self._on_sample),
+            ("liveliness", live, self._on_liveliness),
+        ):
+            thread = threading.Thread(
+                target=self._drain, args=(sub.handler, handle), name=f"recorder-{name}"
+            )
+            thread.start()
+            self._threads.append(thread)
+        # Declared last: whoever sees this token knows the recorder is listening.
+        self._token = self.session.liveliness().declare_token(
+            alive(self.mission, RECORDER_ROLE, self.ident)
+        )
+
+    def stop(self) -> None:
+        """Undeclare everything; queued samples are still written. Idempotent."""
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        for sub in self._subscribers:
+            sub.undeclare()
+        self._subscribers = []
+        for thread in self._threads:
+            thread.join()
+        self._threads = []
+
+    def __enter__(self) -> Recorder:
+        self.start()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+    @property
+    def failed(self) -> bool:
+        return self.error is not None
+
+    # -- work (on the recorder's own threads) ------------------------------------------
+    def _drain(self, handler: Any, handle: Any) -> None:
+        while True:
+            try:
+                sample = handler.recv()
+            except zenoh.ZError:
+                return  # undeclared and empty
+            if self.error is not None:
+                continue  # keep emptying the channel so Zenoh never waits on us
+            try:
+                handle(sample)
+            except (OSError, RecordingError, ValueError) as exc:
+                self.error = exc
+                if self.on_error is not None:
+                    self.on_error.set()
+                print(f"recorder: cannot write {self.sink.path}: {exc}", file=sys.stderr)
+
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        if sample.kind != zenoh.SampleKind.PUT:
+            self._drop(key, "delete")
+            return
+        try:
+            message_type = self._types[key]
+        except KeyError:
+            message_type = self._types[key] = message_type_of_key(self.mission, key)
+        if message_type is None:
+            self._drop(key, "unknown-key")
+            return
+        payload = sample.payload.to_bytes()
+        try:
+            message = decode(message_type, payload)
+        except MessageError as exc:
+            self._drop(key, "decode", str(exc))
+            return
+        stamp: int = getattr(message, "stamp_ns", 0)
+        with self._lock:
+            self.sink.write(key, message_type, payload, self.clock.stamp_ns(), stamp)
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        who = alive_of_key(self.mission, key)
+        if who is None:
+            self._drop(key, "unknown-key")
+            return
+        now = self.clock.stamp_ns()
+        change = LivelinessChange(
+            role=who[0], id=who[1], alive=sample.kind == zenoh.SampleKind.PUT, stamp_ns=now
+        )
+        with self._lock:
+            self.sink.write(key, LivelinessChange, encode(change), now, now)
+
+    def _drop(self, key: str, reason: str, detail: str = "") -> None:
+        self.dropped[reason] += 1
+        kind = f"{reason}:{key}"
+        if kind not in self._logged and len(self._logged) < 1000:
+            self._logged.add(kind)
+            extra = f": {detail}" if detail else ""
+            print(f"recorder: dropped a sample on {key} ({reason}){extra}", file=sys.stderr)
+
+
+def run_recorder(
+    mission: str,
+    out: Path,
+    scenario: Path | None,
+    zenoh: ZenohOptions,
+    *,
+    clock: MissionClock | None = None,
+    parent_pid: int | None = None,
+    ident: str = RECORDER_ROLE,
+) -> int:
+    """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop."""
+    check_name("mission", mission)
+    clock = clock or MissionClock(time.time_ns())
+    scenario_bytes = _read_scenario(scenario)
+    stop = threading.Event()
+    with stop_on_signals(stop):
+        die_with_parent(parent_pid)
+        with open_session(zenoh) as session, McapSink(out) as sink:
+            sink.add_metadata(
+                "rangecover",
+                {
+                    "mission": mission,
+                    "epoch_ns": str(clock.epoch_ns),
+                    "time_scale": repr(clock.time_scale),
+                    "scenario": "" if scenario is None else str(scenario),
+                },
+            )
+            if scenario is not None and scenario_bytes is not None:
+                sink.add_attachment(
+                    scenario.name, "application/toml", scenario_bytes, clock.stamp_ns()
+                )
+            recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
+            with recorder:
+                print(f"recorder: recording {mission_all(mission)} to {out}", file=sys.stderr)
+                stop.wait()
+            sink.add_metadata("recorder", {k: str(v) for k, v in sorted(recorder.dropped.items())})
+    summary = msgspec.json.encode(
+        {"messages": sink.messages, "topics": len(sink.topics()), "dropped": recorder.dropped}
+    ).decode()
+    print(f"recorder: finished {out}: {summary}", file=sys.stderr)
+    return 1 if recorder.failed else 0
+
+
+def _read_scenario(scenario: Path | None) -> bytes | None:
+    if scenario is None:
+        return None
+    try:
+        return scenario.read_bytes()
+    except OSError as exc:
+        raise RecordingError(scenario, f"scenario cannot be read: {exc.strerror}") from None
