@@ -1,0 +1,258 @@
+"""The drone's pure core: RSSI samples and its own pose in, vehicle commands out.
+
+    observe(beacon, rssi, t) ─► RangeBank (d, ḋ per beacon)
+    step(t, pose) ─► Localizer.add ─► Strategy.plan ─► mode machine ─► Decision
+
+Modes (a small state machine; commands arrive through :meth:`DroneCore.command`):
+
+    IDLE ──start──► NAVIGATING ──converged──► ASCENDING ──at altitude──► HOVERING
+         └─(mobile)─► FOLLOWING (never stops)
+    NAVIGATING / FOLLOWING / ASCENDING / HOVERING ──hold──► HOLDING ──resume──► back
+    any but LANDED / ABORTED ──land──► LANDING (down at w̄ to z_min) ──► LANDED
+    any ──abort──► ABORTED (everything stops at once)
+
+The core never raises on input: a sample or a pose that is not finite or out of range
+is dropped and counted by reason in :attr:`DroneCore.dropped`. Its only inputs are
+(beacon id, RSSI, time), its own pose and the mission's configuration; from the target
+part of the scenario it reads nothing but the declaration that the group is mobile.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections import Counter
+from dataclasses import dataclass
+from enum import StrEnum
+
+from drone.localization import Localizer, LocalizerConfig, Point
+from drone.ranging import Range, RangeBank, RangeFilterConfig
+from drone.strategies import make_strategy
+from drone.strategies.base import Plan, View
+from drone.vehicle import STOP, Pose, VehicleCommand
+from shared.messages import BeaconEstimate
+from shared.radio import RadioModel
+from shared.scenario import Scenario
+
+RSSI_MIN_DBM = -200.0
+RSSI_MAX_DBM = 50.0
+COORD_MAX_M = 1e7
+ALTITUDE_TOL_M = 1e-6
+_ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+COMMANDS = ("start", "hold", "resume", "land", "abort")
+
+
+class Mode(StrEnum):
+    IDLE = "IDLE"
+    NAVIGATING = "NAVIGATING"
+    ASCENDING = "ASCENDING"
+    HOVERING = "HOVERING"
+    FOLLOWING = "FOLLOWING"
+    HOLDING = "HOLDING"
+    LANDING = "LANDING"
+    LANDED = "LANDED"
+    ABORTED = "ABORTED"
+
+
+_FLYING = (Mode.NAVIGATING, Mode.FOLLOWING, Mode.ASCENDING, Mode.HOVERING)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The outcome of one control step."""
+
+    command: VehicleCommand
+    mode: Mode
+    farthest: str | None
+    max_range_m: float | None
+    estimates: tuple[BeaconEstimate, ...]
+    center: Point | None
+    radius_m: float | None
+    goal_reached: bool
+    stopped: bool = False
+    """The strategy has stopped the horizontal motion (converged) at some step."""
+
+
+class DroneCore:
+    """Range filter, localisation, strategy and mode machine of one drone."""
+
+    def __init__(self, scenario: Scenario, strategy: str | None = None) -> None:
+        key = "strategy" if strategy is not None else "[drone] strategy"
+        self._strategy = make_strategy(strategy or scenario.drone.strategy, scenario, key)
+        self.strategy_name = self._strategy.name
+        self._drone = scenario.drone
+        self._dt = scenario.mission.dt_s
+        self._mobile = self._strategy.config.mobile
+        self._bank = RangeBank(
+            RadioModel.from_config(scenario.radio),
+            RangeFilterConfig.from_config(scenario.radio, scenario.drone),
+            scenario.drone.max_beacons,
+        )
+        self._locator = Localizer(LocalizerConfig())
+        self._altitude = scenario.drone.altitude_m
+        self._mode = Mode.IDLE
+        self._resume_to = Mode.IDLE
+        self._goal_altitude: float | None = None
+        self._last_plan = Plan(command=STOP)
+        self._stopped = False
+        self._last_t = -math.inf
+        self.dropped: Counter[str] = Counter()
+
+    @property
+    def mode(self) -> Mode:
+        return self._mode
+
+    @property
+    def mobile(self) -> bool:
+        return self._mobile
+
+    # -- inputs -------------------------------------------------------------------
+
+    def observe(self, beacon: str, rssi_dbm: float, t_s: float) -> bool:
+        """Fold in one RSSI sample; False if it was dropped (counted by reason)."""
+        reason = self._check_sample(beacon, rssi_dbm, t_s)
+        if reason is None:
+            reason = self._bank.observe(beacon, float(rssi_dbm), float(t_s), self._altitude)
+        if reason is not None:
+            self.dropped[reason] += 1
+            return False
+        return True
+
+    @staticmethod
+    def _check_sample(beacon: object, rssi_dbm: object, t_s: object) -> str | None:
+        if not isinstance(beacon, str) or not _ID.match(beacon):
+            return "rssi/id"
+        rssi = _number(rssi_dbm)
+        if not math.isfinite(rssi):
+            return "rssi/nonfinite"
+        if not RSSI_MIN_DBM <= rssi <= RSSI_MAX_DBM:
+            return "rssi/range"
+        t = _number(t_s)
+        if not (math.isfinite(t) and t >= 0.0):
+            return "rssi/time"
+        return None
+
+    def forget(self, beacon: str) -> None:
+        """Stop using ``beacon`` (its liveliness was lost); a new sample brings it back."""
+        self._bank.forget(beacon)
+        self._locator.forget(beacon)
+
+    def command(self, name: str) -> tuple[bool, Mode, str | None]:
+        """Apply an operator command; (accepted, mode afterwards, error or None)."""
+        mode = self._mode
+        if name == "abort":
+            self._mode = Mode.ABORTED
+        elif name == "start":
+            if mode in (Mode.NAVIGATING, Mode.FOLLOWING):
+                return (True, mode, None)
+            if mode != Mode.IDLE:
+                return (False, mode, f"cannot start in mode {mode}")
+            self._mode = Mode.FOLLOWING if self._mobile else Mode.NAVIGATING
+        elif name == "hold":
+            if mode == Mode.HOLDING:
+                return (True, mode, None)
+            if mode not in _FLYING:
+                return (False, mode, f"cannot hold in mode {mode}")
+            self._resume_to, self._mode = mode, Mode.HOLDING
+        elif name == "resume":
+            if mode != Mode.HOLDING:
+                return (False, mode, f"cannot resume in mode {mode}: not holding")
+            self._mode = self._resume_to
+        elif name == "land":
+            if mode in (Mode.LANDED, Mode.ABORTED):
+                return (False, mode, f"cannot land in mode {mode}")
+            self._mode = Mode.LANDING
+        else:
+            known = ", ".join(COMMANDS)
+            return (False, mode, f"unknown command {name!r}; known: {known}")
+        return (True, self._mode, None)
+
+    # -- the control step ----------------------------------------------------------
+
+    def step(self, t_s: float, pose: Pose) -> Decision:
+        """One control step at time ``t_s`` with the drone at ``pose``."""
+        if not _valid_pose(pose) or not math.isfinite(_number(t_s)):
+            self.dropped["step/invalid"] += 1
+            return self._decision(STOP, {}, self._last_plan)
+        if t_s < self._last_t:
+            self.dropped["step/stale"] += 1
+            return self._decision(STOP, {}, self._last_plan)
+        self._last_t = t_s
+        self._altitude = pose.z
+        ranges = self._bank.ranges(t_s)
+        self._locator.add(pose.xy(), ranges)
+        command = STOP
+        mode = self._mode
+        if mode in (Mode.NAVIGATING, Mode.FOLLOWING):
+            plan = self._strategy.plan(View(t_s, pose, _sorted(ranges), self._locator))
+            self._last_plan = plan
+            command = plan.command
+            if plan.converged and not self._mobile:
+                self._stopped = True
+                self._goal_altitude = plan.altitude_m if plan.altitude_m is not None else pose.z
+                self._mode = Mode.ASCENDING
+                mode = self._mode
+        if mode == Mode.ASCENDING:
+            goal = self._goal_altitude if self._goal_altitude is not None else pose.z
+            command = self._vertical(pose.z, goal)
+            if command.w == 0.0:
+                self._mode = Mode.HOVERING
+        elif mode == Mode.LANDING:
+            command = self._vertical(pose.z, self._drone.z_min_m)
+            if command.w == 0.0:
+                self._mode = Mode.LANDED
+        return self._decision(command, ranges, self._last_plan)
+
+    def _vertical(self, z: float, goal: float) -> VehicleCommand:
+        """w that reaches ``goal`` at w̄ without overshooting within one period."""
+        gap = goal - z
+        if abs(gap) <= ALTITUDE_TOL_M:
+            return STOP
+        w = max(-self._drone.w_max, min(self._drone.w_max, gap / self._dt))
+        return VehicleCommand(0.0, 0.0, w)
+
+    def _decision(self, command: VehicleCommand, ranges: dict[str, Range], plan: Plan) -> Decision:
+        farthest: str | None = None
+        max_range: float | None = None
+        if ranges:
+            farthest = min(ranges, key=lambda b: (-ranges[b].d, b))
+            max_range = ranges[farthest].d
+        estimates = tuple(
+            BeaconEstimate(
+                beacon=b,
+                range_m=min(r.d, COORD_MAX_M),
+                range_rate_mps=r.rate,
+                position=plan.estimates.get(b),
+            )
+            for b, r in ranges.items()
+        )
+        return Decision(
+            command=command,
+            mode=self._mode,
+            farthest=farthest,
+            max_range_m=max_range,
+            estimates=estimates,
+            center=plan.center,
+            radius_m=plan.radius_m,
+            goal_reached=self._mode == Mode.HOVERING,
+            stopped=self._stopped,
+        )
+
+
+def _number(value: object) -> float:
+    """``value`` as a float, or NaN if it is not a real number (bools are not)."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return math.nan
+    return float(value)
+
+
+def _valid_pose(pose: object) -> bool:
+    if not isinstance(pose, Pose):
+        return False
+    values = (pose.x, pose.y, pose.z, pose.heading)
+    return all(abs(_number(v)) <= COORD_MAX_M for v in values)
+
+
+def _sorted(ranges: dict[str, Range]) -> tuple[tuple[str, Range], ...]:
+    """Farthest first; equal ranges by id, so the order never depends on arrival."""
+    return tuple(sorted(ranges.items(), key=lambda item: (-item[1].d, item[0])))

@@ -1,0 +1,115 @@
+"""The strategy interface: what a navigation strategy sees and what it answers.
+
+Every control step the core hands a strategy a :class:`View` — the drone's own pose,
+every beacon's filtered (d, ḋ) sorted farthest first, and a :class:`Locator` it may ask
+for position estimates of any beacon (computed on demand, so a strategy that needs
+five pays for five and one that needs all pays for all) — and gets a :class:`Plan`:
+the vehicle command, the target it pursues, and whether it has reached its goal
+(``converged``, with the altitude it wants for the vertical phase).
+
+A strategy never sees true positions: it is built from a :class:`StrategyConfig`
+(the drone's limits and the navigation parameters — no beacon list), and its inputs
+are ranges, its own pose and time. The vertical phase, holding, landing and aborting
+belong to :class:`drone.core.DroneCore`, so a new strategy only decides where to go.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from typing import ClassVar, Protocol
+
+from drone.ranging import Range
+from drone.vehicle import Pose, VehicleCommand
+from shared.scenario import DroneConfig, NavigationConfig, Scenario
+
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True)
+class StrategyConfig:
+    """What a strategy may know before the mission: limits and parameters, no targets."""
+
+    drone: DroneConfig
+    navigation: NavigationConfig
+    dt_s: float
+    mobile: bool
+    """The group is declared mobile: follow it, never stop (the paper's mobile variant)."""
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> StrategyConfig:
+        return cls(
+            drone=scenario.drone,
+            navigation=scenario.navigation,
+            dt_s=scenario.mission.dt_s,
+            mobile=declared_mobile(scenario),
+        )
+
+    def altitude_for(self, radius_m: float) -> float:
+        """Eq. (2) solved for z (r = z·tan(φ/2)), clamped to [z_min, z_max]."""
+        z = radius_m / math.tan(0.5 * self.drone.camera_fov_rad)
+        return min(max(z, self.drone.z_min_m), self.drone.z_max_m)
+
+
+def declared_mobile(scenario: Scenario) -> bool:
+    """Whether the mission declares a moving group.
+
+    The rule is the mission's declaration, not a measurement: a scenario whose
+    ``[targets] speed_range`` reaches above 0 or whose ``[[beacon]] velocity`` is set
+    declares a mobile group (in the field, the operator's mission file says so). Only
+    this one boolean is read from the target part of the scenario; positions never.
+    """
+    if scenario.targets is not None and scenario.targets.speed_range[1] > 0.0:
+        return True
+    return any(b.velocity != (0.0, 0.0) for b in scenario.explicit_beacons)
+
+
+class Locator(Protocol):
+    """Position estimates on demand (see :class:`drone.localization.Localizer`)."""
+
+    def estimate(self, beacon: str) -> Point | None: ...
+
+    def estimates(self, beacons: Iterable[str]) -> Mapping[str, Point | None]: ...
+
+
+@dataclass(frozen=True)
+class View:
+    """One control step as a strategy sees it."""
+
+    t_s: float
+    pose: Pose
+    ranges: tuple[tuple[str, Range], ...]
+    """Every beacon heard, farthest first (ties by id)."""
+    locator: Locator
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A strategy's answer for one step."""
+
+    command: VehicleCommand
+    farthest: str | None = None
+    converged: bool = False
+    """The goal position is reached: the core stops and starts the vertical phase."""
+    altitude_m: float | None = None
+    """The altitude the vertical phase should reach (when ``converged``)."""
+    center: Point | None = None
+    radius_m: float | None = None
+    estimates: Mapping[str, Point | None] = field(default_factory=dict)
+    """The position estimates the strategy used this step (published by the core)."""
+
+
+class Strategy(ABC):
+    """A navigation strategy. Subclasses set ``name`` and implement :meth:`plan`."""
+
+    name: ClassVar[str]
+    summary: ClassVar[str] = ""
+
+    def __init__(self, config: StrategyConfig) -> None:
+        self.config = config
+
+    @abstractmethod
+    def plan(self, view: View) -> Plan:
+        """The command for this step."""
