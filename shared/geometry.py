@@ -93,7 +93,8 @@ def circle_from_2(a: Sequence[float], b: Sequence[float]) -> Circle:
 
 def circle_from_3(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> Circle | None:
     """The circumcircle of triangle ``abc``, or ``None`` if the three points are collinear
-    (including when two of them coincide)."""
+    up to rounding (twice the area at most ``1e-14 (|ab|² + |ac|²)``), which includes two
+    of them (nearly) coinciding."""
     return _circle3(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(c[0]), float(c[1]))
 
 

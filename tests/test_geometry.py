@@ -208,8 +208,8 @@ def test_circle_from_3_passes_through_its_points(a: Pt, b: Pt, c: Pt) -> None:
     circle = circle_from_3(a, b, c)
     if circle is None:
         cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-        sides = math.dist(a, b) * math.dist(a, c) + 1e-300
-        assert abs(cross) <= 1e-12 * sides + 1e-12
+        # Collinear up to rounding, or two points (nearly) coincident.
+        assert abs(cross) <= 1e-13 * (math.dist(a, b) ** 2 + math.dist(a, c) ** 2)
         return
     for p in (a, b, c):
         assert math.dist(p, circle.center) <= circle.r
