@@ -1,0 +1,3 @@
+from drone.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,98 @@
+"""``python -m drone --scenario FILE``: argparse only; :func:`run_drone` does the work."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+
+from shared.clock import MissionClock, add_clock_arguments, clock_from_args
+from shared.errors import RangecoverError
+from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
+from shared.scenario import load_scenario
+from shared.session import (
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    zenoh_options_from_args,
+)
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m drone", description=__doc__)
+    parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
+    parser.add_argument("--strategy", default=None, help="override [drone] strategy")
+    parser.add_argument("--seed", type=int, default=None, help="override [mission] seed")
+    parser.add_argument(
+        "--no-truth",
+        action="store_true",
+        help="do not publish the true pose (a real vehicle: no simulation truth)",
+    )
+    parser.add_argument(
+        "--autostart", action="store_true", help="start at once instead of waiting for 'start'"
+    )
+    add_clock_arguments(parser)
+    add_lifecycle_arguments(parser)
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def run_drone(
+    scenario_path: Path,
+    *,
+    clock: MissionClock,
+    zenoh: ZenohOptions,
+    strategy: str | None = None,
+    seed: int | None = None,
+    publish_truth: bool = True,
+    autostart: bool = False,
+    parent_pid: int | None = None,
+) -> int:
+    """Run the drone until SIGINT/SIGTERM; prints its statistics as JSON on stderr."""
+    from drone.node import DroneNode
+
+    scenario = load_scenario(scenario_path, seed)
+    stop = threading.Event()
+    with stop_on_signals(stop):
+        die_with_parent(parent_pid)
+        with open_session(zenoh) as session:
+            node = DroneNode(
+                session,
+                scenario,
+                clock,
+                strategy=strategy,
+                publish_truth=publish_truth,
+                autostart=autostart,
+            )
+            print(
+                f"drone: {scenario.drone.id} of mission {scenario.mission.name} up"
+                f" (strategy {node.core.strategy_name})",
+                file=sys.stderr,
+            )
+            node.run(stop)
+    print(f"drone: stats {json.dumps(node.summary())}", file=sys.stderr)
+    return EXIT_OK
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run_drone(
+            args.scenario,
+            clock=clock_from_args(args),
+            zenoh=zenoh_options_from_args(args),
+            strategy=args.strategy,
+            seed=args.seed,
+            publish_truth=not args.no_truth,
+            autostart=args.autostart,
+            parent_pid=args.parent_pid,
+        )
+    except RangecoverError as exc:
+        print(f"drone: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -1,0 +1,358 @@
+"""The drone process: :class:`drone.core.DroneCore` wired to Zenoh and a vehicle.
+
+Inputs, none of them worked on in a Zenoh callback:
+
+- RSSI on ``beacon/*/rssi``: a bounded FIFO channel, emptied by an *intake* thread that
+  only notes the receipt time and queues the raw sample; each control tick takes the
+  queue, decodes, validates and folds the samples into the core. A payload that does
+  not decode, whose beacon field disagrees with its key, that comes from a beacon whose
+  liveliness was lost, or that repeats a seq, is dropped and counted by reason (logged
+  once per kind). A gap in a beacon's seq numbers is counted as ``rssi/lost``. A new
+  beacon id joins by publishing (the core bounds the group at ``max_beacons``).
+- Liveliness of the beacons (``alive/beacon/*``, with history): a token that goes away
+  makes the core forget that beacon at the next tick (within one ``dt_s``).
+- Commands on ``drone/<id>/cmd``: a queryable whose queries a command thread answers at
+  once (also before the mission epoch): ``start``, ``hold``, ``resume``, ``land``,
+  ``abort`` as a JSON :class:`~shared.messages.Command` payload, or as the selector
+  parameter (``…/cmd?hold`` or ``…/cmd?command=hold``). The reply is a
+  :class:`~shared.messages.CommandReply` with the resulting mode; a refused or unknown
+  command is an error reply (``reply_err``) whose CommandReply names the known ones.
+
+Outputs every tick (``dt_s`` of mission time, on a deadline loop): ``DroneState``,
+``DroneEstimate`` and, in simulation, the true pose on ``truth/drone/<id>``. The drone
+never subscribes to the beacons' truth.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from drone.core import COMMANDS, Decision, DroneCore, Mode
+from drone.vehicle import Pose, Unicycle, VehicleCommand
+from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
+from shared.errors import MessageError
+from shared.keys import (
+    alive,
+    alive_of_key,
+    all_alive_role,
+    all_beacon_rssi,
+    beacon_of_rssi_key,
+    drone_cmd,
+    drone_estimate,
+    drone_state,
+    truth_drone,
+)
+from shared.messages import (
+    Command,
+    CommandReply,
+    DroneEstimate,
+    DroneState,
+    RssiSample,
+    Truth,
+    decode,
+    encode,
+)
+from shared.scenario import Scenario
+
+RSSI_CHANNEL_CAPACITY = 1 << 16
+INTAKE_CAPACITY = 1 << 18
+"""Samples queued between two ticks before new ones are dropped (``rssi/overflow``)."""
+COORD_LIMIT = 1e7
+DELAY_KEEP = 200_000
+
+
+@dataclass
+class NodeStats:
+    """What the node saw, printed as one JSON line when it stops."""
+
+    received: int = 0
+    delays_ns: list[int] = field(default_factory=list)
+    """Wall ns from a sample's stamp to its receipt by the intake thread (bounded)."""
+
+    def add_delay(self, delay_ns: int) -> None:
+        if len(self.delays_ns) >= DELAY_KEEP:
+            del self.delays_ns[: DELAY_KEEP // 2]
+        self.delays_ns.append(delay_ns)
+
+
+class DroneNode:
+    """One drone on a Zenoh session; ``run(stop)`` until ``stop`` is set."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        scenario: Scenario,
+        clock: MissionClock,
+        *,
+        strategy: str | None = None,
+        publish_truth: bool = True,
+        autostart: bool = False,
+    ) -> None:
+        self.session = session
+        self.scenario = scenario
+        self.clock = clock
+        self.mission = scenario.mission.name
+        self.ident = scenario.drone.id
+        self.publish_truth = publish_truth
+        self.core = DroneCore(scenario, strategy)
+        if autostart:
+            self.core.command("start")
+        d = scenario.drone
+        self.vehicle = Unicycle(
+            Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
+            d.v_max,
+            d.u_max,
+            d.w_max,
+            d.z_min_m,
+            d.z_max_m,
+        )
+        self.period_ns = round(scenario.mission.dt_s * NS_PER_S)
+        self.dropped: Counter[str] = Counter()
+        self.stats = NodeStats()
+        self.loop: DeadlineLoop | None = None
+        self._core_lock = threading.Lock()
+        self._intake: deque[tuple[str, bytes, int]] = deque()
+        self._last_seq: dict[str, int] = {}
+        self._gone: set[str] = set()
+        self._logged: set[str] = set()
+        self._seq = 0
+        self._overflow = 0
+
+    # -- the main loop -------------------------------------------------------------------
+    def run(self, stop: threading.Event) -> None:
+        session = self.session
+        block = zenoh.CongestionControl.BLOCK
+        pub_state = session.declare_publisher(
+            drone_state(self.mission, self.ident), congestion_control=block, express=True
+        )
+        pub_estimate = session.declare_publisher(
+            drone_estimate(self.mission, self.ident), congestion_control=block, express=True
+        )
+        pub_truth = session.declare_publisher(
+            truth_drone(self.mission, self.ident), congestion_control=block, express=True
+        )
+        rssi = session.declare_subscriber(
+            all_beacon_rssi(self.mission), zenoh.handlers.FifoChannel(RSSI_CHANNEL_CAPACITY)
+        )
+        live = session.liveliness().declare_subscriber(
+            all_alive_role(self.mission, "beacon"),
+            zenoh.handlers.FifoChannel(4096),
+            history=True,
+        )
+        cmd = session.declare_queryable(
+            drone_cmd(self.mission, self.ident), zenoh.handlers.FifoChannel(256)
+        )
+        threads = [
+            threading.Thread(target=self._take_rssi, args=(rssi.handler,), name="drone-intake"),
+            threading.Thread(target=self._serve_commands, args=(cmd.handler,), name="drone-cmd"),
+        ]
+        for thread in threads:
+            thread.start()
+        token = session.liveliness().declare_token(alive(self.mission, "drone", self.ident))
+        try:
+            self.loop = DeadlineLoop(self.clock, self.period_ns, stop)
+            last: tuple[int, VehicleCommand] | None = None
+            for tick in self.loop:
+                if last is not None:
+                    self.vehicle.apply(last[1], (tick.t_ns - last[0]) / NS_PER_S)
+                pose = self.vehicle.pose
+                if self.publish_truth:
+                    pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
+                self._take_liveliness(live)
+                self._fold_rssi()
+                with self._core_lock:
+                    decision = self.core.step(tick.t_ns / NS_PER_S, pose)
+                flown = self.vehicle.limit(decision.command)
+                state, estimate = self._messages(tick.t_ns, pose, flown, decision)
+                pub_state.put(encode(state))
+                pub_estimate.put(encode(estimate))
+                last = (tick.t_ns, flown)
+        finally:
+            token.undeclare()
+            for entity in (rssi, live, cmd):
+                entity.undeclare()
+            for thread in threads:
+                thread.join()
+            for pub in (pub_state, pub_estimate, pub_truth):
+                pub.undeclare()
+
+    # -- inputs --------------------------------------------------------------------------
+    def _take_rssi(self, handler: Any) -> None:
+        """Intake thread: note the receipt time, queue the raw sample, nothing more."""
+        clock = self.clock
+        intake = self._intake
+        while True:
+            try:
+                sample = handler.recv()
+            except zenoh.ZError:
+                return  # undeclared and empty
+            now = clock.now_ns()
+            if len(intake) >= INTAKE_CAPACITY:
+                self._overflow += 1  # only this thread writes it
+                continue
+            intake.append((str(sample.key_expr), sample.payload.to_bytes(), now))
+
+    def _take_liveliness(self, live: zenoh.Subscriber[Any]) -> None:
+        while (sample := live.try_recv()) is not None:
+            who = alive_of_key(self.mission, str(sample.key_expr))
+            if who is None:
+                continue
+            beacon = who[1]
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._gone.discard(beacon)
+                self._last_seq.pop(beacon, None)  # a restarted beacon counts from 0 again
+            else:
+                self._gone.add(beacon)
+                with self._core_lock:
+                    self.core.forget(beacon)
+
+    def _fold_rssi(self) -> None:
+        intake = self._intake
+        scale = self.clock.time_scale
+        for _ in range(len(intake)):
+            key, payload, received_ns = intake.popleft()
+            beacon = beacon_of_rssi_key(self.mission, key)
+            if beacon is None:
+                self._drop("rssi/key", key)
+                continue
+            try:
+                sample = decode(RssiSample, payload)
+            except MessageError as exc:
+                self._drop("rssi/decode", key, str(exc))
+                continue
+            if sample.beacon != beacon:
+                self._drop("rssi/mismatch", key, f"beacon field {sample.beacon!r}")
+                continue
+            if beacon in self._gone:
+                self._drop("rssi/gone", key)
+                continue
+            last = self._last_seq.get(beacon)
+            if last is not None:
+                if sample.seq <= last:
+                    self._drop("rssi/repeated", key, f"seq {sample.seq} after {last}")
+                    continue
+                if sample.seq > last + 1:
+                    self.dropped["rssi/lost"] += sample.seq - last - 1
+            self._last_seq[beacon] = sample.seq
+            self.stats.received += 1
+            self.stats.add_delay(round((received_ns - sample.stamp_ns) / scale))
+            with self._core_lock:
+                self.core.observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
+
+    def _drop(self, reason: str, key: str, detail: str = "") -> None:
+        self.dropped[reason] += 1
+        kind = f"{reason}:{key}"
+        if kind not in self._logged and len(self._logged) < 1000:
+            self._logged.add(kind)
+            extra = f": {detail}" if detail else ""
+            print(f"drone: dropped a sample on {key} ({reason}){extra}", file=sys.stderr)
+
+    # -- commands ------------------------------------------------------------------------
+    def _serve_commands(self, handler: Any) -> None:
+        while True:
+            try:
+                query = handler.recv()
+            except zenoh.ZError:
+                return
+            with query:
+                name, problem = _command_name(query)
+                if name is None:
+                    with self._core_lock:
+                        mode = self.core.mode
+                    known = ", ".join(COMMANDS)
+                    reply = CommandReply(
+                        ok=False, mode=str(mode), error=f"{problem}; known: {known}"
+                    )
+                else:
+                    with self._core_lock:
+                        ok, mode, error = self.core.command(name)
+                    reply = CommandReply(ok=ok, mode=str(mode), error=error)
+                if reply.ok:
+                    query.reply(query.key_expr, encode(reply))
+                else:
+                    query.reply_err(encode(reply))
+
+    # -- outputs -------------------------------------------------------------------------
+    def _messages(
+        self, t_ns: int, pose: Pose, flown: VehicleCommand, decision: Decision
+    ) -> tuple[DroneState, DroneEstimate]:
+        seq = self._seq
+        self._seq += 1
+        dropped = dict(self.dropped)
+        if self._overflow:
+            dropped["rssi/overflow"] = self._overflow
+        for reason, count in self.core.dropped.items():
+            dropped[reason] = dropped.get(reason, 0) + count
+        max_range = decision.max_range_m
+        state = DroneState(
+            drone=self.ident,
+            seq=seq,
+            stamp_ns=t_ns,
+            position=pose.xyz(),
+            heading_rad=pose.heading,
+            speed_mps=flown.v if flown.w == 0.0 else 0.0,  # w ≠ 0 moves only vertically
+            mode=str(decision.mode),
+            farthest=decision.farthest,
+            max_range_m=None if max_range is None else min(max_range, COORD_LIMIT),
+            beacons=len(decision.estimates),
+            goal_reached=decision.goal_reached,
+            dropped=dropped,
+        )
+        estimate = DroneEstimate(
+            drone=self.ident,
+            seq=seq,
+            stamp_ns=t_ns,
+            beacons=decision.estimates,
+            center=decision.center,
+            radius_m=None if decision.radius_m is None else min(decision.radius_m, COORD_LIMIT),
+        )
+        return state, estimate
+
+    def summary(self) -> dict[str, object]:
+        delays = sorted(self.stats.delays_ns)
+
+        def pct(q: float) -> float | None:
+            if not delays:
+                return None
+            return round(delays[min(len(delays) - 1, int(q / 100 * len(delays)))] / 1000, 1)
+
+        return {
+            "mode": str(self.core.mode),
+            "received": self.stats.received,
+            "beacons_seen": len(self._last_seq),
+            "delay_p50_us": pct(50),
+            "delay_p99_us": pct(99),
+            "loop": None if self.loop is None else self.loop.stats.summary(),
+            "dropped": dict(sorted({**self.dropped, **self.core.dropped}.items())),
+        }
+
+
+def _truth(ident: str, t_ns: int, pose: Pose) -> Truth:
+    return Truth(id=ident, stamp_ns=t_ns, position=pose.xyz(), heading_rad=pose.heading)
+
+
+def _command_name(query: zenoh.Query) -> tuple[str | None, str]:
+    """The command a query asks for, or (None, what is wrong)."""
+    payload = query.payload
+    if payload is not None and len(payload) > 0:
+        try:
+            return decode(Command, payload.to_bytes()).command, ""
+        except MessageError as exc:
+            return None, str(exc)
+    parameters = query.parameters
+    named = parameters.get("command")
+    if named:
+        return named, ""
+    keys = [k for k, v in list(parameters.__iter__()) if not v]
+    if len(keys) == 1:
+        return keys[0], ""
+    return None, "no command given (payload Command JSON or selector ?NAME)"
+
+
+__all__ = ["DroneNode", "Mode"]
