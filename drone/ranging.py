@@ -46,7 +46,7 @@ class Range(NamedTuple):
 class RangeFilterConfig:
     sigma_db: float = 0.0
     path_loss_exponent: float = 2.0
-    floor_m: float = 0.01
+    floor_m: float = 0.001
     """Standard deviation floor of a 2D range measurement (m)."""
     accel_sigma: float = 0.5
     """Standard deviation of the range's white acceleration (m/s²)."""

@@ -1,0 +1,121 @@
+"""Range filtering: RSSI → 3D → 2D (eq. 5) → constant-velocity Kalman filter."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drone.ranging import RangeBank, RangeFilterConfig
+from shared.radio import RadioModel
+
+MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0)
+
+
+def bank(sigma_db: float = 0.0, max_beacons: int = 10) -> RangeBank:
+    model = RadioModel(-40.0, 2.0, sigma_db)
+    config = RangeFilterConfig(sigma_db=sigma_db, path_loss_exponent=2.0)
+    return RangeBank(model, config, max_beacons)
+
+
+def rssi_at(ground: float, z: float, model: RadioModel = MODEL, rng=None) -> float:  # type: ignore[no-untyped-def]
+    return model.rssi_dbm(math.hypot(ground, z), rng)
+
+
+def test_first_sample_is_the_2d_range_at_the_drone_altitude() -> None:
+    b = bank()
+    assert b.observe("a", rssi_at(4.0, 3.0), 0.0, 3.0) is None
+    r = b.ranges(0.0)["a"]
+    assert r.d == pytest.approx(4.0, rel=1e-9)
+    assert r.rate == 0.0
+
+
+def test_noise_free_tracking_of_a_receding_target_lags_little() -> None:
+    # the range grows at 0.5 m/s from 2 m; sampled at 10 Hz with slightly irregular times
+    b = bank()
+    jitter = np.random.default_rng(3).uniform(-0.02, 0.02, 200)
+    for i in range(200):
+        t = 0.1 * i + jitter[i]
+        assert b.observe("a", rssi_at(2.0 + 0.5 * t, 5.0), t, 5.0) is None
+    r = b.ranges(20.0)["a"]
+    assert r.rate == pytest.approx(0.5, abs=0.01)
+    assert r.d == pytest.approx(12.0, abs=0.02)
+
+
+def test_noise_free_turning_range_rate_follows() -> None:
+    # drone on a circle of radius 1 m round (0, 0), target at (5, 0): ḋ varies smoothly
+    b = bank()
+    errors = []
+    for i in range(400):
+        t = 0.1 * i
+        p = (math.cos(0.5 * t), math.sin(0.5 * t))
+        d = math.dist(p, (5.0, 0.0))
+        b.observe("a", rssi_at(d, 5.0), t, 5.0)
+        rate = (p[0] - 5.0) * -0.5 * math.sin(0.5 * t) / d + p[1] * 0.5 * math.cos(0.5 * t) / d
+        if i > 50:
+            errors.append(abs(b.ranges(t)["a"].rate - rate))
+    assert max(errors) < 0.02  # the true |ḋ| reaches 0.5 m/s
+
+
+def test_prediction_extrapolates_to_the_step_time() -> None:
+    b = bank()
+    for i in range(50):
+        b.observe("a", rssi_at(10.0 - 0.2 * i * 0.1, 5.0), 0.1 * i, 5.0)
+    later = b.ranges(4.9 + 0.05)["a"]
+    assert later.d == pytest.approx(10.0 - 0.2 * 4.95, abs=0.01)
+
+
+def test_stale_samples_are_dropped() -> None:
+    b = bank()
+    assert b.observe("a", -50.0, 1.0, 5.0) is None
+    assert b.observe("a", -50.0, 0.5, 5.0) == "rssi/stale"
+    assert b.observe("a", -50.0, 1.0, 5.0) is None  # same time: kept
+
+
+def test_beacons_past_the_limit_are_dropped_until_one_is_forgotten() -> None:
+    b = bank(max_beacons=2)
+    assert b.observe("a", -50.0, 0.0, 5.0) is None
+    assert b.observe("b", -50.0, 0.0, 5.0) is None
+    assert b.observe("c", -50.0, 0.0, 5.0) == "beacon/overflow"
+    assert b.observe("a", -50.0, 0.1, 5.0) is None  # known ones still update
+    b.forget("a")
+    assert "a" not in b and len(b) == 1
+    assert b.observe("c", -50.0, 0.2, 5.0) is None
+    assert set(b.beacons()) == {"b", "c"}
+
+
+def test_out_of_range_rssi_is_dropped_not_raised() -> None:
+    b = bank()
+    assert b.observe("a", 999.0, 0.0, 5.0) == "rssi/range"
+    assert b.observe("a", -50.0, 0.0, -1.0) == "rssi/range"  # impossible altitude
+    assert len(b) == 0
+
+
+def test_closer_than_the_altitude_gives_zero_range() -> None:
+    b = bank()
+    b.observe("a", MODEL.rssi_dbm(4.0), 0.0, 5.0)
+    assert b.ranges(0.0)["a"].d == 0.0
+
+
+def test_measurement_noise_follows_shadowing_with_a_floor() -> None:
+    quiet = RangeFilterConfig(sigma_db=0.0)
+    noisy = RangeFilterConfig(sigma_db=2.0)
+    assert quiet.variance(5.0, 4.0) == pytest.approx(quiet.floor_m**2)
+    s = 2.0 * math.log(10) / 20.0
+    assert noisy.variance(5.0, 4.0) == pytest.approx((s * 5.0 * 5.0 / 4.0) ** 2 + 1e-6)
+
+
+def test_filter_reduces_shadowing_noise_on_a_static_range() -> None:
+    rng = np.random.default_rng(7)
+    model = RadioModel(-40.0, 2.0, 2.0)
+    b = bank(sigma_db=2.0)
+    raw, filtered = [], []
+    for i in range(300):
+        p = model.rssi_dbm(math.hypot(6.0, 5.0), rng)
+        b.observe("a", p, 0.1 * i, 5.0)
+        if i >= 100:
+            raw.append(model.ground_range_m(model.distance_3d_m(p), 5.0) - 6.0)
+            filtered.append(b.ranges(0.1 * i)["a"].d - 6.0)
+    assert np.std(filtered) < 0.5 * np.std(raw)
+    assert abs(float(np.mean(filtered))) < 0.5
