@@ -1,0 +1,247 @@
+"""``python -m groundstation simulate``: a whole mission in one process, deterministic.
+
+The beacons (``beacon.motion`` + ``beacon.rssi_source.SimulatedRssi``, one seeded
+generator per beacon: ``np.random.default_rng([seed, index])``) produce RSSI at
+``[radio] rate_hz`` from the drone's TRUE pose; the :class:`drone.core.DroneCore` gets
+only ``(beacon id, rssi, time)`` and its own pose, and the unicycle flies its command for
+``dt_s``. Time is counted in integer nanoseconds so that the schedule of samples and
+steps never drifts. The run stops when the goal is reached (a static group: stopped
+over the centre and at the altitude of eq. 2) or at ``duration_s``.
+
+Result: ``time_to_converge_s`` is the time the strategy stopped the horizontal motion
+over the centre (the paper's measure), ``converged`` that it also reached the altitude.
+A mobile group has no goal to reach: the run lasts ``duration_s`` and succeeds then.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from beacon.motion import Motion, motion_for
+from beacon.rssi_source import SimulatedRssi
+from drone.core import Decision, DroneCore, Mode
+from drone.vehicle import Pose, Unicycle
+from shared.radio import RadioModel
+from shared.result import MissionResult, mission_result, result_json
+from shared.scenario import Scenario, load_scenario
+
+EXIT_OK = 0
+EXIT_GOAL_FAILED = 1
+_NS = 1_000_000_000
+
+Progress = Callable[[float, float], None]
+"""Called now and then with (mission time, duration), both in seconds."""
+
+
+@dataclass(frozen=True)
+class SimulationRun:
+    """The record of one simulated mission (one row per control step)."""
+
+    scenario: str
+    strategy: str
+    mobile: bool
+    beacon_ids: tuple[str, ...]
+    times: np.ndarray
+    """(n,) mission time of each step (s)."""
+    poses: np.ndarray
+    """(n, 4) the drone's true x, y, z, heading at each step."""
+    commands: np.ndarray
+    """(n, 3) u, v, w flown after each step (after the vehicle's limits)."""
+    modes: tuple[str, ...]
+    farthest: tuple[str | None, ...]
+    max_range: np.ndarray
+    """(n,) the core's largest filtered range (NaN before any)."""
+    targets: np.ndarray
+    """(n, m, 2) true target positions at each step."""
+    result: MissionResult
+    stop_time_s: float | None
+    goal_reached: bool
+    dropped: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def exit_code(self) -> int:
+        ok = self.goal_reached or (self.mobile and self.modes[-1] == Mode.FOLLOWING)
+        return EXIT_OK if ok else EXIT_GOAL_FAILED
+
+
+def simulate(
+    scenario: Scenario,
+    strategy: str | None = None,
+    progress: Progress | None = None,
+    core_factory: Callable[[Scenario, str | None], DroneCore] = DroneCore,
+) -> SimulationRun:
+    """Simulate ``scenario`` (``strategy`` overrides ``[drone] strategy``)."""
+    core = core_factory(scenario, strategy)
+    core.command("start")
+    drone = scenario.drone
+    vehicle = Unicycle(
+        Pose(drone.start[0], drone.start[1], drone.altitude_m, drone.heading_rad),
+        drone.v_max,
+        drone.u_max,
+        drone.w_max,
+        drone.z_min_m,
+        drone.z_max_m,
+    )
+    model = RadioModel.from_config(scenario.radio)
+    seed = scenario.mission.seed
+    motions = [motion_for(b) for b in scenario.beacons]
+    radio_at: list[tuple[float, float, float]] = [vehicle.pose.xyz()]
+    sources = [
+        SimulatedRssi(model, m, np.random.default_rng([seed, i]), lambda: radio_at[0])
+        for i, m in enumerate(motions)
+    ]
+    ids = scenario.beacon_ids()
+
+    dt_ns = round(scenario.mission.dt_s * _NS)
+    n_steps = math.floor(scenario.mission.duration_s * _NS / dt_ns + 1e-9)
+    rate = scenario.radio.rate_hz
+    duration = scenario.mission.duration_s
+    every = max(1, n_steps // 100)
+
+    def sample(j: int) -> int:
+        return round(j * _NS / rate)
+
+    def emit(t_ns: int, position: tuple[float, float, float]) -> None:
+        radio_at[0] = position
+        t = t_ns / _NS
+        for ident, source in zip(ids, sources, strict=True):
+            rssi = source.read(t)
+            if rssi is not None:
+                core.observe(ident, rssi, t)
+
+    rows: list[tuple[float, Pose, Decision, tuple[float, float, float]]] = []
+    j = 0
+    stop_time: float | None = None
+    while sample(j) <= 0:
+        emit(sample(j), vehicle.pose.xyz())
+        j += 1
+    for i in range(n_steps + 1):
+        t_ns = i * dt_ns
+        t = t_ns / _NS
+        pose = vehicle.pose
+        decision = core.step(t, pose)
+        flown = vehicle.limit(decision.command)
+        rows.append((t, pose, decision, (flown.u, flown.v, flown.w)))
+        if decision.stopped and stop_time is None:
+            stop_time = t
+        if progress is not None and i % every == 0:
+            progress(t, duration)
+        if (decision.goal_reached and not core.mobile) or i == n_steps:
+            break
+        next_ns = t_ns + dt_ns
+        while sample(j) <= next_ns:
+            emit(sample(j), vehicle.predict(flown, (sample(j) - t_ns) / _NS).xyz())
+            j += 1
+        vehicle.apply(flown, dt_ns / _NS)
+
+    return _record(scenario, core, rows, motions, stop_time)
+
+
+def _record(
+    scenario: Scenario,
+    core: DroneCore,
+    rows: list[tuple[float, Pose, Decision, tuple[float, float, float]]],
+    motions: Sequence[Motion],
+    stop_time: float | None,
+) -> SimulationRun:
+    times = np.array([r[0] for r in rows])
+    poses = np.array([(p.x, p.y, p.z, p.heading) for _, p, _, _ in rows])
+    decisions = [r[2] for r in rows]
+    targets = np.array([[m.position(float(t)) for m in motions] for t in times])
+    final = rows[-1]
+    goal = final[2].goal_reached
+    result = mission_result(
+        converged=goal,
+        time_to_converge_s=stop_time if goal else None,
+        final_time_s=final[0],
+        final_position=final[1].xyz(),
+        final_targets=[tuple(p) for p in targets[-1]],
+        camera_fov_rad=scenario.drone.camera_fov_rad,
+        strategy=core.strategy_name,
+    )
+    return SimulationRun(
+        scenario=scenario.mission.name,
+        strategy=core.strategy_name,
+        mobile=core.mobile,
+        beacon_ids=scenario.beacon_ids(),
+        times=times,
+        poses=poses,
+        commands=np.array([r[3] for r in rows]),
+        modes=tuple(str(d.mode) for d in decisions),
+        farthest=tuple(d.farthest for d in decisions),
+        max_range=np.array(
+            [math.nan if d.max_range_m is None else d.max_range_m for d in decisions]
+        ),
+        targets=targets,
+        result=result,
+        stop_time_s=stop_time,
+        goal_reached=goal,
+        dropped=dict(core.dropped),
+    )
+
+
+def summary(run: SimulationRun) -> str:
+    """A few readable lines about ``run``."""
+    r = run.result
+    x, y, z = r.final_position
+    cx, cy = r.optimal_center
+    lines = [
+        f"mission {run.scenario}: {len(run.beacon_ids)} targets, strategy {run.strategy}"
+        + (" (mobile group: follow mode)" if run.mobile else ""),
+        (
+            f"  followed the group for {r.final_time_s:.1f} s (mode {run.modes[-1]})"
+            if run.mobile
+            else f"  goal reached: {'yes' if r.converged else 'no'}"
+            + (f", stopped at {run.stop_time_s:.1f} s" if run.stop_time_s is not None else "")
+            + f", ended at {r.final_time_s:.1f} s in mode {run.modes[-1]}"
+        ),
+        f"  drone at ({x:.2f}, {y:.2f}, {z:.2f}) m;"
+        f" largest distance to a target {r.radius_m:.3f} m",
+        f"  optimum (Welzl): centre ({cx:.2f}, {cy:.2f}), radius {r.optimal_radius_m:.3f} m;"
+        f" ratio {_ratio(r.ratio)}; all targets in view: {'yes' if r.covered else 'no'}",
+    ]
+    if run.dropped:
+        lines.append(f"  dropped inputs: {dict(sorted(run.dropped.items()))}")
+    return "\n".join(lines)
+
+
+def run_simulate(
+    scenario_path: str | Path,
+    strategy: str | None = None,
+    seed: int | None = None,
+    json_only: bool = False,
+) -> int:
+    """The ``simulate`` subcommand; RangecoverError (bad input) propagates to the CLI."""
+    scenario = load_scenario(scenario_path, seed)
+    bar = None
+    progress: Progress | None = None
+    if not json_only and sys.stderr.isatty():
+        from tqdm import tqdm  # type: ignore[import-untyped]
+
+        bar = tqdm(total=scenario.mission.duration_s, unit="s", file=sys.stderr, leave=False)
+
+        def progress(t: float, duration: float) -> None:
+            assert bar is not None
+            bar.n = round(t, 1)
+            bar.refresh()
+
+    try:
+        run = simulate(scenario, strategy, progress)
+    finally:
+        if bar is not None:
+            bar.close()
+    if json_only:
+        print(result_json(run.result))
+    else:
+        print(summary(run))
+    return run.exit_code
+
+
+def _ratio(ratio: float | None) -> str:
+    return "n/a (the targets coincide)" if ratio is None else f"{ratio:.4f}"
