@@ -161,7 +161,7 @@ def _record(
         time_to_converge_s=stop_time if goal else None,
         final_time_s=final[0],
         final_position=final[1].xyz(),
-        final_targets=[tuple(p) for p in targets[-1]],
+        final_targets=[(float(x), float(y)) for x, y in targets[-1]],
         camera_fov_rad=scenario.drone.camera_fov_rad,
         strategy=core.strategy_name,
     )
