@@ -13,13 +13,13 @@ from shared.errors import KeyNameError
 
 ROOT = "rangecover"
 
-_NAME = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
+_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
 """Mission names and ids become key chunks: no '/', '*', '$', '?', '#' or spaces."""
 
 
 def check_name(kind: str, name: str) -> str:
     """Return ``name`` if it is a valid key chunk, else raise :class:`KeyNameError`."""
-    if not _NAME.match(name):
+    if not _NAME.fullmatch(name):
         raise KeyNameError(kind, name)
     return name
 

@@ -25,7 +25,7 @@ Angle = Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]
 Rssi = Annotated[float, msgspec.Meta(ge=-200.0, le=50.0)]
 Distance = Annotated[float, msgspec.Meta(ge=0.0, le=1e7)]
 Rate = Annotated[float, msgspec.Meta(ge=-1e4, le=1e4)]
-Ident = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_\-]{1,64}$")]
+Ident = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_\-]{1,64}$(?!\n)")]
 Count = Annotated[int, msgspec.Meta(ge=0)]
 
 

@@ -75,6 +75,7 @@ def test_schema_is_named_after_the_type(message_type: type[Message]) -> None:
         (b'{"beacon":"b1","seq":1,"stamp_ns":-1,"rssi_dbm":-50}', "stamp_ns"),
         (b'{"beacon":"b1","seq":-4,"stamp_ns":1,"rssi_dbm":-50}', "seq"),
         (b'{"beacon":"b/1","seq":1,"stamp_ns":1,"rssi_dbm":-50}', "beacon"),
+        (b'{"beacon":"b1\\n","seq":1,"stamp_ns":1,"rssi_dbm":-50}', "beacon"),
         (b'{"beacon":"b1","seq":1,"stamp_ns":1,"rssi_dbm":"-50"}', "rssi_dbm"),
         (b'{"beacon":"b1","seq":1,"stamp_ns":1}', "rssi_dbm"),
         (b"[1,2,3]", "object"),
