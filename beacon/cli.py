@@ -1,0 +1,162 @@
+"""``python -m beacon --scenario FILE --id b03`` (or ``--ids b01,b02,…``, or ``--all``).
+
+argparse only; :func:`run_beacons` does the work. RSSI is simulated (``sim``, the
+default) or read from ``--rssi-from FILE`` / ``--rssi-from -`` (standard input): lines
+``<beacon-id> <rssi_dbm>`` from a real radio's driver.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO
+
+from shared.clock import MissionClock, add_clock_arguments, clock_from_args
+from shared.errors import RangecoverError
+from shared.keys import check_name
+from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
+from shared.scenario import load_scenario
+from shared.session import (
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    zenoh_options_from_args,
+)
+
+EXIT_OK = 0
+EXIT_BAD_INPUT = 2
+SIM = "sim"
+
+
+class BeaconArgumentError(RangecoverError):
+    """The beacons asked for cannot be hosted."""
+
+    def __init__(self, what: str, reason: str) -> None:
+        super().__init__(f"{what}: {reason}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m beacon", description=__doc__)
+    parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--id", dest="ids", action="append", help="a beacon id (repeatable)")
+    which.add_argument(
+        "--ids", dest="id_list", default=None, help="comma-separated beacon ids, one process"
+    )
+    which.add_argument("--all", action="store_true", help="every beacon of the scenario")
+    parser.add_argument("--seed", type=int, default=None, help="override [mission] seed")
+    parser.add_argument(
+        "--rssi-from",
+        default=SIM,
+        metavar="sim|FILE|-",
+        help="where RSSI comes from: the radio model (sim, default) or lines of a file/stdin",
+    )
+    add_clock_arguments(parser)
+    add_lifecycle_arguments(parser)
+    add_zenoh_arguments(parser)
+    return parser
+
+
+def run_beacons(
+    scenario_path: Path,
+    ids: Sequence[str] | None,
+    *,
+    clock: MissionClock,
+    zenoh: ZenohOptions,
+    seed: int | None = None,
+    rssi_from: str = SIM,
+    parent_pid: int | None = None,
+) -> int:
+    """Host the beacons ``ids`` (None: all of the scenario's) until SIGINT/SIGTERM."""
+    from beacon.node import BeaconNode
+    from beacon.rssi_source import LineRssiFeed, RssiSource
+
+    scenario = load_scenario(scenario_path, seed)
+    known = scenario.beacon_ids()
+    chosen = tuple(known if ids is None else ids)
+    if not chosen:
+        raise BeaconArgumentError("--ids", "no beacon id given")
+    for ident in chosen:
+        check_name("beacon", ident)
+    if len(set(chosen)) != len(chosen):
+        raise BeaconArgumentError("--ids", "a beacon id is given twice")
+    feed: LineRssiFeed | None = None
+    sources: dict[str, RssiSource] | None = None
+    stream: IO[bytes] | None = None
+    if rssi_from == SIM:
+        missing = [i for i in chosen if i not in known]
+        if missing:
+            raise BeaconArgumentError(
+                f"{scenario_path}: beacon(s) {', '.join(missing)}",
+                f"not in the scenario (known: {', '.join(known)})",
+            )
+    else:
+        stream = _open_stream(rssi_from)
+        feed = LineRssiFeed(chosen)
+        sources = {ident: feed.source(ident) for ident in chosen}
+    stop = threading.Event()
+    try:
+        with stop_on_signals(stop):
+            die_with_parent(parent_pid)
+            if feed is not None and stream is not None:
+                feed.start(stream)
+            with open_session(zenoh) as session:
+                node = BeaconNode(session, scenario, chosen, clock, sources)
+                print(
+                    f"beacon: {len(chosen)} beacon(s) of mission {scenario.mission.name} up"
+                    f" ({'simulated RSSI' if sources is None else 'RSSI from ' + rssi_from})",
+                    file=sys.stderr,
+                )
+                node.run(stop)
+    finally:
+        if feed is not None:
+            feed.close(0.1)
+        if stream is not None and stream is not sys.stdin.buffer:
+            stream.close()
+    stats: dict[str, object] = {
+        "published": node.published,
+        "loop": None if node.loop is None else node.loop.stats.summary(),
+    }
+    if feed is not None:
+        stats["lines_dropped"] = feed.dropped
+    print(f"beacon: stats {json.dumps(stats)}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _open_stream(rssi_from: str) -> IO[bytes]:
+    if rssi_from == "-":
+        return sys.stdin.buffer
+    try:
+        return open(rssi_from, "rb")
+    except OSError as exc:
+        raise BeaconArgumentError(
+            f"--rssi-from {rssi_from}", f"cannot be read: {exc.strerror}"
+        ) from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    ids: list[str] | None
+    if args.all:
+        ids = None
+    elif args.id_list is not None:
+        ids = [i.strip() for i in args.id_list.split(",") if i.strip()]
+    else:
+        ids = args.ids
+    try:
+        return run_beacons(
+            args.scenario,
+            ids,
+            clock=clock_from_args(args),
+            zenoh=zenoh_options_from_args(args),
+            seed=args.seed,
+            rssi_from=args.rssi_from,
+            parent_pid=args.parent_pid,
+        )
+    except RangecoverError as exc:
+        print(f"beacon: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT

@@ -1,0 +1,167 @@
+"""The beacon process: one or many targets publishing RSSI samples over Zenoh.
+
+Every hosted beacon has a liveliness token ``alive/beacon/<id>`` and, each
+``1 / rate_hz`` of mission time (one deadline loop for all the beacons of the process),
+publishes an :class:`~shared.messages.RssiSample` on ``beacon/<id>/rssi`` with a seq
+number that grows by one per sample. Where the RSSI comes from is the source's
+business (:mod:`beacon.rssi_source`):
+
+- ``sim``: the radio model of eq. (4) from the distance between the beacon's true
+  position (its motion) and the drone's true pose, taken from ``truth/drone/<id>``
+  (a ring channel of one: only the newest pose matters). Each beacon also publishes its
+  own truth on ``truth/beacon/<id>``. No sample is sent before the first drone pose.
+- a line source (``--rssi-from FILE|-``): readings from a real radio driver.
+
+Publishers use ``CongestionControl.BLOCK`` (the default DROP loses samples under
+load: FIELD-NOTES.md) and ``express`` (no batching delay).
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+from dataclasses import dataclass
+
+import numpy as np
+import zenoh
+
+from beacon.motion import Motion, motion_for
+from beacon.rssi_source import RssiSource, SimulatedRssi
+from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
+from shared.errors import MessageError
+from shared.keys import alive, beacon_rssi, truth_beacon, truth_drone
+from shared.messages import RssiSample, Truth, decode, encode
+from shared.radio import RadioModel
+from shared.scenario import Scenario
+
+
+@dataclass
+class HostedBeacon:
+    ident: str
+    source: RssiSource
+    motion: Motion | None
+    """The true motion in simulation (its truth is published), else None."""
+    rssi: zenoh.Publisher
+    truth: zenoh.Publisher | None
+    seq: int = 0
+
+
+class DronePose:
+    """The newest true pose of the drone, from a ring channel emptied once per tick."""
+
+    def __init__(self, subscriber: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]):
+        self._subscriber = subscriber
+        self.xyz: tuple[float, float, float] | None = None
+        self.bad = 0
+
+    def refresh(self) -> None:
+        newest = None
+        while (sample := self._subscriber.try_recv()) is not None:
+            newest = sample
+        if newest is None:
+            return
+        try:
+            truth = decode(Truth, newest.payload.to_bytes())
+        except MessageError as exc:
+            if self.bad == 0:
+                print(f"beacon: dropped a drone truth sample: {exc}", file=sys.stderr)
+            self.bad += 1
+            return
+        if len(truth.position) != 3:
+            self.bad += 1
+            return
+        x, y, z = truth.position
+        self.xyz = (x, y, z)
+
+    def __call__(self) -> tuple[float, float, float] | None:
+        return self.xyz
+
+
+class BeaconNode:
+    """The beacons ``ids`` of ``scenario`` on one session; ``run(stop)`` until stopped."""
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        scenario: Scenario,
+        ids: tuple[str, ...],
+        clock: MissionClock,
+        sources: dict[str, RssiSource] | None = None,
+    ) -> None:
+        """``sources`` None: simulated RSSI (and truth); else one source per id."""
+        self.session = session
+        self.scenario = scenario
+        self.ids = ids
+        self.clock = clock
+        self.mission = scenario.mission.name
+        self._sources = sources
+        self.loop: DeadlineLoop | None = None
+        self.published = 0
+
+    def run(self, stop: threading.Event) -> None:
+        session = self.session
+        block = zenoh.CongestionControl.BLOCK
+        specs = {b.id: (index, b) for index, b in enumerate(self.scenario.beacons)}
+        pose_sub = None
+        drone_pose: DronePose | None = None
+        if self._sources is None:
+            pose_sub = session.declare_subscriber(
+                truth_drone(self.mission, self.scenario.drone.id), zenoh.handlers.RingChannel(1)
+            )
+            drone_pose = DronePose(pose_sub)
+        model = RadioModel.from_config(self.scenario.radio)
+        seed = self.scenario.mission.seed
+        hosted: list[HostedBeacon] = []
+        tokens: list[zenoh.LivelinessToken] = []
+        try:
+            for ident in self.ids:
+                rssi_pub = session.declare_publisher(
+                    beacon_rssi(self.mission, ident), congestion_control=block, express=True
+                )
+                if self._sources is None:
+                    assert drone_pose is not None
+                    index, spec = specs[ident]
+                    motion = motion_for(spec)
+                    source: RssiSource = SimulatedRssi(
+                        model, motion, np.random.default_rng([seed, index]), drone_pose
+                    )
+                    truth_pub: zenoh.Publisher | None = session.declare_publisher(
+                        truth_beacon(self.mission, ident), congestion_control=block, express=True
+                    )
+                    hosted.append(HostedBeacon(ident, source, motion, rssi_pub, truth_pub))
+                else:
+                    hosted.append(HostedBeacon(ident, self._sources[ident], None, rssi_pub, None))
+            for ident in self.ids:
+                tokens.append(
+                    session.liveliness().declare_token(alive(self.mission, "beacon", ident))
+                )
+            period_ns = round(NS_PER_S / self.scenario.radio.rate_hz)
+            self.loop = DeadlineLoop(self.clock, period_ns, stop)
+            for _tick in self.loop:
+                if drone_pose is not None:
+                    drone_pose.refresh()
+                for beacon in hosted:
+                    self._publish(beacon)
+        finally:
+            for token in tokens:
+                token.undeclare()
+            for beacon in hosted:
+                beacon.rssi.undeclare()
+                if beacon.truth is not None:
+                    beacon.truth.undeclare()
+            if pose_sub is not None:
+                pose_sub.undeclare()
+
+    def _publish(self, beacon: HostedBeacon) -> None:
+        t_ns = self.clock.stamp_ns()
+        t_s = t_ns / NS_PER_S
+        if beacon.motion is not None and beacon.truth is not None:
+            x, y = beacon.motion.position(t_s)
+            beacon.truth.put(encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y))))
+        rssi = beacon.source.read(t_s)
+        if rssi is None:
+            return
+        sample = RssiSample(beacon=beacon.ident, seq=beacon.seq, stamp_ns=t_ns, rssi_dbm=rssi)
+        beacon.rssi.put(encode(sample))
+        beacon.seq += 1
+        self.published += 1
