@@ -13,6 +13,7 @@ BENCHMARKS: dict[str, str] = {
     "welzl": "bench.welzl",
     "quality": "bench.quality",
     "step": "bench.step_time",
+    "localization": "bench.localization",
 }
 
 
