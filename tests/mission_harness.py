@@ -9,6 +9,7 @@ started, by the ``--parent-pid`` flag it gives them.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -69,17 +70,14 @@ def wait_for(what: str, check: Callable[[], Any], timeout_s: float, every_s: flo
 
 
 def kill_group(process: subprocess.Popen[bytes], grace_s: float = 5.0) -> None:
+    """SIGINT to the child's group, then SIGKILL if it is still there after ``grace_s``."""
     if process.poll() is None:
-        try:
+        with contextlib.suppress(ProcessLookupError, subprocess.TimeoutExpired):
             os.killpg(process.pid, signal.SIGINT)
             process.wait(grace_s)
-        except (ProcessLookupError, subprocess.TimeoutExpired):
-            pass
     if process.poll() is None:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
         process.wait(5)
 
 
