@@ -77,6 +77,15 @@ def all_alive_role(mission: str, role: str) -> str:
     return f"{mission_prefix(mission)}/alive/{check_name('role', role)}/*"
 
 
+def log(mission: str, role: str, ident: str) -> str:
+    """Where a process publishes its log lines (:class:`shared.messages.LogRecord`)."""
+    return f"{mission_prefix(mission)}/log/{check_name('role', role)}/{check_name('id', ident)}"
+
+
+def all_logs(mission: str) -> str:
+    return f"{mission_prefix(mission)}/log/*/*"
+
+
 def chunks_after_prefix(mission: str, key: str) -> list[str] | None:
     """Split ``key`` into its chunks after the mission prefix, or None if outside it."""
     prefix = mission_prefix(mission) + "/"
@@ -97,5 +106,13 @@ def alive_of_key(mission: str, key: str) -> tuple[str, str] | None:
     """(role, id) of an ``alive/<role>/<id>`` key, or None for any other key."""
     chunks = chunks_after_prefix(mission, key)
     if chunks is None or len(chunks) != 3 or chunks[0] != "alive":
+        return None
+    return chunks[1], chunks[2]
+
+
+def log_of_key(mission: str, key: str) -> tuple[str, str] | None:
+    """(role, id) of a ``log/<role>/<id>`` key, or None for any other key."""
+    chunks = chunks_after_prefix(mission, key)
+    if chunks is None or len(chunks) != 3 or chunks[0] != "log":
         return None
     return chunks[1], chunks[2]

@@ -105,6 +105,23 @@ class CommandReply(Message, frozen=True):
     error: str | None = None
 
 
+LogLevel = Annotated[int, msgspec.Meta(ge=0, le=5)]
+"""Foxglove's levels: 0 unknown, 1 debug, 2 info, 3 warning, 4 error, 5 fatal."""
+LogText = Annotated[str, msgspec.Meta(max_length=65536)]
+
+
+class LogRecord(Message, frozen=True):
+    """One log line of a process, published on ``log/<role>/<id>`` (shared.keys.log)."""
+
+    role: Ident
+    id: Ident
+    stamp_ns: Stamp
+    level: LogLevel
+    message: LogText
+    file: LogText = ""
+    line: Count = 0
+
+
 MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (
     RssiSample,
     DroneState,

@@ -1,0 +1,537 @@
+"""Foxglove views of a mission: channels that Foxglove's panels render, beside the raw
+topics.
+
+Pure: :class:`FoxgloveViews` takes decoded messages (with their topic and log time) and
+returns the view messages to write; it knows nothing of files or Zenoh.
+:class:`FoxgloveSink` wraps a recording sink and writes the views as the raw messages go
+by. The schemas are Foxglove's own JSON Schema files (``foxglove_schemas/``, MIT,
+copied verbatim: Foxglove renders a channel only when its schema name is exactly the
+file's title), loaded with :mod:`importlib.resources`.
+
+Channels (frame ``map`` = the mission's east-north frame; one drone per mission):
+
+==========================  ======================  =====================================
+topic                       schema                  what
+==========================  ======================  =====================================
+``/viz/drone/pose``         foxglove.PoseInFrame    the drone's pose (its DroneState)
+``/viz/tf``                 foxglove.FrameTransform ``map`` → ``drone``
+``/viz/drone/path``         foxglove.PosesInFrame   the path flown (decimated, ≤ 1 Hz)
+``/viz/targets/true``       foxglove.SceneUpdate    true targets (truth/beacon/*) as spheres
+``/viz/targets/estimated``  foxglove.SceneUpdate    the drone's estimates as spheres
+``/viz/circles``            foxglove.SceneUpdate    camera footprint (radius z·tan(φ/2)),
+                                                    optimal circle (Welzl on the truth) and
+                                                    the drone's believed circle, line loops
+``/viz/coverage``           CoverageView            numbers to plot: max distance, radii
+``/viz/log``                foxglove.Log            every process's log lines and liveliness
+==========================  ======================  =====================================
+
+Scene updates and the coverage numbers go out at most every ``scene_period_s`` of log
+time (the Welzl circle of 1000 targets costs ~3 ms), the path every ``path_period_s``;
+pose and transform with every DroneState.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+from types import TracebackType
+from typing import Any
+
+import msgspec
+
+from groundstation.recording.topics import LivelinessChange
+from groundstation.recording.writer import RawSchema, SchemaSource, Sink, schema_name_and_data
+from shared.errors import MessageError
+from shared.geometry import smallest_enclosing_circle
+from shared.keys import chunks_after_prefix
+from shared.messages import DroneEstimate, DroneState, LogRecord, Truth, decode
+
+POSE_IN_FRAME = "foxglove.PoseInFrame"
+POSES_IN_FRAME = "foxglove.PosesInFrame"
+FRAME_TRANSFORM = "foxglove.FrameTransform"
+SCENE_UPDATE = "foxglove.SceneUpdate"
+LOG = "foxglove.Log"
+FOXGLOVE_SCHEMAS = (POSE_IN_FRAME, POSES_IN_FRAME, FRAME_TRANSFORM, SCENE_UPDATE, LOG)
+
+MAP_FRAME = "map"
+DRONE_FRAME = "drone"
+VIEW_PREFIX = "/viz/"
+TOPIC_POSE = "/viz/drone/pose"
+TOPIC_TF = "/viz/tf"
+TOPIC_PATH = "/viz/drone/path"
+TOPIC_TRUE_TARGETS = "/viz/targets/true"
+TOPIC_ESTIMATED_TARGETS = "/viz/targets/estimated"
+TOPIC_CIRCLES = "/viz/circles"
+TOPIC_COVERAGE = "/viz/coverage"
+TOPIC_LOG = "/viz/log"
+
+_NS = 1_000_000_000
+LINE_LOOP = 1
+LOG_INFO = 2
+LOG_WARNING = 3
+CIRCLE_SEGMENTS = 72
+TARGET_SIZE_M = 0.3
+
+
+def is_view_topic(topic: str) -> bool:
+    return topic.startswith(VIEW_PREFIX)
+
+
+@cache
+def foxglove_schema(name: str) -> RawSchema:
+    """Foxglove's JSON Schema ``name`` (e.g. ``foxglove.Log``), byte for byte."""
+    if name not in FOXGLOVE_SCHEMAS:
+        raise KeyError(f"no Foxglove schema {name!r}; known: {', '.join(FOXGLOVE_SCHEMAS)}")
+    files = resources.files("groundstation.recording") / "foxglove_schemas"
+    data = (files / f"{name}.json").read_bytes()
+    return RawSchema(name=name, data=data)
+
+
+class CoverageView(msgspec.Struct, frozen=True):
+    """The numbers of the coverage plot at one instant (m). ``None`` when unknown."""
+
+    timestamp: dict[str, int]
+    max_distance_m: float | None
+    """Largest true 2D distance from the drone to a target."""
+    optimal_radius_m: float | None
+    """Welzl's smallest enclosing circle of the true targets."""
+    ratio: float | None
+    footprint_radius_m: float
+    """The camera footprint z·tan(φ/2)."""
+    max_range_m: float | None
+    """The drone's own largest filtered range."""
+    estimated_radius_m: float | None
+    covered: bool | None
+    """Every true target inside the footprint."""
+
+
+COVERAGE_SCHEMA = RawSchema(*schema_name_and_data(CoverageView)[::2])
+
+
+@dataclass(frozen=True)
+class View:
+    topic: str
+    schema: RawSchema
+    payload: bytes
+    log_time: int
+
+
+def stamp(ns: int) -> dict[str, int]:
+    ns = max(0, ns)
+    return {"sec": ns // _NS, "nsec": ns % _NS}
+
+
+def yaw_quaternion(heading_rad: float) -> dict[str, float]:
+    half = 0.5 * heading_rad
+    return {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)}
+
+
+_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+
+
+def _pose(x: float, y: float, z: float, q: dict[str, float] = _IDENTITY) -> dict[str, Any]:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": q}
+
+
+def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
+    return {"r": r, "g": g, "b": b, "a": a}
+
+
+def circle_points(x: float, y: float, r: float, z: float = 0.0) -> list[dict[str, float]]:
+    n = CIRCLE_SEGMENTS
+    return [
+        {
+            "x": x + r * math.cos(2 * math.pi * k / n),
+            "y": y + r * math.sin(2 * math.pi * k / n),
+            "z": z,
+        }
+        for k in range(n)
+    ]
+
+
+def line_loop(
+    x: float, y: float, r: float, color: dict[str, float], thickness: float = 0.05
+) -> dict[str, Any]:
+    return {
+        "type": LINE_LOOP,
+        "pose": _pose(0.0, 0.0, 0.0),
+        "thickness": thickness,
+        "scale_invariant": False,
+        "points": circle_points(x, y, r),
+        "color": color,
+        "colors": [],
+        "indices": [],
+    }
+
+
+def sphere(x: float, y: float, z: float, size: float, color: dict[str, float]) -> dict[str, Any]:
+    return {"pose": _pose(x, y, z), "size": {"x": size, "y": size, "z": size}, "color": color}
+
+
+def scene_entity(
+    ident: str,
+    t_ns: int,
+    *,
+    spheres: Iterable[dict[str, Any]] = (),
+    lines: Iterable[dict[str, Any]] = (),
+    metadata: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    return {
+        "timestamp": stamp(t_ns),
+        "frame_id": MAP_FRAME,
+        "id": ident,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [{"key": k, "value": v} for k, v in (metadata or {}).items()],
+        "arrows": [],
+        "cubes": [],
+        "spheres": list(spheres),
+        "cylinders": [],
+        "lines": list(lines),
+        "triangles": [],
+        "texts": [],
+        "models": [],
+    }
+
+
+def scene_update(entities: Iterable[dict[str, Any]]) -> dict[str, Any]:
+    return {"deletions": [], "entities": list(entities)}
+
+
+def footprint_radius(z: float, camera_fov_rad: float) -> float:
+    return max(z, 0.0) * math.tan(0.5 * camera_fov_rad)
+
+
+TRUE_COLOR = _color(0.1, 0.7, 0.2)
+ESTIMATE_COLOR = _color(0.95, 0.55, 0.1, 0.8)
+FOOTPRINT_COLOR = _color(0.2, 0.5, 1.0)
+OPTIMAL_COLOR = _color(0.9, 0.1, 0.1)
+BELIEVED_COLOR = _color(0.95, 0.55, 0.1, 0.6)
+
+
+class FoxgloveViews:
+    """Turns a mission's messages into Foxglove view messages (see the module doc)."""
+
+    def __init__(
+        self,
+        mission: str,
+        camera_fov_rad: float = math.pi / 2.0,
+        *,
+        scene_period_s: float = 0.2,
+        path_period_s: float = 1.0,
+        path_points: int = 1000,
+        path_min_step_m: float = 0.05,
+    ) -> None:
+        self.mission = mission
+        self.camera_fov_rad = camera_fov_rad
+        self.scene_period_ns = round(scene_period_s * _NS)
+        self.path_period_ns = round(path_period_s * _NS)
+        self.path_points = max(2, path_points)
+        self.path_min_step_m = path_min_step_m
+        self._truth: dict[str, tuple[float, float]] = {}
+        self._truth_dirty = False
+        self._optimal: tuple[float, float, float] | None = None
+        self._state: DroneState | None = None
+        self._estimate: DroneEstimate | None = None
+        self._estimate_dirty = False
+        self._path: list[tuple[float, float, float, float]] = []
+        self._next_scene = 0
+        self._next_path = 0
+
+    # -- input ------------------------------------------------------------------------
+    def observe(self, topic: str, message: object, log_time: int) -> list[View]:
+        """The views that ``message`` (received on ``topic`` at ``log_time``) gives."""
+        if isinstance(message, DroneState):
+            return self._on_state(message, log_time)
+        if isinstance(message, Truth):
+            chunks = chunks_after_prefix(self.mission, topic)
+            if (
+                chunks is not None
+                and chunks[:2] == ["truth", "beacon"]
+                and len(message.position) >= 2
+            ):
+                self._truth[message.id] = (message.position[0], message.position[1])
+                self._truth_dirty = True
+            return []
+        if isinstance(message, DroneEstimate):
+            self._estimate = message
+            self._estimate_dirty = True
+            return []
+        if isinstance(message, LogRecord):
+            return [
+                self._log(
+                    log_time,
+                    message.stamp_ns,
+                    message.level,
+                    message.message,
+                    f"{message.role}/{message.id}",
+                    message.file,
+                    message.line,
+                )
+            ]
+        if isinstance(message, LivelinessChange):
+            what = "up" if message.alive else "gone"
+            level = LOG_INFO if message.alive else LOG_WARNING
+            return [
+                self._log(
+                    log_time,
+                    message.stamp_ns,
+                    level,
+                    f"{message.role} {message.id} {what}",
+                    "liveliness",
+                    "",
+                    0,
+                )
+            ]
+        return []
+
+    # -- views ------------------------------------------------------------------------
+    def _on_state(self, state: DroneState, log_time: int) -> list[View]:
+        self._state = state
+        x, y, z = state.position
+        q = yaw_quaternion(state.heading_rad)
+        t = stamp(state.stamp_ns)
+        views = [
+            self._view(
+                TOPIC_POSE,
+                POSE_IN_FRAME,
+                log_time,
+                {"timestamp": t, "frame_id": MAP_FRAME, "pose": _pose(x, y, z, q)},
+            ),
+            self._view(
+                TOPIC_TF,
+                FRAME_TRANSFORM,
+                log_time,
+                {
+                    "timestamp": t,
+                    "parent_frame_id": MAP_FRAME,
+                    "child_frame_id": DRONE_FRAME,
+                    "translation": {"x": x, "y": y, "z": z},
+                    "rotation": q,
+                },
+            ),
+        ]
+        self._extend_path(x, y, z, state.heading_rad)
+        if log_time >= self._next_path:
+            self._next_path = log_time + self.path_period_ns
+            poses = [_pose(px, py, pz, yaw_quaternion(ph)) for px, py, pz, ph in self._path]
+            views.append(
+                self._view(
+                    TOPIC_PATH,
+                    POSES_IN_FRAME,
+                    log_time,
+                    {"timestamp": t, "frame_id": MAP_FRAME, "poses": poses},
+                )
+            )
+        if log_time >= self._next_scene:
+            self._next_scene = log_time + self.scene_period_ns
+            views.extend(self._scene(state, log_time))
+        return views
+
+    def _extend_path(self, x: float, y: float, z: float, heading: float) -> None:
+        if self._path:
+            lx, ly, lz, _ = self._path[-1]
+            if math.hypot(x - lx, y - ly, z - lz) < self.path_min_step_m:
+                return
+        self._path.append((x, y, z, heading))
+        if len(self._path) > self.path_points:
+            last = self._path[-1]
+            self._path = self._path[::2]
+            if self._path[-1] is not last:
+                self._path.append(last)
+
+    def optimal_circle(self) -> tuple[float, float, float] | None:
+        if self._truth_dirty:
+            self._truth_dirty = False
+            c = smallest_enclosing_circle(list(self._truth.values()))
+            self._optimal = (c.x, c.y, c.r)
+        return self._optimal if self._truth else None
+
+    def _scene(self, state: DroneState, log_time: int) -> list[View]:
+        t_ns = state.stamp_ns
+        x, y, z = state.position
+        foot = footprint_radius(z, self.camera_fov_rad)
+        views: list[View] = []
+        optimal = self.optimal_circle()
+        if self._truth:
+            balls = [
+                sphere(tx, ty, 0.0, TARGET_SIZE_M, TRUE_COLOR) for tx, ty in self._truth.values()
+            ]
+            views.append(
+                self._view(
+                    TOPIC_TRUE_TARGETS,
+                    SCENE_UPDATE,
+                    log_time,
+                    scene_update([scene_entity("targets/true", t_ns, spheres=balls)]),
+                )
+            )
+        estimate = self._estimate
+        if estimate is not None and self._estimate_dirty:
+            self._estimate_dirty = False
+            balls = [
+                sphere(b.position[0], b.position[1], 0.0, TARGET_SIZE_M, ESTIMATE_COLOR)
+                for b in estimate.beacons
+                if b.position is not None
+            ]
+            views.append(
+                self._view(
+                    TOPIC_ESTIMATED_TARGETS,
+                    SCENE_UPDATE,
+                    log_time,
+                    scene_update(
+                        [scene_entity("targets/estimated", estimate.stamp_ns, spheres=balls)]
+                    ),
+                )
+            )
+        entities = [
+            scene_entity(
+                "circles/footprint",
+                t_ns,
+                lines=[line_loop(x, y, foot, FOOTPRINT_COLOR)],
+                metadata={"radius_m": f"{foot:.3f}"},
+            )
+        ]
+        if optimal is not None:
+            ox, oy, orad = optimal
+            entities.append(
+                scene_entity(
+                    "circles/optimal",
+                    t_ns,
+                    lines=[line_loop(ox, oy, orad, OPTIMAL_COLOR)],
+                    metadata={"radius_m": f"{orad:.3f}"},
+                )
+            )
+        if estimate is not None and estimate.center is not None and estimate.radius_m is not None:
+            cx, cy = estimate.center
+            entities.append(
+                scene_entity(
+                    "circles/believed",
+                    estimate.stamp_ns,
+                    lines=[line_loop(cx, cy, estimate.radius_m, BELIEVED_COLOR)],
+                )
+            )
+        views.append(self._view(TOPIC_CIRCLES, SCENE_UPDATE, log_time, scene_update(entities)))
+        views.append(self._coverage(state, foot, optimal, log_time))
+        return views
+
+    def _coverage(
+        self,
+        state: DroneState,
+        foot: float,
+        optimal: tuple[float, float, float] | None,
+        log_time: int,
+    ) -> View:
+        x, y, _z = state.position
+        max_distance: float | None = None
+        covered: bool | None = None
+        if self._truth:
+            max_distance = max(math.hypot(tx - x, ty - y) for tx, ty in self._truth.values())
+            covered = max_distance <= foot * (1 + 1e-9)
+        radius = None if optimal is None else optimal[2]
+        ratio = (
+            None if radius is None or radius <= 0 or max_distance is None else max_distance / radius
+        )
+        estimate = self._estimate
+        view = CoverageView(
+            timestamp=stamp(state.stamp_ns),
+            max_distance_m=max_distance,
+            optimal_radius_m=radius,
+            ratio=ratio,
+            footprint_radius_m=foot,
+            max_range_m=state.max_range_m,
+            estimated_radius_m=None if estimate is None else estimate.radius_m,
+            covered=covered,
+        )
+        return View(TOPIC_COVERAGE, COVERAGE_SCHEMA, msgspec.json.encode(view), log_time)
+
+    def _log(
+        self, log_time: int, t_ns: int, level: int, message: str, name: str, file: str, line: int
+    ) -> View:
+        return self._view(
+            TOPIC_LOG,
+            LOG,
+            log_time,
+            {
+                "timestamp": stamp(t_ns),
+                "level": level,
+                "message": message,
+                "name": name,
+                "file": file,
+                "line": line,
+            },
+        )
+
+    @staticmethod
+    def _view(topic: str, schema: str, log_time: int, doc: dict[str, Any]) -> View:
+        return View(topic, foxglove_schema(schema), msgspec.json.encode(doc), log_time)
+
+
+VIEWED_TYPES: tuple[type[msgspec.Struct], ...] = (
+    DroneState,
+    DroneEstimate,
+    Truth,
+    LogRecord,
+    LivelinessChange,
+)
+
+
+class FoxgloveSink:
+    """A sink that writes every message to ``inner`` and, beside it, its Foxglove views.
+
+    Only the types that have views are decoded again (not the RSSI samples, the bulk).
+    """
+
+    def __init__(self, inner: Sink, views: FoxgloveViews) -> None:
+        self.inner = inner
+        self.views = views
+        self.path = inner.path
+
+    @property
+    def messages(self) -> int:
+        return self.inner.messages
+
+    def write(
+        self,
+        topic: str,
+        schema_type: SchemaSource,
+        payload: bytes,
+        log_time: int,
+        publish_time: int,
+    ) -> None:
+        self.inner.write(topic, schema_type, payload, log_time, publish_time)
+        if schema_type in VIEWED_TYPES:
+            assert isinstance(schema_type, type)
+            try:
+                message = decode(schema_type, payload)
+            except MessageError:
+                return  # the recorder validated it; a view is never worth a crash
+            for view in self.views.observe(topic, message, log_time):
+                self.inner.write(
+                    view.topic, view.schema, view.payload, view.log_time, view.log_time
+                )
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self.inner.add_metadata(name, data)
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
+        self.inner.add_attachment(name, media_type, data, log_time)
+
+    def topics(self) -> list[str]:
+        return self.inner.topics()
+
+    def finish(self) -> None:
+        self.inner.finish()
+
+    def __enter__(self) -> FoxgloveSink:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.finish()
