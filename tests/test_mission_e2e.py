@@ -1,0 +1,266 @@
+"""Whole missions through the launcher: real processes, real Zenoh, real MCAP files."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+from collections import defaultdict
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from groundstation.launcher import LaunchArgumentError, run_mission
+from groundstation.simulate import simulate
+from shared import keys
+from shared.messages import DroneState, RssiSample, Truth, decode
+from shared.result import parse_result
+from shared.scenario import load_scenario
+from tests.mission_harness import ROOT, children_of, kill_group, wait_for, write_scenario
+
+pytestmark = pytest.mark.timeout(180)
+
+FAST = 10.0
+"""Time scale of these runs: mission time runs 10× wall time."""
+
+
+def read_mcap(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, int, bytes]]]]:
+    """(topic -> schema name, topic -> [(log_time, publish_time, data)]) with the
+    official reader."""
+    schemas: dict[str, str] = {}
+    messages: dict[str, list[tuple[int, int, bytes]]] = defaultdict(list)
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        assert summary is not None
+        for schema in summary.schemas.values():
+            assert schema.encoding == "jsonschema"
+            json.loads(schema.data)
+        for channel in summary.channels.values():
+            assert channel.message_encoding == "json"
+        for schema, channel, message in reader.iter_messages():
+            assert schema is not None
+            schemas[channel.topic] = schema.name
+            messages[channel.topic].append((message.log_time, message.publish_time, message.data))
+    return schemas, messages
+
+
+def published_counts(log_dir: Path) -> dict[str, int]:
+    """Samples each beacon process says it published (its last log line)."""
+    counts = {}
+    for log in log_dir.glob("beacon-*.log"):
+        match = re.search(r'beacon: stats \{"published": (\d+)', log.read_text())
+        assert match, f"{log} has no stats line:\n{log.read_text()}"
+        counts[log.stem.removeprefix("beacon-")] = int(match.group(1))
+    return counts
+
+
+def one_run(out: Path) -> tuple[Path, Path]:
+    mcaps = list(out.glob("*.mcap"))
+    assert len(mcaps) == 1, mcaps
+    return mcaps[0], mcaps[0].with_suffix(".logs")
+
+
+def test_a_clean_run_records_every_sample(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario = write_scenario(tmp_path / "e2e.toml", name="e2e", count=4, duration=15.0)
+    out = tmp_path / "logs"
+    code = run_mission(scenario, time_scale=FAST, out_dir=out, json_only=True)
+    result = parse_result(capsys.readouterr().out)
+    assert code in (0, 1)
+    assert result.strategy == "paper"
+    assert len(result.final_targets) == 4
+
+    mcap, logs = one_run(out)
+    schemas, messages = read_mcap(mcap)
+    ids = load_scenario(scenario).beacon_ids()
+    m = "e2e"
+    expected = {
+        keys.drone_state(m, "d1"): "DroneState",
+        keys.drone_estimate(m, "d1"): "DroneEstimate",
+    }
+    expected[keys.truth_drone(m, "d1")] = "Truth"
+    expected[keys.alive(m, "drone", "d1")] = "LivelinessChange"
+    expected[keys.alive(m, "recorder", "recorder")] = "LivelinessChange"
+    for b in ids:
+        expected[keys.beacon_rssi(m, b)] = "RssiSample"
+        expected[keys.truth_beacon(m, b)] = "Truth"
+        expected[keys.alive(m, "beacon", b)] = "LivelinessChange"
+    assert schemas == expected
+
+    published = published_counts(logs)
+    assert set(published) == set(ids)
+    for b in ids:
+        samples = [decode(RssiSample, data) for _, _, data in messages[keys.beacon_rssi(m, b)]]
+        seqs = [s.seq for s in samples]
+        assert seqs == list(range(len(seqs))), f"{b}: seq gaps or reordering"
+        assert len(seqs) == published[b], f"{b}: published {published[b]}, recorded {len(seqs)}"
+        assert all(
+            pub == s.stamp_ns
+            for (_, pub, _), s in zip(messages[keys.beacon_rssi(m, b)], samples, strict=True)
+        )
+    states = [decode(DroneState, data) for _, _, data in messages[keys.drone_state(m, "d1")]]
+    assert [s.seq for s in states] == list(range(len(states)))
+    assert all(s.dropped.get("rssi/lost", 0) == 0 for s in states)
+    # The result's final position is the recorded true pose at the end of the mission.
+    start_ns = next(st.stamp_ns for st in states if st.mode != "IDLE")
+    end_ns = start_ns + round(result.final_time_s * 1e9)
+    poses = [decode(Truth, data) for _, _, data in messages[keys.truth_drone(m, "d1")]]
+    at_end = [p.position for p in poses if abs(p.stamp_ns - end_ns) < 1_000_000]
+    assert at_end and list(at_end[0]) == pytest.approx(list(result.final_position), abs=1e-6)
+
+
+def test_run_reaches_the_quality_of_simulate(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario = write_scenario(tmp_path / "q.toml", name="q", count=4, seed=2, duration=120.0)
+    sim = simulate(load_scenario(scenario)).result
+    assert sim.converged, "simulate does not converge on this scenario: nothing to compare"
+    code = run_mission(scenario, time_scale=FAST, out_dir=tmp_path / "logs", json_only=True)
+    run = parse_result(capsys.readouterr().out)
+    assert code == 0 and run.converged
+    assert run.ratio is not None and sim.ratio is not None
+    assert run.ratio == pytest.approx(sim.ratio, rel=0.01)
+    assert run.covered == sim.covered
+
+
+def test_bad_launcher_arguments_are_refused(tmp_path: Path) -> None:
+    scenario = write_scenario(tmp_path / "bad.toml", name="bad")
+    with pytest.raises(LaunchArgumentError, match="--time-scale"):
+        run_mission(scenario, time_scale=0.0, out_dir=tmp_path)
+    with pytest.raises(LaunchArgumentError, match="--beacons-per-process"):
+        run_mission(scenario, time_scale=1.0, out_dir=tmp_path, beacons_per_process=0)
+    assert list(tmp_path.glob("*.mcap")) == []
+
+
+# -- the launcher as a process -------------------------------------------------------------
+@pytest.fixture
+def launchers() -> Iterator[list[subprocess.Popen[bytes]]]:
+    started: list[subprocess.Popen[bytes]] = []
+    try:
+        yield started
+    finally:
+        for launcher in started:
+            leftovers = children_of(launcher.pid)
+            kill_group(launcher, grace_s=20)
+            if launcher.stdout is not None:
+                launcher.stdout.close()
+            for pid in leftovers + children_of(launcher.pid):
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(pid, signal.SIGKILL)
+
+
+def launch(
+    launchers: list[subprocess.Popen[bytes]],
+    scenario: Path,
+    out: Path,
+    *extra: str,
+    json_only: bool = True,
+) -> subprocess.Popen[bytes]:
+    argv = [sys.executable, "-m", "groundstation", "run", str(scenario), "--out", str(out)]
+    if json_only:
+        argv.append("--json")
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "launcher.err", "wb") as err:
+        process = subprocess.Popen(
+            [*argv, *extra],
+            cwd=ROOT,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=err,
+            start_new_session=True,
+        )
+    launchers.append(process)
+    return process
+
+
+def stderr_of(out: Path) -> str:
+    return (out / "launcher.err").read_text(errors="replace")
+
+
+def test_two_missions_side_by_side_do_not_cross_talk(
+    tmp_path: Path, launchers: list[subprocess.Popen[bytes]]
+) -> None:
+    # The same mission name (the same key space) on purpose: only the transport separates them.
+    scenario = write_scenario(tmp_path / "twin.toml", name="twin", count=3, duration=10.0)
+    runs = {
+        seed: launch(
+            launchers,
+            scenario,
+            tmp_path / f"out{seed}",
+            "--time-scale",
+            str(FAST),
+            "--seed",
+            str(seed),
+        )
+        for seed in (1, 2)
+    }
+    for seed, process in runs.items():
+        out, _ = process.communicate(timeout=120)
+        assert process.returncode in (0, 1), stderr_of(tmp_path / f"out{seed}")
+        parse_result(out)
+        mcap, logs = one_run(tmp_path / f"out{seed}")
+        _, messages = read_mcap(mcap)
+        truth = {b.id: b.position for b in load_scenario(scenario, seed).beacons}
+        published = published_counts(logs)
+        for b, position in truth.items():
+            seen = {decode(Truth, d).position for _, _, d in messages[keys.truth_beacon("twin", b)]}
+            assert seen == {position}, f"mission {seed} recorded another mission's {b}"
+            seqs = [decode(RssiSample, d).seq for _, _, d in messages[keys.beacon_rssi("twin", b)]]
+            assert seqs == list(range(published[b]))
+
+
+def test_an_interrupted_launcher_leaves_no_process_behind(
+    tmp_path: Path, launchers: list[subprocess.Popen[bytes]]
+) -> None:
+    scenario = write_scenario(tmp_path / "int.toml", name="int", count=3, duration=600.0)
+    launcher = launch(launchers, scenario, tmp_path / "out", json_only=False)
+    children = wait_for(
+        "the launcher's 5 processes",
+        lambda: len(children_of(launcher.pid)) == 5 and children_of(launcher.pid),
+        60,
+    )
+    out = tmp_path / "out"
+    wait_for("the mission to start", lambda: "mode NAVIGATING" in stderr_of(out), 60)
+    mcap = one_run(out)[0]
+    launcher.send_signal(signal.SIGINT)
+    launcher.communicate(timeout=60)
+    assert launcher.returncode == 1, stderr_of(out)
+    assert "error: interrupted" in stderr_of(out)
+    assert children_of(launcher.pid) == []
+    for pid in children:
+        assert (
+            not Path(f"/proc/{pid}").exists()
+            or "Z" in Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+        )
+    schemas, _ = read_mcap(mcap)  # finished cleanly: the official reader takes it
+    assert keys.drone_state("int", "d1") in schemas
+
+
+def test_a_dead_child_stops_the_mission(
+    tmp_path: Path, launchers: list[subprocess.Popen[bytes]]
+) -> None:
+    scenario = write_scenario(tmp_path / "dead.toml", name="dead", count=3, duration=600.0)
+    launcher = launch(launchers, scenario, tmp_path / "out")
+    wait_for("the launcher's 5 processes", lambda: len(children_of(launcher.pid)) == 5, 60)
+
+    def drone_pid() -> int | None:
+        for pid in children_of(launcher.pid):
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if b"drone" in argv:
+                return pid
+        return None
+
+    os.kill(wait_for("the drone process", drone_pid, 30), signal.SIGKILL)
+    launcher.communicate(timeout=60)
+    err = stderr_of(tmp_path / "out")
+    assert launcher.returncode == 1, err
+    assert "process drone" in err and "exited with code -9" in err
+    assert children_of(launcher.pid) == []
