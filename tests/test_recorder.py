@@ -1,0 +1,88 @@
+"""The recorder's Zenoh side, over two real sessions on loopback, read back with the
+official MCAP reader."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+import zenoh
+from mcap.reader import make_reader
+
+from groundstation.recording.recorder import Recorder
+from groundstation.recording.topics import LivelinessChange, message_type_of_key
+from groundstation.recording.writer import McapSink
+from shared import keys
+from shared.clock import MissionClock
+from shared.messages import DroneEstimate, DroneState, RssiSample, Truth, decode, encode
+from shared.session import ZenohOptions, free_loopback_port, loopback_endpoint, open_session
+from tests.mission_harness import wait_for
+
+pytestmark = pytest.mark.timeout(60)
+
+
+@pytest.mark.parametrize(
+    ("key", "expected"),
+    [
+        (keys.beacon_rssi("m", "b1"), RssiSample),
+        (keys.drone_state("m", "d1"), DroneState),
+        (keys.drone_estimate("m", "d1"), DroneEstimate),
+        (keys.truth_beacon("m", "b1"), Truth),
+        (keys.truth_drone("m", "d1"), Truth),
+        (keys.drone_cmd("m", "d1"), None),
+        ("rangecover/m/beacon/b1/other", None),
+        ("rangecover/other/beacon/b1/rssi", None),
+    ],
+)
+def test_each_key_has_one_message_type(key: str, expected: type | None) -> None:
+    assert message_type_of_key("m", key) is expected
+
+
+def test_the_recorder_writes_every_valid_sample_with_its_stamp(tmp_path: Path) -> None:
+    endpoint = loopback_endpoint(free_loopback_port())
+    clock = MissionClock(time.time_ns())
+    out = tmp_path / "r.mcap"
+    key = keys.beacon_rssi("m", "b1")
+    with (
+        open_session(ZenohOptions(listen=(endpoint,))) as pub_session,
+        open_session(ZenohOptions(connect=(endpoint,))) as rec_session,
+    ):
+        watch = pub_session.liveliness().declare_subscriber(
+            keys.all_alive("m"), zenoh.handlers.FifoChannel(64), history=True
+        )
+        with McapSink(out) as sink, Recorder(rec_session, "m", sink, clock) as recorder:
+            wait_for("the recorder's token", watch.try_recv, 10)
+            token = pub_session.liveliness().declare_token(keys.alive("m", "beacon", "b1"))
+            publisher = pub_session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK
+            )
+            for seq in range(500):
+                sample = RssiSample(beacon="b1", seq=seq, stamp_ns=1000 + seq, rssi_dbm=-60.0)
+                publisher.put(encode(sample))
+            publisher.put(b"not json")
+            pub_session.put("rangecover/m/unknown/thing", b"{}")
+            pub_session.put("rangecover/other/beacon/b1/rssi", b"{}")  # another mission
+            wait_for("500 samples", lambda: sink.messages >= 502, 10)  # + 2 tokens
+            token.undeclare()
+            wait_for("the token's end", lambda: sink.messages >= 503, 10)
+        watch.undeclare()
+        publisher.undeclare()
+    assert recorder.dropped == {"decode": 1, "unknown-key": 1}
+    assert sink.finished
+
+    with open(out, "rb") as stream:
+        reader = make_reader(stream)
+        rows = [(s.name, c.topic, m) for s, c, m in reader.iter_messages()]
+    rssi = [m for name, topic, m in rows if topic == key]
+    assert all(name == "RssiSample" for name, topic, _ in rows if topic == key)
+    assert [decode(RssiSample, m.data).seq for m in rssi] == list(range(500))
+    assert [m.publish_time for m in rssi] == [1000 + i for i in range(500)]
+    assert all(m.log_time >= 0 for m in rssi)
+    changes = [
+        decode(LivelinessChange, m.data)
+        for name, topic, m in rows
+        if topic == keys.alive("m", "beacon", "b1")
+    ]
+    assert [c.alive for c in changes] == [True, False]
+    assert all(c.role == "beacon" and c.id == "b1" for c in changes)
