@@ -14,6 +14,7 @@ BENCHMARKS: dict[str, str] = {
     "quality": "bench.quality",
     "step": "bench.step_time",
     "localization": "bench.localization",
+    "orbit": "bench.orbit",
 }
 
 
