@@ -19,8 +19,8 @@ def bank(sigma_db: float = 0.0, max_beacons: int = 10) -> RangeBank:
     return RangeBank(model, config, max_beacons)
 
 
-def rssi_at(ground: float, z: float, model: RadioModel = MODEL, rng=None) -> float:  # type: ignore[no-untyped-def]
-    return model.rssi_dbm(math.hypot(ground, z), rng)
+def rssi_at(ground: float, z: float) -> float:
+    return MODEL.rssi_dbm(math.hypot(ground, z))
 
 
 def test_first_sample_is_the_2d_range_at_the_drone_altitude() -> None:
