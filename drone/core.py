@@ -25,7 +25,7 @@ from collections import Counter
 from dataclasses import dataclass
 from enum import StrEnum
 
-from drone.localization import Localizer, LocalizerConfig, Point
+from drone.localization import Point
 from drone.ranging import Range, RangeBank, RangeFilterConfig
 from drone.strategies import make_strategy
 from drone.strategies.base import Plan, View
@@ -88,7 +88,7 @@ class DroneCore:
             RangeFilterConfig.from_config(scenario.radio, scenario.drone),
             scenario.drone.max_beacons,
         )
-        self._locator = Localizer(LocalizerConfig())
+        self._locator = self._strategy.make_tracker()
         self._altitude = scenario.drone.altitude_m
         self._mode = Mode.IDLE
         self._resume_to = Mode.IDLE
@@ -180,7 +180,7 @@ class DroneCore:
         self._last_t = t_s
         self._altitude = pose.z
         ranges = self._bank.ranges(t_s)
-        self._locator.add(pose.xy(), ranges)
+        self._locator.add(pose.xy(), ranges, t_s)
         command = STOP
         mode = self._mode
         if mode in (Mode.NAVIGATING, Mode.FOLLOWING):

@@ -73,8 +73,9 @@ class Localizer:
         self._targets: dict[str, _Target] = {}
         self._cache: dict[str, Point | None] = {}
 
-    def add(self, position: Point, ranges: Mapping[str, Range]) -> None:
-        """One step: the drone at ``position`` measured ``ranges``."""
+    def add(self, position: Point, ranges: Mapping[str, Range], t_s: float = 0.0) -> None:
+        """One step: the drone at ``position`` measured ``ranges`` (static targets:
+        the time ``t_s`` does not matter)."""
         px, py = position
         row = np.array([-2.0 * px, -2.0 * py, 1.0])
         outer = np.outer(row, row)

@@ -10,7 +10,8 @@ the vehicle command, the target it pursues, and whether it has reached its goal
 A strategy never sees true positions: it is built from a :class:`StrategyConfig`
 (the drone's limits and the navigation parameters — no beacon list), and its inputs
 are ranges, its own pose and time. The vertical phase, holding, landing and aborting
-belong to :class:`drone.core.DroneCore`, so a new strategy only decides where to go.
+belong to :class:`drone.core.DroneCore`, so a new strategy only decides where to go
+(and, through :meth:`Strategy.make_tracker`, which localizer the core feeds for it).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
+from drone.localization import Localizer
 from drone.ranging import Range
 from drone.vehicle import Pose, VehicleCommand
 from shared.scenario import DroneConfig, NavigationConfig, Scenario
@@ -74,6 +76,14 @@ class Locator(Protocol):
     def estimates(self, beacons: Iterable[str]) -> Mapping[str, Point | None]: ...
 
 
+class Tracker(Locator, Protocol):
+    """What the core feeds every step: a :class:`Locator` that learns from ranges."""
+
+    def add(self, position: Point, ranges: Mapping[str, Range], t_s: float = 0.0) -> None: ...
+
+    def forget(self, beacon: str) -> None: ...
+
+
 @dataclass(frozen=True)
 class View:
     """One control step as a strategy sees it."""
@@ -109,6 +119,11 @@ class Strategy(ABC):
 
     def __init__(self, config: StrategyConfig) -> None:
         self.config = config
+
+    def make_tracker(self) -> Tracker:
+        """The localizer the core feeds for this strategy (static least squares here;
+        a strategy for moving groups may return one with a motion model)."""
+        return Localizer()
 
     @abstractmethod
     def plan(self, view: View) -> Plan:
