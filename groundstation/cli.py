@@ -52,6 +52,32 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_clock_arguments(record)
     add_lifecycle_arguments(record)
+
+    replay = sub.add_parser("replay", help="republish a recording over Zenoh")
+    replay.add_argument("file", type=Path, help="MCAP recording")
+    replay.add_argument(
+        "--rate", type=float, default=1.0, help="speed factor (default 1; 0 = as fast as possible)"
+    )
+    replay.add_argument(
+        "--topics", nargs="+", default=None, metavar="KEY", help="only these key expressions"
+    )
+    replay.add_argument("--loop", action="store_true", help="start over at the end")
+    add_zenoh_arguments(replay)
+
+    analyze = sub.add_parser("analyze", help="metrics, report and plots from recordings")
+    analyze.add_argument("files", type=Path, nargs="+", metavar="FILE", help="MCAP recording(s)")
+    analyze.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: <first file>-analysis)"
+    )
+    analyze.add_argument(
+        "--rerun",
+        action="store_true",
+        help="also feed the recorded RSSI and pose through the current estimator (open loop)",
+    )
+
+    recover = sub.add_parser("recover", help="make a truncated recording whole and indexed")
+    recover.add_argument("source", type=Path, metavar="IN", help="truncated MCAP file")
+    recover.add_argument("target", type=Path, metavar="OUT", help="MCAP file to write")
     return parser
 
 
@@ -90,6 +116,25 @@ def main(argv: Sequence[str] | None = None) -> int:
                 clock=clock_from_args(args),
                 parent_pid=args.parent_pid,
             )
+        if args.command == "replay":
+            from groundstation.recording.replay import run_replay
+            from shared.session import zenoh_options_from_args
+
+            return run_replay(
+                args.file,
+                rate=args.rate,
+                topics=args.topics,
+                loop=args.loop,
+                zenoh_options=zenoh_options_from_args(args),
+            )
+        if args.command == "analyze":
+            from groundstation.analysis.analyze import run_analyze
+
+            return run_analyze(args.files, out_dir=args.out, rerun=args.rerun)
+        if args.command == "recover":
+            from groundstation.recording.recover import run_recover
+
+            return run_recover(args.source, args.target)
     except RangecoverError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,0 +1,1 @@
+"""Analysis of recordings: load, metrics, plots, report, rerun; ``analyze`` (analyze.py)."""

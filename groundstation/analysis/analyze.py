@@ -1,0 +1,271 @@
+"""``python -m groundstation analyze FILE.mcap… [--out DIR] [--rerun]``.
+
+For each file: ``metrics.json`` (see :mod:`.metrics`), ``report.md`` and the PNG plots
+(:mod:`.plots`) in the output folder (one sub-folder per file when there are several,
+plus ``comparison.md`` and ``comparison.json``). Bad input (empty, not MCAP,
+truncated, no mission) is one line and exit 2; foreign topics are skipped and named.
+A progress bar runs on stderr (when it is a terminal) while a file is read.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from groundstation.analysis import plots
+from groundstation.analysis.load import AnalysisError, MissionData, Progress, load_mission
+from groundstation.analysis.metrics import (
+    Timeline,
+    build_timeline,
+    compute_metrics,
+    sample_at,
+    series_for_json,
+)
+from groundstation.analysis.report import comparison_rows, comparison_table, mission_report
+
+METRICS_FILE = "metrics.json"
+REPORT_FILE = "report.md"
+PLOT_FILES = ("trajectory.png", "max_distance.png", "ratio.png", "altitude.png", "rssi_range.png")
+PROGRESS_MIN = 100_000
+"""Files with fewer messages read too fast to need a bar."""
+
+
+def _bar(desc: str) -> Any:
+    def factory(total: int) -> Progress | None:
+        if total < PROGRESS_MIN or not sys.stderr.isatty():
+            return None
+        from tqdm import tqdm  # type: ignore[import-untyped]
+
+        bar = tqdm(total=total, unit="msg", desc=desc, file=sys.stderr, leave=False)
+        return bar.update
+
+    return factory
+
+
+def analyze_file(path: Path, out_dir: Path, *, rerun: bool = False) -> dict[str, Any]:
+    """Analyse one recording into ``out_dir``; returns its metrics."""
+    data = load_mission(path, _bar(f"read {path.name}"))
+    tl = build_timeline(data)
+    metrics = compute_metrics(data, tl)
+    if tl is not None:
+        metrics["series"] = series_for_json(tl)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise AnalysisError(out_dir, f"cannot be created: {exc.strerror}") from None
+    written = make_plots(data, tl, metrics, out_dir)
+    if rerun:
+        written += _rerun(data, metrics, out_dir)
+    _write(out_dir / METRICS_FILE, json.dumps(_clean(metrics), indent=2, sort_keys=False) + "\n")
+    _write(out_dir / REPORT_FILE, mission_report(metrics, written))
+    return metrics
+
+
+def _rerun(data: MissionData, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
+    if data.scenario is None:
+        metrics["rerun"] = f"not run: {data.scenario_note}; the estimator needs the scenario"
+        return []
+    from groundstation.analysis.rerun import rerun
+
+    result = rerun(data, data.scenario)
+    metrics["rerun"] = result.summary()
+    errors = {"rerun (current estimator)": (result.t, result.mean_error)}
+    if len(result.recorded_t):
+        errors["recorded (in the file)"] = (result.recorded_t, result.recorded_error)
+    return [
+        plots.plot_estimate_error(
+            out_dir / "rerun_error.png",
+            errors,
+            converge_time=metrics.get("time_to_converge_s"),
+            title="target estimate error: open-loop rerun vs recorded",
+        )
+    ]
+
+
+def make_plots(
+    data: MissionData, tl: Timeline | None, metrics: dict[str, Any], out_dir: Path
+) -> list[Path]:
+    """Every plot the recording allows, written as PNG files into ``out_dir``."""
+    written: list[Path] = []
+    t, xyz = data.drone_track()
+    converge = metrics.get("time_to_converge_s")
+    try:
+        if tl is not None:
+            written.append(_trajectory(data, tl, xyz, out_dir / PLOT_FILES[0]))
+            written.append(
+                plots.plot_max_distance(
+                    out_dir / PLOT_FILES[1],
+                    tl.t,
+                    tl.max_distance,
+                    tl.optimal[:, 2],
+                    footprint_radius=tl.footprint,
+                    max_range=(np.asarray(data.state_t), np.asarray(data.state_max_range)),
+                    converge_time=converge,
+                    title=f"{data.mission}: max distance vs optimum",
+                )
+            )
+            written.append(
+                plots.plot_ratio(out_dir / PLOT_FILES[2], tl.t, tl.ratio, converge_time=converge)
+            )
+        elif len(xyz):
+            written.append(_trajectory(data, None, xyz, out_dir / PLOT_FILES[0]))
+        if len(t):
+            sc = data.scenario
+            final_r = (metrics.get("final") or {}).get("optimal_radius_m")
+            z_goal = None
+            if final_r is not None and data.camera_fov_rad > 0:
+                z_goal = final_r / math.tan(0.5 * data.camera_fov_rad)
+            written.append(
+                plots.plot_altitude(
+                    out_dir / PLOT_FILES[3],
+                    t,
+                    xyz[:, 2],
+                    z_goal=z_goal,
+                    z_min=sc.drone.z_min_m if sc else None,
+                    z_max=sc.drone.z_max_m if sc else None,
+                )
+            )
+        if data.beacons:
+            written.append(_rssi_ranges(data, t, xyz, out_dir / PLOT_FILES[4]))
+    except OSError as exc:
+        raise AnalysisError(out_dir, f"cannot write a plot: {exc.strerror}") from None
+    return written
+
+
+def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: Path) -> Path:
+    circles: list[plots.CircleSpec] = []
+    tracks: list[np.ndarray] = []
+    final = None
+    if tl is not None:
+        first_known = [~np.isnan(tl.targets[:, j, 0]) for j in range(len(tl.ids))]
+        initial = np.array([tl.targets[int(np.argmax(k)), j] for j, k in enumerate(first_known)])
+        last = tl.targets[-1]
+        moved = np.nanmax(np.hypot(*(last - initial).T)) > 1e-6 if len(initial) else False
+        if moved:
+            final = last
+            tracks = [data.beacons[i].truth_xy() for i in tl.ids]
+            ox, oy, r0 = tl.optimal[0]
+            if np.isfinite(r0):
+                circles.append(
+                    plots.CircleSpec(ox, oy, r0, "optimal circle at start", "tab:red", ":")
+                )
+        ox, oy, r = tl.optimal[-1]
+        if np.isfinite(r):
+            circles.append(plots.CircleSpec(ox, oy, r, "optimal circle (Welzl)", "tab:red"))
+        dx, dy = tl.drone[-1, :2]
+        circles.append(
+            plots.CircleSpec(dx, dy, float(tl.footprint[-1]), "camera footprint", "tab:blue", "--")
+        )
+        labels: list[str] | None = list(tl.ids)
+    else:
+        estimates = [(s.est_x[-1], s.est_y[-1]) for s in data.beacons.values() if len(s.est_x)]
+        initial = np.array([e for e in estimates if np.isfinite(e[0])]).reshape(-1, 2)
+        labels = None
+    step = max(1, len(xyz) // 5000)
+    return plots.plot_trajectory(
+        path,
+        xyz[::step, :2],
+        initial,
+        final,
+        circles,
+        target_tracks=[tr[:: max(1, len(tr) // 2000)] for tr in tracks],
+        labels=labels,
+        title=f"{data.mission}: trajectory"
+        + ("" if tl is not None else " (targets: the drone's final estimates)"),
+    )
+
+
+def _rssi_ranges(data: MissionData, t: np.ndarray, xyz: np.ndarray, path: Path) -> Path:
+    ids = sorted(data.beacons)[:10]
+    rssi = {
+        b: (np.asarray(data.beacons[b].rssi_t), np.asarray(data.beacons[b].rssi_dbm))
+        for b in ids
+        if len(data.beacons[b].rssi_t)
+    }
+    ranges = {
+        b: (np.asarray(data.beacons[b].est_t), np.asarray(data.beacons[b].est_range))
+        for b in ids
+        if len(data.beacons[b].est_t)
+    }
+    true_ranges = {}
+    if len(t):
+        for b in ids:
+            s = data.beacons[b]
+            if len(s.truth_t):
+                bt = np.asarray(s.truth_t)
+                order = np.argsort(bt, kind="stable")
+                txy = sample_at(bt[order], s.truth_xy()[order], t)
+                true_ranges[b] = (t, np.hypot(txy[:, 0] - xyz[:, 0], txy[:, 1] - xyz[:, 1]))
+    return plots.plot_rssi_ranges(
+        path, rssi, ranges, true_ranges=true_ranges or None, max_beacons=10
+    )
+
+
+def _clean(value: Any) -> Any:
+    """JSON-safe: NaN/inf -> null, numpy scalars -> Python."""
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise AnalysisError(path, f"cannot be written: {exc.strerror}") from None
+
+
+def _unique_dirs(files: Sequence[Path], out: Path) -> list[Path]:
+    seen: dict[str, int] = {}
+    dirs = []
+    for f in files:
+        n = seen.get(f.stem, 0)
+        seen[f.stem] = n + 1
+        dirs.append(out / (f.stem if n == 0 else f"{f.stem}_{n + 1}"))
+    return dirs
+
+
+def run_analyze(files: Sequence[Path], out_dir: Path | None = None, rerun: bool = False) -> int:
+    """The ``analyze`` subcommand (bad input raises RangecoverError: exit 2)."""
+    files = [Path(f) for f in files]
+    if len(files) == 1:
+        out = out_dir or files[0].with_name(files[0].stem + "-analysis")
+        metrics = analyze_file(files[0], out, rerun=rerun)
+        _announce(metrics, out)
+        return 0
+    out = out_dir or files[0].with_name("comparison")
+    all_metrics = []
+    for f, sub in zip(files, _unique_dirs(files, out), strict=True):
+        metrics = analyze_file(f, sub, rerun=rerun)
+        _announce(metrics, sub)
+        all_metrics.append(metrics)
+    _write(out / "comparison.md", comparison_table(all_metrics))
+    _write(
+        out / "comparison.json", json.dumps(_clean(comparison_rows(all_metrics)), indent=2) + "\n"
+    )
+    print(f"analyze: comparison of {len(files)} recordings in {out / 'comparison.md'}")
+    return 0
+
+
+def _announce(metrics: dict[str, Any], out: Path) -> None:
+    if metrics.get("skipped_topics"):
+        print(f"analyze: {metrics['skipped_topics']}", file=sys.stderr)
+    ratio = (metrics.get("ratio") or {}).get("final")
+    print(
+        f"analyze: {metrics['file']}: mission {metrics['mission']},"
+        f" converged {'yes' if metrics['converged'] else 'no'}"
+        + (f", final ratio {ratio:.4f}" if ratio is not None else "")
+        + f"; report {out / REPORT_FILE}"
+    )
