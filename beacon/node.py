@@ -9,7 +9,8 @@ business (:mod:`beacon.rssi_source`):
 - ``sim``: the radio model of eq. (4) from the distance between the beacon's true
   position (its motion) and the drone's true pose, taken from ``truth/drone/<id>``
   (a ring channel of one: only the newest pose matters). Each beacon also publishes its
-  own truth on ``truth/beacon/<id>``. No sample is sent before the first drone pose.
+  own truth on ``truth/beacon/<id>``: every tick when it moves, once a second when it
+  is static. No sample is sent before the first drone pose.
 - a line source (``--rssi-from FILE|-``): readings from a real radio driver.
 
 Publishers use ``CongestionControl.BLOCK`` (the default DROP loses samples under
@@ -43,7 +44,10 @@ class HostedBeacon:
     """The true motion in simulation (its truth is published), else None."""
     rssi: zenoh.Publisher
     truth: zenoh.Publisher | None
+    truth_every: int = 1
+    """Publish the truth every this many ticks (once a second for a static target)."""
     seq: int = 0
+    ticks: int = 0
 
 
 class DronePose:
@@ -128,7 +132,9 @@ class BeaconNode:
                     truth_pub: zenoh.Publisher | None = session.declare_publisher(
                         truth_beacon(self.mission, ident), congestion_control=block, express=True
                     )
-                    hosted.append(HostedBeacon(ident, source, motion, rssi_pub, truth_pub))
+                    static = spec.velocity == (0.0, 0.0)
+                    every = max(1, round(self.scenario.radio.rate_hz)) if static else 1
+                    hosted.append(HostedBeacon(ident, source, motion, rssi_pub, truth_pub, every))
                 else:
                     hosted.append(HostedBeacon(ident, self._sources[ident], None, rssi_pub, None))
             for ident in self.ids:
@@ -156,8 +162,10 @@ class BeaconNode:
         t_ns = self.clock.stamp_ns()
         t_s = t_ns / NS_PER_S
         if beacon.motion is not None and beacon.truth is not None:
-            x, y = beacon.motion.position(t_s)
-            beacon.truth.put(encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y))))
+            if beacon.ticks % beacon.truth_every == 0:
+                x, y = beacon.motion.position(t_s)
+                beacon.truth.put(encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y))))
+            beacon.ticks += 1
         rssi = beacon.source.read(t_s)
         if rssi is None:
             return

@@ -15,6 +15,7 @@ BENCHMARKS: dict[str, str] = {
     "step": "bench.step_time",
     "localization": "bench.localization",
     "orbit": "bench.orbit",
+    "zenoh": "bench.zenoh_bench",
 }
 
 
