@@ -139,6 +139,7 @@ class McapSink:
             raise RecordingError(path, f"cannot be opened for writing: {exc.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._file.flush()  # the magic and header are on disk from the start
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, tuple[int, int]] = {}
         """topic -> (channel id, next sequence number)"""
