@@ -22,6 +22,7 @@ from shared.session import (
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
+SWITCH_INTERVAL_S = 0.0005
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -58,6 +59,9 @@ def run_drone(
     from drone.node import DroneNode
 
     scenario = load_scenario(scenario_path, seed)
+    # The intake thread must get the GIL soon after a sample arrives, even while the
+    # control loop computes: hand the GIL over after 0.5 ms instead of 5 ms.
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     stop = threading.Event()
     with stop_on_signals(stop):
         die_with_parent(parent_pid)

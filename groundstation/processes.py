@@ -64,8 +64,9 @@ class Child:
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.process.pid, sig)
 
-    def stop(self, timeout_s: float = 5.0) -> int:
-        """SIGINT, then SIGTERM, then SIGKILL of the group; the exit code."""
+    def stop(self, timeout_s: float = 5.0, *, interrupted: bool = False) -> int:
+        """SIGINT (unless ``interrupted``: already sent), then SIGTERM, then SIGKILL of
+        the group; the exit code."""
         code: int | None = self.process.poll()
         if code is None:
             for sig, wait_s in (
@@ -73,7 +74,8 @@ class Child:
                 (signal.SIGTERM, 2.0),
                 (signal.SIGKILL, 5.0),
             ):
-                self.signal_group(sig)
+                if not (interrupted and sig == signal.SIGINT):
+                    self.signal_group(sig)
                 try:
                     code = self.process.wait(wait_s)
                     break
@@ -103,5 +105,5 @@ def stop_all(children: Sequence[Child], timeout_s: float = 5.0) -> dict[str, int
     codes: dict[str, int] = {}
     for child in children:
         remaining = max(0.1, deadline - time.monotonic())
-        codes[child.name] = child.stop(remaining)
+        codes[child.name] = child.stop(remaining, interrupted=True)
     return codes
