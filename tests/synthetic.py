@@ -103,9 +103,10 @@ def write_mission(
     foxglove: bool = True,
     scenario_file: Path | None = None,
     extra: Callable[[McapSink], None] | None = None,
+    chunk_size: int = 1 << 20,
 ) -> Path:
     """Write the synthetic mission to ``path`` (see the module doc)."""
-    inner = McapSink(path, flush_interval_s=None, fsync=False)
+    inner = McapSink(path, chunk_size=chunk_size, flush_interval_s=None, fsync=False)
     sink = FoxgloveSink(inner, FoxgloveViews(MISSION, math.pi / 2)) if foxglove else inner
     if scenario_file is None:
         scenario_file = path.with_suffix(".toml")
