@@ -62,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--topics", nargs="+", default=None, metavar="KEY", help="only these key expressions"
     )
     replay.add_argument("--loop", action="store_true", help="start over at the end")
+    replay.add_argument(
+        "--delay",
+        type=float,
+        default=0.5,
+        metavar="S",
+        help="wait S seconds for Zenoh links before the first message (default 0.5)",
+    )
     add_zenoh_arguments(replay)
 
     analyze = sub.add_parser("analyze", help="metrics, report and plots from recordings")
@@ -126,6 +133,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 topics=args.topics,
                 loop=args.loop,
                 zenoh_options=zenoh_options_from_args(args),
+                delay_s=args.delay,
             )
         if args.command == "analyze":
             from groundstation.analysis.analyze import run_analyze

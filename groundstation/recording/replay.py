@@ -7,7 +7,9 @@ sends as fast as Zenoh takes them. Liveliness changes are replayed as liveliness
 (declared when the recording saw one appear, undeclared when it went away). Foxglove
 view channels are not republished; foreign topics are skipped and named. ``--topics``
 takes key expressions (``rangecover/fig5/beacon/*/rssi``). ``--loop`` starts over at the
-end until SIGINT/SIGTERM. A progress bar runs on stderr when it is a terminal.
+end until SIGINT/SIGTERM. ``--delay S`` waits S wall seconds after the session opens
+before the first message (default 0.5 s), so the links to the peers and their
+subscriptions are up. A progress bar runs on stderr when it is a terminal.
 
 :class:`Replayer` is the timing core, with the publishing functions handed in, so it
 runs without Zenoh in tests.
@@ -42,6 +44,7 @@ from shared.messages import decode
 from shared.session import ZenohOptions, open_session
 
 _NS = 1_000_000_000
+DEFAULT_DELAY_S = 0.5
 
 
 class ReplayError(RangecoverError):
@@ -213,10 +216,13 @@ def run_replay(
     topics: Sequence[str] | None = None,
     loop: bool = False,
     zenoh_options: ZenohOptions | None = None,
+    delay_s: float = DEFAULT_DELAY_S,
 ) -> int:
     """The ``replay`` subcommand (bad input raises RangecoverError: exit 2)."""
     if not (math.isfinite(rate) and rate >= 0):
         raise ReplayError("--rate", f"{rate!r} must be a finite number >= 0")
+    if not (math.isfinite(delay_s) and delay_s >= 0):
+        raise ReplayError("--delay", f"{delay_s!r} must be a finite number of seconds >= 0")
     recording = open_recording(path)
     channels, note = select_channels(recording, topics)
     if note:
@@ -235,6 +241,7 @@ def run_replay(
     with stop_on_signals(stop), open_session(zenoh_options or ZenohOptions()) as session:
         out = _Zenoh(session, express=rate > 0)
         replayer = Replayer(out.publish, out.token, rate, stop)
+        stop.wait(delay_s)
         try:
             while True:
                 bar = _progress_bar(total, recording.path.name)
