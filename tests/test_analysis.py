@@ -1,0 +1,171 @@
+"""``analyze``: a synthetic recording with known geometry gives the known metrics (see
+tests/synthetic.py); several files give a comparison; ``--rerun`` runs the current
+estimator open loop; bad input is one line and exit 2; foreign topics are named."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from groundstation.analysis.analyze import PLOT_FILES, analyze_file, run_analyze
+from groundstation.cli import main as cli_main
+from groundstation.recording.writer import McapSink, RawSchema
+from shared.messages import RssiSample, encode
+from tests.synthetic import l_shaped, rssi_counts, write_mission
+from tests.test_plots import assert_png_with_content
+
+ROOT = Path(__file__).resolve().parent.parent
+STEP_S = 0.1
+
+
+@pytest.fixture(scope="module")
+def analysed(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], Path]:
+    tmp = tmp_path_factory.mktemp("analysis")
+    path = write_mission(tmp / "syn.mcap")
+    out = tmp / "out"
+    metrics = analyze_file(path, out)
+    return metrics, out
+
+
+def test_convergence_and_final_geometry(analysed: tuple[dict[str, Any], Path]) -> None:
+    m, _ = analysed
+    assert m["mission"] == "syn"
+    assert m["converged"] is True
+    assert m["time_to_converge_s"] == pytest.approx(12.0)
+    # ratio = max(1 - y, hypot(2, y)) / 2 <= 1.1 from |y| <= sqrt(0.84): t = 12 - 2 sqrt(0.84)
+    assert m["time_within_10pct_s"] == pytest.approx(12 - 2 * math.sqrt(0.84), abs=STEP_S)
+    final = m["final"]
+    assert final["radius_m"] == pytest.approx(2.0)
+    assert final["optimal_radius_m"] == pytest.approx(2.0)
+    assert final["optimal_center"] == pytest.approx([0.0, 0.0], abs=1e-9)
+    assert final["ratio"] == pytest.approx(1.0)
+    assert final["covered"] is True
+    assert m["ratio"]["min"] == pytest.approx(1.0)
+    assert m["ratio"]["after_convergence"]["max"] == pytest.approx(1.0)
+
+
+def test_coverage_and_tracking(analysed: tuple[dict[str, Any], Path]) -> None:
+    m, _ = analysed
+    # every target in the 5 m footprint from y = -4 (t = 4 s) of a 20 s recording
+    assert m["coverage_share"] == pytest.approx(16 / 20, abs=STEP_S / 20)
+    assert m["tracking_error_m"]["max"] == pytest.approx(0.0, abs=1e-9)
+    assert m["estimate_error_m"]["after_convergence"]["mean"] == pytest.approx(0.1)
+    assert m["estimate_error_m"]["final"] == pytest.approx(0.1)
+
+
+def test_beacon_rates_losses_and_delays(analysed: tuple[dict[str, Any], Path]) -> None:
+    m, _ = analysed
+    per = m["beacons"]["per_beacon"]
+    assert {b: p["received"] for b, p in per.items()} == rssi_counts()
+    assert {b: p["lost"] for b, p in per.items()} == {"b1": 0, "b2": 2, "b3": 0}
+    assert {b: p["duplicates"] for b, p in per.items()} == {"b1": 0, "b2": 0, "b3": 1}
+    assert per["b1"]["rate_hz"] == pytest.approx(10.0)
+    assert m["beacons"]["lost"] == 2
+    assert m["delivery_delay_ms"]["median"] == pytest.approx(2.0)
+    assert m["delivery_delay_ms"]["max"] == pytest.approx(2.0)
+    assert m["recorder_dropped"] == {"decode": "0"}
+    assert m["scenario_source"] == "attached syn.toml"
+    assert m["skipped_topics"] is None
+
+
+def test_files_written(analysed: tuple[dict[str, Any], Path]) -> None:
+    m, out = analysed
+    on_disk = json.loads((out / "metrics.json").read_text())
+    assert on_disk["time_to_converge_s"] == m["time_to_converge_s"]
+    assert len(on_disk["series"]["t"]) <= 200
+    report = (out / "report.md").read_text()
+    assert report.startswith("# Mission syn")
+    assert "| time to converge | 12.00 s |" in report
+    for name in PLOT_FILES:
+        assert_png_with_content(out / name)
+        assert f"]({name})" in report
+
+
+def test_rerun_runs_the_current_estimator_open_loop(tmp_path: Path) -> None:
+    path = write_mission(tmp_path / "l.mcap", flight=l_shaped, foxglove=False)
+    metrics = analyze_file(path, tmp_path / "out", rerun=True)
+    rerun = metrics["rerun"]
+    assert rerun["final_placed"] == 3
+    assert rerun["final_mean_error_m"] < 0.01  # noise-free ranges, a path with a turn
+    assert rerun["recorded_final_mean_error_m"] == pytest.approx(0.1)
+    assert (tmp_path / "out" / "rerun_error.png").is_file()
+    assert "Open-loop rerun" in (tmp_path / "out" / "report.md").read_text()
+
+
+def add_foreign(sink: McapSink) -> None:
+    sink.write("/other/robot/odom", RawSchema("nav_msgs/Odometry", b"{}"), b"{}", 1, 1)
+    payload = encode(RssiSample(beacon="b9", seq=0, stamp_ns=0, rssi_dbm=-50.0))
+    sink.write("rangecover/syn/beacon/b9/rssi", RawSchema("SomethingElse", b"{}"), payload, 1, 1)
+
+
+def test_foreign_topics_are_skipped_and_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = write_mission(tmp_path / "f.mcap", extra=add_foreign, foxglove=False)
+    assert run_analyze([path], tmp_path / "out") == 0
+    err = capsys.readouterr().err
+    assert "skipping 2 foreign topic(s)" in err
+    assert "/other/robot/odom" in err
+    assert "rangecover/syn/beacon/b9/rssi (schema 'SomethingElse', expected RssiSample)" in err
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert "b9" not in metrics["beacons"]["per_beacon"]
+
+
+def test_several_files_give_a_comparison(tmp_path: Path) -> None:
+    a = write_mission(tmp_path / "a" / "run.mcap", foxglove=False)
+    b = write_mission(tmp_path / "b" / "run.mcap", flight=l_shaped, foxglove=False)
+    out = tmp_path / "cmp"
+    assert cli_main(["analyze", str(a), str(b), "--out", str(out)]) == 0
+    table = (out / "comparison.md").read_text().splitlines()
+    assert table[0] == "# Comparison"
+    assert len([line for line in table if line.startswith("| run.mcap")]) == 2
+    rows = json.loads((out / "comparison.json").read_text())
+    assert [r["file"] for r in rows] == [str(a), str(b)]
+    assert (out / "run" / "report.md").is_file() and (out / "run_2" / "report.md").is_file()
+
+
+def only_foreign(path: Path) -> Path:
+    with McapSink(path, flush_interval_s=None) as sink:
+        sink.write("/ros/odom", RawSchema("nav_msgs/Odometry", b"{}"), b"{}", 1, 1)
+    return path
+
+
+@pytest.mark.parametrize("kind", ["empty", "text", "truncated", "foreign-only", "missing"])
+def test_bad_input_is_one_line_and_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], kind: str
+) -> None:
+    path = tmp_path / "bad.mcap"
+    if kind == "empty":
+        path.write_bytes(b"")
+    elif kind == "text":
+        path.write_text("a,b,c\n1,2,3\n")
+    elif kind == "truncated":
+        data = write_mission(tmp_path / "ok.mcap", foxglove=False).read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+    elif kind == "foreign-only":
+        only_foreign(path)
+    assert cli_main(["analyze", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and str(path) in err[0]
+
+
+def test_bad_input_from_the_command_line_has_no_traceback(tmp_path: Path) -> None:
+    path = tmp_path / "cut.mcap"
+    data = write_mission(tmp_path / "ok.mcap", foxglove=False).read_bytes()
+    path.write_bytes(data[:-10])
+    result = subprocess.run(
+        [sys.executable, "-m", "groundstation", "analyze", str(path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert result.returncode == 2
+    assert "Traceback" not in result.stderr
+    assert "recover" in result.stderr and len(result.stderr.strip().splitlines()) == 1
