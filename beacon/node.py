@@ -35,6 +35,8 @@ from shared.messages import RssiSample, Truth, decode, encode
 from shared.radio import RadioModel
 from shared.scenario import Scenario
 
+MAX_EXTRAPOLATION_NS = 500_000_000
+
 
 @dataclass
 class HostedBeacon:
@@ -51,34 +53,56 @@ class HostedBeacon:
 
 
 class DronePose:
-    """The newest true pose of the drone, from a ring channel emptied once per tick."""
+    """The drone's true pose, from its two newest truth samples (a ring channel of two,
+    emptied once per tick), extrapolated to the time of a reading.
+
+    The drone publishes its pose at each of its ticks; a beacon ticking on the same grid
+    reads the RSSI of time ``t`` before the drone's pose of ``t`` has arrived, so the pose
+    is carried forward at the velocity between the two newest samples (at most
+    :data:`MAX_EXTRAPOLATION_NS` ahead): the reading is that of the drone at ``t``.
+    """
 
     def __init__(self, subscriber: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]):
         self._subscriber = subscriber
-        self.xyz: tuple[float, float, float] | None = None
+        self._newest: tuple[int, tuple[float, float, float]] | None = None
+        self._previous: tuple[int, tuple[float, float, float]] | None = None
+        self.t_ns = 0
+        """The time the next readings are for (set by the loop before reading)."""
         self.bad = 0
 
     def refresh(self) -> None:
-        newest = None
         while (sample := self._subscriber.try_recv()) is not None:
-            newest = sample
-        if newest is None:
-            return
-        try:
-            truth = decode(Truth, newest.payload.to_bytes())
-        except MessageError as exc:
-            if self.bad == 0:
-                print(f"beacon: dropped a drone truth sample: {exc}", file=sys.stderr)
-            self.bad += 1
-            return
-        if len(truth.position) != 3:
-            self.bad += 1
-            return
-        x, y, z = truth.position
-        self.xyz = (x, y, z)
+            try:
+                truth = decode(Truth, sample.payload.to_bytes())
+            except MessageError as exc:
+                if self.bad == 0:
+                    print(f"beacon: dropped a drone truth sample: {exc}", file=sys.stderr)
+                self.bad += 1
+                continue
+            if len(truth.position) != 3:
+                self.bad += 1
+                continue
+            x, y, z = truth.position
+            if self._newest is not None and truth.stamp_ns <= self._newest[0]:
+                continue
+            self._previous, self._newest = self._newest, (truth.stamp_ns, (x, y, z))
+
+    def at(self, t_ns: int) -> tuple[float, float, float] | None:
+        if self._newest is None:
+            return None
+        t2, p2 = self._newest
+        if self._previous is None or t_ns <= t2:
+            return p2
+        t1, p1 = self._previous
+        ahead = min(t_ns - t2, MAX_EXTRAPOLATION_NS) / (t2 - t1)
+        return (
+            p2[0] + (p2[0] - p1[0]) * ahead,
+            p2[1] + (p2[1] - p1[1]) * ahead,
+            p2[2] + (p2[2] - p1[2]) * ahead,
+        )
 
     def __call__(self) -> tuple[float, float, float] | None:
-        return self.xyz
+        return self.at(self.t_ns)
 
 
 class BeaconNode:
@@ -110,7 +134,7 @@ class BeaconNode:
         drone_pose: DronePose | None = None
         if self._sources is None:
             pose_sub = session.declare_subscriber(
-                truth_drone(self.mission, self.scenario.drone.id), zenoh.handlers.RingChannel(1)
+                truth_drone(self.mission, self.scenario.drone.id), zenoh.handlers.RingChannel(2)
             )
             drone_pose = DronePose(pose_sub)
         model = RadioModel.from_config(self.scenario.radio)
@@ -143,11 +167,12 @@ class BeaconNode:
                 )
             period_ns = round(NS_PER_S / self.scenario.radio.rate_hz)
             self.loop = DeadlineLoop(self.clock, period_ns, stop)
-            for _tick in self.loop:
+            for tick in self.loop:
                 if drone_pose is not None:
                     drone_pose.refresh()
+                    drone_pose.t_ns = tick.t_ns
                 for beacon in hosted:
-                    self._publish(beacon)
+                    self._publish(beacon, tick.t_ns)
         finally:
             for token in tokens:
                 token.undeclare()
@@ -158,8 +183,8 @@ class BeaconNode:
             if pose_sub is not None:
                 pose_sub.undeclare()
 
-    def _publish(self, beacon: HostedBeacon) -> None:
-        t_ns = self.clock.stamp_ns()
+    def _publish(self, beacon: HostedBeacon, t_ns: int) -> None:
+        """The reading of tick ``t_ns`` (its stamp: the time the reading is for)."""
         t_s = t_ns / NS_PER_S
         if beacon.motion is not None and beacon.truth is not None:
             if beacon.ticks % beacon.truth_every == 0:

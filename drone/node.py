@@ -65,6 +65,9 @@ INTAKE_CAPACITY = 1 << 18
 """Samples queued between two ticks before new ones are dropped (``rssi/overflow``)."""
 COORD_LIMIT = 1e7
 DELAY_KEEP = 200_000
+WAKE_AFTER_SHARE = 0.25
+WAKE_AFTER_MAX_NS = 5_000_000
+"""The control tick wakes min(¼ period, 5 ms) of wall time after its instant."""
 
 
 @dataclass
@@ -123,6 +126,8 @@ class DroneNode:
         self._logged: set[str] = set()
         self._seq = 0
         self._overflow = 0
+        self._held: list[tuple[str, RssiSample]] = []
+        """Samples of a time after the current tick (their beacon is ahead of us)."""
 
     # -- the main loop -------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
@@ -156,7 +161,11 @@ class DroneNode:
             thread.start()
         token = session.liveliness().declare_token(alive(self.mission, "drone", self.ident))
         try:
-            self.loop = DeadlineLoop(self.clock, self.period_ns, stop)
+            # Wake a little after each tick's instant, so that the beacons' readings of
+            # that instant (same grid) are in, as in one process (simulate).
+            wall_period_ns = self.period_ns / self.clock.time_scale
+            wake_after = round(min(wall_period_ns * WAKE_AFTER_SHARE, WAKE_AFTER_MAX_NS))
+            self.loop = DeadlineLoop(self.clock, self.period_ns, stop, wake_after_ns=wake_after)
             last: tuple[int, VehicleCommand] | None = None
             for tick in self.loop:
                 if last is not None:
@@ -165,7 +174,7 @@ class DroneNode:
                 if self.publish_truth:
                     pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
                 self._take_liveliness(live)
-                self._fold_rssi()
+                self._fold_rssi(tick.t_ns)
                 with self._core_lock:
                     decision = self.core.step(tick.t_ns / NS_PER_S, pose)
                 flown = self.vehicle.limit(decision.command)
@@ -212,7 +221,11 @@ class DroneNode:
                 with self._core_lock:
                     self.core.forget(beacon)
 
-    def _fold_rssi(self) -> None:
+    def _fold_rssi(self, t_ns: int) -> None:
+        """Fold every sample of time <= ``t_ns`` into the core; keep later ones."""
+        held, self._held = self._held, []
+        for ident, early in held:
+            self._observe(ident, early, t_ns)
         intake = self._intake
         scale = self.clock.time_scale
         for _ in range(len(intake)):
@@ -242,8 +255,16 @@ class DroneNode:
             self._last_seq[beacon] = sample.seq
             self.stats.received += 1
             self.stats.add_delay(round((received_ns - sample.stamp_ns) / scale))
-            with self._core_lock:
-                self.core.observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
+            self._observe(beacon, sample, t_ns)
+
+    def _observe(self, beacon: str, sample: RssiSample, t_ns: int) -> None:
+        if sample.stamp_ns > t_ns:
+            self._held.append((beacon, sample))
+            return
+        if beacon in self._gone:
+            return
+        with self._core_lock:
+            self.core.observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
 
     def _drop(self, reason: str, key: str, detail: str = "") -> None:
         self.dropped[reason] += 1

@@ -180,14 +180,20 @@ class DeadlineLoop:
         *,
         start_ns: int = 0,
         end_ns: int | None = None,
+        wake_after_ns: int = 0,
     ) -> None:
+        """``wake_after_ns``: wake this many *wall* ns after each tick's instant (a
+        consumer that lets its producers, ticking on the same grid, publish first)."""
         if period_ns <= 0:
             raise ClockError("loop period (ns)", period_ns, "must be > 0")
+        if wake_after_ns < 0:
+            raise ClockError("loop wake-up offset (ns)", wake_after_ns, "must be >= 0")
         self.clock = clock
         self.period_ns = int(period_ns)
         self.stop = stop
         self.start_ns = int(start_ns)
         self.end_ns = end_ns
+        self.wake_after_ns = int(wake_after_ns)
         self.stats = LoopStats()
 
     def __iter__(self) -> Iterator[Tick]:
@@ -198,7 +204,7 @@ class DeadlineLoop:
             t_ns = self.start_ns + index * self.period_ns
             if self.end_ns is not None and t_ns > self.end_ns:
                 return
-            deadline = clock.monotonic_ns_at(t_ns)
+            deadline = clock.monotonic_ns_at(t_ns) + self.wake_after_ns
             now = time.monotonic_ns()
             if previous is not None and now > deadline:
                 self.stats.overruns += 1
@@ -214,7 +220,7 @@ class DeadlineLoop:
                     self.stats.skipped += behind
                     index += behind
                     t_ns = self.start_ns + index * self.period_ns
-                    deadline = clock.monotonic_ns_at(t_ns)
+                    deadline = clock.monotonic_ns_at(t_ns) + self.wake_after_ns
             late = now - deadline
             self.stats.record(late)
             previous = index

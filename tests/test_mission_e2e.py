@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from drone.strategies import STRATEGIES
 from groundstation.launcher import LaunchArgumentError, run_mission
 from groundstation.simulate import simulate
 from shared import keys
@@ -120,12 +121,23 @@ def test_a_clean_run_records_every_sample(
 def test_run_reaches_the_quality_of_simulate(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    """Noise-free, the distributed run ends as good as the one-process simulation
+    (ratio within 1 %), with the first strategy that converges on the scenario."""
     scenario = write_scenario(tmp_path / "q.toml", name="q", count=4, seed=2, duration=120.0)
-    sim = simulate(load_scenario(scenario)).result
-    assert sim.converged, "simulate does not converge on this scenario: nothing to compare"
-    code = run_mission(scenario, time_scale=FAST, out_dir=tmp_path / "logs", json_only=True)
+    loaded = load_scenario(scenario)
+    converging = {}
+    for name in sorted(STRATEGIES):
+        result = simulate(loaded, name).result
+        if result.converged:
+            converging[name] = result
+            break
+    assert converging, f"no strategy of {sorted(STRATEGIES)} converges in simulate"
+    ((strategy, sim),) = converging.items()
+    code = run_mission(
+        scenario, time_scale=FAST, out_dir=tmp_path / "logs", json_only=True, strategy=strategy
+    )
     run = parse_result(capsys.readouterr().out)
-    assert code == 0 and run.converged
+    assert code == 0 and run.converged and run.strategy == strategy
     assert run.ratio is not None and sim.ratio is not None
     assert run.ratio == pytest.approx(sim.ratio, rel=0.01)
     assert run.covered == sim.covered
