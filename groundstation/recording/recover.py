@@ -18,8 +18,9 @@ from pathlib import Path
 
 from mcap.records import Attachment, Channel, DataEnd, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
+from groundstation.recording.mcap_writer import StreamingWriter
 from groundstation.recording.reading import READ_ERRORS, RecordingReadError, check_magic
 from groundstation.recording.writer import DEFAULT_CHUNK_SIZE, LIBRARY, PROFILE, RecordingError
 
@@ -55,7 +56,7 @@ class RecoverReport:
 class _Copier:
     """Re-registers schemas and channels in a new writer, mapping old ids to new ones."""
 
-    def __init__(self, writer: Writer, report: RecoverReport) -> None:
+    def __init__(self, writer: StreamingWriter, report: RecoverReport) -> None:
         self.writer = writer
         self.report = report
         self.schemas: dict[int, int] = {0: 0}
@@ -118,7 +119,7 @@ def recover(source: Path, target: Path, *, chunk_size: int = DEFAULT_CHUNK_SIZE)
         raise RecordingError(target, f"cannot be written: {exc.strerror}") from None
     try:
         with out, open(source, "rb") as f:
-            writer = Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+            writer = StreamingWriter(out, chunk_size=chunk_size, compression=CompressionType.ZSTD)
             _copy(f, size, writer, report)
             writer.finish()
         os.replace(partial, target)
@@ -128,7 +129,7 @@ def recover(source: Path, target: Path, *, chunk_size: int = DEFAULT_CHUNK_SIZE)
     return report
 
 
-def _copy(f: object, size: int, writer: Writer, report: RecoverReport) -> None:
+def _copy(f: object, size: int, writer: StreamingWriter, report: RecoverReport) -> None:
     reader = StreamReader(f, validate_crcs=True, record_size_limit=size)  # type: ignore[arg-type]
     copier = _Copier(writer, report)
     started = False

@@ -17,7 +17,9 @@ recording process loses at most the messages written in the last ``flush_interva
 default) the flusher thread also ``fsync``\\s the file after a flush, so a power loss
 loses at most about twice the interval. A clean ``finish()`` loses nothing.
 
-The sink is thread-safe: one lock guards the MCAP writer.
+The sink is thread-safe: one lock guards the MCAP writer. The writer is
+:class:`~.mcap_writer.StreamingWriter` (mcap's records, flat memory: chunk indexes are
+spilled to a temporary file until the summary is written).
 """
 
 from __future__ import annotations
@@ -34,8 +36,9 @@ from types import TracebackType
 from typing import IO, Any, Protocol
 
 import msgspec
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
+from groundstation.recording.mcap_writer import StreamingWriter
 from shared.errors import RangecoverError
 
 PROFILE = ""
@@ -137,7 +140,7 @@ class McapSink:
             self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in finish()
         except OSError as exc:
             raise RecordingError(path, f"cannot be opened for writing: {exc.strerror}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self._writer = StreamingWriter(self._file, chunk_size=chunk_size, compression=compression)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._file.flush()  # the magic and header are on disk from the start
         self._schemas: dict[str, int] = {}
