@@ -16,6 +16,7 @@ BENCHMARKS: dict[str, str] = {
     "localization": "bench.localization",
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",
+    "mcap": "bench.mcap_bench",
 }
 
 
