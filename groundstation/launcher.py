@@ -280,9 +280,7 @@ class Launch:
         states: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
     ) -> int:
         duration_ns = round(self.scenario.mission.duration_s * 1e9)
-        footprint = self.scenario.drone.altitude_m * math.tan(
-            self.scenario.drone.camera_fov_rad / 2
-        )
+        half_fov_tan = math.tan(self.scenario.drone.camera_fov_rad / 2)
         start_ns: int | None = None
         last_mode = ""
         last_heard = time.monotonic()
@@ -311,7 +309,7 @@ class Launch:
             if newest.mode != last_mode:
                 self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
                 last_mode = newest.mode
-            self.say.status(_status_text(newest, footprint))
+            self.say.status(_status_text(newest, half_fov_tan))
             if newest.goal_reached:
                 return EXIT_OK
             if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
@@ -418,16 +416,20 @@ class Launch:
         return code
 
 
-def _status_text(state: DroneState, footprint_m: float) -> str:
+def _status_text(state: DroneState, half_fov_tan: float) -> str:
+    """One line: mission time, mode, farthest beacon, max range and coverage: the camera
+    footprint radius z·tan(φ/2) at the current altitude, and whether the estimated
+    farthest range fits in it."""
     far = state.farthest or "-"
+    footprint = state.position[2] * half_fov_tan
     rng = "-" if state.max_range_m is None else f"{state.max_range_m:5.2f} m"
     cover = "-"
     if state.max_range_m is not None:
-        z = state.position[2]
-        cover = "yes" if state.max_range_m <= footprint_m * z / max(z, 1e-9) else "no"
+        cover = "all" if state.max_range_m <= footprint else "not all"
     return (
         f"t {state.stamp_ns / 1e9:7.1f} s | {state.mode:<10} | farthest {far:<6} | max range"
-        f" {rng} | z {state.position[2]:4.1f} m | in view {cover} | beacons {state.beacons}"
+        f" {rng} | footprint {footprint:4.2f} m at z {state.position[2]:4.1f} m: {cover} in"
+        f" view | beacons {state.beacons}"
     )
 
 

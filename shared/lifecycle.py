@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import ctypes
+import faulthandler
 import os
 import signal
 import sys
@@ -23,22 +24,63 @@ from types import FrameType
 _PR_SET_PDEATHSIG = 1
 
 
+_STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+_QUIT = signal.SIGUSR2
+"""Sent to the signal thread alone, to end it when the block ends."""
+
+
 @contextmanager
 def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
-    """Within the block, SIGINT and SIGTERM set ``stop`` instead of raising."""
+    """Within the block, SIGINT and SIGTERM set ``stop`` instead of raising.
+
+    The signals are blocked in the calling (main) thread, so every thread started inside
+    the block (Zenoh's among them) blocks them too, and one thread takes them with
+    ``sigwait`` and sets ``stop``. (A Python-level handler would not do: it runs only in
+    the main thread, between bytecodes; when the kernel hands the signal to another
+    thread, a main thread blocked in ``stop.wait()`` never runs it; and a handler that
+    calls ``stop.set()`` can deadlock on the event's own lock.) Threads started before
+    the block may still take a signal: the Python-level handler then only forwards it
+    to the signal thread; for that, the main thread must not block for long without
+    a timeout. When the block ends, signals still pending are taken (they set ``stop``)
+    and the mask is restored: a signal after that has its usual effect.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield stop
         return
+    watched = set(_STOP_SIGNALS | {_QUIT})
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, watched)
 
-    def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
+    def take_signals() -> None:
+        while True:
+            received = signal.sigwait(watched)
+            if received == _QUIT:
+                return
+            stop.set()
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    taker = threading.Thread(target=take_signals, name="signals", daemon=True)
+    taker.start()
+    taker_id = taker.ident
+    assert taker_id is not None
+
+    def forward(signum: int, frame: FrameType | None) -> None:
+        # A thread started before the block (numpy's, say) may still take the signal;
+        # Python then runs this in the main thread: hand it to the taker (no locks).
+        signal.pthread_kill(taker_id, signal.SIGTERM)
+
+    previous = {sig: signal.signal(sig, forward) for sig in _STOP_SIGNALS}
+    # ``kill -USR1 <pid>`` prints every thread's stack on stderr (a stuck process's log).
+    faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         yield stop
     finally:
+        signal.pthread_kill(taker_id, _QUIT)
+        taker.join(1.0)
         for sig, old in previous.items():
             signal.signal(sig, old)
+        # Signals that came in meanwhile are taken here, not by their default action.
+        while signal.sigtimedwait(watched, 0) is not None:
+            stop.set()
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
 
 
 def die_with_parent(parent_pid: int | None) -> None:

@@ -9,6 +9,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from collections import defaultdict
 from collections.abc import Iterator
 from pathlib import Path
@@ -229,9 +230,12 @@ def test_two_missions_side_by_side_do_not_cross_talk(
             assert seqs == list(range(published[b]))
 
 
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
 def test_an_interrupted_launcher_leaves_no_process_behind(
-    tmp_path: Path, launchers: list[subprocess.Popen[bytes]]
+    tmp_path: Path, launchers: list[subprocess.Popen[bytes]], sig: signal.Signals
 ) -> None:
+    """SIGINT: the launcher stops everything itself. SIGKILL: it cannot, and each child
+    stops on its own (parent-death signal), the recorder finishing its file."""
     scenario = write_scenario(tmp_path / "int.toml", name="int", count=3, duration=600.0)
     launcher = launch(launchers, scenario, tmp_path / "out", json_only=False)
     children = wait_for(
@@ -242,16 +246,33 @@ def test_an_interrupted_launcher_leaves_no_process_behind(
     out = tmp_path / "out"
     wait_for("the mission to start", lambda: "mode NAVIGATING" in stderr_of(out), 60)
     mcap = one_run(out)[0]
-    launcher.send_signal(signal.SIGINT)
+    launcher.send_signal(sig)
     launcher.communicate(timeout=60)
-    assert launcher.returncode == 1, stderr_of(out)
-    assert "error: interrupted" in stderr_of(out)
-    assert children_of(launcher.pid) == []
-    for pid in children:
-        assert (
-            not Path(f"/proc/{pid}").exists()
-            or "Z" in Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
-        )
+    if sig == signal.SIGINT:
+        assert launcher.returncode == 1, stderr_of(out)
+        assert "error: interrupted" in stderr_of(out)
+    else:
+        assert launcher.returncode == -signal.SIGKILL
+
+    def running() -> list[str]:
+        states = []
+        for pid in children:
+            with contextlib.suppress(OSError):
+                state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+                if state != "Z":  # a zombie has ended, only not yet been reaped
+                    argv = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")
+                    states.append(f"{pid}:{state}:{argv[:100].decode()}")
+        return states
+
+    with contextlib.suppress(AssertionError):
+        wait_for("every child to end", lambda: not running(), 30)
+    stuck = running()
+    if stuck:
+        for item in stuck:
+            os.kill(int(item.split(":")[0]), signal.SIGUSR1)
+        time.sleep(1)
+        logs = "\n".join(p.read_text()[-3000:] for p in (mcap.with_suffix(".logs")).glob("*.log"))
+        raise AssertionError(f"{stuck}\n{logs}")
     schemas, _ = read_mcap(mcap)  # finished cleanly: the official reader takes it
     assert keys.drone_state("int", "d1") in schemas
 

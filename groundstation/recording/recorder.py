@@ -221,7 +221,8 @@ def run_recorder(
             recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
             with recorder:
                 print(f"recorder: recording {mission_all(mission)} to {out}", file=sys.stderr)
-                stop.wait()
+                while not stop.wait(0.5):  # a timeout: see stop_on_signals
+                    pass
             sink.add_metadata("recorder", {k: str(v) for k, v in sorted(recorder.dropped.items())})
     summary = msgspec.json.encode(
         {"messages": sink.messages, "topics": len(sink.topics()), "dropped": recorder.dropped}

@@ -1,0 +1,56 @@
+"""Stopping on signals without deadlock, and the parent-death request."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+
+import pytest
+
+from shared.lifecycle import die_with_parent, stop_on_signals
+
+pytestmark = pytest.mark.timeout(30)
+
+
+def test_signals_set_stop_even_when_they_arrive_in_bursts_during_waits() -> None:
+    stop = threading.Event()
+    with stop_on_signals(stop):
+        for _ in range(200):  # each signal may land while the main thread is in wait()
+            os.kill(os.getpid(), signal.SIGINT)
+            stop.wait(0.0005)
+        assert stop.wait(5)
+        os.kill(os.getpid(), signal.SIGTERM)
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+
+
+def test_outside_the_main_thread_nothing_is_installed() -> None:
+    seen = []
+
+    def body() -> None:
+        stop = threading.Event()
+        with stop_on_signals(stop) as same:
+            seen.append(same is stop)
+
+    thread = threading.Thread(target=body)
+    thread.start()
+    thread.join()
+    assert seen == [True]
+
+
+def test_a_child_whose_parent_is_gone_stops_at_once() -> None:
+    code = (
+        "import threading, sys; from shared.lifecycle import die_with_parent, stop_on_signals\n"
+        "stop = threading.Event()\n"
+        "with stop_on_signals(stop):\n"
+        "    die_with_parent(1)  # not our parent: as if it had died already\n"
+        "    sys.exit(0 if stop.wait(10) else 3)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], timeout=20, check=False)
+    assert done.returncode == 0
+
+
+def test_no_parent_pid_is_a_no_op() -> None:
+    die_with_parent(None)
