@@ -52,8 +52,10 @@ def test_convergence_and_final_geometry(analysed: tuple[dict[str, Any], Path]) -
 
 def test_coverage_and_tracking(analysed: tuple[dict[str, Any], Path]) -> None:
     m, _ = analysed
-    # every target in the 5 m footprint from y = -4 (t = 4 s) of a 20 s recording
-    assert m["coverage_share"] == pytest.approx(16 / 20, abs=STEP_S / 20)
+    # the mission ends at the goal (13 s; the file goes on to 20 s): every target in the
+    # 5 m footprint from y = -4 (t = 4 s) on
+    assert (m["start_s"], m["duration_s"]) == (0.0, pytest.approx(13.0))
+    assert m["coverage_share"] == pytest.approx(9 / 13, abs=STEP_S / 13)
     assert m["tracking_error_m"]["max"] == pytest.approx(0.0, abs=1e-9)
     assert m["estimate_error_m"]["after_convergence"]["mean"] == pytest.approx(0.1)
     assert m["estimate_error_m"]["final"] == pytest.approx(0.1)
@@ -128,6 +130,25 @@ def test_several_files_give_a_comparison(tmp_path: Path) -> None:
     rows = json.loads((out / "comparison.json").read_text())
     assert [r["file"] for r in rows] == [str(a), str(b)]
     assert (out / "run" / "report.md").is_file() and (out / "run_2" / "report.md").is_file()
+
+
+def test_the_span_starts_out_of_idle_and_ends_at_the_goal_or_the_duration(tmp_path: Path) -> None:
+    from groundstation.analysis.load import MissionData
+    from groundstation.analysis.metrics import mission_span
+    from shared.scenario import parse_scenario
+
+    doc = {"mission": {"duration_s": 5.0}, "targets": {"count": 2}}
+    data = MissionData(tmp_path, "m", {}, parse_scenario(doc), "", 0)
+    for k in range(100):
+        data.state_t.append(k * 0.1)
+        data.state_mode.append("IDLE" if k < 20 else "NAVIGATING")
+        data.state_goal.append(0)
+    span = mission_span(data)
+    assert span is not None and not span.goal
+    assert (span.start, span.end) == (pytest.approx(2.0), pytest.approx(7.0))
+    data.state_goal[50] = 1
+    span = mission_span(data)
+    assert span is not None and span.goal and span.end == pytest.approx(5.0)
 
 
 def only_foreign(path: Path) -> Path:

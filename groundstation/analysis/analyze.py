@@ -21,9 +21,11 @@ import numpy as np
 from groundstation.analysis import plots
 from groundstation.analysis.load import AnalysisError, MissionData, Progress, load_mission
 from groundstation.analysis.metrics import (
+    Span,
     Timeline,
     build_timeline,
     compute_metrics,
+    mission_span,
     sample_at,
     series_for_json,
 )
@@ -48,36 +50,50 @@ def _bar(desc: str) -> Any:
     return factory
 
 
+def _steps_bar(total: int) -> Progress | None:
+    if total < PROGRESS_MIN // 10 or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="step", desc="rerun", file=sys.stderr, leave=False)
+    update: Progress = bar.update
+    return update
+
+
 def analyze_file(path: Path, out_dir: Path, *, rerun: bool = False) -> dict[str, Any]:
     """Analyse one recording into ``out_dir``; returns its metrics."""
     data = load_mission(path, _bar(f"read {path.name}"))
-    tl = build_timeline(data)
-    metrics = compute_metrics(data, tl)
+    span = mission_span(data)
+    tl = build_timeline(data, span)
+    metrics = compute_metrics(data, span, tl)
     if tl is not None:
         metrics["series"] = series_for_json(tl)
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise AnalysisError(out_dir, f"cannot be created: {exc.strerror}") from None
-    written = make_plots(data, tl, metrics, out_dir)
+    written = make_plots(data, span, tl, metrics, out_dir)
     if rerun:
-        written += _rerun(data, metrics, out_dir)
+        written += _rerun(data, span, metrics, out_dir)
     _write(out_dir / METRICS_FILE, json.dumps(_clean(metrics), indent=2, sort_keys=False) + "\n")
     _write(out_dir / REPORT_FILE, mission_report(metrics, written))
     return metrics
 
 
-def _rerun(data: MissionData, metrics: dict[str, Any], out_dir: Path) -> list[Path]:
+def _rerun(
+    data: MissionData, span: Span | None, metrics: dict[str, Any], out_dir: Path
+) -> list[Path]:
     if data.scenario is None:
         metrics["rerun"] = f"not run: {data.scenario_note}; the estimator needs the scenario"
         return []
     from groundstation.analysis.rerun import rerun
 
-    result = rerun(data, data.scenario)
+    result = rerun(data, data.scenario, progress=_steps_bar(len(data.state_t)))
     metrics["rerun"] = result.summary()
-    errors = {"rerun (current estimator)": (result.t, result.mean_error)}
+    t0 = span.start if span is not None else 0.0
+    errors = {"rerun (current estimator)": (result.t - t0, result.mean_error)}
     if len(result.recorded_t):
-        errors["recorded (in the file)"] = (result.recorded_t, result.recorded_error)
+        errors["recorded (in the file)"] = (result.recorded_t - t0, result.recorded_error)
     return [
         plots.plot_estimate_error(
             out_dir / "rerun_error.png",
@@ -88,12 +104,24 @@ def _rerun(data: MissionData, metrics: dict[str, Any], out_dir: Path) -> list[Pa
     ]
 
 
+def _clip(span: Span | None, t: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples within the span, with times in seconds from its start."""
+    if span is None:
+        return t, values
+    keep = span.mask(t)
+    return t[keep] - span.start, values[keep]
+
+
 def make_plots(
-    data: MissionData, tl: Timeline | None, metrics: dict[str, Any], out_dir: Path
+    data: MissionData,
+    span: Span | None,
+    tl: Timeline | None,
+    metrics: dict[str, Any],
+    out_dir: Path,
 ) -> list[Path]:
     """Every plot the recording allows, written as PNG files into ``out_dir``."""
     written: list[Path] = []
-    t, xyz = data.drone_track()
+    t, xyz = _clip(span, *data.drone_track())
     converge = metrics.get("time_to_converge_s")
     try:
         if tl is not None:
@@ -105,7 +133,9 @@ def make_plots(
                     tl.max_distance,
                     tl.optimal[:, 2],
                     footprint_radius=tl.footprint,
-                    max_range=(np.asarray(data.state_t), np.asarray(data.state_max_range)),
+                    max_range=_clip(
+                        span, np.asarray(data.state_t), np.asarray(data.state_max_range)
+                    ),
                     converge_time=converge,
                     title=f"{data.mission}: max distance vs optimum",
                 )
@@ -132,7 +162,7 @@ def make_plots(
                 )
             )
         if data.beacons:
-            written.append(_rssi_ranges(data, t, xyz, out_dir / PLOT_FILES[4]))
+            written.append(_rssi_ranges(data, span, t, xyz, out_dir / PLOT_FILES[4]))
     except OSError as exc:
         raise AnalysisError(out_dir, f"cannot write a plot: {exc.strerror}") from None
     return written
@@ -181,18 +211,22 @@ def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: P
     )
 
 
-def _rssi_ranges(data: MissionData, t: np.ndarray, xyz: np.ndarray, path: Path) -> Path:
+def _rssi_ranges(
+    data: MissionData, span: Span | None, t: np.ndarray, xyz: np.ndarray, path: Path
+) -> Path:
+    """``t``, ``xyz``: the drone's track, already clipped to the span (t from its start)."""
     ids = sorted(data.beacons)[:10]
-    rssi = {
-        b: (np.asarray(data.beacons[b].rssi_t), np.asarray(data.beacons[b].rssi_dbm))
-        for b in ids
-        if len(data.beacons[b].rssi_t)
-    }
-    ranges = {
-        b: (np.asarray(data.beacons[b].est_t), np.asarray(data.beacons[b].est_range))
-        for b in ids
-        if len(data.beacons[b].est_t)
-    }
+    rssi: dict[str, plots.Series] = {}
+    ranges: dict[str, plots.Series] = {}
+    for b in ids:
+        s = data.beacons[b]
+        if len(s.rssi_t):
+            rt, rv = _clip(span, np.asarray(s.rssi_t), np.asarray(s.rssi_dbm))
+            rssi[b] = (rt, rv)
+        if len(s.est_t):
+            et, ev = _clip(span, np.asarray(s.est_t), np.asarray(s.est_range))
+            ranges[b] = (et, ev)
+    t0 = span.start if span is not None else 0.0
     true_ranges = {}
     if len(t):
         for b in ids:
@@ -200,7 +234,7 @@ def _rssi_ranges(data: MissionData, t: np.ndarray, xyz: np.ndarray, path: Path) 
             if len(s.truth_t):
                 bt = np.asarray(s.truth_t)
                 order = np.argsort(bt, kind="stable")
-                txy = sample_at(bt[order], s.truth_xy()[order], t)
+                txy = sample_at(bt[order], s.truth_xy()[order], t + t0)
                 true_ranges[b] = (t, np.hypot(txy[:, 0] - xyz[:, 0], txy[:, 1] - xyz[:, 1]))
     return plots.plot_rssi_ranges(
         path, rssi, ranges, true_ranges=true_ranges or None, max_beacons=10

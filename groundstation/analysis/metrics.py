@@ -9,6 +9,12 @@ sample put them, the optimum is Welzl's smallest enclosing circle of them, and
 - ``ratio``: ``max_distance / optimal radius`` (1 is the best any position can do);
 - ``covered``: every target inside the camera footprint of radius ``z·tan(φ/2)``.
 
+The mission spans from its *start* (the drone's first state out of IDLE) to its *end*
+(the first state with the goal reached; else the last state within ``duration_s`` of
+the start; else the last state), as ``simulate`` and ``run`` count it: every time
+reported is seconds from the start, and only the span is judged (a recording goes on a
+little after the end while the launcher stops its processes).
+
 Shares of time weight each instant by the time to the next one. "After convergence"
 means after ``time_to_converge_s`` (the drone stopped over its centre: mode ASCENDING
 or HOVERING on the way to a reached goal), or for a group that never lets it stop (a
@@ -28,14 +34,53 @@ from groundstation.analysis.load import MissionData, mission_metadata, recorder_
 from shared.geometry import smallest_enclosing_circle
 
 CONVERGED_MODES = ("ASCENDING", "HOVERING")
+IDLE = "IDLE"
 WITHIN = 1.1
 """``time_within_10pct_s``: the ratio stays at or below this from then on."""
 
 
 @dataclass(frozen=True)
+class Span:
+    """The mission within the recording, in mission time (s) as recorded."""
+
+    start: float
+    end: float
+    goal: bool
+
+    def mask(self, t: np.ndarray) -> np.ndarray:
+        eps = 1e-9
+        result: np.ndarray = (t >= self.start - eps) & (t <= self.end + eps)
+        return result
+
+
+def mission_span(data: MissionData) -> Span | None:
+    """Start and end of the mission (see the module doc); None without drone data."""
+    t = np.asarray(data.state_t)
+    if len(t) == 0:
+        track_t, _ = data.drone_track()
+        if len(track_t) == 0:
+            return None
+        return Span(float(track_t[0]), float(track_t[-1]), False)
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    modes = [data.state_mode[i] for i in order]
+    goals = np.asarray(data.state_goal)[order]
+    moving = [i for i, m in enumerate(modes) if m != IDLE]
+    start = float(t[moving[0]]) if moving else float(t[0])
+    reached = np.nonzero((goals == 1) & (t >= start))[0]
+    if len(reached):
+        return Span(start, float(t[reached[0]]), True)
+    end = float(t[-1])
+    if data.scenario is not None:
+        within = t[t <= start + data.scenario.mission.duration_s + 1e-6]
+        end = float(within[-1]) if len(within) else end
+    return Span(start, end, False)
+
+
+@dataclass(frozen=True)
 class Timeline:
     t: np.ndarray
-    """(n,) mission time (s)."""
+    """(n,) seconds from the mission's start."""
     drone: np.ndarray
     """(n, 3) the drone's position."""
     targets: np.ndarray
@@ -67,11 +112,15 @@ def sample_at(times: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarr
     return out
 
 
-def build_timeline(data: MissionData, max_points: int = 1000) -> Timeline | None:
-    """The geometry over time, or None without drone poses or target truth."""
+def build_timeline(data: MissionData, span: Span | None, max_points: int = 1000) -> Timeline | None:
+    """The geometry over the span, or None without drone poses or target truth."""
     t_all, xyz_all = data.drone_track()
-    if len(t_all) == 0 or not data.has_truth():
+    if span is None or len(t_all) == 0 or not data.has_truth():
         return None
+    inside = span.mask(t_all)
+    if not inside.any():
+        return None
+    t_all, xyz_all = t_all[inside], xyz_all[inside]
     keep = evenly_spaced(len(t_all), max_points)
     t, drone = t_all[keep], xyz_all[keep]
     ids = tuple(sorted(b for b, s in data.beacons.items() if len(s.truth_t)))
@@ -123,16 +172,15 @@ def _stats(values: Sequence[float] | np.ndarray) -> dict[str, float | None] | No
     }
 
 
-def convergence(data: MissionData) -> tuple[bool, float | None]:
-    """(goal reached, time the drone stopped over its centre on the way to it)."""
-    goal = any(data.state_goal)
-    if not goal:
+def convergence(data: MissionData, span: Span | None) -> tuple[bool, float | None]:
+    """(goal reached, seconds from the start until the drone stopped over its centre)."""
+    if span is None or not span.goal:
         return False, None
     t = np.asarray(data.state_t)
     order = np.argsort(t, kind="stable")
     for i in order:
-        if data.state_mode[i] in CONVERGED_MODES:
-            return True, float(t[i])
+        if t[i] >= span.start - 1e-9 and data.state_mode[i] in CONVERGED_MODES:
+            return True, float(t[i] - span.start)
     return True, None
 
 
@@ -197,11 +245,16 @@ def delivery_delay_ms(data: MissionData) -> dict[str, Any] | None:
     }
 
 
-def estimate_errors(data: MissionData, max_points: int = 1000) -> tuple[np.ndarray, np.ndarray]:
-    """(t, mean error of the drone's position estimates over the beacons it placed)."""
+def estimate_errors(
+    data: MissionData, span: Span | None = None, max_points: int = 1000
+) -> tuple[np.ndarray, np.ndarray]:
+    """(t, mean error of the drone's position estimates over the beacons it placed);
+    with a span: only within it, and t in seconds from its start."""
     if not len(data.est_t) or not data.has_truth():
         return np.empty(0), np.empty(0)
     t_all = np.unique(np.asarray(data.est_t))
+    if span is not None:
+        t_all = t_all[span.mask(t_all)]
     t = t_all[evenly_spaced(len(t_all), max_points)]
     total = np.zeros(len(t))
     count = np.zeros(len(t))
@@ -221,7 +274,7 @@ def estimate_errors(data: MissionData, max_points: int = 1000) -> tuple[np.ndarr
         count[ok] += 1
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.where(count > 0, total / np.maximum(count, 1), np.nan)
-    return t, mean
+    return (t - span.start if span is not None else t), mean
 
 
 def after(t: np.ndarray, values: np.ndarray, start: float | None) -> np.ndarray:
@@ -230,11 +283,10 @@ def after(t: np.ndarray, values: np.ndarray, start: float | None) -> np.ndarray:
     return values[t >= start]
 
 
-def compute_metrics(data: MissionData, tl: Timeline | None) -> dict[str, Any]:
+def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -> dict[str, Any]:
     """Every metric of the mission as plain JSON values (see the module doc)."""
-    converged, t_conv = convergence(data)
+    converged, t_conv = convergence(data, span)
     meta = mission_metadata(data)
-    state_t = np.asarray(data.state_t)
     result: dict[str, Any] = {
         "file": str(data.path),
         "mission": data.mission,
@@ -243,7 +295,8 @@ def compute_metrics(data: MissionData, tl: Timeline | None) -> dict[str, Any]:
         "strategy": data.scenario.drone.strategy if data.scenario else None,
         "software_version": meta.get("software_version"),
         "messages": data.messages,
-        "duration_s": float(state_t.max() - state_t.min()) if len(state_t) else None,
+        "start_s": None if span is None else span.start,
+        "duration_s": None if span is None else span.end - span.start,
         "converged": converged,
         "time_to_converge_s": t_conv,
         "time_within_10pct_s": None,
@@ -291,7 +344,7 @@ def compute_metrics(data: MissionData, tl: Timeline | None) -> dict[str, Any]:
             tl.drone[:, 0] - tl.optimal[:, 0], tl.drone[:, 1] - tl.optimal[:, 1]
         )
         result["tracking_error_m"] = _stats(after(tl.t, centre_error, settle))
-        et, err = estimate_errors(data)
+        et, err = estimate_errors(data, span)
         if len(et):
             result["estimate_error_m"] = {
                 "after_convergence": _stats(after(et, err, settle)),

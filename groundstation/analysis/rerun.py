@@ -137,7 +137,7 @@ def rerun(
         out_err.append(float(np.mean(placed)) if placed else np.nan)
         out_share.append(len(placed) / len(ranges) if ranges else 0.0)
         final = errors
-    recorded_t, recorded_error = estimate_errors(data, max_points)
+    recorded_t, recorded_error = estimate_errors(data, max_points=max_points)
     return RerunResult(
         t=np.asarray(out_t),
         mean_error=np.asarray(out_err),
