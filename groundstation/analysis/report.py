@@ -44,8 +44,9 @@ def headline_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
             f" {fmt(_get(m, 'tracking_error_m', 'max'), ' m')}",
         ),
         (
-            "target estimate error after convergence (mean)",
-            fmt(_get(m, "estimate_error_m", "after_convergence", "mean"), " m"),
+            "target estimate error after convergence / over the mission (mean)",
+            f"{fmt(_get(m, 'estimate_error_m', 'after_convergence', 'mean'), ' m')} /"
+            f" {fmt(_get(m, 'estimate_error_m', 'overall', 'mean'), ' m')}",
         ),
         (
             "RSSI samples received / lost",
