@@ -3,11 +3,11 @@
 Three static targets b1 (-2, 0), b2 (2, 0), b3 (0, 1): Welzl's circle is centred at
 (0, 0) with radius 2. By default the drone flies from (0, -6) north at 0.5 m/s, reaches
 (0, 0) at t = 12 s (mode ASCENDING: stopped over the centre), hovers from 13 s (goal
-reached: the mission's end) and the recording goes on to 20 s; altitude 5 m, camera φ = π/2 (footprint 5 m).
-Known values (see tests/test_analysis.py): every target in view from t = 4 s (share
-9/13 of the mission), ratio ≤ 1.1 from t ≈ 10.2 s, final ratio 1. RSSI at 10 Hz per beacon, delivered
-2 ms after its stamp; b2 loses seq 50 and 51, b3 repeats seq 10. Estimates are the
-truth + 0.1 m in x from t = 5 s.
+reached: the mission's end) and the recording goes on to 20 s; altitude 5 m, camera
+φ = π/2 (footprint 5 m). Known values (see tests/test_analysis.py): every target in
+view from t = 4 s (share 9/13 of the mission), ratio ≤ 1.1 from t ≈ 10.2 s, final
+ratio 1. RSSI at 10 Hz per beacon, delivered 2 ms after its stamp; b2 loses seq 50
+and 51, b3 repeats seq 10. Estimates are the truth + 0.1 m in x from t = 5 s.
 """
 
 from __future__ import annotations
