@@ -11,8 +11,10 @@ that started it dies (even by SIGKILL), so a mission never leaves orphans behind
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import faulthandler
+import io
 import os
 import signal
 import sys
@@ -68,8 +70,10 @@ def stop_on_signals(stop: threading.Event) -> Iterator[threading.Event]:
         signal.pthread_kill(taker_id, signal.SIGTERM)
 
     previous = {sig: signal.signal(sig, forward) for sig in _STOP_SIGNALS}
-    # ``kill -USR1 <pid>`` prints every thread's stack on stderr (a stuck process's log).
-    faulthandler.register(signal.SIGUSR1, all_threads=True)
+    # ``kill -USR1 <pid>`` prints every thread's stack on stderr (a stuck process's log);
+    # not possible when stderr is no real file (captured in a test).
+    with contextlib.suppress(io.UnsupportedOperation, ValueError):
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
     try:
         yield stop
     finally:
