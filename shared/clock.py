@@ -135,26 +135,32 @@ class LoopStats:
     """Deadlines passed over because the loop was more than a period behind."""
     lateness_ns: list[int] = field(default_factory=list)
     """Wake-up lateness of the most recent ticks (bounded to ``keep`` entries)."""
+    work_ns: list[int] = field(default_factory=list)
+    """Wall time the body of each of the most recent ticks took (bounded likewise)."""
     keep: int = 100_000
 
     def record(self, late_ns: int) -> None:
         self.ticks += 1
-        if len(self.lateness_ns) >= self.keep:
-            del self.lateness_ns[: self.keep // 2]
-        self.lateness_ns.append(late_ns)
+        _append_bounded(self.lateness_ns, late_ns, self.keep)
 
-    def percentile_ns(self, q: float) -> int | None:
-        """The q-th percentile (0-100) of the kept lateness figures, or None if none."""
-        if not self.lateness_ns:
+    def record_work(self, work_ns: int) -> None:
+        _append_bounded(self.work_ns, work_ns, self.keep)
+
+    def percentile_ns(self, q: float, of: list[int] | None = None) -> int | None:
+        """The q-th percentile (0-100) of the kept lateness (or ``of``), None if empty."""
+        values = self.lateness_ns if of is None else of
+        if not values:
             return None
-        ordered = sorted(self.lateness_ns)
+        ordered = sorted(values)
         index = min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))
         return ordered[index]
 
     def summary(self) -> dict[str, object]:
         p50 = self.percentile_ns(50)
         p99 = self.percentile_ns(99)
+        work = self.percentile_ns(99, self.work_ns)
         return {
+            "work_p99_us": None if work is None else round(work / 1000, 1),
             "ticks": self.ticks,
             "overruns": self.overruns,
             "skipped": self.skipped,
@@ -162,6 +168,12 @@ class LoopStats:
             "late_p99_us": None if p99 is None else round(p99 / 1000, 1),
             "late_max_us": round(max(self.lateness_ns) / 1000, 1) if self.lateness_ns else None,
         }
+
+
+def _append_bounded(values: list[int], value: int, keep: int) -> None:
+    if len(values) >= keep:
+        del values[: keep // 2]
+    values.append(value)
 
 
 class DeadlineLoop:
@@ -225,4 +237,5 @@ class DeadlineLoop:
             self.stats.record(late)
             previous = index
             yield Tick(index=index, t_ns=t_ns, late_ns=late)
+            self.stats.record_work(time.monotonic_ns() - now)
             index += 1
