@@ -203,7 +203,10 @@ class Mission:
     def lost_at_drone(self) -> int:
         dropped = self.drone.get("dropped") or {}
         assert isinstance(dropped, dict)
-        return int(dropped.get("rssi/lost", 0)) + int(dropped.get("rssi/overflow", 0))
+        return sum(
+            int(dropped.get(reason, 0))
+            for reason in ("rssi/lost", "rssi/overflow", "rssi/superseded")
+        )
 
     @property
     def loop(self) -> dict[str, object]:
@@ -294,6 +297,11 @@ area = [0.0, 0.0, {side:.1f}, {side:.1f}]
     )
 
 
+def _load() -> str:
+    one, five, _ = os.getloadavg()
+    return f"load average {one:.2f} (1 min) {five:.2f} (5 min)"
+
+
 def _ms(value: object) -> str:
     return f"{value / 1000:.2f}" if isinstance(value, int | float) else "-"
 
@@ -301,7 +309,7 @@ def _ms(value: object) -> str:
 def main() -> None:
     period_ms = 1000 / RATE_HZ
     print("command: python -m bench zenoh   (time scale 1, loopback, this machine)")
-    print(f"cpus: {os.cpu_count()}, python {sys.version.split()[0]}")
+    print(f"cpus: {os.cpu_count()}, python {sys.version.split()[0]}, {_load()}")
     with tempfile.TemporaryDirectory(prefix="rangecover-bench-") as tmp:
         work = Path(tmp)
 
@@ -323,6 +331,10 @@ def main() -> None:
             f" {_ms(raw_loop.get('p50_us')):>9} / {_ms(raw_loop.get('p99_us')):<6}   p99 ≤ 2 ms"
         )
         print(
+            f"{'control tick work p99 (ms), 60 beacons':<52}"
+            f" {_ms(ours.loop.get('work_p99_us')):>16} {'-':>18}"
+        )
+        print(
             f"{'samples lost (drone seq gaps / raw seq gaps)':<52}"
             f" {ours.lost_at_drone:>16} {raw.get('lost', '-')!s:>18}"
         )
@@ -331,7 +343,8 @@ def main() -> None:
         print()
         print(
             f"{'beacons':>7} {'procs':>5} {'published':>9} {'recorded':>9} {'lost@drone':>10}"
-            f" {'gaps@mcap':>9} {'skipped':>7} {'late p99 ms':>11} {'kept up':>7}"
+            f" {'gaps@mcap':>9} {'skipped':>7} {'late p99 ms':>11} {'work p99 ms':>11}"
+            f" {'kept up':>7}"
             f" | {'raw sent':>9} {'raw lost':>8} {'raw p99 ms':>10}"
         )
         largest = 0
@@ -345,7 +358,8 @@ def main() -> None:
                 f"{size:>7} {procs:>5} {mission.published:>9} {mission.recorded:>9}"
                 f" {mission.lost_at_drone:>10} {mission.recorder_gaps:>9}"
                 f" {mission.loop.get('skipped', '-')!s:>7}"
-                f" {_ms(mission.loop.get('late_p99_us')):>11} {'yes' if ok else 'NO':>7}"
+                f" {_ms(mission.loop.get('late_p99_us')):>11}"
+                f" {_ms(mission.loop.get('work_p99_us')):>11} {'yes' if ok else 'NO':>7}"
                 f" | {raw_step.get('sent', '-')!s:>9} {raw_step.get('lost', '-')!s:>8}"
                 f" {_ms(raw_step.get('p99_us')):>10}",
                 flush=True,
@@ -355,6 +369,7 @@ def main() -> None:
             largest = size
         print()
         print(f"largest group kept up at {RATE_HZ:g} Hz: {largest} beacons (target ≥ 1000)")
+        print(f"at the end: {_load()}")
 
 
 def _cli(argv: list[str]) -> None:

@@ -8,7 +8,9 @@ Inputs, none of them worked on in a Zenoh callback:
   not decode, whose beacon field disagrees with its key, that comes from a beacon whose
   liveliness was lost, or that repeats a seq, is dropped and counted by reason (logged
   once per kind). A gap in a beacon's seq numbers is counted as ``rssi/lost``. A new
-  beacon id joins by publishing (the core bounds the group at ``max_beacons``).
+  beacon id joins by publishing (the core bounds the group at ``max_beacons``). A tick
+  that wakes more than half a period late folds only the newest sample of each beacon
+  (the others counted as ``rssi/superseded``): an overloaded drone stays on time.
 - Liveliness of the beacons (``alive/beacon/*``, with history): a token that goes away
   makes the core forget that beacon at the next tick (within one ``dt_s``).
 - Commands on ``drone/<id>/cmd``: a queryable whose queries a command thread answers at
@@ -174,7 +176,7 @@ class DroneNode:
                 if self.publish_truth:
                     pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
                 self._take_liveliness(live)
-                self._fold_rssi(tick.t_ns)
+                self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > wall_period_ns / 2)
                 with self._core_lock:
                     decision = self.core.step(tick.t_ns / NS_PER_S, pose)
                 flown = self.vehicle.limit(decision.command)
@@ -221,11 +223,14 @@ class DroneNode:
                 with self._core_lock:
                     self.core.forget(beacon)
 
-    def _fold_rssi(self, t_ns: int) -> None:
-        """Fold every sample of time <= ``t_ns`` into the core; keep later ones."""
-        held, self._held = self._held, []
-        for ident, early in held:
-            self._observe(ident, early, t_ns)
+    def _fold_rssi(self, t_ns: int, coalesce: bool = False) -> None:
+        """Fold every sample of time <= ``t_ns`` into the core; keep later ones.
+
+        ``coalesce`` (the loop is behind): fold only the newest sample of each beacon and
+        count the others as ``rssi/superseded``, so that an overloaded drone catches up
+        instead of falling further behind.
+        """
+        accepted, self._held = self._held, []
         intake = self._intake
         scale = self.clock.time_scale
         for _ in range(len(intake)):
@@ -255,16 +260,21 @@ class DroneNode:
             self._last_seq[beacon] = sample.seq
             self.stats.received += 1
             self.stats.add_delay(round((received_ns - sample.stamp_ns) / scale))
-            self._observe(beacon, sample, t_ns)
-
-    def _observe(self, beacon: str, sample: RssiSample, t_ns: int) -> None:
-        if sample.stamp_ns > t_ns:
-            self._held.append((beacon, sample))
-            return
-        if beacon in self._gone:
-            return
+            accepted.append((beacon, sample))
+        if coalesce:
+            newest = {beacon: sample for beacon, sample in accepted if sample.stamp_ns <= t_ns}
+            due = sum(1 for _, sample in accepted if sample.stamp_ns <= t_ns)
+            if due > len(newest):
+                self.dropped["rssi/superseded"] += due - len(newest)
+            later = [(b, sample) for b, sample in accepted if sample.stamp_ns > t_ns]
+            accepted = [*newest.items(), *later]
         with self._core_lock:
-            self.core.observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
+            observe = self.core.observe
+            for beacon, sample in accepted:
+                if sample.stamp_ns > t_ns:
+                    self._held.append((beacon, sample))
+                elif beacon not in self._gone:
+                    observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
 
     def _drop(self, reason: str, key: str, detail: str = "") -> None:
         self.dropped[reason] += 1
