@@ -119,6 +119,7 @@ def run_beacons(
             stream.close()
     stats: dict[str, object] = {
         "published": node.published,
+        "per_beacon": node.per_beacon,
         "loop": None if node.loop is None else node.loop.stats.summary(),
     }
     if feed is not None:

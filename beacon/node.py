@@ -125,6 +125,8 @@ class BeaconNode:
         self._sources = sources
         self.loop: DeadlineLoop | None = None
         self.published = 0
+        self.per_beacon: dict[str, int] = {}
+        """Samples published per beacon (its next seq)."""
 
     def run(self, stop: threading.Event) -> None:
         session = self.session
@@ -198,3 +200,4 @@ class BeaconNode:
         beacon.rssi.put(encode(sample))
         beacon.seq += 1
         self.published += 1
+        self.per_beacon[beacon.ident] = beacon.seq

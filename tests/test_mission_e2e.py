@@ -18,7 +18,7 @@ import pytest
 from mcap.reader import make_reader
 
 from drone.strategies import STRATEGIES
-from groundstation.launcher import LaunchArgumentError, run_mission
+from groundstation.launcher import LaunchArgumentError, LaunchTimings, run_mission
 from groundstation.simulate import simulate
 from shared import keys
 from shared.messages import DroneState, RssiSample, Truth, decode
@@ -54,12 +54,12 @@ def read_mcap(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, int
 
 
 def published_counts(log_dir: Path) -> dict[str, int]:
-    """Samples each beacon process says it published (its last log line)."""
-    counts = {}
-    for log in log_dir.glob("beacon-*.log"):
-        match = re.search(r'beacon: stats \{"published": (\d+)', log.read_text())
+    """Samples each beacon was said to publish (the stats line of its process's log)."""
+    counts: dict[str, int] = {}
+    for log in log_dir.glob("beacon*.log"):
+        match = re.search(r"beacon: stats (\{.*\})", log.read_text())
         assert match, f"{log} has no stats line:\n{log.read_text()}"
-        counts[log.stem.removeprefix("beacon-")] = int(match.group(1))
+        counts.update(json.loads(match.group(1))["per_beacon"])
     return counts
 
 
@@ -74,7 +74,9 @@ def test_a_clean_run_records_every_sample(
 ) -> None:
     scenario = write_scenario(tmp_path / "e2e.toml", name="e2e", count=4, duration=15.0)
     out = tmp_path / "logs"
-    code = run_mission(scenario, time_scale=FAST, out_dir=out, json_only=True)
+    code = run_mission(
+        scenario, time_scale=FAST, out_dir=out, json_only=True, beacons_per_process=3
+    )
     result = parse_result(capsys.readouterr().out)
     assert code in (0, 1)
     assert result.strategy == "paper"
@@ -99,6 +101,13 @@ def test_a_clean_run_records_every_sample(
 
     published = published_counts(logs)
     assert set(published) == set(ids)
+    assert (
+        sorted(p.name for p in logs.glob("beacon*.log"))
+        == [
+            "beacons-b01-b03.log",
+            "beacon-b04.log",
+        ][::-1]
+    )
     for b in ids:
         samples = [decode(RssiSample, data) for _, _, data in messages[keys.beacon_rssi(m, b)]]
         seqs = [s.seq for s in samples]
@@ -142,6 +151,17 @@ def test_run_reaches_the_quality_of_simulate(
     assert run.ratio is not None and sim.ratio is not None
     assert run.ratio == pytest.approx(sim.ratio, rel=0.01)
     assert run.covered == sim.covered
+
+
+def test_processes_not_up_in_time_are_named(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    scenario = write_scenario(tmp_path / "slow.toml", name="slow", count=3)
+    timings = LaunchTimings(ready_timeout_s=0.05)
+    code = run_mission(scenario, time_scale=1.0, out_dir=tmp_path / "out", timings=timings)
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "not up after 0.05 s: recorder/recorder (1 of 1 liveliness tokens missing)" in err
 
 
 def test_bad_launcher_arguments_are_refused(tmp_path: Path) -> None:
