@@ -101,13 +101,8 @@ def test_a_clean_run_records_every_sample(
 
     published = published_counts(logs)
     assert set(published) == set(ids)
-    assert (
-        sorted(p.name for p in logs.glob("beacon*.log"))
-        == [
-            "beacons-b01-b03.log",
-            "beacon-b04.log",
-        ][::-1]
-    )
+    names = sorted(p.name for p in logs.glob("beacon*.log"))
+    assert names == ["beacon-b04.log", "beacons-b01-b03.log"]  # 3 beacons per process
     for b in ids:
         samples = [decode(RssiSample, data) for _, _, data in messages[keys.beacon_rssi(m, b)]]
         seqs = [s.seq for s in samples]
