@@ -46,9 +46,9 @@ def read_mcap(path: Path) -> tuple[dict[str, str], dict[str, list[tuple[int, int
             json.loads(schema.data)
         for channel in summary.channels.values():
             assert channel.message_encoding == "json"
-        for schema, channel, message in reader.iter_messages():
-            assert schema is not None
-            schemas[channel.topic] = schema.name
+        for used, channel, message in reader.iter_messages():
+            assert used is not None
+            schemas[channel.topic] = used.name
             messages[channel.topic].append((message.log_time, message.publish_time, message.data))
     return schemas, messages
 

@@ -73,7 +73,7 @@ def test_the_recorder_writes_every_valid_sample_with_its_stamp(tmp_path: Path) -
 
     with open(out, "rb") as stream:
         reader = make_reader(stream)
-        rows = [(s.name, c.topic, m) for s, c, m in reader.iter_messages()]
+        rows = [(s.name if s else "", c.topic, m) for s, c, m in reader.iter_messages()]
     rssi = [m for name, topic, m in rows if topic == key]
     assert all(name == "RssiSample" for name, topic, _ in rows if topic == key)
     assert [decode(RssiSample, m.data).seq for m in rssi] == list(range(500))
