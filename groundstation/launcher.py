@@ -26,6 +26,7 @@ and each child has ``--parent-pid``, so it stops by itself if the launcher is ki
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 import threading
@@ -46,7 +47,13 @@ from shared.lifecycle import stop_on_signals
 from shared.messages import DroneState, decode
 from shared.result import MissionResult, result_json
 from shared.scenario import Scenario, load_scenario
-from shared.session import ZenohOptions, free_loopback_port, loopback_endpoint, open_session
+from shared.session import (
+    SessionConfigError,
+    ZenohOptions,
+    free_loopback_port,
+    loopback_endpoint,
+    open_session,
+)
 
 EXIT_OK = 0
 EXIT_GOAL_FAILED = 1
@@ -188,23 +195,20 @@ class Launch:
 
     # -- the whole run -------------------------------------------------------------------
     def run(self, json_only: bool) -> int:
-        port = free_loopback_port()
-        hub = loopback_endpoint(port)
         processes = 2 + len(self.groups)
         lead = self.timings.lead_s
         if lead is None:
             lead = 1.5 + 0.15 * processes
         clock = MissionClock.starting_in(lead, self.time_scale)
-        self.clock = clock
-        child_zenoh = ZenohOptions(connect=(hub,)).to_argv()
         code = EXIT_GOAL_FAILED
-        with stop_on_signals(self.stop):
-            try:
-                with open_session(ZenohOptions(listen=(hub,))) as session:
-                    code = self._supervise(session, clock, child_zenoh)
-            finally:
-                self._stop_children()
-                self.say.done()
+        with stop_on_signals(self.stop), contextlib.ExitStack() as stack:
+            stack.callback(self.say.done)
+            stack.callback(self._stop_children)  # also if the hub cannot be opened
+            session, hub = _open_hub(stack)
+            # Children stop while the hub is still up (the stack unwinds in reverse).
+            stack.callback(self._stop_children)
+            child_zenoh = ZenohOptions(connect=(hub,)).to_argv()
+            code = self._supervise(session, clock, child_zenoh)
         if self.failure is not None:
             self.say.error(self.failure)
             self.say.error(f"logs of the processes: {self.log_dir}")
@@ -340,9 +344,11 @@ class Launch:
         return False
 
     def _stop_children(self) -> None:
-        """The beacons and the drone first, then the recorder (so it records their end)."""
-        recorder = [c for c in self.children if c.name == "recorder"]
-        others = [c for c in self.children if c.name != "recorder"]
+        """The beacons and the drone first, then the recorder (so it records their end).
+        Idempotent."""
+        children, self.children = self.children, []
+        recorder = [c for c in children if c.name == "recorder"]
+        others = [c for c in children if c.name != "recorder"]
         stop_all(others, self.timings.stop_timeout_s)
         # Samples still in flight reach the recorder within milliseconds on loopback.
         time.sleep(0.2)
@@ -453,6 +459,21 @@ def _summary(mission: str, r: MissionResult, info: Recording, mcap: Path, logs: 
             f"  process logs: {logs}",
         ]
     )
+
+
+def _open_hub(stack: contextlib.ExitStack) -> tuple[zenoh.Session, str]:
+    """The launcher's session, listening on a free loopback port (retried: another
+    program may take the port between the check and the listen)."""
+    for attempt in range(5):
+        hub = loopback_endpoint(free_loopback_port())
+        try:
+            session = stack.enter_context(open_session(ZenohOptions(listen=(hub,))))
+        except SessionConfigError:
+            if attempt == 4:
+                raise
+            continue
+        return session, hub
+    raise AssertionError("unreachable")
 
 
 def _reserve_paths(out_dir: Path, mission: str) -> tuple[Path, Path]:
