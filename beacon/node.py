@@ -14,7 +14,9 @@ business (:mod:`beacon.rssi_source`):
 - a line source (``--rssi-from FILE|-``): readings from a real radio driver.
 
 Publishers use ``CongestionControl.BLOCK`` (the default DROP loses samples under
-load: FIELD-NOTES.md) and ``express`` (no batching delay).
+load: FIELD-NOTES.md); they are not ``express``, so that the burst of one tick goes out
+in batches. Each RSSI sample carries a Zenoh timestamp of when it was put (its
+``stamp_ns`` is the time its reading is for: the tick).
 """
 
 from __future__ import annotations
@@ -36,6 +38,9 @@ from shared.radio import RadioModel
 from shared.scenario import Scenario
 
 MAX_EXTRAPOLATION_NS = 500_000_000
+EXPRESS = False
+"""Let Zenoh batch a tick's burst of samples (one write for many beacons): measured
+lower delays than ``express`` with tens of beacons per process (bench zenoh)."""
 
 
 @dataclass
@@ -146,7 +151,7 @@ class BeaconNode:
         try:
             for ident in self.ids:
                 rssi_pub = session.declare_publisher(
-                    beacon_rssi(self.mission, ident), congestion_control=block, express=True
+                    beacon_rssi(self.mission, ident), congestion_control=block, express=EXPRESS
                 )
                 if self._sources is None:
                     assert drone_pose is not None
@@ -156,7 +161,7 @@ class BeaconNode:
                         model, motion, np.random.default_rng([seed, index]), drone_pose
                     )
                     truth_pub: zenoh.Publisher | None = session.declare_publisher(
-                        truth_beacon(self.mission, ident), congestion_control=block, express=True
+                        truth_beacon(self.mission, ident), congestion_control=block, express=EXPRESS
                     )
                     static = spec.velocity == (0.0, 0.0)
                     every = max(1, round(self.scenario.radio.rate_hz)) if static else 1
@@ -197,7 +202,8 @@ class BeaconNode:
         if rssi is None:
             return
         sample = RssiSample(beacon=beacon.ident, seq=beacon.seq, stamp_ns=t_ns, rssi_dbm=rssi)
-        beacon.rssi.put(encode(sample))
+        # The Zenoh timestamp says when the sample left (its stamp: what time it is for).
+        beacon.rssi.put(encode(sample), timestamp=self.session.new_timestamp())
         beacon.seq += 1
         self.published += 1
         self.per_beacon[beacon.ident] = beacon.seq

@@ -3,9 +3,12 @@
 ``python -m bench zenoh`` prints:
 
 1. publish → drone receipt delay (p50, p99) with 60 beacons at 10 Hz (600 samples/s):
-   the drone's intake thread notes each sample's receipt on the mission clock; raw: a
-   bare publisher process (60 keys, 10 Hz) and a bare subscriber process (FIFO channel,
-   ``recv()`` in a thread) on the same loopback hub.
+   the beacon sets each sample's Zenoh timestamp when it puts it, the drone's intake
+   thread compares it with the wall clock on receipt; raw: a bare publisher process
+   (60 keys, 10 Hz, its send time in the payload) and a bare subscriber process (FIFO
+   channel, ``recv()`` in a thread) on the same loopback hub. Also shown: the *age* of
+   a sample on receipt, from the time its reading is for (the tick it was taken on),
+   which adds the beacon's own wake-up and its turn among the beacons of its process.
 2. the control loop's tick jitter (p50, p99 of wake-up lateness) in that mission; raw:
    a bare deadline loop (``Event.wait`` to ``next += period``, no work) running beside
    it, under the same load.
@@ -333,6 +336,11 @@ def main() -> None:
         print(
             f"{'control tick work p99 (ms), 60 beacons':<52}"
             f" {_ms(ours.loop.get('work_p99_us')):>16} {'-':>18}"
+        )
+        print(
+            f"{'age of a sample on receipt p50 / p99 (ms)':<52}"
+            f" {_ms(ours.drone.get('age_p50_us')):>7} / {_ms(ours.drone.get('age_p99_us')):<6}"
+            f" {'-':>18}"
         )
         print(
             f"{'samples lost (drone seq gaps / raw seq gaps)':<52}"

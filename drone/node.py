@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import sys
 import threading
+import time
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -78,12 +79,28 @@ class NodeStats:
 
     received: int = 0
     delays_ns: list[int] = field(default_factory=list)
-    """Wall ns from a sample's stamp to its receipt by the intake thread (bounded)."""
+    """Wall ns from a sample's publication (its Zenoh timestamp, when the publisher set
+    one) to its receipt by the intake thread (bounded)."""
+    age_ns: list[int] = field(default_factory=list)
+    """Wall ns from a sample's stamp (the time its reading is for) to its receipt."""
 
-    def add_delay(self, delay_ns: int) -> None:
-        if len(self.delays_ns) >= DELAY_KEEP:
-            del self.delays_ns[: DELAY_KEEP // 2]
-        self.delays_ns.append(delay_ns)
+    def add(self, delay_ns: int | None, age_ns: int) -> None:
+        if delay_ns is not None:
+            _append_bounded(self.delays_ns, delay_ns)
+        _append_bounded(self.age_ns, age_ns)
+
+
+def _append_bounded(values: list[int], value: int) -> None:
+    if len(values) >= DELAY_KEEP:
+        del values[: DELAY_KEEP // 2]
+    values.append(value)
+
+
+def _percentile_us(values: list[int], q: float) -> float | None:
+    if not values:
+        return None
+    ordered = sorted(values)
+    return round(ordered[min(len(ordered) - 1, int(q / 100 * len(ordered)))] / 1000, 1)
 
 
 class DroneNode:
@@ -122,7 +139,8 @@ class DroneNode:
         self.stats = NodeStats()
         self.loop: DeadlineLoop | None = None
         self._core_lock = threading.Lock()
-        self._intake: deque[tuple[str, bytes, int]] = deque()
+        self._intake: deque[tuple[str, bytes, int, int | None]] = deque()
+        """(key, payload, receipt on the mission clock, publish→receipt wall ns)"""
         self._last_seq: dict[str, int] = {}
         self._gone: set[str] = set()
         self._logged: set[str] = set()
@@ -204,10 +222,14 @@ class DroneNode:
             except zenoh.ZError:
                 return  # undeclared and empty
             now = clock.now_ns()
+            stamp = sample.timestamp
+            delay = None
+            if stamp is not None:
+                delay = time.time_ns() - stamp.get_time_as_ntp64().as_nanos()
             if len(intake) >= INTAKE_CAPACITY:
                 self._overflow += 1  # only this thread writes it
                 continue
-            intake.append((str(sample.key_expr), sample.payload.to_bytes(), now))
+            intake.append((str(sample.key_expr), sample.payload.to_bytes(), now, delay))
 
     def _take_liveliness(self, live: zenoh.Subscriber[Any]) -> None:
         while (sample := live.try_recv()) is not None:
@@ -234,7 +256,7 @@ class DroneNode:
         intake = self._intake
         scale = self.clock.time_scale
         for _ in range(len(intake)):
-            key, payload, received_ns = intake.popleft()
+            key, payload, received_ns, delay_ns = intake.popleft()
             beacon = beacon_of_rssi_key(self.mission, key)
             if beacon is None:
                 self._drop("rssi/key", key)
@@ -259,7 +281,7 @@ class DroneNode:
                     self.dropped["rssi/lost"] += sample.seq - last - 1
             self._last_seq[beacon] = sample.seq
             self.stats.received += 1
-            self.stats.add_delay(round((received_ns - sample.stamp_ns) / scale))
+            self.stats.add(delay_ns, round((received_ns - sample.stamp_ns) / scale))
             accepted.append((beacon, sample))
         if coalesce:
             newest = {beacon: sample for beacon, sample in accepted if sample.stamp_ns <= t_ns}
@@ -346,19 +368,15 @@ class DroneNode:
         return state, estimate
 
     def summary(self) -> dict[str, object]:
-        delays = sorted(self.stats.delays_ns)
-
-        def pct(q: float) -> float | None:
-            if not delays:
-                return None
-            return round(delays[min(len(delays) - 1, int(q / 100 * len(delays)))] / 1000, 1)
-
+        stats = self.stats
         return {
             "mode": str(self.core.mode),
-            "received": self.stats.received,
+            "received": stats.received,
             "beacons_seen": len(self._last_seq),
-            "delay_p50_us": pct(50),
-            "delay_p99_us": pct(99),
+            "delay_p50_us": _percentile_us(stats.delays_ns, 50),
+            "delay_p99_us": _percentile_us(stats.delays_ns, 99),
+            "age_p50_us": _percentile_us(stats.age_ns, 50),
+            "age_p99_us": _percentile_us(stats.age_ns, 99),
             "loop": None if self.loop is None else self.loop.stats.summary(),
             "dropped": dict(sorted({**self.dropped, **self.core.dropped}.items())),
         }
