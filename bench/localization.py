@@ -18,6 +18,7 @@ import numpy as np
 
 from drone.localization import Localizer, LocalizerConfig
 from drone.ranging import RangeBank, RangeFilterConfig
+from drone.vehicle import Pose
 from groundstation.simulate import simulate
 from shared.radio import RadioModel
 from shared.scenario import load_scenario
@@ -45,7 +46,7 @@ def errors(
         ranges = bank.ranges(t)
         for name, loc in methods.items():
             start = time.perf_counter()
-            loc.add((x, y), ranges)
+            loc.add(Pose(x, y, z, 0.0), ranges)
             spent[name] += time.perf_counter() - start
         for c in CHECKPOINTS_S:
             if abs(t - c) < 1e-6:

@@ -116,6 +116,7 @@ class DroneCore:
         if reason is not None:
             self.dropped[reason] += 1
             return False
+        self._locator.observe(beacon, float(rssi_dbm), float(t_s))
         return True
 
     @staticmethod
@@ -180,7 +181,7 @@ class DroneCore:
         self._last_t = t_s
         self._altitude = pose.z
         ranges = self._bank.ranges(t_s)
-        self._locator.add(pose.xy(), ranges, t_s)
+        self._locator.add(pose, ranges, t_s)
         command = STOP
         mode = self._mode
         if mode in (Mode.NAVIGATING, Mode.FOLLOWING):

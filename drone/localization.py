@@ -30,6 +30,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from drone.ranging import Range
+from drone.vehicle import Pose
 
 Point = tuple[float, float]
 
@@ -73,10 +74,13 @@ class Localizer:
         self._targets: dict[str, _Target] = {}
         self._cache: dict[str, Point | None] = {}
 
-    def add(self, position: Point, ranges: Mapping[str, Range], t_s: float = 0.0) -> None:
-        """One step: the drone at ``position`` measured ``ranges`` (static targets:
-        the time ``t_s`` does not matter)."""
-        px, py = position
+    def observe(self, beacon: str, rssi_dbm: float, t_s: float) -> None:
+        """Raw readings are not used: this localizer learns from the filtered ranges."""
+
+    def add(self, pose: Pose, ranges: Mapping[str, Range], t_s: float = 0.0) -> None:
+        """One step: the drone at ``pose`` measured ``ranges`` (static targets: the
+        time ``t_s`` does not matter)."""
+        px, py = pose.x, pose.y
         row = np.array([-2.0 * px, -2.0 * py, 1.0])
         outer = np.outer(row, row)
         base = px * px + py * py

@@ -9,6 +9,7 @@ import pytest
 
 from drone.localization import Localizer, LocalizerConfig
 from drone.ranging import Range
+from drone.vehicle import Pose
 
 TARGETS = {"a": (3.0, 7.0), "b": (-2.0, 4.0), "c": (8.0, -1.0)}
 
@@ -26,7 +27,7 @@ def feed(
         for b, s in TARGETS.items():
             d = math.dist(p, s) + (rng.normal(0.0, noise) if noise else 0.0)
             ranges[b] = Range(d, 0.0, noise * noise)
-        loc.add(p, ranges)
+        loc.add(Pose(p[0], p[1], 5.0, 0.0), ranges)
 
 
 def test_converges_exactly_on_a_curved_path_without_noise() -> None:
@@ -59,7 +60,7 @@ def test_a_target_joining_late_or_missing_steps_uses_only_its_own_rows() -> None
             for b, s in TARGETS.items()
             if not (b == "b" and i < 20) and not (b == "c" and i % 3 == 0)
         }
-        loc.add(p, ranges)
+        loc.add(Pose(p[0], p[1], 5.0, 0.0), ranges)
     for b, s in TARGETS.items():
         assert loc.estimate(b) == pytest.approx(s, abs=1e-6)
 

@@ -8,11 +8,13 @@ from __future__ import annotations
 
 from drone.strategies.base import Strategy, StrategyConfig
 from drone.strategies.paper import PaperStrategy
+from drone.strategies.pursuit import PursuitStrategy
 from shared.errors import ScenarioError
 from shared.scenario import Scenario
 
 STRATEGIES: dict[str, type[Strategy]] = {
     PaperStrategy.name: PaperStrategy,
+    PursuitStrategy.name: PursuitStrategy,
 }
 
 

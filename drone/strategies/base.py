@@ -25,7 +25,7 @@ from typing import ClassVar, Protocol
 from drone.localization import Localizer
 from drone.ranging import Range
 from drone.vehicle import Pose, VehicleCommand
-from shared.scenario import DroneConfig, NavigationConfig, Scenario
+from shared.scenario import DroneConfig, NavigationConfig, RadioConfig, Scenario
 
 Point = tuple[float, float]
 
@@ -36,6 +36,8 @@ class StrategyConfig:
 
     drone: DroneConfig
     navigation: NavigationConfig
+    radio: RadioConfig
+    """The drone's own radio model (eq. 4 parameters), to invert RSSI."""
     dt_s: float
     mobile: bool
     """The group is declared mobile: follow it, never stop (the paper's mobile variant)."""
@@ -45,6 +47,7 @@ class StrategyConfig:
         return cls(
             drone=scenario.drone,
             navigation=scenario.navigation,
+            radio=scenario.radio,
             dt_s=scenario.mission.dt_s,
             mobile=declared_mobile(scenario),
         )
@@ -77,9 +80,12 @@ class Locator(Protocol):
 
 
 class Tracker(Locator, Protocol):
-    """What the core feeds every step: a :class:`Locator` that learns from ranges."""
+    """What the core feeds: a :class:`Locator` that learns from the readings (every
+    accepted RSSI sample, as it arrives) and from the filtered ranges (every step)."""
 
-    def add(self, position: Point, ranges: Mapping[str, Range], t_s: float = 0.0) -> None: ...
+    def observe(self, beacon: str, rssi_dbm: float, t_s: float) -> None: ...
+
+    def add(self, pose: Pose, ranges: Mapping[str, Range], t_s: float = 0.0) -> None: ...
 
     def forget(self, beacon: str) -> None: ...
 

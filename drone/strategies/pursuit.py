@@ -1,0 +1,230 @@
+"""The strategy ``pursuit`` (the default): fly to the Welzl centre of the estimates.
+
+The paper steers toward the farthest target with a sliding-mode law and stops when
+conditions (7)/(8) certify the centre; measured, that orbits ~1.5 m off the optimum and
+rarely stops (README, "The paper, as written"). Here the drone instead estimates
+*every* target's position from its RSSI history (:mod:`drone.tracking`) and flies
+straight to the centre of the smallest circle around the estimates, which is the
+optimum itself once the estimates are right:
+
+- **certain** — every fix is trusted and the fixes that decide the circle (those within
+  a few standard deviations of it) have a standard deviation below ``certainty``·r:
+  go straight to the centre; on arrival (within ``arrive_tol_m``) stop and ask for the
+  altitude whose camera footprint covers the circle plus the remaining uncertainty.
+- **uncertain** (shadowing noise): orbit the estimated centre at ``orbit_share``·r.
+  Staying on the centre would add readings from one place only, which narrows the
+  range to each target but not its bearing; the orbit keeps the geometry rich.
+- **moving group** (declared mobile): never stop; follow the centre with the velocity
+  of the centre of the predicted estimates as feed-forward.
+- **too spread** (r larger than the footprint at z_max): cruise — orbit the centre at
+  the radius that sweeps the footprint over the circle's rim, at z_max; every target is
+  seen once per lap, 2π·ρ/v̄ (``Plan.revisit_s``).
+
+Before the first fix (the first few tenths of a second) the drone turns at ū while
+moving at v̄: the arc gives the least squares the geometry it needs. Inputs are the
+tracker's estimates, the drone's own pose and time — never true positions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
+from drone.tracking import GroupTracker, Snapshot, TrackerConfig
+from drone.vehicle import STOP, Pose, VehicleCommand
+from shared.geometry import smallest_enclosing_circle
+from shared.radio import RadioModel
+
+
+@dataclass(frozen=True)
+class PursuitConfig:
+    certainty: float = 0.04
+    """Stop only once the deciding fixes' standard deviation is below this share of r."""
+    orbit_share: float = 0.8
+    """Radius of the information-gathering orbit, as a share of the circle's radius."""
+    min_orbit_m: float = 1.0
+    arrive_tol_m: float = 0.005
+    """Distance to the centre at which the drone counts as arrived (m)…"""
+    arrive_share: float = 0.1
+    """…or this share of the centre's uncertainty, if larger."""
+    cover_sigmas: float = 2.0
+    """Margin of the final altitude: the circle's radius plus this many standard deviations."""
+    follow_time_s: float = 0.5
+    """Time constant of the follow mode's position loop (s)."""
+    release: float = 1.5
+    """Once certain, the drone stays committed until the uncertainty exceeds this many
+    times the threshold (hysteresis: no dithering between orbit and approach)."""
+    explore_budget_s: float = 240.0
+    """After this long uncertain, commit to the best estimate anyway (and say so)."""
+
+
+_ALIGNED_RAD = 0.02
+"""Heading error below which the final approach goes straight (≈ 1 mm per 5 cm)."""
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class PursuitStrategy(Strategy):
+    name = "pursuit"
+    summary = "fly to the Welzl centre of every target's estimate (weighted LS + log-RSSI EKF)"
+
+    def __init__(self, config: StrategyConfig, params: PursuitConfig | None = None) -> None:
+        super().__init__(config)
+        self.params = params or PursuitConfig()
+        self._tracker = GroupTracker(
+            TrackerConfig.from_radio(RadioModel.from_config(config.radio), config.mobile)
+        )
+        self._committed = False
+        self._orbiting = False
+        self._start_s: float | None = None
+        self.budget_spent = False
+        """The exploration budget ran out before the estimates were certain."""
+
+    def _t0(self, view: View) -> float:
+        if self._start_s is None:
+            self._start_s = view.t_s
+        return self._start_s
+
+    def make_tracker(self) -> GroupTracker:
+        return self._tracker
+
+    def plan(self, view: View) -> Plan:
+        snap = self._tracker.snapshot()
+        if not snap.ids:
+            return Plan(command=STOP)
+        farthest = view.ranges[0][0] if view.ranges else None
+        points = self._points(snap, view.pose)
+        if points is None:
+            # No fix yet for some beacon: an arc at full speed and turn rate gives the
+            # least squares its first geometry.
+            drone = self.config.drone
+            return Plan(VehicleCommand(drone.u_max, drone.v_max, 0.0), farthest=farthest)
+        circle = smallest_enclosing_circle(points)
+        center = (circle.x, circle.y)
+        estimates = {b: (float(points[i, 0]), float(points[i, 1])) for i, b in enumerate(snap.ids)}
+        base = Plan(STOP, farthest=farthest, center=center, radius_m=circle.r, estimates=estimates)
+        if self.config.mobile:
+            return self._follow(view.pose, snap, points, center, base)
+        uncertainty = self._uncertainty(snap, points, center, circle.r)
+        threshold = self.params.certainty * max(circle.r, 1.0)
+        if self._committed:
+            self._committed = uncertainty < self.params.release * threshold
+        else:
+            self._committed = uncertainty < threshold
+        if not self._committed and view.t_s - self._t0(view) >= self.params.explore_budget_s:
+            self._committed = self.budget_spent = True
+        certain = self._committed
+        distance = math.dist(view.pose.xy(), center)
+        orbit = max(self.params.min_orbit_m, self.params.orbit_share * circle.r)
+        # Approach first (the straight leg already adds geometry); orbit only if the
+        # drone reaches the rough centre still uncertain, until it is certain.
+        self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
+        if self._orbiting:
+            return _with(base, self._orbit(view.pose, center, orbit))
+        # Under noise the centre estimate moves by centimetres from step to step:
+        # arriving closer than a share of its uncertainty means nothing.
+        arrive = self.params.arrive_tol_m
+        if math.isfinite(uncertainty):
+            arrive = max(arrive, self.params.arrive_share * uncertainty)
+        if certain and distance <= arrive:
+            margin = self.params.cover_sigmas * uncertainty
+            return _with(
+                base, STOP, converged=True, altitude_m=self.config.altitude_for(circle.r + margin)
+            )
+        return _with(base, self._goto(view.pose, center))
+
+    # -- estimates -----------------------------------------------------------------
+
+    @staticmethod
+    def _points(snap: Snapshot, pose: Pose) -> np.ndarray | None:
+        """Trusted fixes as they are; an untrusted one keeps its bearing but is put at
+        its measured range (the range is known far better than the bearing early on).
+        None while some beacon has no fix at all."""
+        pos = snap.positions
+        if not np.isfinite(pos).all():
+            return None
+        here = np.array(pose.xy())
+        rel = pos - here
+        norm = np.hypot(rel[:, 0], rel[:, 1])
+        ranges = np.nan_to_num(snap.ranges, nan=0.0)
+        scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
+        return np.where(snap.trusted[:, None], pos, scaled)
+
+    @staticmethod
+    def _uncertainty(snap: Snapshot, points: np.ndarray, center: Point, r: float) -> float:
+        """The largest standard deviation among the fixes that may decide the circle."""
+        if not snap.trusted.all():
+            return math.inf
+        gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
+        deciding = gap >= r - 3.0 * snap.sd - 0.05
+        return float(snap.sd[deciding].max()) if deciding.any() else 0.0
+
+    # -- steering ------------------------------------------------------------------
+
+    def _goto(self, pose: Pose, target: Point) -> VehicleCommand:
+        """Turn toward ``target`` and close in.
+
+        Far off, turn while moving (the arc costs less than stopping to turn). Within a
+        turning radius v̄/ū a moving turn would circle the point, so turn on the spot
+        until aligned, then go straight, arriving exactly within one period.
+        """
+        drone, dt = self.config.drone, self.config.dt_s
+        dx, dy = target[0] - pose.x, target[1] - pose.y
+        distance = math.hypot(dx, dy)
+        error = _wrap(math.atan2(dy, dx) - pose.heading)
+        u = max(-drone.u_max, min(drone.u_max, error / dt))
+        if distance > drone.v_max / drone.u_max:
+            v = drone.v_max * math.cos(error) if abs(error) < 0.5 * math.pi else 0.0
+            return VehicleCommand(u, v, 0.0)
+        if abs(error) > _ALIGNED_RAD:
+            return VehicleCommand(u, 0.0, 0.0)
+        return VehicleCommand(u, min(drone.v_max, distance / dt), 0.0)
+
+    def _orbit(self, pose: Pose, center: Point, radius: float) -> VehicleCommand:
+        """Circle ``center`` counter-clockwise at ``radius`` (a guiding vector field)."""
+        drone, dt = self.config.drone, self.config.dt_s
+        dx, dy = pose.x - center[0], pose.y - center[1]
+        out = math.hypot(dx, dy)
+        heading = math.atan2(dy, dx) + 0.5 * math.pi + math.atan2(out - radius, 0.7)
+        error = _wrap(heading - pose.heading)
+        return VehicleCommand(max(-drone.u_max, min(drone.u_max, error / dt)), drone.v_max, 0.0)
+
+    def _follow(
+        self, pose: Pose, snap: Snapshot, points: np.ndarray, center: Point, base: Plan
+    ) -> Plan:
+        """Track the moving centre: its velocity as feed-forward plus a position loop."""
+        drone, dt = self.config.drone, self.config.dt_s
+        ahead = smallest_enclosing_circle(points + snap.velocities)
+        tau = self.params.follow_time_s
+        vx = (ahead.x - center[0]) + (center[0] - pose.x) / tau
+        vy = (ahead.y - center[1]) + (center[1] - pose.y) / tau
+        speed = math.hypot(vx, vy)
+        if speed < 1e-9:
+            return _with(base, STOP)
+        error = _wrap(math.atan2(vy, vx) - pose.heading)
+        u = max(-drone.u_max, min(drone.u_max, error / dt))
+        v = min(drone.v_max, speed) * max(0.0, math.cos(error))
+        return _with(base, VehicleCommand(u, v, 0.0))
+
+
+def _with(
+    plan: Plan,
+    command: VehicleCommand,
+    *,
+    converged: bool = False,
+    altitude_m: float | None = None,
+) -> Plan:
+    return Plan(
+        command=command,
+        farthest=plan.farthest,
+        converged=converged,
+        altitude_m=altitude_m,
+        center=plan.center,
+        radius_m=plan.radius_m,
+        estimates=plan.estimates,
+    )

@@ -1,0 +1,112 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drone.tracking import GroupTracker, TrackerConfig
+from drone.vehicle import Pose
+
+TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
+Z = 5.0
+
+
+def fly(
+    tracker: GroupTracker,
+    path: list[tuple[float, float]],
+    sigma_db: float = 0.0,
+    seed: int = 0,
+    velocities: np.ndarray | None = None,
+    dt: float = 0.1,
+) -> None:
+    rng = np.random.default_rng(seed)
+    vel = np.zeros_like(TARGETS) if velocities is None else velocities
+    for i, (x, y) in enumerate(path):
+        t = i * dt
+        where = TARGETS + vel * t
+        d3 = np.sqrt(((where - (x, y)) ** 2).sum(axis=1) + Z * Z)
+        rssi = -40.0 - 20.0 * np.log10(d3) + (rng.normal(0.0, sigma_db, len(d3)) if sigma_db else 0)
+        for j, value in enumerate(rssi):
+            tracker.observe(f"b{j}", float(value), t)
+        tracker.add(Pose(x, y, Z, 0.0), None, t)
+
+
+def orbit(
+    n: int, radius: float = 3.0, center: tuple[float, float] = (5.0, 5.0)
+) -> list[tuple[float, float]]:
+    return [
+        (
+            center[0] + radius * math.cos(0.5 * 0.1 * i / radius),
+            center[1] + radius * math.sin(0.5 * 0.1 * i / radius),
+        )
+        for i in range(n)
+    ]
+
+
+def test_noise_free_fixes_are_exact_and_certain() -> None:
+    tracker = GroupTracker(TrackerConfig())
+    fly(tracker, orbit(60))
+    snap = tracker.snapshot()
+    assert snap.trusted.all()
+    np.testing.assert_allclose(snap.positions, TARGETS, atol=1e-6)
+    assert snap.sd.max() < 0.01
+    assert tracker.estimate("b0") == pytest.approx(tuple(TARGETS[0]), abs=1e-6)
+
+
+def test_a_straight_path_is_never_trusted() -> None:
+    tracker = GroupTracker(TrackerConfig())
+    fly(tracker, [(0.1 * i, 0.0) for i in range(100)])
+    snap = tracker.snapshot()
+    assert not snap.trusted.any()  # the mirror image explains the ranges equally well
+    assert tracker.estimate("b0") is None
+
+
+@pytest.mark.parametrize("sigma_db", [2.0, 4.0])
+def test_noisy_fixes_converge_and_their_spread_is_honest(sigma_db: float) -> None:
+    tracker = GroupTracker(TrackerConfig(shadowing_sigma_db=sigma_db))
+    fly(tracker, orbit(3000, radius=4.0), sigma_db=sigma_db, seed=3)
+    snap = tracker.snapshot()
+    error = np.hypot(*(snap.positions - TARGETS).T)
+    assert snap.trusted.all()
+    assert error.max() < 0.6
+    # The stated standard deviation is of the order of the real error (not 10× smaller).
+    assert np.median(error / snap.sd) < 3.0
+
+
+def test_weights_from_the_readings_would_bias_the_fix() -> None:
+    # Regression guard for the weighting: the fix must not be pulled toward the drone.
+    tracker = GroupTracker(TrackerConfig(shadowing_sigma_db=2.0, ekf=False))
+    fly(tracker, orbit(3000, radius=4.0), sigma_db=2.0, seed=5)
+    snap = tracker.snapshot()
+    center = np.array([5.0, 5.0])
+    pulled = np.hypot(*(TARGETS - center).T) - np.hypot(*(snap.positions - center).T)
+    assert abs(float(np.mean(pulled))) < 0.15
+
+
+def test_moving_targets_are_tracked_with_their_velocity() -> None:
+    velocities = np.array([[0.1, 0.0], [0.05, 0.0], [0.2, 0.0], [0.0, 0.0]])
+    tracker = GroupTracker(TrackerConfig(mobile=True))
+    fly(tracker, orbit(300), velocities=velocities)
+    snap = tracker.snapshot()
+    now = TARGETS + velocities * 29.9
+    np.testing.assert_allclose(snap.positions, now, atol=1e-4)
+    np.testing.assert_allclose(snap.velocities, velocities, atol=1e-5)
+
+
+def test_forget_and_rejoin() -> None:
+    tracker = GroupTracker(TrackerConfig())
+    fly(tracker, orbit(60))
+    tracker.forget("b1")
+    assert "b1" not in tracker.snapshot().ids
+    assert tracker.estimate("b1") is None
+    fly(tracker, orbit(60))
+    assert tracker.snapshot().trusted.all()
+
+
+def test_many_beacons_grow_the_arrays() -> None:
+    tracker = GroupTracker(TrackerConfig(), capacity=2)
+    for i in range(40):
+        tracker.observe(f"x{i}", -55.0, 0.0)
+    tracker.add(Pose(0.0, 0.0, Z, 0.0), None, 0.0)
+    assert len(tracker.snapshot().ids) == 40
