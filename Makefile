@@ -3,18 +3,30 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+JS_STAMP := tests/js/node_modules/.installed
+NPM := $(shell command -v npm 2>/dev/null)
 SCENARIO ?= scenarios/fig5.toml
+# Mission time runs this many times faster than wall time (the mission is ~20 s).
+TIME_SCALE ?= 10
 
 .PHONY: run test lint unit bench simulate clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+# Foxglove's TypeScript MCAP reader, for the cross-reader test (skipped without npm).
+$(JS_STAMP): tests/js/package-lock.json
+ifneq ($(NPM),)
+	$(NPM) ci --prefix tests/js --no-audit --no-fund --loglevel=error
+	touch $(JS_STAMP)
+else
+	@echo "npm not found: tests/test_mcap_js.py will be skipped"
+endif
+
 run: $(STAMP)
-	$(PY) -m groundstation run $(SCENARIO)
+	$(PY) -m groundstation run $(SCENARIO) --time-scale $(TIME_SCALE)
 
 simulate: $(STAMP)
 	$(PY) -m groundstation simulate $(SCENARIO)
@@ -24,7 +36,7 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy
 
-unit: $(STAMP)
+unit: $(STAMP) $(JS_STAMP)
 	$(PY) -m pytest -q
 
 test: lint unit

@@ -19,6 +19,7 @@ from shared.clock import MissionClock, add_clock_arguments, clock_from_args
 from shared.errors import RangecoverError
 from shared.keys import check_name
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
+from shared.logbus import process_logging
 from shared.scenario import load_scenario
 from shared.session import (
     ZenohOptions,
@@ -104,14 +105,19 @@ def run_beacons(
             die_with_parent(parent_pid)
             if feed is not None and stream is not None:
                 feed.start(stream)
-            with open_session(zenoh) as session:
+            mission = scenario.mission.name
+            with (
+                open_session(zenoh) as session,
+                process_logging(session, mission, "beacon", chosen[0], clock) as log,
+            ):
                 node = BeaconNode(session, scenario, chosen, clock, sources)
-                print(
-                    f"beacon: {len(chosen)} beacon(s) of mission {scenario.mission.name} up"
-                    f" ({'simulated RSSI' if sources is None else 'RSSI from ' + rssi_from})",
-                    file=sys.stderr,
+                log.info(
+                    f"{len(chosen)} beacon(s) of mission {mission} up"
+                    f" ({'simulated RSSI' if sources is None else 'RSSI from ' + rssi_from})"
                 )
                 node.run(stop)
+                # Said while the session is still open, so the recording has it too.
+                log.info(f"stopped after {node.published} samples")
     finally:
         if feed is not None:
             feed.close(0.1)

@@ -21,7 +21,7 @@ in batches. Each RSSI sample carries a Zenoh timestamp of when it was put (its
 
 from __future__ import annotations
 
-import sys
+import logging
 import threading
 from dataclasses import dataclass
 
@@ -36,6 +36,8 @@ from shared.keys import alive, beacon_rssi, truth_beacon, truth_drone
 from shared.messages import RssiSample, Truth, decode, encode
 from shared.radio import RadioModel
 from shared.scenario import Scenario
+
+_log = logging.getLogger("rangecover.beacon")
 
 MAX_EXTRAPOLATION_NS = 500_000_000
 EXPRESS = False
@@ -81,7 +83,7 @@ class DronePose:
                 truth = decode(Truth, sample.payload.to_bytes())
             except MessageError as exc:
                 if self.bad == 0:
-                    print(f"beacon: dropped a drone truth sample: {exc}", file=sys.stderr)
+                    _log.warning(f"dropped a drone truth sample: {exc}")
                 self.bad += 1
                 continue
             if len(truth.position) != 3:

@@ -59,7 +59,7 @@ def run_all(
     seeds: int = SEEDS,
 ) -> list[Outcome]:
     """Every (m, seed) run, in parallel, with a progress bar on stderr."""
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
 
     tasks = [(m, s) for m in sizes for s in range(1, seeds + 1)]
     tasks.sort(key=lambda t: -t[0])  # the longest first: better packing

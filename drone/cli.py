@@ -12,6 +12,7 @@ from pathlib import Path
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
 from shared.errors import RangecoverError
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
+from shared.logbus import process_logging
 from shared.scenario import load_scenario
 from shared.session import (
     ZenohOptions,
@@ -65,7 +66,13 @@ def run_drone(
     stop = threading.Event()
     with stop_on_signals(stop):
         die_with_parent(parent_pid)
-        with open_session(zenoh) as session:
+        mission = scenario.mission.name
+        with (
+            open_session(zenoh) as session,
+            process_logging(
+                session, scenario.mission.name, "drone", scenario.drone.id, clock
+            ) as log,
+        ):
             node = DroneNode(
                 session,
                 scenario,
@@ -74,12 +81,12 @@ def run_drone(
                 publish_truth=publish_truth,
                 autostart=autostart,
             )
-            print(
-                f"drone: {scenario.drone.id} of mission {scenario.mission.name} up"
-                f" (strategy {node.core.strategy_name})",
-                file=sys.stderr,
+            log.info(
+                f"{scenario.drone.id} of mission {mission} up (strategy {node.core.strategy_name})"
             )
             node.run(stop)
+            # Said while the session is still open, so the recording has it too.
+            log.info(f"stopped in mode {node.core.mode}; dropped {dict(node.core.dropped)}")
     print(f"drone: stats {json.dumps(node.summary())}", file=sys.stderr)
     return EXIT_OK
 

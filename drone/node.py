@@ -27,7 +27,7 @@ never subscribes to the beacons' truth.
 
 from __future__ import annotations
 
-import sys
+import logging
 import threading
 import time
 from collections import Counter, deque
@@ -62,6 +62,8 @@ from shared.messages import (
     encode,
 )
 from shared.scenario import Scenario
+
+_log = logging.getLogger("rangecover.drone")
 
 RSSI_CHANNEL_CAPACITY = 1 << 16
 INTAKE_CAPACITY = 1 << 18
@@ -304,7 +306,7 @@ class DroneNode:
         if kind not in self._logged and len(self._logged) < 1000:
             self._logged.add(kind)
             extra = f": {detail}" if detail else ""
-            print(f"drone: dropped a sample on {key} ({reason}){extra}", file=sys.stderr)
+            _log.warning(f"dropped a sample on {key} ({reason}){extra}")
 
     # -- commands ------------------------------------------------------------------------
     def _serve_commands(self, handler: Any) -> None:

@@ -40,6 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--beacons-per-process", type=int, default=1, metavar="K", help="host K beacons per process"
     )
+    run.add_argument(
+        "--no-report",
+        dest="report",
+        action="store_false",
+        help="skip the analysis report (metrics, plots) written beside the recording",
+    )
     from shared.session import add_zenoh_arguments
 
     record = sub.add_parser("record", help="record a mission's key space to MCAP")
@@ -52,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_clock_arguments(record)
     add_lifecycle_arguments(record)
+    from groundstation.recording.sinks import add_sink_arguments
+
+    add_sink_arguments(record)
 
     replay = sub.add_parser("replay", help="republish a recording over Zenoh")
     replay.add_argument("file", type=Path, help="MCAP recording")
@@ -82,6 +91,19 @@ def build_parser() -> argparse.ArgumentParser:
         help="also feed the recorded RSSI and pose through the current estimator (open loop)",
     )
 
+    experiment = sub.add_parser(
+        "experiment", help="regenerate the paper's evaluation (report + figures), both strategies"
+    )
+    experiment.add_argument("name", metavar="NAME", help="table3, fig4, fig5, fig7, noise or all")
+    experiment.add_argument("--out", type=Path, required=True, help="folder for the report")
+    experiment.add_argument(
+        "--seeds", type=int, default=None, metavar="N", help="seeds per configuration"
+    )
+    experiment.add_argument(
+        "--workers", type=int, default=None, metavar="W", help="worker processes (default 2)"
+    )
+    experiment.add_argument("--quick", action="store_true", help="a tiny configuration")
+
     recover = sub.add_parser("recover", help="make a truncated recording whole and indexed")
     recover.add_argument("source", type=Path, metavar="IN", help="truncated MCAP file")
     recover.add_argument("target", type=Path, metavar="OUT", help="MCAP file to write")
@@ -109,9 +131,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                 strategy=args.strategy,
                 seed=args.seed,
                 beacons_per_process=args.beacons_per_process,
+                report=args.report,
             )
         if args.command == "record":
             from groundstation.recording.recorder import run_recorder
+            from groundstation.recording.sinks import sink_options_from_args
             from shared.clock import clock_from_args
             from shared.session import zenoh_options_from_args
 
@@ -122,6 +146,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 zenoh=zenoh_options_from_args(args),
                 clock=clock_from_args(args),
                 parent_pid=args.parent_pid,
+                sink_options=sink_options_from_args(args),
             )
         if args.command == "replay":
             from groundstation.recording.replay import run_replay
@@ -139,6 +164,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             from groundstation.analysis.analyze import run_analyze
 
             return run_analyze(args.files, out_dir=args.out, rerun=args.rerun)
+        if args.command == "experiment":
+            from groundstation.analysis.experiments import run_experiment
+
+            return run_experiment(
+                args.name,
+                out_dir=args.out,
+                seeds=args.seeds,
+                workers=args.workers,
+                quick=args.quick,
+            )
         if args.command == "recover":
             from groundstation.recording.recover import run_recover
 

@@ -97,8 +97,12 @@ def run_mission(
     beacons_per_process: int = 1,
     *,
     timings: LaunchTimings | None = None,
+    report: bool = False,
 ) -> int:
-    """Run the mission of ``scenario_path``; 0 if it reached its goal, 1 if not."""
+    """Run the mission of ``scenario_path``; 0 if it reached its goal, 1 if not.
+
+    With ``report``, the recording is also analysed into ``<file stem>-report/``
+    beside it (metrics, Markdown report, plots), as ``analyze`` would."""
     scenario = load_scenario(scenario_path, seed)
     if not (math.isfinite(time_scale) and time_scale > 0):
         raise LaunchArgumentError("--time-scale", time_scale, "must be a finite number > 0")
@@ -116,6 +120,7 @@ def run_mission(
         beacons_per_process=beacons_per_process,
         timings=timings or LaunchTimings(),
         say=_Say(json_only),
+        report=report,
     )
     return launch.run(json_only)
 
@@ -174,7 +179,9 @@ class Launch:
         beacons_per_process: int,
         timings: LaunchTimings,
         say: _Say,
+        report: bool = False,
     ) -> None:
+        self.report = report
         self.scenario = scenario
         self.scenario_path = scenario_path
         self.mission = scenario.mission.name
@@ -192,6 +199,19 @@ class Launch:
         self.children: list[Child] = []
         self.stop = threading.Event()
         self.failure: str | None = None
+
+    def _write_report(self, json_only: bool) -> None:
+        """Analyse the recording beside it; a failed analysis is said, not fatal."""
+        from groundstation.analysis.analyze import REPORT_FILE, analyze_file
+
+        out = _report_dir(self.mcap_path)
+        try:
+            analyze_file(self.mcap_path, out)
+        except RangecoverError as exc:
+            self.say.error(f"no report: {exc}")
+            return
+        if not json_only:
+            print(f"  report: {out / REPORT_FILE}")
 
     # -- the whole run -------------------------------------------------------------------
     def run(self, json_only: bool) -> int:
@@ -417,9 +437,15 @@ class Launch:
             print(result_json(result))
         else:
             print(_summary(self.mission, result, info, self.mcap_path, self.log_dir))
+        if self.report:
+            self._write_report(json_only)
         if self.failure is not None:
             return EXIT_GOAL_FAILED
         return code
+
+
+def _report_dir(mcap: Path) -> Path:
+    return mcap.with_name(f"{mcap.stem}-report")
 
 
 def _status_text(state: DroneState, half_fov_tan: float) -> str:

@@ -222,7 +222,7 @@ def run_simulate(
     bar = None
     progress: Progress | None = None
     if not json_only and sys.stderr.isatty():
-        from tqdm import tqdm  # type: ignore[import-untyped]
+        from tqdm import tqdm
 
         bar = tqdm(total=scenario.mission.duration_s, unit="s", file=sys.stderr, leave=False)
 

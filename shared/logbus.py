@@ -17,6 +17,9 @@ ZenohLogHandler(logs))``.
 from __future__ import annotations
 
 import logging
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any, Protocol
 
 import zenoh
@@ -105,3 +108,27 @@ class ZenohLogHandler(logging.Handler):
             )
         except zenoh.ZError:
             self.handleError(record)
+
+
+@contextmanager
+def process_logging(
+    session: zenoh.Session, mission: str, role: str, ident: str, clock: _Clock
+) -> Iterator[logging.Logger]:
+    """Route the ``rangecover`` loggers of this process to stderr and to
+    ``log/<role>/<id>`` for as long as the block runs (then remove the Zenoh handler,
+    before the session closes)."""
+    root = logging.getLogger("rangecover")
+    root.setLevel(logging.INFO)
+    if not any(getattr(h, "_rangecover_stderr", False) for h in root.handlers):
+        stderr = logging.StreamHandler(sys.stderr)
+        stderr.setFormatter(logging.Formatter(f"{role} {ident}: %(message)s"))
+        stderr._rangecover_stderr = True  # type: ignore[attr-defined]
+        root.addHandler(stderr)
+    publisher = LogPublisher(session, mission, role, ident, clock)
+    handler = ZenohLogHandler(publisher)
+    root.addHandler(handler)
+    try:
+        yield root.getChild(role)
+    finally:
+        root.removeHandler(handler)
+        publisher.close()

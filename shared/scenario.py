@@ -43,7 +43,7 @@ class DroneConfig:
     v_max: float = 0.5
     u_max: float = 1.0
     w_max: float = 1.0
-    strategy: str = "paper"
+    strategy: str = "pursuit"
     max_beacons: int = 2000
     """The largest group the drone accepts; beacons past it are dropped and counted."""
 

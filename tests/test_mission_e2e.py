@@ -20,6 +20,7 @@ from mcap.reader import make_reader
 from drone.strategies import STRATEGIES
 from groundstation.launcher import LaunchArgumentError, LaunchTimings, run_mission
 from groundstation.simulate import simulate
+from groundstation.recording import foxglove as fox
 from shared import keys
 from shared.messages import DroneState, RssiSample, Truth, decode
 from shared.result import parse_result
@@ -79,7 +80,7 @@ def test_a_clean_run_records_every_sample(
     )
     result = parse_result(capsys.readouterr().out)
     assert code in (0, 1)
-    assert result.strategy == "paper"
+    assert result.strategy == "pursuit"  # the default of [drone] strategy
     assert len(result.final_targets) == 4
 
     mcap, logs = one_run(out)
@@ -97,6 +98,25 @@ def test_a_clean_run_records_every_sample(
         expected[keys.beacon_rssi(m, b)] = "RssiSample"
         expected[keys.truth_beacon(m, b)] = "Truth"
         expected[keys.alive(m, "beacon", b)] = "LivelinessChange"
+    # Every process logs on log/<role>/<id> (a beacon process under its first beacon).
+    for role, ident in (
+        ("drone", "d1"),
+        ("recorder", "recorder"),
+        ("beacon", "b01"),
+        ("beacon", "b04"),
+    ):
+        expected[keys.log(m, role, ident)] = "LogRecord"
+    # Beside the raw topics, the Foxglove views under Foxglove's own schema names.
+    expected |= {
+        fox.TOPIC_POSE: fox.POSE_IN_FRAME,
+        fox.TOPIC_TF: fox.FRAME_TRANSFORM,
+        fox.TOPIC_PATH: fox.POSES_IN_FRAME,
+        fox.TOPIC_TRUE_TARGETS: fox.SCENE_UPDATE,
+        fox.TOPIC_ESTIMATED_TARGETS: fox.SCENE_UPDATE,
+        fox.TOPIC_CIRCLES: fox.SCENE_UPDATE,
+        fox.TOPIC_COVERAGE: "CoverageView",
+        fox.TOPIC_LOG: fox.LOG,
+    }
     assert schemas == expected
 
     published = published_counts(logs)

@@ -188,4 +188,6 @@ def test_registry_and_unknown_name() -> None:
     with pytest.raises(UnknownStrategyError) as info:
         make_strategy("nope", scenario(), "--strategy")
     assert isinstance(info.value, RangecoverError)
-    assert str(info.value) == "test.toml: --strategy = 'nope': unknown strategy (known: paper)"
+    known = ", ".join(STRATEGIES)
+    assert "pursuit" in STRATEGIES
+    assert str(info.value) == f"test.toml: --strategy = 'nope': unknown strategy (known: {known})"

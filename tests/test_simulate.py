@@ -60,7 +60,7 @@ def test_same_seed_gives_byte_identical_json() -> None:
     lines = first.stdout.splitlines()
     assert len(lines) == 1
     data = json.loads(lines[0])
-    assert data["strategy"] == "paper" and len(data["final_targets"]) == 10
+    assert data["strategy"] == "pursuit" and len(data["final_targets"]) == 10
     other = simulate_cli(str(FIG5), "--json", "--seed", "2")
     assert json.loads(other.stdout)["final_targets"] != data["final_targets"]
 

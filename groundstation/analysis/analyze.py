@@ -42,7 +42,7 @@ def _bar(desc: str) -> Any:
     def factory(total: int) -> Progress | None:
         if total < PROGRESS_MIN or not sys.stderr.isatty():
             return None
-        from tqdm import tqdm  # type: ignore[import-untyped]
+        from tqdm import tqdm
 
         bar = tqdm(total=total, unit="msg", desc=desc, file=sys.stderr, leave=False)
         return bar.update

@@ -19,6 +19,8 @@ write what is still queued, then the file is finished. SIGINT and SIGTERM stop
 
 from __future__ import annotations
 
+import logging
+import math
 import sys
 import threading
 import time
@@ -30,14 +32,19 @@ from typing import Any
 import msgspec
 import zenoh
 
+from groundstation.recording.metadata import write_header
+from groundstation.recording.sinks import SinkOptions, open_sink
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
-from groundstation.recording.writer import McapSink, RecordingError
+from groundstation.recording.writer import RecordingError, Sink
 from shared.clock import MissionClock
 from shared.errors import MessageError
 from shared.keys import alive, alive_of_key, all_alive, check_name, mission_all
 from shared.lifecycle import die_with_parent, stop_on_signals
+from shared.logbus import process_logging
 from shared.messages import Message, decode, encode
 from shared.session import ZenohOptions, open_session
+
+_log = logging.getLogger("rangecover.recorder")
 
 RECORDER_ROLE = "recorder"
 DEFAULT_CAPACITY = 1 << 16
@@ -51,7 +58,7 @@ class Recorder:
         self,
         session: zenoh.Session,
         mission: str,
-        sink: McapSink,
+        sink: Sink,
         clock: MissionClock,
         *,
         ident: str = RECORDER_ROLE,
@@ -184,7 +191,7 @@ class Recorder:
         if kind not in self._logged and len(self._logged) < 1000:
             self._logged.add(kind)
             extra = f": {detail}" if detail else ""
-            print(f"recorder: dropped a sample on {key} ({reason}){extra}", file=sys.stderr)
+            _log.warning(f"dropped a sample on {key} ({reason}){extra}")
 
 
 def run_recorder(
@@ -196,31 +203,33 @@ def run_recorder(
     clock: MissionClock | None = None,
     parent_pid: int | None = None,
     ident: str = RECORDER_ROLE,
+    sink_options: SinkOptions | None = None,
 ) -> int:
     """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop."""
     check_name("mission", mission)
     clock = clock or MissionClock(time.time_ns())
-    scenario_bytes = _read_scenario(scenario)
+    camera_fov = _camera_fov(scenario)
     stop = threading.Event()
     with stop_on_signals(stop):
         die_with_parent(parent_pid)
-        with open_session(zenoh) as session, McapSink(out) as sink:
-            sink.add_metadata(
-                "rangecover",
-                {
-                    "mission": mission,
-                    "epoch_ns": str(clock.epoch_ns),
-                    "time_scale": repr(clock.time_scale),
-                    "scenario": "" if scenario is None else str(scenario),
-                },
+        sink_cm = open_sink(out, mission=mission, options=sink_options, camera_fov_rad=camera_fov)
+        with (
+            open_session(zenoh) as session,
+            sink_cm as sink,
+            process_logging(session, mission, RECORDER_ROLE, ident, clock) as log,
+        ):
+            write_header(
+                sink,
+                mission,
+                scenario,
+                zenoh,
+                epoch_ns=clock.epoch_ns,
+                time_scale=clock.time_scale,
+                log_time=clock.stamp_ns(),
             )
-            if scenario is not None and scenario_bytes is not None:
-                sink.add_attachment(
-                    scenario.name, "application/toml", scenario_bytes, clock.stamp_ns()
-                )
             recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
             with recorder:
-                print(f"recorder: recording {mission_all(mission)} to {out}", file=sys.stderr)
+                log.info(f"recording {mission_all(mission)} to {out}")
                 while not stop.wait(0.5):  # a timeout: see stop_on_signals
                     pass
             sink.add_metadata("recorder", {k: str(v) for k, v in sorted(recorder.dropped.items())})
@@ -231,10 +240,10 @@ def run_recorder(
     return 1 if recorder.failed else 0
 
 
-def _read_scenario(scenario: Path | None) -> bytes | None:
+def _camera_fov(scenario: Path | None) -> float:
+    """φ for the camera footprint view: the scenario's, else π/2 (the paper's)."""
     if scenario is None:
-        return None
-    try:
-        return scenario.read_bytes()
-    except OSError as exc:
-        raise RecordingError(scenario, f"scenario cannot be read: {exc.strerror}") from None
+        return math.pi / 2
+    from shared.scenario import load_scenario
+
+    return load_scenario(scenario).drone.camera_fov_rad

@@ -270,6 +270,6 @@ def run_replay(
 def _progress_bar(total: int, name: str) -> Any:
     if not sys.stderr.isatty():
         return None
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from tqdm import tqdm
 
     return tqdm(total=total, unit="msg", desc=f"replay {name}", file=sys.stderr, leave=False)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import msgspec
 
 from shared.keys import chunks_after_prefix
-from shared.messages import DroneEstimate, DroneState, Message, RssiSample, Truth
+from shared.messages import DroneEstimate, DroneState, LogRecord, Message, RssiSample, Truth
 
 
 class LivelinessChange(msgspec.Struct, frozen=True):
@@ -35,4 +35,6 @@ def message_type_of_key(mission: str, key: str) -> type[Message] | None:
         return DroneEstimate
     if head == "truth" and _ident in ("beacon", "drone"):
         return Truth
+    if head == "log":
+        return LogRecord  # log/<role>/<id>: shared.logbus
     return None
