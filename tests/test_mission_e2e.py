@@ -19,8 +19,8 @@ from mcap.reader import make_reader
 
 from drone.strategies import STRATEGIES
 from groundstation.launcher import LaunchArgumentError, LaunchTimings, run_mission
-from groundstation.simulate import simulate
 from groundstation.recording import foxglove as fox
+from groundstation.simulate import simulate
 from shared import keys
 from shared.messages import DroneState, RssiSample, Truth, decode
 from shared.result import parse_result
