@@ -37,13 +37,18 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from functools import cache
 from importlib import resources
-from types import TracebackType
 from typing import Any
 
 import msgspec
 
 from groundstation.recording.topics import LivelinessChange
-from groundstation.recording.writer import RawSchema, SchemaSource, Sink, schema_name_and_data
+from groundstation.recording.writer import (
+    FinishOnExit,
+    RawSchema,
+    SchemaSource,
+    Sink,
+    schema_name_and_data,
+)
 from shared.errors import MessageError
 from shared.geometry import smallest_enclosing_circle
 from shared.keys import chunks_after_prefix
@@ -478,7 +483,7 @@ VIEWED_TYPES: tuple[type[msgspec.Struct], ...] = (
 )
 
 
-class FoxgloveSink:
+class FoxgloveSink(FinishOnExit):
     """A sink that writes every message to ``inner`` and, beside it, its Foxglove views.
 
     Only the types that have views are decoded again (not the RSSI samples, the bulk).
@@ -524,14 +529,3 @@ class FoxgloveSink:
 
     def finish(self) -> None:
         self.inner.finish()
-
-    def __enter__(self) -> FoxgloveSink:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.finish()

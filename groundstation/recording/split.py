@@ -23,10 +23,9 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
-from types import TracebackType
 from typing import Any
 
-from groundstation.recording.writer import McapSink, RecordingError, SchemaSource
+from groundstation.recording.writer import FinishOnExit, McapSink, RecordingError, SchemaSource
 
 SPLIT_METADATA = "split"
 _NS = 1_000_000_000
@@ -39,7 +38,7 @@ def part_path(path: Path, index: int) -> Path:
     return path.with_name(f"{path.stem}_{index:03d}{path.suffix or '.mcap'}")
 
 
-class SplittingSink:
+class SplittingSink(FinishOnExit):
     """A :class:`McapSink` that rolls over to a new part file (see the module doc)."""
 
     def __init__(
@@ -152,14 +151,3 @@ class SplittingSink:
                 return
             self.finished = True
             self._sink.finish()
-
-    def __enter__(self) -> SplittingSink:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.finish()

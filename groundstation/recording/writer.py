@@ -33,7 +33,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Protocol
+from typing import IO, Any, Protocol, Self
 
 import msgspec
 from mcap.writer import CompressionType
@@ -115,7 +115,26 @@ def schema_name_and_data(schema: SchemaSource) -> tuple[str, str, bytes]:
     return schema.__name__, SCHEMA_ENCODING, json.dumps(doc, sort_keys=True).encode()
 
 
-class McapSink:
+class FinishOnExit:
+    """``with sink:`` finishes the sink however the block ends (every sink's
+    ``finish()`` is idempotent)."""
+
+    def finish(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.finish()
+
+
+class McapSink(FinishOnExit):
     """Writes messages to an MCAP file; one channel per topic, one schema per type."""
 
     def __init__(
@@ -297,14 +316,3 @@ class McapSink:
                 self._file.close()
         if self._flusher is not None and self._flusher is not threading.current_thread():
             self._flusher.join()
-
-    def __enter__(self) -> McapSink:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.finish()
