@@ -39,6 +39,7 @@ import zenoh
 from drone.core import COMMANDS, Decision, DroneCore, Mode
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
+from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.keys import (
     alive,
@@ -137,7 +138,8 @@ class DroneNode:
             d.z_max_m,
         )
         self.period_ns = round(scenario.mission.dt_s * NS_PER_S)
-        self.dropped: Counter[str] = Counter()
+        self._drops = DropLog(_log)
+        self.dropped: Counter[str] = self._drops.counts
         self.stats = NodeStats()
         self.loop: DeadlineLoop | None = None
         self._core_lock = threading.Lock()
@@ -145,7 +147,6 @@ class DroneNode:
         """(key, payload, receipt on the mission clock, publish→receipt wall ns)"""
         self._last_seq: dict[str, int] = {}
         self._gone: set[str] = set()
-        self._logged: set[str] = set()
         self._seq = 0
         self._overflow = 0
         self._held: list[tuple[str, RssiSample]] = []
@@ -301,12 +302,7 @@ class DroneNode:
                     observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
 
     def _drop(self, reason: str, key: str, detail: str = "") -> None:
-        self.dropped[reason] += 1
-        kind = f"{reason}:{key}"
-        if kind not in self._logged and len(self._logged) < 1000:
-            self._logged.add(kind)
-            extra = f": {detail}" if detail else ""
-            _log.warning(f"dropped a sample on {key} ({reason}){extra}")
+        self._drops.drop(reason, key, detail)
 
     # -- commands ------------------------------------------------------------------------
     def _serve_commands(self, handler: Any) -> None:

@@ -37,6 +37,7 @@ from groundstation.recording.sinks import SinkOptions, open_sink
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import RecordingError, Sink
 from shared.clock import MissionClock
+from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.keys import alive, alive_of_key, all_alive, check_name, mission_all
 from shared.lifecycle import die_with_parent, stop_on_signals
@@ -71,13 +72,13 @@ class Recorder:
         self.sink = sink
         self.clock = clock
         self.capacity = capacity
-        self.dropped: Counter[str] = Counter()
+        self._drops = DropLog(_log)
+        self.dropped: Counter[str] = self._drops.counts
         self.error: BaseException | None = None
         self.on_error = on_error
         """Set when writing fails (the recorder then only empties its channels)."""
         self._lock = threading.Lock()
         self._types: dict[str, type[Message] | None] = {}
-        self._logged: set[str] = set()
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._threads: list[threading.Thread] = []
         self._token: zenoh.LivelinessToken | None = None
@@ -186,12 +187,7 @@ class Recorder:
             self.sink.write(key, LivelinessChange, encode(change), now, now)
 
     def _drop(self, key: str, reason: str, detail: str = "") -> None:
-        self.dropped[reason] += 1
-        kind = f"{reason}:{key}"
-        if kind not in self._logged and len(self._logged) < 1000:
-            self._logged.add(kind)
-            extra = f": {detail}" if detail else ""
-            _log.warning(f"dropped a sample on {key} ({reason}){extra}")
+        self._drops.drop(reason, key, detail)
 
 
 def run_recorder(
