@@ -1,0 +1,190 @@
+"""``python -m groundstation experiment NAME --out DIR``: the paper's evaluation, regenerated.
+
+NAME is one of :data:`NAMES`: ``table3`` (static groups, m = 10…60, many seeds),
+``fig4`` (targets on the smallest circle), ``fig5`` (Figs. 5–6), ``fig7`` (Figs. 7–8,
+moving targets), ``noise`` (shadowing σ = 0…4 dB), or ``all``. Both strategies run side
+by side (``paper``: Algorithm 1 as written; ``pursuit``: the default). Output in DIR:
+``NAME.md`` (the report, with the key figures against issue 4's targets), ``NAME.json``
+(its numbers, every run; no timings, so that it is the same for any number of workers)
+and PNG figures named after their experiment. The work runs on ``--workers`` processes
+with a progress bar per experiment on stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from groundstation.analysis import experiment_cases as cases
+from groundstation.analysis import experiment_fig4 as fig4
+from groundstation.analysis import experiment_noise as noise
+from groundstation.analysis import experiment_table3 as table3
+from groundstation.analysis.experiment_common import (
+    ExperimentError,
+    Figures,
+    Runner,
+    Section,
+    Settings,
+    clean,
+)
+from groundstation.analysis.experiment_runs import STRATEGIES
+from groundstation.analysis.experiment_targets import KeyFigure, key_figures, key_markdown
+
+SectionFn = Callable[[Settings, Runner, Figures], tuple[Section, Any]]
+
+EXPERIMENTS: dict[str, SectionFn] = {
+    "table3": table3.section,
+    "fig4": fig4.section,
+    "fig5": cases.section_fig5,
+    "fig7": cases.section_fig7,
+    "noise": noise.section,
+}
+NAMES: tuple[str, ...] = (*EXPERIMENTS, "all")
+
+
+class UnknownExperimentError(ExperimentError):
+    def __init__(self, name: str) -> None:
+        super().__init__("NAME", name, f"unknown experiment (known: {', '.join(NAMES)})")
+
+
+@dataclass(frozen=True)
+class Report:
+    name: str
+    markdown: Path
+    json: Path
+    figures: tuple[Path, ...]
+    sections: tuple[Section, ...]
+    key_figures: tuple[KeyFigure, ...]
+    runs: int
+    """Simulations and geometry tasks actually computed."""
+    wall_s: float
+
+
+def make_report(
+    name: str,
+    out_dir: Path,
+    settings: Settings,
+    runner: Runner,
+    command: str | None = None,
+) -> Report:
+    """Run experiment ``name`` (or ``all``) with ``runner`` and write its report in ``out_dir``."""
+    if name not in NAMES:
+        raise UnknownExperimentError(name)
+    if settings.seeds is not None and settings.seeds < 1:
+        raise ExperimentError("--seeds", settings.seeds, "must be >= 1")
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExperimentError("--out", str(out_dir), f"cannot be created: {exc.strerror}") from None
+    names = list(EXPERIMENTS) if name == "all" else [name]
+    start = time.perf_counter()
+    sections: list[Section] = []
+    data: dict[str, Any] = {}
+    for n in names:
+        t0 = time.perf_counter()
+        section, data[n] = EXPERIMENTS[n](settings, runner, Figures(out_dir))
+        sections.append(replace(section, wall_s=time.perf_counter() - t0))
+    keys = key_figures(data.get("table3"), data.get("noise"), data.get("fig7"))
+    wall = time.perf_counter() - start
+    md_path = out_dir / f"{name}.md"
+    json_path = out_dir / f"{name}.json"
+    md_path.write_text(
+        _markdown(name, sections, keys, settings, runner, wall, command), encoding="utf-8"
+    )
+    payload = {
+        "experiment": name,
+        "settings": {"seeds": settings.seeds, "quick": settings.quick},
+        "strategies": list(STRATEGIES),
+        "key_figures": [
+            {"figure": k.figure, "target": k.target, "values": k.values, "met": k.met} for k in keys
+        ],
+        "sections": {s.name: s.data for s in sections},
+    }
+    json_path.write_text(
+        json.dumps(clean(payload), indent=1, ensure_ascii=False) + "\n", encoding="utf-8"
+    )
+    figures = tuple(p for s in sections for p in s.figures)
+    return Report(
+        name, md_path, json_path, figures, tuple(sections), tuple(keys), runner.runs, wall
+    )
+
+
+def _markdown(
+    name: str,
+    sections: list[Section],
+    keys: list[KeyFigure],
+    settings: Settings,
+    runner: Runner,
+    wall_s: float,
+    command: str | None,
+) -> str:
+    from drone.strategies import STRATEGIES as REGISTRY
+
+    try:
+        version = metadata.version("rangecover")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    lines = [
+        f"# rangecover experiments: {name}",
+        "",
+        f"- command: `{command or _command(name, settings, runner)}`",
+        f"- wall time: {wall_s:.0f} s on {runner.workers} worker process(es), {runner.runs}"
+        f" runs computed; rangecover {version}",
+        "- per experiment: " + ", ".join(f"{s.name} {s.wall_s:.0f} s" for s in sections),
+        "- strategies: "
+        + "; ".join(f"`{s}` — {REGISTRY[s].summary}" for s in STRATEGIES if s in REGISTRY),
+    ]
+    if settings.quick:
+        lines.append("- **quick configuration**: a handful of runs, for a look at the shape only")
+    if keys:
+        lines += [
+            "",
+            "## Key figures against issue 4's targets",
+            "",
+            "✓ met, ✗ not met (both strategies measured the same way).",
+            "",
+            key_markdown(keys, STRATEGIES),
+        ]
+    for s in sections:
+        lines += ["", f"## {s.title}", "", f"_(`{s.name}`, {s.wall_s:.0f} s)_", "", s.markdown]
+    return "\n".join(lines) + "\n"
+
+
+def _command(name: str, settings: Settings, runner: Runner) -> str:
+    parts = ["python -m groundstation experiment", name, "--out DIR"]
+    if settings.seeds is not None:
+        parts.append(f"--seeds {settings.seeds}")
+    parts.append(f"--workers {runner.workers}")
+    if settings.quick:
+        parts.append("--quick")
+    return " ".join(parts)
+
+
+def run_experiment(
+    name: str,
+    out_dir: Path,
+    seeds: int | None = None,
+    workers: int | None = None,
+    quick: bool = False,
+    progress: bool = True,
+) -> int:
+    """The ``experiment`` subcommand; :class:`ExperimentError` (bad input) goes to the CLI."""
+    if name not in NAMES:
+        raise UnknownExperimentError(name)
+    settings = Settings(seeds=seeds, quick=quick)
+    with Runner(workers, progress=progress) as runner:
+        command = _command(name, settings, runner).replace("DIR", str(out_dir))
+        report = make_report(name, out_dir, settings, runner, command)
+    print(
+        f"{report.markdown}: {len(report.sections)} experiment(s), {len(report.figures)}"
+        f" figure(s), {report.runs} runs, {report.wall_s:.0f} s on {runner.workers} worker(s)"
+    )
+    for k in report.key_figures:
+        values = "; ".join(f"{s} {v}" for s, v in k.values.items())
+        print(f"  {k.figure}: {values} (target {k.target})")
+    return 0
