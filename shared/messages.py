@@ -151,6 +151,8 @@ def decode(message_type: type[M], payload: bytes | bytearray | memoryview | str)
         result: M = decoder.decode(payload)
     except (msgspec.DecodeError, msgspec.ValidationError) as exc:
         raise MessageError(message_type.__name__, str(exc)) from None
+    except UnicodeError as exc:  # a str payload with a lone surrogate is not UTF-8
+        raise MessageError(message_type.__name__, f"not UTF-8: {exc}") from None
     return result
 
 
