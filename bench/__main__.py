@@ -12,6 +12,7 @@ import sys
 BENCHMARKS: dict[str, str] = {
     "welzl": "bench.welzl",
     "quality": "bench.quality",
+    "strategies": "bench.strategies",
     "step": "bench.step_time",
     "localization": "bench.localization",
     "orbit": "bench.orbit",

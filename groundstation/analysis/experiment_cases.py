@@ -222,11 +222,15 @@ class Fig7Plan:
     noise_seeds: int
     window: tuple[float, float] = (60.0, 120.0)
     snapshots: tuple[float, ...] = (60.0, 120.0)
+    duration_s: float = 120.0
     strategies: tuple[str, ...] = STRATEGIES
 
 
 def plan_fig7(settings: Settings) -> Fig7Plan:
-    return Fig7Plan(noise_sigma_db=2.0, noise_seeds=settings.count(20, 1))
+    seeds = settings.count(20, 1)
+    if settings.quick:
+        return Fig7Plan(2.0, seeds, window=(30.0, 60.0), snapshots=(30.0, 60.0), duration_s=60.0)
+    return Fig7Plan(2.0, seeds)
 
 
 @dataclass(frozen=True)
@@ -245,9 +249,9 @@ class Fig7Data:
 
 
 def compute_fig7(p: Fig7Plan, runner: Runner) -> Fig7Data:
-    clean = [CaseTask(FIG7, s, window=p.window) for s in p.strategies]
+    clean = [CaseTask(FIG7, s, window=p.window, duration_s=p.duration_s) for s in p.strategies]
     noisy = [
-        CaseTask(FIG7, s, p.noise_sigma_db, k, p.window)
+        CaseTask(FIG7, s, p.noise_sigma_db, k, p.window, p.duration_s)
         for s in p.strategies
         for k in range(1, p.noise_seeds + 1)
     ]
@@ -339,7 +343,8 @@ def render_fig7(data: Fig7Data, figures: Figures) -> Section:
     text = "\n".join(
         [
             "`scenarios/fig7.toml`: 10 targets (seed 1) drifting toward +x at 0–0.2 m/s each,"
-            " start (0, 0) heading 3π/2, 120 s. Gap: the drone's largest distance to a target"
+            f" start (0, 0) heading 3π/2, {p.duration_s:.0f} s. Gap: the drone's largest"
+            " distance to a target"
             f" minus the radius of Welzl's circle of the targets at that instant, mean over"
             f" {lo:.0f}–{hi:.0f} s (the paper's Fig. 8 ≈ 0.76 m). Noisy: the same group,"
             f" σ = {p.noise_sigma_db:g} dB, noise seeds 1…{p.noise_seeds}. Settle: the gap stays"
@@ -350,7 +355,7 @@ def render_fig7(data: Fig7Data, figures: Figures) -> Section:
                     "strategy",
                     f"gap {lo:.0f}–{hi:.0f} s, noise-free",
                     "settle",
-                    "ratio at 120 s",
+                    f"ratio at {p.duration_s:.0f} s",
                     f"gap at {p.noise_sigma_db:g} dB: mean",
                     "median",
                     "max",
@@ -371,6 +376,7 @@ def render_fig7(data: Fig7Data, figures: Figures) -> Section:
                 "noise_sigma_db": p.noise_sigma_db,
                 "noise_seeds": p.noise_seeds,
                 "window": p.window,
+                "duration_s": p.duration_s,
             },
             "runs": json_runs,
         },

@@ -138,6 +138,8 @@ class CaseTask:
     """Mission seed for the noise draws only (the targets stay the file's); None: the file's."""
     window: tuple[float, float] = (60.0, 120.0)
     """Time window of :attr:`CaseTrace.gap_mean`."""
+    duration_s: float | None = None
+    """Mission duration; None: the file's."""
 
 
 def case_scenario(task: CaseTask) -> Scenario:
@@ -151,6 +153,8 @@ def case_scenario(task: CaseTask) -> Scenario:
         scenario = replace(
             scenario, radio=replace(scenario.radio, shadowing_sigma_db=task.sigma_db)
         )
+    if task.duration_s is not None:
+        scenario = replace(scenario, mission=replace(scenario.mission, duration_s=task.duration_s))
     if task.noise_seed is not None:
         # replace, not with_seed: the group stays the one drawn from the file's seed.
         scenario = replace(scenario, mission=replace(scenario.mission, seed=task.noise_seed))

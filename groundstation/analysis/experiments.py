@@ -13,6 +13,7 @@ with a progress bar per experiment on stderr.
 from __future__ import annotations
 
 import json
+import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -129,6 +130,7 @@ def _markdown(
         version = metadata.version("rangecover")
     except metadata.PackageNotFoundError:
         version = "unknown"
+    version += f", {_revision()}"
     lines = [
         f"# rangecover experiments: {name}",
         "",
@@ -153,6 +155,31 @@ def _markdown(
     for s in sections:
         lines += ["", f"## {s.title}", "", f"_(`{s.name}`, {s.wall_s:.0f} s)_", "", s.markdown]
     return "\n".join(lines) + "\n"
+
+
+def _revision() -> str:
+    """The source tree the runs came from: commit, and whether the code differed from it."""
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", "*.py"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "source revision unknown"
+    return f"commit {head}" + (" with uncommitted changes to Python files" if dirty else "")
 
 
 def _command(name: str, settings: Settings, runner: Runner) -> str:

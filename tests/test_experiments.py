@@ -1,0 +1,205 @@
+"""``python -m groundstation experiment``: report and figures on a tiny configuration, the
+same numbers for any number of workers, every name, bad input exits 2 with one line."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from groundstation.analysis.experiment_common import (
+    ExperimentError,
+    Runner,
+    Settings,
+    clean,
+    percentile,
+)
+from groundstation.analysis.experiment_runs import (
+    StaticTask,
+    lower_bound_s,
+    run_static,
+    target_switches,
+)
+from groundstation.analysis.experiment_targets import key_figures
+from groundstation.analysis.experiments import EXPERIMENTS, NAMES
+from groundstation.cli import main
+from tests.test_plots import assert_png_with_content
+
+ROOT = Path(__file__).resolve().parents[1]
+SECTION_TITLES = {
+    "table3": "Table 3",
+    "fig4": "Fig. 4",
+    "fig5": "Figs. 5 and 6",
+    "fig7": "Figs. 7 and 8",
+    "noise": "Shadowing noise",
+}
+
+
+def _figures(markdown: str) -> list[str]:
+    return re.findall(r"!\[[^\]]*\]\(([^)]+\.png)\)", markdown)
+
+
+@pytest.fixture(scope="module")
+def all_quick(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``experiment all --quick`` on 2 workers (the pool of worker processes)."""
+    out = tmp_path_factory.mktemp("all")
+    assert main(["experiment", "all", "--out", str(out), "--quick", "--workers", "2"]) == 0
+    return out
+
+
+def test_all_writes_every_section_its_figures_and_the_key_figures(all_quick: Path) -> None:
+    text = (all_quick / "all.md").read_text(encoding="utf-8")
+    for title in SECTION_TITLES.values():
+        assert f"## {title}" in text
+    assert "## Key figures against issue 4's targets" in text
+    assert "wall time:" in text
+    figures = _figures(text)
+    assert len(figures) >= 8
+    for name in figures:
+        assert_png_with_content(all_quick / name)
+    data = json.loads((all_quick / "all.json").read_text(encoding="utf-8"))
+    assert set(data["sections"]) == set(EXPERIMENTS)
+    assert data["strategies"] == ["paper", "pursuit"]
+    # Both strategies ran the same groups (same seeds, same optimum).
+    runs = data["sections"]["table3"]["runs"]
+    by_strategy: dict[str, list[Any]] = {}
+    for r in runs:
+        by_strategy.setdefault(r["strategy"], []).append((r["m"], r["seed"], r["welzl_radius_m"]))
+    assert by_strategy["paper"] == by_strategy["pursuit"]
+    assert len(by_strategy["paper"]) == 4  # quick: m = 10, 20 × 2 seeds
+
+
+@pytest.mark.parametrize("name", list(EXPERIMENTS))
+def test_each_name_alone_gives_its_section_with_the_same_numbers(
+    name: str, all_quick: Path, tmp_path: Path
+) -> None:
+    """One worker here, two in ``all``: the numbers do not depend on the pool."""
+    assert main(["experiment", name, "--out", str(tmp_path), "--quick", "--workers", "1"]) == 0
+    text = (tmp_path / f"{name}.md").read_text(encoding="utf-8")
+    assert f"## {SECTION_TITLES[name]}" in text
+    figures = _figures(text)
+    assert figures
+    for f in figures:
+        assert_png_with_content(tmp_path / f)
+    alone = json.loads((tmp_path / f"{name}.json").read_text(encoding="utf-8"))
+    together = json.loads((all_quick / "all.json").read_text(encoding="utf-8"))
+    assert alone["sections"][name] == together["sections"][name]
+
+
+def test_a_fixed_seed_gives_fixed_numbers() -> None:
+    task = StaticTask("pursuit", 10, 1, 0.0, 40.0)
+    first, second = run_static(task), run_static(task)
+    assert first == second
+    # The default strategy on a small noise-free group: converged, near the optimum.
+    assert first.converged
+    assert first.ratio <= 1.02
+    paper = run_static(StaticTask("paper", 10, 1, 0.0, 40.0))
+    assert paper.welzl_radius_m == first.welzl_radius_m
+    assert paper.ratio > first.ratio
+
+
+def test_seeds_option_sets_the_number_of_runs(tmp_path: Path) -> None:
+    assert main(["experiment", "table3", "--out", str(tmp_path), "--seeds", "1", "--quick"]) == 0
+    data = json.loads((tmp_path / "table3.json").read_text(encoding="utf-8"))
+    runs = data["sections"]["table3"]["runs"]
+    assert {r["seed"] for r in runs} == {1}
+    assert len(runs) == 4  # 2 strategies × m = 10, 20
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "groundstation", "experiment", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+
+
+def test_unknown_name_exits_2_with_one_line_naming_the_known_ones(tmp_path: Path) -> None:
+    proc = _cli("table4", "--out", str(tmp_path))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1
+    assert "table4" in lines[0]
+    for name in NAMES:
+        assert name in lines[0]
+    assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize(
+    ("option", "value"), [("--seeds", "0"), ("--workers", "0"), ("--seeds", "-3")]
+)
+def test_bad_counts_exit_2_naming_the_option(option: str, value: str, tmp_path: Path) -> None:
+    code = main(["experiment", "fig4", "--out", str(tmp_path), option, value])
+    assert code == 2
+    assert not (tmp_path / "fig4.md").exists()
+
+
+def test_bad_option_error_names_option_and_rule() -> None:
+    with pytest.raises(ExperimentError, match=r"--workers = 0: must be >= 1"):
+        Runner(0)
+
+
+# --- pure parts -----------------------------------------------------------------------
+
+
+def test_lower_bound_is_straight_line_plus_initial_turn() -> None:
+    # Facing -y, goal straight ahead 5 m: no turn.
+    assert lower_bound_s((0, 0), 1.5 * math.pi, (0, -5), 0.5, 1.0) == pytest.approx(10.0)
+    # Goal behind: a half turn first.
+    assert lower_bound_s((0, 0), 1.5 * math.pi, (0, 5), 0.5, 1.0) == pytest.approx(10.0 + math.pi)
+    # A quarter turn to the left (from -y to +x is +90°).
+    assert lower_bound_s((0, 0), 1.5 * math.pi, (4, 0), 0.5, 2.0) == pytest.approx(
+        8.0 + math.pi / 4
+    )
+    assert lower_bound_s((1, 1), 0.0, (1, 1), 0.5, 1.0) == 0.0
+
+
+def test_target_switches_ignore_flicker() -> None:
+    seq: list[str | None] = [None, "a", "a", "b", "a", "b", "b", "b", "c"]
+    assert target_switches(seq, 1) == (3, 4, 5, 8)
+    assert target_switches(seq, 2) == (5,)
+    assert target_switches([None, None], 3) == ()
+
+
+def test_percentile_matches_numpy() -> None:
+    values = list(np.random.default_rng(5).normal(size=37))
+    for q in (0.0, 50.0, 95.0, 100.0):
+        assert percentile(values, q) == pytest.approx(float(np.percentile(values, q)))
+    assert math.isnan(percentile([], 50.0))
+    assert clean({"a": (1.0000000001, math.nan)}) == {"a": [1.0, None]}
+
+
+def test_settings_count() -> None:
+    assert Settings().count(50, 2) == 50
+    assert Settings(quick=True).count(50, 2) == 2
+    assert Settings(seeds=7, quick=True).count(50, 2) == 7
+
+
+def test_key_figures_judge_shares_from_below_and_ratios_from_above() -> None:
+    from groundstation.analysis.experiment_runs import StaticOutcome
+    from groundstation.analysis.experiment_table3 import Table3Data, Table3Plan
+
+    def outcome(strategy: str, ratio: float, converged: bool) -> StaticOutcome:
+        return StaticOutcome(
+            StaticTask(strategy, 10, 1), ratio, converged, 10.0 if converged else None, 10.0,
+            (0.0, 0.0), ratio, (0.0, 0.0), 1.0, 10.0,
+        )  # fmt: skip
+
+    data = Table3Data(
+        Table3Plan((10,), 1, 40.0),
+        (outcome("paper", 1.3, False), outcome("pursuit", 1.001, True)),
+    )
+    converged, ratio, time_over = key_figures(data, None, None)
+    assert converged.met == {"paper": False, "pursuit": True}
+    assert ratio.met == {"paper": False, "pursuit": True}
+    assert time_over.met == {"paper": None, "pursuit": True}
