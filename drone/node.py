@@ -74,6 +74,12 @@ DELAY_KEEP = 200_000
 WAKE_AFTER_SHARE = 0.25
 WAKE_AFTER_MAX_NS = 5_000_000
 """The control tick wakes min(¼ period, 5 ms) of wall time after its instant."""
+FUTURE_LIMIT_NS = 2 * NS_PER_S
+"""A sample stamped more than this (mission time) after the current tick is dropped
+(``rssi/future``): a beacon is at most a tick or two ahead; one stamped years ahead would
+otherwise be held for ever."""
+STALE_LIMIT_S = 1.0
+"""Default: no horizontal motion once the newest RSSI stamp is older than this."""
 
 
 @dataclass
@@ -118,6 +124,7 @@ class DroneNode:
         strategy: str | None = None,
         publish_truth: bool = True,
         autostart: bool = False,
+        stale_limit_s: float = STALE_LIMIT_S,
     ) -> None:
         self.session = session
         self.scenario = scenario
@@ -151,6 +158,12 @@ class DroneNode:
         self._overflow = 0
         self._held: list[tuple[str, RssiSample]] = []
         """Samples of a time after the current tick (their beacon is ahead of us)."""
+        self.stale_limit_ns = round(stale_limit_s * NS_PER_S)
+        self.newest_rssi_ns: int | None = None
+        """Stamp of the newest sample folded into the core (mission ns)."""
+        self._cmd_dropped: Counter[str] = Counter()
+        """Commands refused (``cmd/decode``, ``cmd/refused``, ``cmd/reply``); written by the
+        command thread under the core lock."""
 
     # -- the main loop -------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
@@ -200,7 +213,7 @@ class DroneNode:
                 self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > wall_period_ns / 2)
                 with self._core_lock:
                     decision = self.core.step(tick.t_ns / NS_PER_S, pose)
-                flown = self.vehicle.limit(decision.command)
+                flown = self.vehicle.limit(self._unless_stale(tick.t_ns, decision.command))
                 state, estimate = self._messages(tick.t_ns, pose, flown, decision)
                 pub_state.put(encode(state))
                 pub_estimate.put(encode(estimate))
@@ -275,6 +288,9 @@ class DroneNode:
             if beacon in self._gone:
                 self._drop("rssi/gone", key)
                 continue
+            if sample.stamp_ns > t_ns + FUTURE_LIMIT_NS:
+                self._drop("rssi/future", key, f"stamp {sample.stamp_ns} at tick {t_ns}")
+                continue
             last = self._last_seq.get(beacon)
             if last is not None:
                 if sample.seq <= last:
@@ -298,8 +314,26 @@ class DroneNode:
             for beacon, sample in accepted:
                 if sample.stamp_ns > t_ns:
                     self._held.append((beacon, sample))
-                elif beacon not in self._gone:
-                    observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S)
+                elif beacon not in self._gone and observe(
+                    beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S
+                ):
+                    top = self.newest_rssi_ns
+                    if top is None or sample.stamp_ns > top:
+                        self.newest_rssi_ns = sample.stamp_ns
+
+    def stale(self, t_ns: int) -> bool:
+        """True when the newest RSSI folded in is older than the stale limit at ``t_ns``
+        (or there is none yet)."""
+        newest = self.newest_rssi_ns
+        return newest is None or t_ns - newest > self.stale_limit_ns
+
+    def _unless_stale(self, t_ns: int, command: VehicleCommand) -> VehicleCommand:
+        """``command`` without its horizontal part while the RSSI is stale (link cut):
+        the drone holds its position, climbs or lands, and goes on when fresh RSSI is in."""
+        if not self.stale(t_ns) or (command.u == 0.0 and command.v == 0.0):
+            return command
+        self.dropped["tick/stale"] += 1
+        return VehicleCommand(0.0, 0.0, command.w)
 
     def _drop(self, reason: str, key: str, detail: str = "") -> None:
         self._drops.drop(reason, key, detail)
@@ -316,6 +350,7 @@ class DroneNode:
                 if name is None:
                     with self._core_lock:
                         mode = self.core.mode
+                        self._cmd_dropped["cmd/decode"] += 1
                     known = ", ".join(COMMANDS)
                     reply = CommandReply(
                         ok=False, mode=str(mode), error=f"{problem}; known: {known}"
@@ -323,11 +358,17 @@ class DroneNode:
                 else:
                     with self._core_lock:
                         ok, mode, error = self.core.command(name)
+                        if not ok:
+                            self._cmd_dropped["cmd/refused"] += 1
                     reply = CommandReply(ok=ok, mode=str(mode), error=error)
-                if reply.ok:
-                    query.reply(query.key_expr, encode(reply))
-                else:
-                    query.reply_err(encode(reply))
+                try:
+                    if reply.ok:
+                        query.reply(query.key_expr, encode(reply))
+                    else:
+                        query.reply_err(encode(reply))
+                except zenoh.ZError:  # the querier is gone: nothing to answer
+                    with self._core_lock:
+                        self._cmd_dropped["cmd/reply"] += 1
 
     # -- outputs -------------------------------------------------------------------------
     def _messages(
@@ -338,6 +379,8 @@ class DroneNode:
         dropped = dict(self.dropped)
         if self._overflow:
             dropped["rssi/overflow"] = self._overflow
+        with self._core_lock:
+            dropped.update(self._cmd_dropped)
         for reason, count in self.core.dropped.items():
             dropped[reason] = dropped.get(reason, 0) + count
         max_range = decision.max_range_m
@@ -376,7 +419,9 @@ class DroneNode:
             "age_p50_us": _percentile_us(stats.age_ns, 50),
             "age_p99_us": _percentile_us(stats.age_ns, 99),
             "loop": None if self.loop is None else self.loop.stats.summary(),
-            "dropped": dict(sorted({**self.dropped, **self.core.dropped}.items())),
+            "dropped": dict(
+                sorted({**self.dropped, **self._cmd_dropped, **self.core.dropped}.items())
+            ),
         }
 
 
