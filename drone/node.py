@@ -37,6 +37,7 @@ from typing import Any
 import zenoh
 
 from drone.core import COMMANDS, Decision, DroneCore, Mode
+from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
 from shared.drops import DropLog
@@ -124,7 +125,7 @@ class DroneNode:
         strategy: str | None = None,
         publish_truth: bool = True,
         autostart: bool = False,
-        stale_limit_s: float = STALE_LIMIT_S,
+        stale_limit_s: float | None = None,
     ) -> None:
         self.session = session
         self.scenario = scenario
@@ -158,7 +159,11 @@ class DroneNode:
         self._overflow = 0
         self._held: list[tuple[str, RssiSample]] = []
         """Samples of a time after the current tick (their beacon is ahead of us)."""
+        if stale_limit_s is None:
+            stale_limit_s = scenario.safety.stale_limit_s
         self.stale_limit_ns = round(stale_limit_s * NS_PER_S)
+        self.fence = fence_of(scenario.geofence)
+        self.limits = limits_of(scenario.drone)
         self.newest_rssi_ns: int | None = None
         """Stamp of the newest sample folded into the core (mission ns)."""
         self._cmd_dropped: Counter[str] = Counter()
@@ -213,7 +218,13 @@ class DroneNode:
                 self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > wall_period_ns / 2)
                 with self._core_lock:
                     decision = self.core.step(tick.t_ns / NS_PER_S, pose)
-                flown = self.vehicle.limit(self._unless_stale(tick.t_ns, decision.command))
+                wanted = self._unless_stale(tick.t_ns, decision.command)
+                # The geofence and altitude limits (drone.safety), checked over two periods:
+                # a late tick flies the command for longer than one.
+                safe = limit_command(
+                    wanted, pose, 2 * self.period_ns / NS_PER_S, self.limits, self.fence
+                )
+                flown = self.vehicle.limit(safe)
                 state, estimate = self._messages(tick.t_ns, pose, flown, decision)
                 pub_state.put(encode(state))
                 pub_estimate.put(encode(estimate))

@@ -83,6 +83,22 @@ class TargetsSpec:
 
 
 @dataclass(frozen=True)
+class GeofenceConfig:
+    """``[geofence]``: a circle ``[x, y, r]`` or a polygon ``[[x, y], …]`` (one of them)
+    that the drone never leaves (drone.safety)."""
+
+    circle: tuple[float, float, float] | None = None
+    polygon: tuple[Vec2, ...] | None = None
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """``[safety]``: no horizontal motion while the newest RSSI is older than this."""
+
+    stale_limit_s: float = 1.0
+
+
+@dataclass(frozen=True)
 class Scenario:
     mission: MissionConfig
     drone: DroneConfig
@@ -93,6 +109,8 @@ class Scenario:
     source: str = "<memory>"
     beacons: tuple[BeaconSpec, ...] = field(default=())
     """Every target of the mission: the explicit ones, then the drawn ones."""
+    geofence: GeofenceConfig | None = None
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
 
     def with_seed(self, seed: int) -> Scenario:
         """The same scenario with another seed (random targets drawn anew)."""
@@ -129,7 +147,11 @@ def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
 def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenario:
     """Validate an already-parsed TOML document (see :func:`load_scenario`)."""
     r = _Reader(source)
-    r.known_keys("", data, {"mission", "drone", "radio", "navigation", "beacon", "targets"})
+    r.known_keys(
+        "",
+        data,
+        {"mission", "drone", "radio", "navigation", "beacon", "targets", "geofence", "safety"},
+    )
 
     m = r.table(data, "mission")
     mission = MissionConfig(
@@ -235,6 +257,16 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         raise ScenarioError(
             source, "[drone] max_beacons", drone.max_beacons, f"is below the {total} targets"
         )
+    geofence = r.geofence(data["geofence"]) if "geofence" in data else None
+    if geofence is not None and not _fence_holds(geofence, drone.start):
+        raise ScenarioError(
+            source, "[drone] start", list(drone.start), "must be inside the [geofence]"
+        )
+    sf = r.table(data, "safety")
+    r.known_keys("safety", sf, set(SafetyConfig.__dataclass_fields__))
+    safety = SafetyConfig(
+        stale_limit_s=r.number(sf, "safety", "stale_limit_s", 1.0, lambda x: x > 0, "must be > 0")
+    )
     return Scenario(
         mission=mission,
         drone=drone,
@@ -244,7 +276,23 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         targets=targets,
         source=source,
         beacons=_resolve_beacons(explicit, targets, mission.seed),
+        geofence=geofence,
+        safety=safety,
     )
+
+
+def _fence_holds(fence: GeofenceConfig, point: Vec2) -> bool:
+    x, y = point
+    if fence.circle is not None:
+        cx, cy, r = fence.circle
+        return math.hypot(x - cx, y - cy) <= r
+    vertices = fence.polygon or ()
+    inside = False
+    for i in range(len(vertices)):
+        (x1, y1), (x2, y2) = vertices[i - 1], vertices[i]
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
 
 
 def _resolve_beacons(
@@ -362,6 +410,32 @@ class _Reader:
                 raise self.fail(where, value, "must hold finite numbers")
             out.append(float(item))
         return tuple(out)
+
+    def geofence(self, table: object) -> GeofenceConfig:
+        if not isinstance(table, dict):
+            raise self.fail("[geofence]", table, "must be a table")
+        self.known_keys("geofence", table, {"circle", "polygon"})
+        if ("circle" in table) == ("polygon" in table):
+            raise self.fail("[geofence]", table, "needs exactly one of circle or polygon")
+        if "circle" in table:
+            x, y, r = self.vec(table["circle"], "[geofence] circle", 3)
+            if not r > 0:
+                raise self.fail("[geofence] circle", table["circle"], "radius must be > 0")
+            return GeofenceConfig(circle=(x, y, r))
+        items = table["polygon"]
+        if not isinstance(items, list) or len(items) < 3:
+            raise self.fail("[geofence] polygon", items, "must be an array of >= 3 [x, y]")
+        vertices = tuple(
+            (p[0], p[1])
+            for p in (self.vec(v, f"[geofence] polygon[{i}]", 2) for i, v in enumerate(items))
+        )
+        area = sum(
+            x1 * y2 - x2 * y1
+            for (x1, y1), (x2, y2) in zip(vertices, vertices[1:] + vertices[:1], strict=True)
+        )
+        if abs(area) <= 1e-9:
+            raise self.fail("[geofence] polygon", items, "must enclose an area")
+        return GeofenceConfig(polygon=vertices)
 
     def vec2(self, table: Mapping[str, Any], section: str, key: str, default: Vec2) -> Vec2:
         if key not in table:

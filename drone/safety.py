@@ -1,0 +1,202 @@
+"""The safety limiter: a geofence the drone never leaves and altitude limits it never
+crosses, whatever command the strategy (or anything else) asks for.
+
+Pure: :func:`limit_command` takes the command, the pose, dt, the vehicle limits and the
+fence, and returns the command to fly. It predicts the pose with the vehicle's own
+integration (:meth:`drone.vehicle.Unicycle.predict`, eq. 1) at a few points along the
+step; if any would leave the fence it tries slower forward speeds, and if none is safe
+it stops forward motion and turns toward the inside (a turn in place never moves the
+drone). Vertical speed is cut so that z stays in [z_min, z_max].
+
+A drone that starts outside the fence (bad configuration, or a fence made smaller) may
+only move forward while heading within 45° of the fence's inside point, so it comes back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+from drone.vehicle import Pose, Unicycle, VehicleCommand, wrap_angle
+from shared.scenario import DroneConfig, GeofenceConfig
+
+SUBSTEPS = 8
+"""Points checked along one step (the arc of a turn can bulge out between its ends)."""
+SLOWER = (0.5, 0.25, 0.125, 0.0625)
+BACK_CONE_RAD = math.pi / 4
+
+
+class CircleFence(NamedTuple):
+    x: float
+    y: float
+    r: float
+
+
+class PolygonFence(NamedTuple):
+    vertices: tuple[tuple[float, float], ...]
+    """At least 3 vertices, in order (either direction), not self-intersecting."""
+
+
+Fence = CircleFence | PolygonFence
+
+
+@dataclass(frozen=True)
+class Limits:
+    v_max: float
+    u_max: float
+    w_max: float
+    z_min: float
+    z_max: float
+
+
+def fence_of(config: GeofenceConfig | None) -> Fence | None:
+    """The fence of a scenario's ``[geofence]`` (None: no fence)."""
+    if config is None:
+        return None
+    if config.circle is not None:
+        return CircleFence(*config.circle)
+    if config.polygon is not None:
+        return PolygonFence(tuple(config.polygon))
+    return None
+
+
+def limits_of(drone: DroneConfig) -> Limits:
+    return Limits(drone.v_max, drone.u_max, drone.w_max, drone.z_min_m, drone.z_max_m)
+
+
+def contains(fence: Fence, x: float, y: float) -> bool:
+    """True when (x, y) is inside the fence or on its boundary."""
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return False
+    if isinstance(fence, CircleFence):
+        return math.hypot(x - fence.x, y - fence.y) <= fence.r
+    return _in_polygon(fence.vertices, x, y)
+
+
+def _in_polygon(vertices: Sequence[tuple[float, float]], x: float, y: float) -> bool:
+    inside = False
+    n = len(vertices)
+    for i in range(n):
+        x1, y1 = vertices[i]
+        x2, y2 = vertices[(i + 1) % n]
+        if _on_segment(x1, y1, x2, y2, x, y):
+            return True
+        if (y1 > y) != (y2 > y):
+            cross_x = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+            if x < cross_x:
+                inside = not inside
+    return inside
+
+
+def _on_segment(x1: float, y1: float, x2: float, y2: float, x: float, y: float) -> bool:
+    cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
+    if abs(cross) > 1e-12 * max(1.0, abs(x2 - x1) + abs(y2 - y1)):
+        return False
+    return min(x1, x2) <= x <= max(x1, x2) and min(y1, y2) <= y <= max(y1, y2)
+
+
+def inside_point(fence: Fence) -> tuple[float, float]:
+    """A point inside the fence to turn toward: the centre, or for a polygon the vertex
+    mean if it is inside, else the midpoint of the shortest inner diagonal step."""
+    if isinstance(fence, CircleFence):
+        return (fence.x, fence.y)
+    vs = fence.vertices
+    cx = sum(v[0] for v in vs) / len(vs)
+    cy = sum(v[1] for v in vs) / len(vs)
+    if _in_polygon(vs, cx, cy):
+        return (cx, cy)
+    # A non-convex polygon: the centroid of some ear (triangle of 3 consecutive vertices)
+    # that lies inside.
+    n = len(vs)
+    for i in range(n):
+        a, b, c = vs[i - 1], vs[i], vs[(i + 1) % n]
+        px, py = (a[0] + b[0] + c[0]) / 3, (a[1] + b[1] + c[1]) / 3
+        if _in_polygon(vs, px, py):
+            return (px, py)
+    return vs[0]
+
+
+def limit_altitude(w: float, z: float, dt: float, limits: Limits) -> float:
+    """Vertical speed that keeps z within [z_min, z_max] after dt (and |w| <= w_max)."""
+    if not math.isfinite(w):
+        return 0.0
+    w = max(-limits.w_max, min(limits.w_max, w))
+    if not (dt > 0.0 and math.isfinite(dt)):
+        return w
+    if z + w * dt > limits.z_max:
+        w = max(0.0, (limits.z_max - z) / dt) if z <= limits.z_max else -limits.w_max
+    if z + w * dt < limits.z_min:
+        w = min(0.0, (limits.z_min - z) / dt) if z >= limits.z_min else limits.w_max
+    return w
+
+
+def limit_command(
+    command: VehicleCommand,
+    pose: Pose,
+    dt: float,
+    limits: Limits,
+    fence: Fence | None,
+) -> VehicleCommand:
+    """The command to fly for ``dt`` s from ``pose``: ``command`` itself when it is safe,
+    otherwise a slower or turning one that keeps the drone in the fence and in z."""
+    w = limit_altitude(command.w, pose.z, dt, limits)
+    u = command.u if math.isfinite(command.u) else 0.0
+    v = command.v if math.isfinite(command.v) else 0.0
+    u = max(-limits.u_max, min(limits.u_max, u))
+    v = max(0.0, min(limits.v_max, v))
+    if w != 0.0:
+        return VehicleCommand(0.0, 0.0, w)  # the vehicle climbs xor moves (drone.vehicle)
+    if fence is None or v == 0.0:
+        return VehicleCommand(u, v, 0.0)
+    vehicle = Unicycle(pose, limits.v_max, limits.u_max, limits.w_max, limits.z_min, limits.z_max)
+    if not contains(fence, pose.x, pose.y):
+        return _come_back(fence, pose, u, v, limits)
+    for scale in (1.0, *SLOWER):
+        candidate = VehicleCommand(u, v * scale, 0.0)
+        if _stays_inside(vehicle, candidate, dt, fence):
+            return candidate
+    return VehicleCommand(_turn_toward(fence, pose, limits), 0.0, 0.0)
+
+
+def _stays_inside(vehicle: Unicycle, cmd: VehicleCommand, dt: float, fence: Fence) -> bool:
+    if not (dt > 0.0 and math.isfinite(dt)):
+        return True
+    for k in range(1, SUBSTEPS + 1):
+        p = vehicle.predict(cmd, dt * k / SUBSTEPS)
+        if not contains(fence, p.x, p.y):
+            return False
+    return True
+
+
+def _bearing_error(fence: Fence, pose: Pose) -> float:
+    tx, ty = inside_point(fence)
+    bearing = math.atan2(ty - pose.y, tx - pose.x)
+    return wrap_angle(bearing - pose.heading + math.pi) - math.pi
+
+
+def _turn_toward(fence: Fence, pose: Pose, limits: Limits) -> float:
+    error = _bearing_error(fence, pose)
+    return limits.u_max if error >= 0.0 else -limits.u_max
+
+
+def _come_back(fence: Fence, pose: Pose, u: float, v: float, limits: Limits) -> VehicleCommand:
+    """Outside the fence: forward only while heading roughly toward its inside point."""
+    if abs(_bearing_error(fence, pose)) <= BACK_CONE_RAD:
+        return VehicleCommand(0.0, v if v > 0.0 else limits.v_max, 0.0)
+    return VehicleCommand(_turn_toward(fence, pose, limits), 0.0, 0.0)
+
+
+__all__ = [
+    "CircleFence",
+    "Fence",
+    "Limits",
+    "PolygonFence",
+    "contains",
+    "fence_of",
+    "inside_point",
+    "limit_altitude",
+    "limit_command",
+    "limits_of",
+]
