@@ -107,6 +107,16 @@ def build_parser() -> argparse.ArgumentParser:
     recover = sub.add_parser("recover", help="make a truncated recording whole and indexed")
     recover.add_argument("source", type=Path, metavar="IN", help="truncated MCAP file")
     recover.add_argument("target", type=Path, metavar="OUT", help="MCAP file to write")
+    certs = sub.add_parser(
+        "certs", help="CA, device certificates and the secure profile's Zenoh configs"
+    )
+    certs.add_argument("dir", type=Path, help="folder for the certificates (configs in DIR/zenoh)")
+    certs.add_argument("--mission", default="mission", help="mission name of the access rules")
+    certs.add_argument("--drone", default="d1", help="drone id")
+    certs.add_argument(
+        "--beacon", dest="beacons", action="append", default=[], help="beacon id (repeatable)"
+    )
+    certs.add_argument("--endpoint", default="tls/127.0.0.1:7447", help="the router's TLS endpoint")
     return parser
 
 
@@ -178,6 +188,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             from groundstation.recording.recover import run_recover
 
             return run_recover(args.source, args.target)
+        if args.command == "certs":
+            from groundstation.secure import run_certs
+
+            return run_certs(
+                args.dir,
+                mission=args.mission,
+                drone=args.drone,
+                beacons=args.beacons,
+                endpoint=args.endpoint,
+            )
     except RangecoverError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

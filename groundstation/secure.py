@@ -1,0 +1,346 @@
+"""The ``secure`` profile: certificates (``python -m groundstation certs DIR``) and the
+Zenoh configurations of a TLS + mutual-TLS router with access control.
+
+:func:`make_certs` runs ``openssl`` (a subprocess; no Python dependency): one CA, and
+one key + certificate per device whose common name is ``<role>-<id>`` (``groundstation-gs``,
+``drone-d1``, ``beacon-b01``…); every certificate carries ``subjectAltName=IP:<host>``
+so that it may also serve a TLS endpoint on that address.
+
+:func:`router_config` / :func:`client_config` build the JSON5 (as dicts) of the router
+(on the ground station, or the drone as relay) and of each device connecting to it.
+The router's access control (``default_permission: deny``), subjects by certificate CN:
+
+- a beacon may put only on ``beacon/<its id>/**`` (and its truth in simulation) and
+  declare only its own liveliness token ``alive/beacon/<its id>``;
+- only the ground station may query the drone's ``cmd``;
+- the drone may subscribe to the beacons' RSSI and liveliness, never to ``truth/**``,
+  and may put its own state, estimate, truth and logs, and answer commands.
+
+Zenoh drops a denied message silently (FIELD-NOTES.md), so nothing denied reaches the
+drone; a connection without a certificate of the CA fails at the TLS handshake.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from shared.errors import RangecoverError
+from shared.keys import (
+    alive,
+    all_alive_role,
+    all_beacon_rssi,
+    drone_cmd,
+    drone_estimate,
+    drone_state,
+    mission_all,
+    truth_beacon,
+    truth_drone,
+)
+
+GROUNDSTATION = "gs"
+DAYS = 3650
+
+
+class CertError(RangecoverError):
+    def __init__(self, what: str, reason: str) -> None:
+        super().__init__(f"certs: {what}: {reason}")
+
+
+@dataclass(frozen=True)
+class Device:
+    role: str
+    id: str
+
+    @property
+    def cn(self) -> str:
+        return f"{self.role}-{self.id}"
+
+
+def devices(drone: str, beacons: Iterable[str]) -> list[Device]:
+    return [
+        Device("groundstation", GROUNDSTATION),
+        Device("drone", drone),
+        *(Device("beacon", b) for b in beacons),
+    ]
+
+
+def _openssl(args: Sequence[str], cwd: Path) -> None:
+    exe = shutil.which("openssl")
+    if exe is None:
+        raise CertError("openssl", "not found on PATH")
+    done = subprocess.run(
+        [exe, *args], cwd=cwd, capture_output=True, text=True, check=False, timeout=60
+    )
+    if done.returncode != 0:
+        raise CertError(" ".join(args[:2]), done.stderr.strip() or f"exit {done.returncode}")
+
+
+def make_certs(out: Path, names: Sequence[Device], *, host: str = "127.0.0.1") -> Path:
+    """A CA (``ca.pem``, ``ca.key``) and ``<cn>.pem`` / ``<cn>.key`` per device in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    if not (out / "ca.pem").exists():
+        _openssl(
+            [
+                "req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", str(DAYS),
+                "-keyout", "ca.key", "-out", "ca.pem", "-subj", "/CN=rangecover-ca",
+            ],
+            out,
+        )  # fmt: skip
+    ext = out / "san.ext"
+    ext.write_text(
+        f"subjectAltName=IP:{host}\nbasicConstraints=CA:FALSE\n"
+        "keyUsage=digitalSignature,keyEncipherment\nextendedKeyUsage=serverAuth,clientAuth\n",
+        encoding="utf-8",
+    )
+    for device in names:
+        cn = device.cn
+        _openssl(
+            [
+                "req", "-newkey", "rsa:2048", "-nodes", "-keyout", f"{cn}.key",
+                "-out", f"{cn}.csr", "-subj", f"/CN={cn}",
+            ],
+            out,
+        )  # fmt: skip
+        _openssl(
+            [
+                "x509", "-req", "-in", f"{cn}.csr", "-CA", "ca.pem", "-CAkey", "ca.key",
+                "-CAcreateserial", "-days", str(DAYS), "-out", f"{cn}.pem",
+                "-extfile", "san.ext",
+            ],
+            out,
+        )  # fmt: skip
+        (out / f"{cn}.csr").unlink()
+    return out
+
+
+def _tls(certs: Path, cn: str, *, listen: bool) -> dict[str, Any]:
+    tls: dict[str, Any] = {
+        "root_ca_certificate": str(certs / "ca.pem"),
+        "enable_mtls": True,
+        "connect_private_key": str(certs / f"{cn}.key"),
+        "connect_certificate": str(certs / f"{cn}.pem"),
+    }
+    if listen:
+        tls["listen_private_key"] = str(certs / f"{cn}.key")
+        tls["listen_certificate"] = str(certs / f"{cn}.pem")
+    return tls
+
+
+LOSSY_LINK: dict[str, Any] = {
+    "transport/link/tx/lease": 3000,
+    "transport/link/tx/keep_alive": 4,
+}
+"""Lease and keep-alive for a lossy radio link (FIELD-NOTES.md: with these and the
+retry below, a session reconnected 0.44 s after the link came back)."""
+RETRY = {"period_init_ms": 200, "period_max_ms": 500, "period_increase_factor": 1.5}
+
+
+def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    both = ["ingress", "egress"]
+
+    def allow(rule_id: str, messages: list[str], key_exprs: list[str], flows: list[str]) -> str:
+        rules.append(
+            {
+                "id": rule_id,
+                "permission": "allow",
+                "messages": messages,
+                "flows": flows,
+                "key_exprs": key_exprs,
+            }
+        )
+        return rule_id
+
+    # Ground station: everything of the mission (it records, queries cmd, replays).
+    gs = Device("groundstation", GROUNDSTATION)
+    subjects.append({"id": gs.cn, "cert_common_names": [gs.cn]})
+    gs_rules = [
+        allow(
+            "gs-all",
+            [
+                "put",
+                "delete",
+                "declare_subscriber",
+                "query",
+                "reply",
+                "declare_queryable",
+                "liveliness_token",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ],
+            [mission_all(mission)],
+            both,
+        )
+    ]
+    policies.append({"rules": gs_rules, "subjects": [gs.cn]})
+
+    # Drone: hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd.
+    d = Device("drone", drone)
+    subjects.append({"id": d.cn, "cert_common_names": [d.cn]})
+    own = f"rangecover/{mission}/drone/{drone}/**"
+    drone_rules = [
+        allow("drone-hear", ["declare_subscriber"], [all_beacon_rssi(mission)], ["ingress"]),
+        allow("drone-rssi-in", ["put"], [all_beacon_rssi(mission)], ["egress"]),
+        allow(
+            "drone-live-sub",
+            ["declare_liveliness_subscriber", "liveliness_query"],
+            [all_alive_role(mission, "beacon")],
+            ["ingress"],
+        ),
+        allow(
+            "drone-live-in",
+            ["liveliness_token", "reply"],
+            [all_alive_role(mission, "beacon")],
+            ["egress"],
+        ),
+        allow("drone-token", ["liveliness_token"], [alive(mission, "drone", drone)], ["ingress"]),
+        allow(
+            "drone-own",
+            ["put"],
+            [
+                drone_state(mission, drone),
+                drone_estimate(mission, drone),
+                truth_drone(mission, drone),
+                f"rangecover/{mission}/log/drone/{drone}",
+            ],
+            ["ingress"],
+        ),
+        allow("drone-cmd", ["declare_queryable", "reply"], [own], ["ingress"]),
+        allow("drone-cmd-in", ["query"], [drone_cmd(mission, drone)], ["egress"]),
+    ]
+    policies.append({"rules": drone_rules, "subjects": [d.cn]})
+
+    # Beacons: only their own keys.
+    for b in beacons:
+        dev = Device("beacon", b)
+        subjects.append({"id": dev.cn, "cert_common_names": [dev.cn]})
+        policies.append(
+            {
+                "rules": [
+                    allow(
+                        f"{dev.cn}-put",
+                        ["put"],
+                        [
+                            f"rangecover/{mission}/beacon/{b}/**",
+                            truth_beacon(mission, b),
+                            f"rangecover/{mission}/log/beacon/{b}",
+                        ],
+                        ["ingress"],
+                    ),
+                    allow(
+                        f"{dev.cn}-token",
+                        ["liveliness_token"],
+                        [alive(mission, "beacon", b)],
+                        ["ingress"],
+                    ),
+                    # A beacon follows the drone's true pose in simulation.
+                    allow(
+                        f"{dev.cn}-sub",
+                        ["declare_subscriber"],
+                        [truth_drone(mission, drone)],
+                        ["ingress"],
+                    ),
+                    allow(f"{dev.cn}-in", ["put"], [truth_drone(mission, drone)], ["egress"]),
+                ],
+                "subjects": [dev.cn],
+            }
+        )
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
+
+
+def router_config(
+    certs: Path,
+    *,
+    mission: str,
+    drone: str,
+    beacons: Sequence[str],
+    listen: str = "tls/127.0.0.1:7447",
+    cn: str | None = None,
+) -> dict[str, Any]:
+    """The router's configuration: TLS + mTLS on ``listen`` and the access control."""
+    return {
+        "mode": "router",
+        "listen": {"endpoints": [listen]},
+        "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
+        "transport": {
+            "link": {
+                "tls": _tls(certs, cn or Device("groundstation", GROUNDSTATION).cn, listen=True),
+                "tx": {"lease": LOSSY_LINK["transport/link/tx/lease"], "keep_alive": 4},
+            }
+        },
+        "access_control": _acl(mission, drone, beacons),
+    }
+
+
+def client_config(certs: Path, device: Device, connect: str) -> dict[str, Any]:
+    """A device's configuration: a client of the router over TLS with its certificate."""
+    return {
+        "mode": "client",
+        "connect": {"endpoints": [connect], "retry": RETRY},
+        "scouting": {"multicast": {"enabled": False}},
+        "transport": {
+            "link": {
+                "tls": _tls(certs, device.cn, listen=False),
+                "tx": {"lease": LOSSY_LINK["transport/link/tx/lease"], "keep_alive": 4},
+            }
+        },
+    }
+
+
+def write_secure_profile(
+    out: Path,
+    certs: Path,
+    *,
+    mission: str,
+    drone: str,
+    beacons: Sequence[str],
+    endpoint: str = "tls/127.0.0.1:7447",
+) -> list[Path]:
+    """``router.json5`` and ``<cn>.json5`` per device in ``out`` (JSON is JSON5)."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = [out / "router.json5"]
+    config = router_config(certs, mission=mission, drone=drone, beacons=beacons, listen=endpoint)
+    written[0].write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
+    for device in devices(drone, beacons):
+        path = out / f"{device.cn}.json5"
+        path.write_text(
+            json.dumps(client_config(certs, device, endpoint), indent=2) + "\n", encoding="utf-8"
+        )
+        written.append(path)
+    return written
+
+
+def run_certs(out: Path, *, mission: str, drone: str, beacons: Sequence[str], endpoint: str) -> int:
+    """``groundstation certs``: certificates in ``out`` and the configs in ``out/zenoh``."""
+    names = devices(drone, beacons)
+    make_certs(out, names, host=_host_of(endpoint))
+    for path in write_secure_profile(
+        out / "zenoh",
+        out.resolve(),
+        mission=mission,
+        drone=drone,
+        beacons=beacons,
+        endpoint=endpoint,
+    ):
+        print(path)
+    return 0
+
+
+def _host_of(endpoint: str) -> str:
+    # tls/<host>:<port>
+    rest = endpoint.split("/", 1)[-1]
+    return rest.rsplit(":", 1)[0]
