@@ -43,6 +43,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.ranging import Range
 from drone.vehicle import Pose
 from shared.radio import RadioModel
@@ -130,6 +131,16 @@ class GroupTracker:
         sigma_db = s * 10.0 * config.path_loss_exponent / _LN10
         self._r_db = sigma_db * sigma_db
         self._snapshot: Snapshot | None = None
+        self._fit: MotionFit | None = None
+        if config.mobile:
+            self._fit = MotionFit(
+                MotionFitConfig(
+                    tx_power_dbm=config.tx_power_dbm,
+                    path_loss_exponent=config.path_loss_exponent,
+                    sigma_db=config.shadowing_sigma_db,
+                ),
+                capacity,
+            )
 
     # -- storage -------------------------------------------------------------------
 
@@ -156,6 +167,8 @@ class GroupTracker:
         new = self._arrays()
         for a, b in zip(old, new, strict=True):
             b[:n] = a
+        if self._fit is not None:
+            self._fit.ensure(self._cap)
 
     def _arrays(self) -> tuple[np.ndarray, ...]:
         return (self._m, self._r, self._bb, self._n, self._est, self._range, self._smooth,
@@ -186,6 +199,8 @@ class GroupTracker:
         self._smooth[slot] = np.nan
         self._used[slot] = False
         self._ekf_on[slot] = False
+        if self._fit is not None:
+            self._fit.clear(slot)
         self._free.append(slot)
         self._snapshot = None
 
@@ -253,6 +268,9 @@ class GroupTracker:
         before = self._smooth[slot]
         known = np.isfinite(before)
         self._smooth[slot] = np.where(known, before + _SMOOTHING * (d3_sq - before), d3_sq)
+        if self._fit is not None:
+            self._fit.append(slot, np.column_stack([t, x, y, z, rssi]))
+            return
         est = self._est[slot]
         have = np.isfinite(est[:, 0])
         pred_sq = np.where(
@@ -341,6 +359,8 @@ class GroupTracker:
         trusted = np.zeros(m, dtype=bool)
         if m == 0:
             return Snapshot(self._t, ids, positions, velocities, sd, trusted, np.zeros(0))
+        if self._fit is not None:
+            return self._solve_moving(ids, slots)
         p = self._p
         mat, rhs = self._m[slots], self._r[slots]
         n = self._n[slots]
@@ -392,6 +412,16 @@ class GroupTracker:
         self._est[slots] = np.where(trusted[:, None], positions, np.nan)
         ranges = self._range[slots]
         return Snapshot(self._t, ids, positions, velocities, sd, trusted, ranges)
+
+    def _solve_moving(self, ids: tuple[str, ...], slots: np.ndarray) -> Snapshot:
+        assert self._fit is not None
+        fit = self._fit.solve(self._t, slots)
+        var = fit.cov[:, 0, 0] + fit.cov[:, 1, 1]
+        sd = np.where(np.isfinite(var), np.sqrt(np.abs(var)), np.inf)
+        rng = np.sqrt(np.nan_to_num(self._smooth[slots], nan=0.0))
+        trusted = fit.trusted & (sd < self.config.trust_ratio * np.maximum(rng, 1.0))
+        return Snapshot(self._t, ids, fit.positions, fit.velocities, sd, trusted,
+                        self._range[slots])  # fmt: skip
 
     def _ekf_merge(
         self,

@@ -59,6 +59,14 @@ class PursuitConfig:
     times the threshold (hysteresis: no dithering between orbit and approach)."""
     explore_budget_s: float = 240.0
     """After this long uncertain, commit to the best estimate anyway (and say so)."""
+    mobile_certainty: float = 0.04
+    """A moving group is followed once the deciding fixes' spread is below this share of r."""
+    mobile_orbit_m: float = 2.5
+    """Radius of the information-gathering orbit about a moving centre (m)."""
+    mobile_budget_s: float = 45.0
+    """After this long uncertain, follow a moving group anyway."""
+    gate_sigmas: float = 4.0
+    """A fix farther than this many standard deviations from its measured range is not used."""
 
 
 _ALIGNED_RAD = 0.02
@@ -109,7 +117,7 @@ class PursuitStrategy(Strategy):
         estimates = {b: (float(points[i, 0]), float(points[i, 1])) for i, b in enumerate(snap.ids)}
         base = Plan(STOP, farthest=farthest, center=center, radius_m=circle.r, estimates=estimates)
         if self.config.mobile:
-            return self._follow(view.pose, snap, points, center, base)
+            return self._plan_mobile(view, snap, points, circle.r, base)
         uncertainty = self._uncertainty(snap, points, center, circle.r)
         threshold = self.params.certainty * max(circle.r, 1.0)
         if self._committed:
@@ -139,6 +147,35 @@ class PursuitStrategy(Strategy):
         return _with(base, self._goto(view.pose, center))
 
     # -- estimates -----------------------------------------------------------------
+
+    def _plan_mobile(
+        self, view: View, snap: Snapshot, points: np.ndarray, r: float, base: Plan
+    ) -> Plan:
+        """Orbit the moving centre until the fixes are certain (or the budget is spent),
+        then follow it."""
+        assert base.center is not None
+        center = base.center
+        uncertainty = self._uncertainty(snap, points, center, r)
+        threshold = self.params.mobile_certainty * max(r, 1.0)
+        limit = threshold * (self.params.release if self._committed else 1.0)
+        self._committed = uncertainty < limit
+        if view.t_s - self._t0(view) >= self.params.mobile_budget_s:
+            self._committed = True
+        velocity = self._center_velocity(snap, points, center)
+        if self._committed:
+            return self._follow(view.pose, velocity, center, base)
+        orbit = self.params.mobile_orbit_m
+        distance = math.dist(view.pose.xy(), center)
+        self._orbiting = self._orbiting or distance < 0.5 * orbit
+        if self._orbiting:
+            return _with(base, self._orbit(view.pose, center, orbit, velocity))
+        return self._follow(view.pose, velocity, center, base)
+
+    @staticmethod
+    def _center_velocity(snap: Snapshot, points: np.ndarray, center: Point) -> Point:
+        """Velocity of the Welzl centre: the centre of the estimates one second on."""
+        ahead = smallest_enclosing_circle(points + snap.velocities * snap.trusted[:, None])
+        return (ahead.x - center[0], ahead.y - center[1])
 
     @staticmethod
     def _points(snap: Snapshot, pose: Pose) -> np.ndarray | None:
@@ -185,24 +222,30 @@ class PursuitStrategy(Strategy):
             return VehicleCommand(u, 0.0, 0.0)
         return VehicleCommand(u, min(drone.v_max, distance / dt), 0.0)
 
-    def _orbit(self, pose: Pose, center: Point, radius: float) -> VehicleCommand:
-        """Circle ``center`` counter-clockwise at ``radius`` (a guiding vector field)."""
+    def _orbit(
+        self, pose: Pose, center: Point, radius: float, drift: Point = (0.0, 0.0)
+    ) -> VehicleCommand:
+        """Circle ``center`` counter-clockwise at ``radius`` (a guiding vector field),
+        in the frame of a centre moving at ``drift`` (m/s)."""
         drone, dt = self.config.drone, self.config.dt_s
         dx, dy = pose.x - center[0], pose.y - center[1]
         out = math.hypot(dx, dy)
         heading = math.atan2(dy, dx) + 0.5 * math.pi + math.atan2(out - radius, 0.7)
+        ux, uy = math.cos(heading), math.sin(heading)
+        # Ground velocity drift + a·u of magnitude v̄ (a > 0 while |drift| < v̄).
+        along = drift[0] * ux + drift[1] * uy
+        disc = along * along - (drift[0] ** 2 + drift[1] ** 2) + drone.v_max**2
+        a = -along + math.sqrt(max(disc, 0.0))
+        heading = math.atan2(drift[1] + a * uy, drift[0] + a * ux)
         error = _wrap(heading - pose.heading)
         return VehicleCommand(max(-drone.u_max, min(drone.u_max, error / dt)), drone.v_max, 0.0)
 
-    def _follow(
-        self, pose: Pose, snap: Snapshot, points: np.ndarray, center: Point, base: Plan
-    ) -> Plan:
+    def _follow(self, pose: Pose, velocity: Point, center: Point, base: Plan) -> Plan:
         """Track the moving centre: its velocity as feed-forward plus a position loop."""
         drone, dt = self.config.drone, self.config.dt_s
-        ahead = smallest_enclosing_circle(points + snap.velocities)
         tau = self.params.follow_time_s
-        vx = (ahead.x - center[0]) + (center[0] - pose.x) / tau
-        vy = (ahead.y - center[1]) + (center[1] - pose.y) / tau
+        vx = velocity[0] + (center[0] - pose.x) / tau
+        vy = velocity[1] + (center[1] - pose.y) / tau
         speed = math.hypot(vx, vy)
         if speed < 1e-9:
             return _with(base, STOP)

@@ -1,0 +1,413 @@
+"""Moving targets from their RSSI history: a maximum-likelihood fit per target.
+
+A target of a moving group drifts at a constant velocity, s(t) = p + v·(t − t_ref),
+and each reading of its beacon is modelled where the shadowing noise is Gaussian, in dB:
+
+    rssiᵢ = p_t − 5ε log10(|Pᵢ − s(tᵢ)|² + zᵢ²) + νᵢ,   νᵢ ~ N(0, σ²)
+
+with Pᵢ the drone's horizontal position and zᵢ its altitude at the reading. The fit
+keeps every reading (t, x, y, z, rssi) and minimises, for θ = (pₓ, p_y, vₓ, v_y) with p
+the position now,
+
+    C(θ) = Σᵢ wᵢ (rssiᵢ − hᵢ(θ))² / σ²  +  |v|² / σ_v²
+
+by Levenberg–Marquardt: one damped Gauss–Newton step per control step on the whole
+history (the problem changes little between steps, so one step a period keeps the fit
+converged). That is the maximum-likelihood fit itself, not a filter's one-pass
+linearisation: early readings, taken while the estimate was poor, are relinearised at
+the current estimate every step. The velocity prior N(0, σ_v²) (``speed_prior_mps``)
+keeps an early fit from explaining noise by speed. The covariance is the inverse of the
+normal matrix, scaled by the observed residual variance (a model that does not fit
+says so through a larger spread).
+
+Why not the linear least squares of :mod:`drone.tracking` with a velocity term: the
+constant-velocity form |P − s₀ − vτ|² = D² is linear only in 7 parameters (s₀, v,
+|s₀|², s₀·v, |v|²) whose last three are free of the first four; under shadowing noise
+that fit stays too uncertain to trust for minutes (measured, σ = 2 dB, the Fig. 7 case:
+median position error 10 m at 60 s). The four-parameter likelihood is the efficient one.
+
+**Basins.** C has several local minima while the geometry is poor — the mirror image
+of a target across a straight leg of the drone's path explains its ranges equally well.
+So a fit is found, and re-checked, by a *scan*: Levenberg–Marquardt started from
+``scan_starts`` points on a ring round the drone at the measured range (and from the
+current fit), ``scan_steps`` steps each; the lowest cost wins. The *margin* is the cost
+of the best start that ended at a distinct place minus the winner's: a fit is trusted
+only when that margin exceeds ``margin_min`` (the mirror is that much less likely) and
+its spread is small. A fit that is not yet trusted, or whose residuals stop fitting
+the noise model, is scanned again every ``rescan_s``; at most ``scan_budget`` targets
+are scanned per step, so a large group does not stall a step.
+
+Memory: at most ``history_max`` readings per target; past it, every other reading of
+the older half is dropped and the kept ones count double (their weight ``w``), so a
+long mission keeps a bounded, slowly coarsening history.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_LN10 = math.log(10.0)
+
+
+@dataclass(frozen=True)
+class MotionFitConfig:
+    tx_power_dbm: float = -40.0
+    path_loss_exponent: float = 2.0
+    sigma_db: float = 0.0
+    """Shadowing σ (dB); a floor applies so a noise-free radio stays well posed."""
+    sigma_floor_db: float = 1e-3
+    speed_prior_mps: float = 0.2
+    """Standard deviation of the prior on each velocity component (m/s)."""
+    min_readings: int = 12
+    scan_starts: int = 12
+    scan_steps: int = 10
+    rescan_s: float = 2.0
+    """A fit that is not trusted is scanned again this often (s)…"""
+    recheck_s: float = 6.0
+    """…and a trusted one this often, in case a better basin has appeared (s)."""
+    refit_s: float = 0.5
+    """A trusted fit takes its Levenberg–Marquardt step this often (s); between steps it
+    is carried forward at its velocity. A fit not yet trusted steps every solve."""
+    scan_budget: int = 16
+    """At most this many targets are scanned in one step."""
+    scan_points: int = 240
+    """A scan fits a thinned copy of the history of about this many readings."""
+    group_prior: bool = True
+    """Learn the velocity prior from the group's trusted fits (see ``_group_prior``)."""
+    group_min: int = 4
+    group_inflation: float = 2.0
+    group_floor_mps: float = 0.02
+    speed_sigmas: float = 3.0
+    """A fit faster than this many prior standard deviations is not trusted."""
+    margin_min: float = 16.0
+    """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
+    misfit_z: float = 5.0
+    """Residuals this many standard deviations above the noise model count as a misfit."""
+    history_max: int = 4096
+    prior_weight: float = 10.0
+    """Pseudo-observations of the residual variance at σ² (as in drone.tracking)."""
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """The fits of the requested slots, arrays in the order of the slots."""
+
+    positions: np.ndarray
+    """(m, 2) position now; NaN before a first fit."""
+    velocities: np.ndarray
+    """(m, 2) velocity (zero before a first fit)."""
+    cov: np.ndarray
+    """(m, 2, 2) covariance of the position (inf before a first fit)."""
+    trusted: np.ndarray
+    """(m,) the fit beats every distinct rival by the margin and fits the noise model."""
+
+
+Data = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+class MotionFit:
+    """Per-slot histories and fits; slots are small integers chosen by the caller."""
+
+    def __init__(self, config: MotionFitConfig, capacity: int = 16, history: int = 256) -> None:
+        self.config = config
+        self._r = max(config.sigma_db, config.sigma_floor_db) ** 2
+        self._gain = 10.0 * config.path_loss_exponent / _LN10
+        self._v_mean = np.zeros(2)
+        self._v_info = np.eye(2) / config.speed_prior_mps**2
+        self._t_ref = 0.0
+        self._refit_t = -math.inf
+        self._alloc(capacity, history)
+
+    # -- storage -------------------------------------------------------------------
+
+    def _alloc(self, capacity: int, history: int) -> None:
+        self._cap, self._hist = capacity, history
+        self._data = np.zeros((6, capacity, history))
+        """Rows t, x, y, z, rssi, weight."""
+        self._n = np.zeros(capacity, dtype=np.int64)
+        self._theta = np.zeros((capacity, 4))
+        self._fitted = np.zeros(capacity, dtype=bool)
+        self._lam = np.ones(capacity)
+        self._cov = np.zeros((capacity, 4, 4))
+        self._cost = np.full(capacity, np.inf)
+        self._misfit = np.zeros(capacity, dtype=bool)
+        self._margin = np.zeros(capacity)
+        self._scanned = np.full(capacity, -np.inf)
+
+    def _state(self) -> tuple[np.ndarray, ...]:
+        return (self._n, self._theta, self._fitted, self._lam, self._cov, self._cost,
+                self._misfit, self._margin, self._scanned)  # fmt: skip
+
+    def ensure(self, capacity: int) -> None:
+        """Room for slots ``0 … capacity − 1``."""
+        if capacity > self._cap:
+            self._resize(max(capacity, 2 * self._cap), self._hist)
+
+    def _resize(self, capacity: int, history: int) -> None:
+        data, old = self._data, self._state()
+        c, h = self._cap, self._hist
+        self._alloc(capacity, history)
+        self._data[:, :c, :h] = data
+        for a, b in zip(old, self._state(), strict=True):
+            b[:c] = a
+
+    def clear(self, slot: int) -> None:
+        self._n[slot] = 0
+        self._fitted[slot] = False
+        self._cost[slot] = np.inf
+        self._margin[slot] = 0.0
+        self._misfit[slot] = False
+        self._scanned[slot] = -np.inf
+
+    def append(self, slots: np.ndarray, values: np.ndarray) -> None:
+        """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
+        full = slots[self._n[slots] >= self._hist]
+        if len(full):
+            if self._hist < self.config.history_max:
+                self._resize(self._cap, min(2 * self._hist, self.config.history_max))
+            else:
+                for s in full:
+                    self._thin(int(s))
+        at = self._n[slots]
+        self._data[:5, slots, at] = values.T
+        self._data[5, slots, at] = 1.0
+        self._n[slots] += 1
+
+    def _thin(self, slot: int) -> None:
+        """Drop every other reading of the older half; the kept ones count double."""
+        n, half = int(self._n[slot]), int(self._n[slot]) // 2
+        rows = self._data[:, slot]
+        keep = np.concatenate([np.arange(0, half, 2), np.arange(half, n)])
+        rows[5, 0:half:2] *= 2.0
+        rows[:, : len(keep)] = rows[:, keep]
+        self._n[slot] = len(keep)
+
+    # -- the fit -------------------------------------------------------------------
+
+    def solve(self, t_s: float, slots: np.ndarray) -> FitResult:
+        """Advance every fit to ``t_s``, take one LM step each, scan where needed."""
+        shift = t_s - self._t_ref
+        if shift:
+            self._theta[:, 0:2] += self._theta[:, 2:4] * shift
+            f = np.eye(4)
+            f[0, 2] = f[1, 3] = shift
+            self._cov = f @ self._cov @ f.T
+        self._t_ref = t_s
+        cfg = self.config
+        trusted = self._trusted(slots)
+        refit = t_s - self._refit_t >= cfg.refit_s - 1e-9
+        if refit:
+            self._refit_t = t_s
+            self._group_prior()
+        live = slots[self._fitted[slots] & (refit | ~trusted)]
+        if len(live):
+            self._step(live)
+            trusted = self._trusted(slots)
+        every = np.where(trusted, cfg.recheck_s, cfg.rescan_s)
+        due = (self._n[slots] >= cfg.min_readings) & (t_s - self._scanned[slots] >= every)
+        if due.any():
+            wanted = slots[due]
+            order = np.argsort(self._scanned[wanted], kind="stable")
+            self._scan(wanted[order[: cfg.scan_budget]])
+        return self._result(slots)
+
+    def _window(self, slots: np.ndarray, stride: int = 1) -> Data:
+        """The (k, H) histories of ``slots``, weights zero past each one's count; with
+        ``stride``, every stride-th reading (the latest kept), weighted stride times."""
+        n = self._n[slots]
+        h = int(n.max()) if len(slots) else 0
+        if stride <= 1:
+            t, x, y, z, p, w = self._data[:, slots, :h]
+            w = np.where(np.arange(h)[None, :] < n[:, None], w, 0.0)
+            return t, x, y, z, p, w
+        cols = (n[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
+        ok = cols >= 0
+        picked = self._data[:, slots[:, None], np.maximum(cols, 0)]
+        t, x, y, z, p, w = picked
+        return t, x, y, z, p, np.where(ok, w * stride, 0.0)
+
+    def _pass(
+        self, theta: np.ndarray, data: Data, normal: bool
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Cost (with the prior), χ² of the data, normal matrix and gradient side."""
+        cfg = self.config
+        t, x, y, z, p, w = data
+        tau = t - self._t_ref
+        dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
+        dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
+        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
+        e = p - (cfg.tx_power_dbm - 5.0 * cfg.path_loss_exponent * np.log10(rho))
+        we = w * e
+        chi2 = np.einsum("ij,ij->i", we, e) / self._r
+        dv = theta[:, 2:4] - self._v_mean
+        cost = chi2 + np.einsum("ki,ij,kj->k", dv, self._v_info, dv)
+        if not normal:
+            return cost, chi2, np.empty(0), np.empty(0)
+        # The normal matrix from three weighted products of the position Jacobian
+        # (jₓ, j_y) and the moments 1, τ, τ² (its velocity part is the position part
+        # times τ): one batched matmul instead of a (k, H, 4, 4) einsum.
+        g = self._gain / rho
+        jx, jy = g * dx, g * dy
+        wr = w / self._r
+        prods = np.stack([wr * jx * jx, wr * jx * jy, wr * jy * jy, wr * jx * e, wr * jy * e], 1)
+        moments = np.stack([np.ones_like(tau), tau, tau * tau], axis=2)
+        sums = prods @ moments  # (k, 5, 3)
+        xx, xy, yy, xe, ye = (sums[:, i] for i in range(5))
+        a = np.empty((len(theta), 4, 4))
+        for (i, j), s in (((0, 0), xx), ((0, 1), xy), ((1, 1), yy)):
+            a[:, i, j] = a[:, j, i] = s[:, 0]
+            a[:, i + 2, j] = a[:, j + 2, i] = a[:, i, j + 2] = a[:, j, i + 2] = s[:, 1]
+            a[:, i + 2, j + 2] = a[:, j + 2, i + 2] = s[:, 2]
+        a[:, 2:4, 2:4] += self._v_info
+        b = np.stack([xe[:, 0], ye[:, 0], xe[:, 1], ye[:, 1]], axis=1)
+        b[:, 2:4] -= dv @ self._v_info
+        return cost, chi2, a, b
+
+    def _run(
+        self, theta: np.ndarray, lam: np.ndarray, data: Data, steps: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``steps`` Levenberg–Marquardt steps from ``theta``; (θ, λ, cost, χ², normal)."""
+        cost, chi2, a, b = self._pass(theta, data, True)
+        eye = np.eye(4)
+        for _ in range(steps):
+            damped = a + lam[:, None, None] * (a * eye)
+            step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
+            trial = theta + step
+            new_cost, _, _, _ = self._pass(trial, data, False)
+            better = np.isfinite(new_cost) & (new_cost <= cost)
+            theta = np.where(better[:, None], trial, theta)
+            lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
+            cost, chi2, a, b = self._pass(theta, data, True)
+        return theta, lam, cost, chi2, a
+
+    def _store(
+        self, slots: np.ndarray, theta: np.ndarray, lam: np.ndarray, cost: np.ndarray,
+        chi2: np.ndarray, a: np.ndarray, data: Data,
+    ) -> None:  # fmt: skip
+        cfg = self.config
+        self._theta[slots] = theta
+        self._lam[slots] = lam
+        self._cost[slots] = cost
+        dof = np.maximum(data[5].sum(axis=1) - 4.0, 1.0)
+        self._misfit[slots] = (chi2 - dof) > cfg.misfit_z * np.sqrt(2.0 * dof)
+        scale = (chi2 + cfg.prior_weight) / (dof + cfg.prior_weight)
+        self._cov[slots] = np.linalg.inv(a) * scale[:, None, None]
+
+    def _step(self, slots: np.ndarray) -> None:
+        data = self._window(slots)
+        theta, lam, cost, chi2, a = self._run(self._theta[slots], self._lam[slots], data, 1)
+        self._store(slots, theta, lam, cost, chi2, a, data)
+
+    def _scan(self, slots: np.ndarray) -> None:
+        """Multi-start fits of ``slots``; the best wins, the margin says by how much."""
+        cfg = self.config
+        k, ring = len(slots), cfg.scan_starts
+        stride = max(1, int(self._n[slots].max()) // cfg.scan_points)
+        data = self._window(slots, stride)
+        # The ring: round the drone's latest position, at the latest ranges' median
+        # (column 0 of a thinned window is each history's latest reading).
+        rows = np.arange(k)
+        last = self._n[slots] - 1
+        recent = np.clip(last[:, None] - np.arange(10)[None, :], 0, None)
+        eps10 = 10.0 * cfg.path_loss_exponent
+        d3_sq = 10.0 ** (2.0 * (cfg.tx_power_dbm - self._data[4, slots[:, None], recent]) / eps10)
+        px, py, pz = (self._data[i, slots, last] for i in (1, 2, 3))
+        ground = np.sqrt(np.maximum(np.median(d3_sq, axis=1) - pz**2, 0.25))
+        angles = 2.0 * math.pi * np.arange(ring) / ring
+        # Starts at rest and, once the group's drift is known, at the group's velocity.
+        drifts = [np.zeros(2)]
+        group = self._group_velocity()
+        if group is not None:
+            drifts.append(group)
+        n = ring * len(drifts)
+        starts = np.zeros((k, n + 1, 4))
+        for i, v in enumerate(drifts):
+            part = slice(i * ring, (i + 1) * ring)
+            starts[:, part, 0] = px[:, None] + ground[:, None] * np.cos(angles)[None, :]
+            starts[:, part, 1] = py[:, None] + ground[:, None] * np.sin(angles)[None, :]
+            starts[:, part, 2:4] = v
+        starts[:, n] = self._theta[slots]
+        fitted = self._fitted[slots]
+        t, x, y, z, p, w = (np.repeat(d, n + 1, axis=0) for d in data)
+        lam = np.full(k * (n + 1), 1e-2)
+        lam.reshape(k, n + 1)[:, n] = np.where(fitted, self._lam[slots], 1e-2)
+        theta, lam, cost, _, _ = self._run(
+            starts.reshape(-1, 4), lam, (t, x, y, z, p, w), cfg.scan_steps
+        )
+        cost = cost.reshape(k, n + 1)
+        cost[~fitted, n] = np.inf  # no incumbent to keep
+        cost = np.where(np.isfinite(cost), cost, np.inf)
+        best = np.argmin(cost, axis=1)
+        theta3 = theta.reshape(k, n + 1, 4)
+        win = theta3[rows, best]
+        # The winner, refined on the whole history, becomes the fit.
+        full = self._window(slots)
+        lam_win = lam.reshape(k, n + 1)[rows, best]
+        win, lam_win, cost_win, chi2_win, a_win = self._run(win, lam_win, full, 2)
+        self._store(slots, win, lam_win, cost_win, chi2_win, a_win, full)
+        sd = np.sqrt(np.abs(self._cov[slots, 0, 0] + self._cov[slots, 1, 1]))
+        apart = np.hypot(*(theta3[:, :, 0:2] - win[:, None, 0:2]).transpose(2, 0, 1))
+        distinct = apart > np.maximum(1.0, 3.0 * sd)[:, None]
+        rival = np.where(distinct, cost, np.inf).min(axis=1)
+        self._margin[slots] = rival - cost[rows, best]
+        self._fitted[slots] = np.isfinite(cost[rows, best])
+        self._scanned[slots] = self._t_ref
+
+    def _trusted(self, slots: np.ndarray) -> np.ndarray:
+        cfg = self.config
+        speed = np.hypot(self._theta[slots, 2], self._theta[slots, 3])
+        return (
+            self._fitted[slots]
+            & ~self._misfit[slots]
+            & (self._margin[slots] >= cfg.margin_min)
+            & (speed <= cfg.speed_sigmas * cfg.speed_prior_mps)
+        )
+
+    def _group_prior(self) -> None:
+        """The velocity prior from the group itself (empirical Bayes), once enough fits
+        are trusted: the targets of a group drift alike, so the spread of the trusted
+        fits' velocities (less their own uncertainty, times ``group_inflation``, plus
+        ``group_floor_mps``²) is the prior of each. A group whose velocities scatter
+        gets a wide prior; one that drifts in a common direction learns that direction.
+        A robust centre (the median) and a 3σ gate keep a wrong fit from steering it."""
+        cfg = self.config
+        default = (np.zeros(2), np.eye(2) / cfg.speed_prior_mps**2)
+        used = np.flatnonzero(self._n > 0)
+        good = used[self._trusted(used)]
+        if not cfg.group_prior or len(good) < max(cfg.group_min, len(used) // 2):
+            self._v_mean, self._v_info = default
+            return
+        v = self._theta[good, 2:4]
+        centre = np.median(v, axis=0)
+        floor = cfg.group_floor_mps**2 * np.eye(2)
+        spread = (v - centre).T @ (v - centre) / len(v) + floor
+        d2 = np.einsum("ki,ij,kj->k", v - centre, np.linalg.inv(spread), v - centre)
+        keep = d2 <= 9.0
+        if keep.sum() < cfg.group_min:
+            self._v_mean, self._v_info = default
+            return
+        v, own = v[keep], self._cov[good[keep], 2:4, 2:4].mean(axis=0)
+        centre = v.mean(axis=0)
+        scatter = (v - centre).T @ (v - centre) / max(len(v) - 1, 1) - own
+        w, u = np.linalg.eigh(0.5 * (scatter + scatter.T))
+        scatter = (u * np.maximum(w, 0.0)) @ u.T
+        cov = cfg.group_inflation * scatter + floor
+        self._v_mean, self._v_info = centre, np.linalg.inv(cov)
+
+    def _group_velocity(self) -> np.ndarray | None:
+        """The median velocity of the trusted fits (three at least), or None."""
+        used = np.flatnonzero(self._n > 0)
+        good = used[self._trusted(used)]
+        if len(good) < 3:
+            return None
+        return np.median(self._theta[good, 2:4], axis=0)
+
+    def _result(self, slots: np.ndarray) -> FitResult:
+        fitted = self._fitted[slots]
+        positions = np.where(fitted[:, None], self._theta[slots, 0:2], np.nan)
+        velocities = np.where(fitted[:, None], self._theta[slots, 2:4], 0.0)
+        cov = np.where(fitted[:, None, None], self._cov[slots, 0:2, 0:2], np.inf)
+        return FitResult(positions, velocities, cov, self._trusted(slots))
