@@ -26,6 +26,7 @@ import numpy as np
 from beacon.motion import Motion, motion_for
 from beacon.rssi_source import SimulatedRssi
 from drone.core import Decision, DroneCore, Mode
+from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle
 from shared.radio import RadioModel
 from shared.result import MissionResult, mission_result, result_json
@@ -97,6 +98,8 @@ def simulate(
         for i, m in enumerate(motions)
     ]
     ids = scenario.beacon_ids()
+    fence = fence_of(scenario.geofence)
+    limits = limits_of(drone)
 
     dt_ns = round(scenario.mission.dt_s * _NS)
     n_steps = math.floor(scenario.mission.duration_s * _NS / dt_ns + 1e-9)
@@ -126,7 +129,9 @@ def simulate(
         t = t_ns / _NS
         pose = vehicle.pose
         decision = core.step(t, pose)
-        flown = vehicle.limit(decision.command)
+        # The same last gate as the drone node: geofence and altitude limits.
+        safe = limit_command(decision.command, pose, dt_ns / _NS, limits, fence)
+        flown = vehicle.limit(safe)
         rows.append((t, pose, decision, (flown.u, flown.v, flown.w)))
         if decision.stopped and stop_time is None:
             stop_time = t

@@ -262,3 +262,19 @@ def test_the_core_never_receives_a_true_target_position() -> None:
         assert (pose.x, pose.y) not in truths
         assert pose.x not in coords and pose.y not in coords
     assert len(core.observed) == 6 * 201 and len(core.stepped) == 201
+
+
+def test_the_geofence_holds_in_simulation() -> None:
+    # The optimum lies outside the fence: the drone must press against it, never cross.
+    sc = parse_scenario(
+        {
+            "mission": {"name": "fence", "duration_s": 40.0, "seed": 3},
+            "geofence": {"circle": [0.0, 0.0, 3.0]},
+            "targets": {"count": 6},
+        },
+        "fence.toml",
+    )
+    run = simulate(sc)
+    radius = np.hypot(run.poses[:, 0], run.poses[:, 1])
+    assert radius.max() <= 3.0 + 1e-9
+    assert radius.max() > 2.5  # it did try to go out
