@@ -21,6 +21,7 @@ from mcap.reader import make_reader
 from shared import keys
 from shared.clock import NS_PER_S, MissionClock
 from shared.messages import DroneState, decode
+from shared.scenario import load_scenario
 from tests.mission_harness import wait_for
 from tests.netns_harness import CLIENT_RETRY, LOSSY_LINK, LineReader, Netns, unavailable
 
@@ -52,7 +53,7 @@ stale_limit_s = {STALE_LIMIT_S}
 
 [targets]
 count = {len(BEACONS)}
-area = [10.0, 10.0, 40.0, 40.0]
+area = [6.0, 6.0, 26.0, 26.0]
 """
 
 
@@ -162,13 +163,22 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
     # The drone held while the link was down: ticks of stale RSSI counted, no motion.
     assert stale_after - stale_before >= (back_ns - cut_ns - 2 * stale_limit_ns) / 1e8 * 0.5
     assert all(s.speed_mps == 0.0 for s in during)
+    # Held: from the last state before the cut to the first after it, no farther than the
+    # drone can fly in the stale limit (plus two control periods of slack).
+    v_max = load_scenario(scenario).drone.v_max
+    (x0, y0, _), (x1, y1, _) = before[-1].position, after[0].position
+    moved_m = ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5
+    assert moved_m <= v_max * (STALE_LIMIT_S + 0.2) + 1e-6, f"flew {moved_m:.2f} m while cut"
     moved = next(s for s in after if s.speed_mps > 0.0)
     resume_s = (moved.stamp_ns - back_ns) / NS_PER_S
+    # Within 1 s of mission time, plus one reconnect retry period (0.5 s wall) at most.
+    assert resume_s <= 1.0 + 0.5 * TIME_SCALE, f"moving again only {resume_s:.2f} s after"
+    assert moved.mode == "NAVIGATING"
     lost = states[-1].seq - states[0].seq + 1 - len(states)
     print(
         f"netns: up {up_s:.1f} s, goal at {goal_s:.1f} s wall; cut {CUT_S} s wall ="
         f" {(back_ns - cut_ns) / NS_PER_S:.1f} s mission; stale ticks"
         f" {stale_after - stale_before}; moving again {resume_s:.2f} s mission after link-up;"
         f" {len(during)} states recorded while stale; {lost} DroneState lost of"
-        f" {states[-1].seq - states[0].seq + 1}"
+        f" {states[-1].seq - states[0].seq + 1}; {moved_m:.2f} m flown across the cut"
     )
