@@ -39,6 +39,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--autostart", action="store_true", help="start at once instead of waiting for 'start'"
     )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="after a restart: start from the vehicle's last pose, asked of the recorder"
+        " (get on truth/drone/<id>, 1 s), else from the scenario's start",
+    )
     add_clock_arguments(parser)
     add_lifecycle_arguments(parser)
     add_zenoh_arguments(parser)
@@ -55,9 +61,10 @@ def run_drone(
     publish_truth: bool = True,
     autostart: bool = False,
     parent_pid: int | None = None,
+    resume: bool = False,
 ) -> int:
     """Run the drone until SIGINT/SIGTERM; prints its statistics as JSON on stderr."""
-    from drone.node import DroneNode
+    from drone.node import DroneNode, resume_pose
 
     scenario = load_scenario(scenario_path, seed)
     # The intake thread must get the GIL soon after a sample arrives, even while the
@@ -73,6 +80,10 @@ def run_drone(
                 session, scenario.mission.name, "drone", scenario.drone.id, clock
             ) as log,
         ):
+            initial = resume_pose(session, mission, scenario.drone.id) if resume else None
+            if resume:
+                where = "the scenario's start" if initial is None else f"{initial}"
+                log.info(f"{scenario.drone.id} resuming from {where}")
             node = DroneNode(
                 session,
                 scenario,
@@ -80,6 +91,7 @@ def run_drone(
                 strategy=strategy,
                 publish_truth=publish_truth,
                 autostart=autostart,
+                initial_pose=initial,
             )
             log.info(
                 f"{scenario.drone.id} of mission {mission} up (strategy {node.core.strategy_name})"
@@ -103,6 +115,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             publish_truth=not args.no_truth,
             autostart=args.autostart,
             parent_pid=args.parent_pid,
+            resume=args.resume,
         )
     except RangecoverError as exc:
         print(f"drone: error: {exc}", file=sys.stderr)

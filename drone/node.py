@@ -79,6 +79,8 @@ FUTURE_LIMIT_NS = 2 * NS_PER_S
 """A sample stamped more than this (mission time) after the current tick is dropped
 (``rssi/future``): a beacon is at most a tick or two ahead; one stamped years ahead would
 otherwise be held for ever."""
+RESUME_TIMEOUT_S = 1.0
+"""How long a restarted drone waits for the recorder's newest truth of its vehicle."""
 STALE_LIMIT_S = 1.0
 """Default: no horizontal motion once the newest RSSI stamp is older than this."""
 
@@ -126,6 +128,7 @@ class DroneNode:
         publish_truth: bool = True,
         autostart: bool = False,
         stale_limit_s: float | None = None,
+        initial_pose: Pose | None = None,
     ) -> None:
         self.session = session
         self.scenario = scenario
@@ -138,7 +141,7 @@ class DroneNode:
             self.core.command("start")
         d = scenario.drone
         self.vehicle = Unicycle(
-            Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
+            initial_pose or Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
             d.v_max,
             d.u_max,
             d.w_max,
@@ -436,6 +439,30 @@ class DroneNode:
         }
 
 
+def resume_pose(
+    session: zenoh.Session, mission: str, ident: str, timeout_s: float = RESUME_TIMEOUT_S
+) -> Pose | None:
+    """The vehicle's last known pose after a restart: a ``get`` on our own
+    ``truth/drone/<id>``, answered by the ground station's recorder with the newest truth
+    it recorded; None if nothing valid answers within ``timeout_s``."""
+    newest: Truth | None = None
+    for reply in session.get(truth_drone(mission, ident), timeout=timeout_s):
+        if reply.ok is None:
+            continue
+        try:
+            truth = decode(Truth, reply.ok.payload.to_bytes())
+        except MessageError:
+            continue
+        if truth.id != ident or len(truth.position) != 3:
+            continue
+        if newest is None or truth.stamp_ns > newest.stamp_ns:
+            newest = truth
+    if newest is None:
+        return None
+    x, y, z = newest.position
+    return Pose(x, y, z, newest.heading_rad or 0.0)
+
+
 def _truth(ident: str, t_ns: int, pose: Pose) -> Truth:
     return Truth(id=ident, stamp_ns=t_ns, position=pose.xyz(), heading_rad=pose.heading)
 
@@ -458,4 +485,4 @@ def _command_name(query: zenoh.Query) -> tuple[str | None, str]:
     return None, "no command given (payload Command JSON or selector ?NAME)"
 
 
-__all__ = ["DroneNode", "Mode"]
+__all__ = ["DroneNode", "Mode", "resume_pose"]

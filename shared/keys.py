@@ -65,6 +65,10 @@ def truth_drone(mission: str, drone: str) -> str:
     return f"{mission_prefix(mission)}/truth/drone/{check_name('drone', drone)}"
 
 
+def all_truth_drones(mission: str) -> str:
+    return f"{mission_prefix(mission)}/truth/drone/*"
+
+
 def alive(mission: str, role: str, ident: str) -> str:
     return f"{mission_prefix(mission)}/alive/{check_name('role', role)}/{check_name('id', ident)}"
 

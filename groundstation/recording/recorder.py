@@ -39,10 +39,17 @@ from groundstation.recording.writer import RecordingError, Sink
 from shared.clock import MissionClock
 from shared.drops import DropLog
 from shared.errors import MessageError
-from shared.keys import alive, alive_of_key, all_alive, check_name, mission_all
+from shared.keys import (
+    alive,
+    alive_of_key,
+    all_alive,
+    all_truth_drones,
+    check_name,
+    mission_all,
+)
 from shared.lifecycle import die_with_parent, stop_on_signals
 from shared.logbus import process_logging
-from shared.messages import Message, decode, encode
+from shared.messages import Message, Truth, decode, encode
 from shared.session import ZenohOptions, open_session
 
 _log = logging.getLogger("rangecover.recorder")
@@ -82,6 +89,10 @@ class Recorder:
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._threads: list[threading.Thread] = []
         self._token: zenoh.LivelinessToken | None = None
+        self._queryable: zenoh.Queryable[Any] | None = None
+        self._last_truth: dict[str, bytes] = {}
+        """The newest payload recorded on each ``truth/drone/<id>`` key: a restarted
+        drone asks for it (``get``) to resume from where its vehicle is."""
 
     # -- lifecycle ---------------------------------------------------------------------
     def start(self) -> None:
@@ -101,6 +112,14 @@ class Recorder:
             )
             thread.start()
             self._threads.append(thread)
+        self._queryable = self.session.declare_queryable(
+            all_truth_drones(self.mission), zenoh.handlers.FifoChannel(256)
+        )
+        thread = threading.Thread(
+            target=self._serve_truth, args=(self._queryable.handler,), name="recorder-truth"
+        )
+        thread.start()
+        self._threads.append(thread)
         # Declared last: whoever sees this token knows the recorder is listening.
         self._token = self.session.liveliness().declare_token(
             alive(self.mission, RECORDER_ROLE, self.ident)
@@ -114,6 +133,9 @@ class Recorder:
         for sub in self._subscribers:
             sub.undeclare()
         self._subscribers = []
+        if self._queryable is not None:
+            self._queryable.undeclare()
+            self._queryable = None
         for thread in self._threads:
             thread.join()
         self._threads = []
@@ -170,8 +192,26 @@ class Recorder:
             self._drop(key, "decode", str(exc))
             return
         stamp: int = getattr(message, "stamp_ns", 0)
+        if message_type is Truth and "/truth/drone/" in key:
+            self._last_truth[key] = payload
         with self._lock:
             self.sink.write(key, message_type, payload, self.clock.stamp_ns(), stamp)
+
+    def _serve_truth(self, handler: Any) -> None:
+        """Answer a ``get`` on ``truth/drone/…`` with the newest truth recorded there."""
+        while True:
+            try:
+                query = handler.recv()
+            except zenoh.ZError:
+                return  # undeclared and empty
+            with query:
+                wanted = query.key_expr
+                for key, payload in list(self._last_truth.items()):
+                    if wanted.intersects(zenoh.KeyExpr(key)):
+                        try:
+                            query.reply(key, payload)
+                        except zenoh.ZError:  # the querier is gone
+                            break
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
