@@ -81,6 +81,7 @@ FUTURE_LIMIT_NS = 2 * NS_PER_S
 otherwise be held for ever."""
 RESUME_TIMEOUT_S = 1.0
 """How long a restarted drone waits for the recorder's newest truth of its vehicle."""
+RESUME_RETRY_S = 0.05
 STALE_LIMIT_S = 1.0
 """Default: no horizontal motion once the newest RSSI stamp is older than this."""
 
@@ -446,17 +447,24 @@ def resume_pose(
     ``truth/drone/<id>``, answered by the ground station's recorder with the newest truth
     it recorded; None if nothing valid answers within ``timeout_s``."""
     newest: Truth | None = None
-    for reply in session.get(truth_drone(mission, ident), timeout=timeout_s):
-        if reply.ok is None:
-            continue
-        try:
-            truth = decode(Truth, reply.ok.payload.to_bytes())
-        except MessageError:
-            continue
-        if truth.id != ident or len(truth.position) != 3:
-            continue
-        if newest is None or truth.stamp_ns > newest.stamp_ns:
-            newest = truth
+    deadline = time.monotonic() + timeout_s
+    # Asked again until the deadline: a session just opened may not know the recorder's
+    # queryable yet, and then the get ends at once with no reply.
+    while newest is None and (left := deadline - time.monotonic()) > 0:
+        asked = time.monotonic()
+        for reply in session.get(truth_drone(mission, ident), timeout=left):
+            if reply.ok is None:
+                continue
+            try:
+                truth = decode(Truth, reply.ok.payload.to_bytes())
+            except MessageError:
+                continue
+            if truth.id != ident or len(truth.position) != 3:
+                continue
+            if newest is None or truth.stamp_ns > newest.stamp_ns:
+                newest = truth
+        if newest is None:
+            time.sleep(max(0.0, min(RESUME_RETRY_S - (time.monotonic() - asked), left)))
     if newest is None:
         return None
     x, y, z = newest.position
