@@ -30,7 +30,7 @@ from groundstation.analysis.experiment_runs import (
     run_static,
     static_cost,
 )
-from groundstation.analysis.experiment_summary import StaticSummary, summarize
+from groundstation.analysis.experiment_summary import FALSE_STOP, StaticSummary, summarize
 from groundstation.analysis.experiment_table3 import plan as table3_plan
 
 
@@ -90,11 +90,20 @@ def _row(label: list[str], sm: StaticSummary) -> list[str]:
         num(sm.ratio_p95, 4),
         num(sm.ratio_max, 4),
         f"{pct(sm.converged_share)} ({sm.converged})",
+        str(sm.false_stops),
         num(sm.time_median_s, 1),
     ]
 
 
-HEAD = ["runs", "ratio median", "p95", "max", "converged", "t converge median (s)"]
+HEAD = [
+    "runs",
+    "ratio median",
+    "p95",
+    "max",
+    "converged",
+    "false stops",
+    "t converge median (s)",
+]
 
 
 def _plot(data: NoiseData, figures: Figures) -> None:
@@ -108,7 +117,19 @@ def _plot(data: NoiseData, figures: Figures) -> None:
         top.plot(sig, med, color=f"C{k}", marker="o", label=f"{s}: median")
         top.plot(sig, p95, color=f"C{k}", marker="^", ls="--", label=f"{s}: p95")
         bottom.plot(
-            sig, [100.0 * sm.converged_share for sm in sums], color=f"C{k}", marker="o", label=s
+            sig,
+            [100.0 * sm.converged_share for sm in sums],
+            color=f"C{k}",
+            marker="o",
+            label=f"{s}: converged",
+        )
+        bottom.plot(
+            sig,
+            [100.0 * (sm.converged - sm.false_stops) / sm.runs for sm in sums],
+            color=f"C{k}",
+            marker="v",
+            ls=":",
+            label=f"{s}: with ratio ≤ {FALSE_STOP}",
         )
     top.set_yscale("log")
     top.set_ylabel("ratio − 1 (floor 1e-6)")
@@ -140,7 +161,9 @@ def render(data: NoiseData, figures: Figures) -> Section:
         [
             f"Static groups as in Table 3, m = {', '.join(map(str, p.sizes))}, seeds 1…{p.seeds},"
             f" log-normal shadowing σ on every sample; noisy runs {p.duration_s:.0f} s at most,"
-            f" noise-free ones {p.clean_duration_s:.0f} s (Table 3's runs).",
+            f" noise-free ones {p.clean_duration_s:.0f} s (Table 3's runs). Converged: the"
+            " strategy stopped and reached its altitude; false stops: converged with the ratio"
+            f" above {FALSE_STOP}.",
             "",
             "### Pooled over m",
             "",

@@ -10,6 +10,9 @@ from typing import Any
 from groundstation.analysis.experiment_common import mean, median, percentile
 from groundstation.analysis.experiment_runs import StaticOutcome
 
+FALSE_STOP = 1.1
+"""A stop with the ratio above this is a false stop (the strategy believed it was done)."""
+
 
 @dataclass(frozen=True)
 class StaticSummary:
@@ -20,6 +23,8 @@ class StaticSummary:
     ratio_max: float
     converged: int
     converged_share: float
+    false_stops: int
+    """Runs that converged (stopped, at altitude) with the ratio above :data:`FALSE_STOP`."""
     time_median_s: float
     """Median time to converge of the runs that converged (NaN if none did)."""
     time_over_bound_median: float
@@ -40,6 +45,7 @@ def summarize(outcomes: Sequence[StaticOutcome]) -> StaticSummary:
         ratio_max=max((r for r in ratios if not math.isnan(r)), default=math.nan),
         converged=len(done),
         converged_share=len(done) / len(outcomes) if outcomes else math.nan,
+        false_stops=sum(1 for o in done if not o.ratio <= FALSE_STOP),
         time_median_s=median(
             [o.time_to_converge_s for o in done if o.time_to_converge_s is not None]
         ),

@@ -32,7 +32,12 @@ from groundstation.analysis.experiment_runs import (
     run_static,
     static_cost,
 )
-from groundstation.analysis.experiment_summary import StaticSummary, outcome_row, summarize
+from groundstation.analysis.experiment_summary import (
+    FALSE_STOP,
+    StaticSummary,
+    outcome_row,
+    summarize,
+)
 
 REPRESENTATIVE_SEED = 1
 PAPER_TABLE3: dict[int, tuple[tuple[float, float], float, tuple[float, float], float]] = {
@@ -146,6 +151,7 @@ def summary_rows(data: Table3Data, sizes: Sequence[int]) -> list[list[str]]:
                     num(sm.ratio_p95, 4),
                     num(sm.ratio_max, 4),
                     f"{pct(sm.converged_share)} ({sm.converged})",
+                    str(sm.false_stops),
                     num(sm.time_median_s, 1),
                     num(sm.time_over_bound_median, 3),
                 ]
@@ -162,6 +168,7 @@ SUMMARY_HEADER = [
     "p95",
     "max",
     "converged",
+    "false stops",
     "t converge median (s)",
     "t / lower bound median",
 ]
@@ -226,6 +233,7 @@ def render(data: Table3Data, figures: Figures) -> Section:
             f"### Over all {p.seeds} seeds",
             "",
             "Converged: stopped over the centre and reached the altitude within the run."
+            f" False stops: converged with the ratio above {FALSE_STOP}."
             " Times are medians over the converged runs. Lower bound (issue 4's): the straight"
             " line from the start to the optimal centre at v̄ plus the initial turn toward it at"
             " ū. It is not strict: the drone may turn while it moves, so a run can beat it"
