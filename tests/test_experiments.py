@@ -203,3 +203,10 @@ def test_key_figures_judge_shares_from_below_and_ratios_from_above() -> None:
     assert converged.met == {"paper": False, "pursuit": True}
     assert ratio.met == {"paper": False, "pursuit": True}
     assert time_over.met == {"paper": None, "pursuit": True}
+
+
+def test_a_missing_scenario_file_is_named(tmp_path: Path) -> None:
+    from groundstation.analysis.experiment_runs import CaseTask, case_scenario
+
+    with pytest.raises(ExperimentError, match=r"nope\.toml.*is not a file"):
+        case_scenario(CaseTask(str(tmp_path / "nope.toml"), "paper"))
