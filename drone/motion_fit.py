@@ -79,7 +79,7 @@ class MotionFitConfig:
     """Learn the velocity prior from the group's trusted fits (see ``_group_prior``)."""
     group_min: int = 4
     group_inflation: float = 2.0
-    group_floor_mps: float = 0.02
+    group_floor_mps: float = 0.01
     speed_sigmas: float = 3.0
     """A fit faster than this many prior standard deviations is not trusted."""
     margin_min: float = 16.0

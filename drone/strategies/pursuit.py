@@ -106,7 +106,10 @@ class PursuitStrategy(Strategy):
         if not snap.ids:
             return Plan(command=STOP)
         farthest = view.ranges[0][0] if view.ranges else None
-        points = self._points(snap, view.pose)
+        if self.config.mobile:
+            points = self._points_gated(snap, view)
+        else:
+            points = self._points(snap, view.pose)
         if points is None:
             # No fix yet for some beacon: an arc at full speed and turn rate gives the
             # least squares its first geometry.
@@ -191,6 +194,27 @@ class PursuitStrategy(Strategy):
         ranges = np.nan_to_num(snap.ranges, nan=0.0)
         scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
         return np.where(snap.trusted[:, None], pos, scaled)
+
+    def _points_gated(self, snap: Snapshot, view: View) -> np.ndarray | None:
+        """Every fix that agrees with its beacon's filtered range (within ``gate_sigmas``
+        of the range's spread, plus 0.5 m) as it is; any other keeps its bearing and is put at the
+        filtered range. So no estimate is farther than its range says, and the centre of
+        the points is never farther from the drone than the largest range (it lies in
+        their convex hull): the drone cannot be sent off by a wild fit."""
+        pos = snap.positions
+        if not np.isfinite(pos).all():
+            return None
+        filtered = dict(view.ranges)
+        d = np.array([filtered[b].d if b in filtered else np.nan for b in snap.ids])
+        var = np.array([filtered[b].var if b in filtered else np.inf for b in snap.ids])
+        d = np.where(np.isfinite(d), d, np.nan_to_num(snap.ranges, nan=0.0))
+        here = np.array(view.pose.xy())
+        rel = pos - here
+        norm = np.hypot(rel[:, 0], rel[:, 1])
+        tol = self.params.gate_sigmas * np.sqrt(np.nan_to_num(var, posinf=1e12)) + 0.5
+        agree = np.abs(norm - d) <= tol
+        scaled = here + rel * (d / np.maximum(norm, 1e-9))[:, None]
+        return np.where(agree[:, None], pos, scaled)
 
     @staticmethod
     def _uncertainty(snap: Snapshot, points: np.ndarray, center: Point, r: float) -> float:
