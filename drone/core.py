@@ -7,9 +7,17 @@ Modes (a small state machine; commands arrive through :meth:`DroneCore.command`)
 
     IDLE ──start──► NAVIGATING ──converged──► ASCENDING ──at altitude──► HOVERING
          └─(mobile)─► FOLLOWING (never stops)
-    NAVIGATING / FOLLOWING / ASCENDING / HOVERING ──hold──► HOLDING ──resume──► back
+    NAVIGATING / FOLLOWING ◄──too spread / coverable again──► CRUISING
+    NAVIGATING / FOLLOWING / CRUISING / ASCENDING / HOVERING ──hold──► HOLDING ──resume──► back
     any but LANDED / ABORTED ──land──► LANDING (down at w̄ to z_min) ──► LANDED
     any ──abort──► ABORTED (everything stops at once)
+
+CRUISING is the paper's cruising mode: the strategy finds the group too spread for the
+camera to cover at z_max (its smallest circle wider than the footprint), so the core
+climbs to z_max and flies the strategy's orbit, which brings every target into view at
+least once per ``Decision.revisit_s``; the strategy keeps estimating, and once the
+group fits the footprint again the core returns to NAVIGATING (FOLLOWING) and to the
+navigation altitude, vertically first.
 
 The core never raises on input: a sample or a pose that is not finite or out of range
 is dropped and counted by reason in :attr:`DroneCore.dropped`. Its only inputs are
@@ -48,13 +56,15 @@ class Mode(StrEnum):
     ASCENDING = "ASCENDING"
     HOVERING = "HOVERING"
     FOLLOWING = "FOLLOWING"
+    CRUISING = "CRUISING"
     HOLDING = "HOLDING"
     LANDING = "LANDING"
     LANDED = "LANDED"
     ABORTED = "ABORTED"
 
 
-_FLYING = (Mode.NAVIGATING, Mode.FOLLOWING, Mode.ASCENDING, Mode.HOVERING)
+_FLYING = (Mode.NAVIGATING, Mode.FOLLOWING, Mode.CRUISING, Mode.ASCENDING, Mode.HOVERING)
+_PLANNING = (Mode.NAVIGATING, Mode.FOLLOWING, Mode.CRUISING)
 
 
 @dataclass(frozen=True)
@@ -71,6 +81,8 @@ class Decision:
     goal_reached: bool
     stopped: bool = False
     """The strategy has stopped the horizontal motion (converged) at some step."""
+    revisit_s: float | None = None
+    """In CRUISING: every target is seen at least once this often (s)."""
 
 
 class DroneCore:
@@ -90,6 +102,8 @@ class DroneCore:
         )
         self._locator = self._strategy.make_tracker()
         self._altitude = scenario.drone.altitude_m
+        self._nav_altitude = scenario.drone.altitude_m
+        self._restore_altitude = False
         self._mode = Mode.IDLE
         self._resume_to = Mode.IDLE
         self._goal_altitude: float | None = None
@@ -144,7 +158,7 @@ class DroneCore:
         if name == "abort":
             self._mode = Mode.ABORTED
         elif name == "start":
-            if mode in (Mode.NAVIGATING, Mode.FOLLOWING):
+            if mode in _PLANNING:
                 return (True, mode, None)
             if mode != Mode.IDLE:
                 return (False, mode, f"cannot start in mode {mode}")
@@ -184,11 +198,12 @@ class DroneCore:
         self._locator.add(pose, ranges, t_s)
         command = STOP
         mode = self._mode
-        if mode in (Mode.NAVIGATING, Mode.FOLLOWING):
+        if mode in _PLANNING:
             plan = self._strategy.plan(View(t_s, pose, _sorted(ranges), self._locator))
             self._last_plan = plan
-            command = plan.command
-            if plan.converged and not self._mobile:
+            command = self._planned(plan, pose)
+            mode = self._mode
+            if plan.converged and not self._mobile and mode != Mode.CRUISING:
                 self._stopped = True
                 self._goal_altitude = plan.altitude_m if plan.altitude_m is not None else pose.z
                 self._mode = Mode.ASCENDING
@@ -203,6 +218,24 @@ class DroneCore:
             if command.w == 0.0:
                 self._mode = Mode.LANDED
         return self._decision(command, ranges, self._last_plan)
+
+    def _planned(self, plan: Plan, pose: Pose) -> VehicleCommand:
+        """The command for a plan in NAVIGATING / FOLLOWING / CRUISING: enter or leave
+        CRUISING as the plan says, and change altitude (vertically, alone) first."""
+        if plan.cruising:
+            self._mode = Mode.CRUISING
+            goal = plan.altitude_m if plan.altitude_m is not None else self._drone.z_max_m
+            climb = self._vertical(pose.z, goal)
+            return climb if climb.w != 0.0 else plan.command
+        if self._mode == Mode.CRUISING:
+            self._mode = Mode.FOLLOWING if self._mobile else Mode.NAVIGATING
+            self._restore_altitude = True
+        if self._restore_altitude:
+            back = self._vertical(pose.z, self._nav_altitude)
+            if back.w != 0.0:
+                return back
+            self._restore_altitude = False
+        return plan.command
 
     def _vertical(self, z: float, goal: float) -> VehicleCommand:
         """w that reaches ``goal`` at w̄ without overshooting within one period."""
@@ -237,6 +270,7 @@ class DroneCore:
             radius_m=plan.radius_m,
             goal_reached=self._mode == Mode.HOVERING,
             stopped=self._stopped,
+            revisit_s=plan.revisit_s if self._mode == Mode.CRUISING else None,
         )
 
 

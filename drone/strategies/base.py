@@ -52,6 +52,11 @@ class StrategyConfig:
             mobile=declared_mobile(scenario),
         )
 
+    @property
+    def max_footprint_m(self) -> float:
+        """Radius of the camera footprint at z_max (eq. 2): the widest the drone sees."""
+        return self.drone.z_max_m * math.tan(0.5 * self.drone.camera_fov_rad)
+
     def altitude_for(self, radius_m: float) -> float:
         """Eq. (2) solved for z (r = z·tan(φ/2)), clamped to [z_min, z_max]."""
         z = radius_m / math.tan(0.5 * self.drone.camera_fov_rad)
@@ -115,6 +120,12 @@ class Plan:
     radius_m: float | None = None
     estimates: Mapping[str, Point | None] = field(default_factory=dict)
     """The position estimates the strategy used this step (published by the core)."""
+    cruising: bool = False
+    """The group is too spread for the camera at z_max: the core climbs to
+    ``altitude_m`` (z_max) and then flies ``command``, an orbit (the paper's cruising
+    mode), in mode CRUISING."""
+    revisit_s: float | None = None
+    """While cruising: every target is in the camera's footprint at least once this often."""
 
 
 class Strategy(ABC):

@@ -65,6 +65,8 @@ class PursuitConfig:
     """Radius of the information-gathering orbit about a moving centre (m)."""
     mobile_budget_s: float = 45.0
     """After this long uncertain, follow a moving group anyway."""
+    cruise_release: float = 0.9
+    """Cruising ends once the circle (plus margin) fits this share of the footprint."""
     gate_sigmas: float = 4.0
     """A fix farther than this many standard deviations from its measured range is not used."""
 
@@ -89,6 +91,10 @@ class PursuitStrategy(Strategy):
         )
         self._committed = False
         self._orbiting = False
+        self._cruising = False
+        self._ring = 0
+        self._swept = 0.0
+        self._bearing: float | None = None
         self._start_s: float | None = None
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
@@ -130,6 +136,8 @@ class PursuitStrategy(Strategy):
         if not self._committed and view.t_s - self._t0(view) >= self.params.explore_budget_s:
             self._committed = self.budget_spent = True
         certain = self._committed
+        if (certain or self._cruising) and self._too_spread(circle.r, uncertainty):
+            return self._cruise(view.pose, center, circle.r, uncertainty, (0.0, 0.0), base)
         distance = math.dist(view.pose.xy(), center)
         orbit = max(self.params.min_orbit_m, self.params.orbit_share * circle.r)
         # Approach first (the straight leg already adds geometry); orbit only if the
@@ -165,6 +173,8 @@ class PursuitStrategy(Strategy):
         if view.t_s - self._t0(view) >= self.params.mobile_budget_s:
             self._committed = True
         velocity = self._center_velocity(snap, points, center)
+        if (self._committed or self._cruising) and self._too_spread(r, uncertainty):
+            return self._cruise(view.pose, center, r, uncertainty, velocity, base)
         if self._committed:
             return self._follow(view.pose, velocity, center, base)
         orbit = self.params.mobile_orbit_m
@@ -224,6 +234,65 @@ class PursuitStrategy(Strategy):
         gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
         deciding = gap >= r - 3.0 * snap.sd - 0.05
         return float(snap.sd[deciding].max()) if deciding.any() else 0.0
+
+    # -- cruising ------------------------------------------------------------------
+
+    def _too_spread(self, r: float, uncertainty: float) -> bool:
+        """Whether the circle, with its margin, is wider than the footprint at z_max
+        (with hysteresis: once cruising, until it fits ``cruise_release`` of it)."""
+        need = r + self.params.cover_sigmas * (uncertainty if math.isfinite(uncertainty) else 0.0)
+        cover = self.config.max_footprint_m
+        self._cruising = need > cover * (self.params.cruise_release if self._cruising else 1.0)
+        if not self._cruising:
+            self._ring, self._swept, self._bearing = 0, 0.0, None
+        return self._cruising
+
+    def rings(self, need_m: float) -> list[float]:
+        """Orbit radii that sweep the footprint (radius R at z_max) over a circle of
+        radius ``need_m``. While need ≤ 1.8 R one ring covers the whole disc (the
+        footprint reaches from past the rim to past the centre): at need − R plus a
+        quarter of the spare width 2R − need, so the rim is not just grazed. A wider
+        group takes concentric rings 1.8 R apart (10 % overlap), outermost first."""
+        cover = self.config.max_footprint_m
+        least = max(self.params.min_orbit_m, self.config.drone.v_max / self.config.drone.u_max)
+        width = 1.8 * cover
+        count = max(1, math.ceil(need_m / width - 1e-9))
+        if count == 1:
+            return [max(need_m - cover + 0.25 * (2.0 * cover - need_m), least)]
+        return [max(need_m - 0.9 * cover - width * i, least) for i in range(count)]
+
+    def revisit_s(self, need_m: float, drift_mps: float = 0.0) -> float:
+        """Longest time between two views of any target while cruising: one cycle of
+        the rings (laps, and the radial moves between them) at the speed the drone has
+        over a centre drifting at ``drift_mps``."""
+        rings = self.rings(need_m)
+        cover = self.config.max_footprint_m
+        path = sum(2.0 * math.pi * rho for rho in rings) + 2.0 * (len(rings) - 1) * 1.8 * cover
+        return path / max(self.config.drone.v_max - drift_mps, 1e-3)
+
+    def _cruise(
+        self, pose: Pose, center: Point, r: float, uncertainty: float, drift: Point, base: Plan
+    ) -> Plan:
+        """The paper's cruising mode: orbit the centre at z_max on the current ring."""
+        need = r + self.params.cover_sigmas * (uncertainty if math.isfinite(uncertainty) else 0.0)
+        rings = self.rings(need)
+        self._ring %= len(rings)
+        rho = rings[self._ring]
+        bearing = math.atan2(pose.y - center[1], pose.x - center[0])
+        on_ring = abs(math.dist(pose.xy(), center) - rho) < 0.25 * self.config.max_footprint_m
+        if on_ring and self._bearing is not None:
+            self._swept += abs(_wrap(bearing - self._bearing))
+            if self._swept >= 2.0 * math.pi:
+                self._ring, self._swept = (self._ring + 1) % len(rings), 0.0
+        self._bearing = bearing if on_ring else None
+        command = self._orbit(pose, center, rho, drift)
+        return _with(
+            base,
+            command,
+            cruising=True,
+            altitude_m=self.config.drone.z_max_m,
+            revisit_s=self.revisit_s(need, math.hypot(*drift)),
+        )
 
     # -- steering ------------------------------------------------------------------
 
@@ -285,6 +354,8 @@ def _with(
     *,
     converged: bool = False,
     altitude_m: float | None = None,
+    cruising: bool = False,
+    revisit_s: float | None = None,
 ) -> Plan:
     return Plan(
         command=command,
@@ -294,4 +365,6 @@ def _with(
         center=plan.center,
         radius_m=plan.radius_m,
         estimates=plan.estimates,
+        cruising=cruising,
+        revisit_s=revisit_s,
     )
