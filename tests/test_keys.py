@@ -27,7 +27,9 @@ def test_interfaces_key_shapes() -> None:
     assert keys.alive("fig5", "drone", "d1") == "rangecover/fig5/alive/drone/d1"
 
 
-@pytest.mark.parametrize("bad", ["", "a/b", "a*", "$x", "with space", "x" * 65, "a?b", "a#b", "b01\n"])
+@pytest.mark.parametrize(
+    "bad", ["", "a/b", "a*", "$x", "with space", "x" * 65, "a?b", "a#b", "b01\n"]
+)
 def test_names_that_would_break_the_key_space_are_rejected(bad: str) -> None:
     with pytest.raises(KeyNameError, match="must be 1-64"):
         keys.beacon_rssi("m", bad)
