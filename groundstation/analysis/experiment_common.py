@@ -15,6 +15,7 @@ import math
 import multiprocessing
 import os
 import sys
+import time
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
@@ -89,6 +90,8 @@ class Runner:
         self._cache: dict[tuple[str, Hashable], Any] = {}
         self.runs = 0
         """Measurements actually made (not served from the cache)."""
+        self.cpu_s = 0.0
+        """CPU time of those measurements, summed over the workers (s)."""
 
     def __enter__(self) -> Runner:
         return self
@@ -111,6 +114,11 @@ class Runner:
             context = multiprocessing.get_context("forkserver")
             self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
         return self._pool
+
+    def _keep(self, name: str, task: Hashable, timed: tuple[Any, float]) -> None:
+        self._cache[(name, task)] = timed[0]
+        self.runs += 1
+        self.cpu_s += timed[1]
 
     def map(
         self,
@@ -138,20 +146,26 @@ class Runner:
         try:
             if self.workers == 1 or len(todo) <= 1:
                 for task in todo:
-                    self._cache[(name, task)] = fn(task)
-                    self.runs += 1
+                    self._keep(name, task, _timed(fn, task))
                     bar.update(1)
             else:
                 pool = self._executor()
-                futures: dict[Future[R], T] = {pool.submit(fn, t): t for t in todo}
+                futures: dict[Future[tuple[R, float]], T] = {
+                    pool.submit(_timed, fn, t): t for t in todo
+                }
                 for future in as_completed(futures):
-                    self._cache[(name, futures[future])] = future.result()
-                    self.runs += 1
+                    self._keep(name, futures[future], future.result())
                     bar.update(1)
             bar.update(len(tasks) - bar.n)
         finally:
             bar.close()
         return [self._cache[(name, t)] for t in tasks]
+
+
+def _timed(fn: Callable[[T], R], task: T) -> tuple[R, float]:
+    start = time.process_time()
+    result = fn(task)
+    return result, time.process_time() - start
 
 
 # --- numbers and Markdown -------------------------------------------------------------

@@ -63,6 +63,7 @@ class Report:
     key_figures: tuple[KeyFigure, ...]
     runs: int
     """Simulations and geometry tasks actually computed."""
+    cpu_s: float
     wall_s: float
 
 
@@ -111,8 +112,9 @@ def make_report(
     )
     figures = tuple(p for s in sections for p in s.figures)
     return Report(
-        name, md_path, json_path, figures, tuple(sections), tuple(keys), runner.runs, wall
-    )
+        name, md_path, json_path, figures, tuple(sections), tuple(keys), runner.runs,
+        runner.cpu_s, wall,
+    )  # fmt: skip
 
 
 def _markdown(
@@ -135,8 +137,9 @@ def _markdown(
         f"# rangecover experiments: {name}",
         "",
         f"- command: `{command or _command(name, settings, runner)}`",
-        f"- wall time: {wall_s:.0f} s on {runner.workers} worker process(es), {runner.runs}"
-        f" runs computed; rangecover {version}",
+        f"- wall time: {wall_s:.0f} s on {runner.workers} worker process(es); {runner.runs} runs"
+        f" computed in {runner.cpu_s:.0f} CPU-s (≈ {runner.cpu_s / runner.workers:.0f} s of wall"
+        f" time on {runner.workers} free cores); rangecover {version}",
         "- per experiment: " + ", ".join(f"{s.name} {s.wall_s:.0f} s" for s in sections),
         "- strategies: "
         + "; ".join(f"`{s}` — {REGISTRY[s].summary}" for s in STRATEGIES if s in REGISTRY),
@@ -209,7 +212,8 @@ def run_experiment(
         report = make_report(name, out_dir, settings, runner, command)
     print(
         f"{report.markdown}: {len(report.sections)} experiment(s), {len(report.figures)}"
-        f" figure(s), {report.runs} runs, {report.wall_s:.0f} s on {runner.workers} worker(s)"
+        f" figure(s), {report.runs} runs ({report.cpu_s:.0f} CPU-s), {report.wall_s:.0f} s"
+        f" on {runner.workers} worker(s)"
     )
     for k in report.key_figures:
         values = "; ".join(f"{s} {v}" for s, v in k.values.items())
