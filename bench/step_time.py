@@ -1,8 +1,16 @@
-"""Compute time of one control step of ``DroneCore.step`` (``python -m bench step``).
+"""Compute time of one control step of the drone core (``python -m bench step``).
 
-m targets uniform in [0, 10]², the drone flying the ``paper`` strategy in closed loop
-from (0, 0) heading 3π/2, noise-free RSSI at every step. Only ``step`` is timed (the
-range-filter updates of ``observe`` are timed apart, per sample).
+m targets uniform in [0, 10]², the drone flying in closed loop from (0, 0) heading
+3π/2, noise-free RSSI from every beacon at every step (10 Hz, one sample per beacon per
+step). Timed per control step: the ``observe`` calls of its samples plus
+``DroneCore.step`` — the work the drone does each period. Reported for the default
+strategy ``pursuit`` and for ``paper``: the mean per step over the whole flight (the
+core goes on working after it converged: every reading is still folded in), the mean
+over the steps while navigating, the mean of ``step`` alone and of one ``observe``.
+Each case runs ``REPEATS`` times and the fastest run is reported (the machine is shared;
+the fastest run is the one least disturbed by other processes).
+
+Targets (issue 4): ≤ 100 µs mean at m = 60 and ≤ 2 ms at m = 1000, one core.
 """
 
 from __future__ import annotations
@@ -10,17 +18,36 @@ from __future__ import annotations
 import math
 import statistics
 import time
+from dataclasses import dataclass
 
-from drone.core import DroneCore
+from drone.core import DroneCore, Mode
 from drone.vehicle import Pose, Unicycle
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
 
 CASES = ((60, 300), (1000, 100))
 """(targets, control steps timed)."""
+STRATEGIES = ("pursuit", "paper")
+REPEATS = 3
 
 
-def scenario(m: int, strategy: str = "paper") -> Scenario:
+@dataclass(frozen=True)
+class StepTimes:
+    total_s: list[float]
+    """Per control step: its observe calls plus step."""
+    step_s: list[float]
+    observe_s: list[float]
+    """Per control step: the mean time of one observe call."""
+    navigating: list[bool]
+
+    def mean_ms(self, which: str = "total", navigating_only: bool = False) -> float:
+        values = getattr(self, f"{which}_s")
+        if navigating_only:
+            values = [v for v, nav in zip(values, self.navigating, strict=True) if nav]
+        return 1e3 * statistics.fmean(values) if values else math.nan
+
+
+def scenario(m: int, strategy: str = "pursuit") -> Scenario:
     data = {
         "mission": {"name": "bench", "seed": 1},
         "drone": {"strategy": strategy, "max_beacons": max(2000, m)},
@@ -29,8 +56,8 @@ def scenario(m: int, strategy: str = "paper") -> Scenario:
     return parse_scenario(data, "bench")
 
 
-def measure(m: int, steps: int, strategy: str = "paper") -> tuple[list[float], list[float]]:
-    """Seconds per ``step`` and per ``observe`` over ``steps`` control steps."""
+def measure(m: int, steps: int, strategy: str = "pursuit") -> StepTimes:
+    """Times of ``steps`` control steps of a closed-loop flight among ``m`` targets."""
     sc = scenario(m, strategy)
     core = DroneCore(sc)
     core.command("start")
@@ -45,29 +72,43 @@ def measure(m: int, steps: int, strategy: str = "paper") -> tuple[list[float], l
     )
     model = RadioModel.from_config(sc.radio)
     targets = [(b.id, b.position) for b in sc.beacons]
-    step_s: list[float] = []
-    observe_s: list[float] = []
+    out = StepTimes([], [], [], [])
     for i in range(steps):
         t = i * sc.mission.dt_s
         p = car.pose
         samples = [(b, model.rssi_dbm(math.hypot(p.x - x, p.y - y, p.z))) for b, (x, y) in targets]
+        mode = core.mode
         start = time.perf_counter()
         for b, rssi in samples:
             core.observe(b, rssi, t)
-        observe_s.append((time.perf_counter() - start) / len(samples))
-        start = time.perf_counter()
+        middle = time.perf_counter()
         decision = core.step(t, p)
-        step_s.append(time.perf_counter() - start)
+        end = time.perf_counter()
+        out.total_s.append(end - start)
+        out.step_s.append(end - middle)
+        out.observe_s.append((middle - start) / len(samples))
+        out.navigating.append(mode in (Mode.NAVIGATING, Mode.FOLLOWING))
         car.apply(decision.command, sc.mission.dt_s)
-    return step_s, observe_s
+    return out
+
+
+def best(m: int, steps: int, strategy: str) -> StepTimes:
+    runs = [measure(m, steps, strategy) for _ in range(REPEATS)]
+    return min(runs, key=lambda r: r.mean_ms())
 
 
 def main() -> None:
-    print("DroneCore.step compute time, strategy paper (python -m bench step)")
-    print(f"{'m':>6} {'steps':>6} {'step mean ms':>13} {'step median ms':>15} {'observe µs':>11}")
-    for m, steps in CASES:
-        step_s, observe_s = measure(m, steps)
-        print(
-            f"{m:>6} {steps:>6} {1e3 * statistics.fmean(step_s):>13.3f}"
-            f" {1e3 * statistics.median(step_s):>15.3f} {1e6 * statistics.median(observe_s):>11.1f}"
-        )
+    print("Drone core compute per control step: observe() of its samples + step()")
+    print("(python -m bench step; noise-free, one sample per beacon per step, fastest of 3)")
+    print(
+        f"{'strategy':>8} {'m':>5} {'steps':>5} {'total ms':>9} {'navigating ms':>14}"
+        f" {'step ms':>8} {'observe µs':>11}"
+    )
+    for strategy in STRATEGIES:
+        for m, steps in CASES:
+            r = best(m, steps, strategy)
+            print(
+                f"{strategy:>8} {m:>5} {steps:>5} {r.mean_ms():>9.3f}"
+                f" {r.mean_ms(navigating_only=True):>14.3f} {r.mean_ms('step'):>8.3f}"
+                f" {1e3 * r.mean_ms('observe'):>11.2f}"
+            )

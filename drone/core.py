@@ -30,11 +30,13 @@ from __future__ import annotations
 import math
 import re
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from enum import StrEnum
+from functools import cached_property
 
 from drone.localization import Point
-from drone.ranging import Range, RangeBank, RangeFilterConfig
+from drone.ranging import RangeBank, RangeFilterConfig, RangeTable
 from drone.strategies import make_strategy
 from drone.strategies.base import Plan, View
 from drone.vehicle import STOP, Pose, VehicleCommand
@@ -48,6 +50,8 @@ COORD_MAX_M = 1e7
 ALTITUDE_TOL_M = 1e-6
 _ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 COMMANDS = ("start", "hold", "resume", "land", "abort")
+_T_MAX = 1.7e308
+_VALID_IDS_MAX = 100_000
 
 
 class Mode(StrEnum):
@@ -75,7 +79,6 @@ class Decision:
     mode: Mode
     farthest: str | None
     max_range_m: float | None
-    estimates: tuple[BeaconEstimate, ...]
     center: Point | None
     radius_m: float | None
     goal_reached: bool
@@ -83,6 +86,27 @@ class Decision:
     """The strategy has stopped the horizontal motion (converged) at some step."""
     revisit_s: float | None = None
     """In CRUISING: every target is seen at least once this often (s)."""
+    ranges: RangeTable | None = field(default=None, repr=False, compare=False)
+    """Every beacon's filtered range this step (arrays; see :class:`RangeTable`)."""
+    positions: Mapping[str, Point | None] = field(default_factory=dict, repr=False, compare=False)
+    """The position estimates the strategy used this step."""
+
+    @cached_property
+    def estimates(self) -> tuple[BeaconEstimate, ...]:
+        """One :class:`BeaconEstimate` per beacon heard, in the order first heard —
+        built when first asked for (a step that nobody publishes does not pay for it)."""
+        table = self.ranges
+        if table is None:
+            return ()
+        return tuple(
+            BeaconEstimate(
+                beacon=b,
+                range_m=min(float(d), COORD_MAX_M),
+                range_rate_mps=float(rate),
+                position=self.positions.get(b),
+            )
+            for b, d, rate in zip(table.ids, table.d.tolist(), table.rate.tolist(), strict=True)
+        )
 
 
 class DroneCore:
@@ -111,6 +135,8 @@ class DroneCore:
         self._stopped = False
         self._last_t = -math.inf
         self.dropped: Counter[str] = Counter()
+        self._valid_ids: set[str] = set()
+        """Ids already checked against the id pattern (bounded)."""
 
     @property
     def mode(self) -> Mode:
@@ -123,14 +149,28 @@ class DroneCore:
     # -- inputs -------------------------------------------------------------------
 
     def observe(self, beacon: str, rssi_dbm: float, t_s: float) -> bool:
-        """Fold in one RSSI sample; False if it was dropped (counted by reason)."""
-        reason = self._check_sample(beacon, rssi_dbm, t_s)
-        if reason is None:
-            reason = self._bank.observe(beacon, float(rssi_dbm), float(t_s), self._altitude)
+        """Queue one RSSI sample (folded in at the next step); False if it was dropped
+        (counted by reason)."""
+        # The common case first, cheaply: a known id, float values plainly in range.
+        if not (
+            type(rssi_dbm) is float
+            and type(t_s) is float
+            and RSSI_MIN_DBM <= rssi_dbm <= RSSI_MAX_DBM
+            and 0.0 <= t_s <= _T_MAX
+            and beacon in self._valid_ids
+        ):
+            reason = self._check_sample(beacon, rssi_dbm, t_s)
+            if reason is not None:
+                self.dropped[reason] += 1
+                return False
+            if len(self._valid_ids) < _VALID_IDS_MAX:
+                self._valid_ids.add(beacon)
+            rssi_dbm, t_s = float(rssi_dbm), float(t_s)
+        reason = self._bank.observe(beacon, rssi_dbm, t_s, self._altitude)
         if reason is not None:
             self.dropped[reason] += 1
             return False
-        self._locator.observe(beacon, float(rssi_dbm), float(t_s))
+        self._locator.observe(beacon, rssi_dbm, t_s)
         return True
 
     @staticmethod
@@ -188,10 +228,10 @@ class DroneCore:
         """One control step at time ``t_s`` with the drone at ``pose``."""
         if not _valid_pose(pose) or not math.isfinite(_number(t_s)):
             self.dropped["step/invalid"] += 1
-            return self._decision(STOP, {}, self._last_plan)
+            return self._decision(STOP, None, self._last_plan)
         if t_s < self._last_t:
             self.dropped["step/stale"] += 1
-            return self._decision(STOP, {}, self._last_plan)
+            return self._decision(STOP, None, self._last_plan)
         self._last_t = t_s
         self._altitude = pose.z
         ranges = self._bank.ranges(t_s)
@@ -199,7 +239,7 @@ class DroneCore:
         command = STOP
         mode = self._mode
         if mode in _PLANNING:
-            plan = self._strategy.plan(View(t_s, pose, _sorted(ranges), self._locator))
+            plan = self._strategy.plan(View(t_s, pose, ranges.sorted(), self._locator))
             self._last_plan = plan
             command = self._planned(plan, pose)
             mode = self._mode
@@ -245,27 +285,19 @@ class DroneCore:
         w = max(-self._drone.w_max, min(self._drone.w_max, gap / self._dt))
         return VehicleCommand(0.0, 0.0, w)
 
-    def _decision(self, command: VehicleCommand, ranges: dict[str, Range], plan: Plan) -> Decision:
+    def _decision(self, command: VehicleCommand, ranges: RangeTable | None, plan: Plan) -> Decision:
         farthest: str | None = None
         max_range: float | None = None
         if ranges:
-            farthest = min(ranges, key=lambda b: (-ranges[b].d, b))
-            max_range = ranges[farthest].d
-        estimates = tuple(
-            BeaconEstimate(
-                beacon=b,
-                range_m=min(r.d, COORD_MAX_M),
-                range_rate_mps=r.rate,
-                position=plan.estimates.get(b),
-            )
-            for b, r in ranges.items()
-        )
+            farthest = ranges.farthest()
+            max_range = float(ranges.d[ranges.order()[0]])
         return Decision(
             command=command,
             mode=self._mode,
             farthest=farthest,
             max_range_m=max_range,
-            estimates=estimates,
+            ranges=ranges,
+            positions=plan.estimates,
             center=plan.center,
             radius_m=plan.radius_m,
             goal_reached=self._mode == Mode.HOVERING,
@@ -286,8 +318,3 @@ def _valid_pose(pose: object) -> bool:
         return False
     values = (pose.x, pose.y, pose.z, pose.heading)
     return all(abs(_number(v)) <= COORD_MAX_M for v in values)
-
-
-def _sorted(ranges: dict[str, Range]) -> tuple[tuple[str, Range], ...]:
-    """Farthest first; equal ranges by id, so the order never depends on arrival."""
-    return tuple(sorted(ranges.items(), key=lambda item: (-item[1].d, item[0])))

@@ -119,3 +119,56 @@ def test_filter_reduces_shadowing_noise_on_a_static_range() -> None:
             filtered.append(b.ranges(0.1 * i)["a"].d - 6.0)
     assert np.std(filtered) < 0.5 * np.std(raw)
     assert abs(float(np.mean(filtered))) < 0.5
+
+
+def test_the_batch_is_filterpys_kalman_filter_sample_for_sample() -> None:
+    # Reference: one filterpy KalmanFilter per beacon, fed the same samples, with the
+    # same F, Q, H, R and first state; the bank folds them in batches (a step at a time,
+    # a beacon sometimes twice in one step).
+    from filterpy.kalman import KalmanFilter
+
+    sigma_db = 2.0
+    model = RadioModel(-40.0, 2.0, sigma_db)
+    config = RangeFilterConfig(sigma_db=sigma_db, path_loss_exponent=2.0, accel_sigma=0.5)
+    b = RangeBank(model, config, 10)
+    rng = np.random.default_rng(11)
+    ref: dict[str, KalmanFilter] = {}
+    last_t: dict[str, float] = {}
+    for step in range(120):
+        t_step = 0.1 * step
+        for beacon in ("a", "b", "c") + (("a",) if step % 7 == 3 else ()):
+            t = t_step + float(rng.uniform(0.0, 0.05))
+            if beacon in last_t and t < last_t[beacon]:
+                t = last_t[beacon]
+            z = 5.0 + 0.5 * math.sin(step)
+            truth = 4.0 + 3.0 * math.sin(0.05 * step + ord(beacon))
+            rssi = model.rssi_dbm(math.hypot(truth, z), rng)
+            assert b.observe(beacon, rssi, t, z) is None
+            d3 = model.distance_3d_m(rssi)
+            ground = model.ground_range_m(d3, z)
+            var = config.variance(d3, ground)
+            kf = ref.get(beacon)
+            if kf is None:
+                kf = ref[beacon] = KalmanFilter(dim_x=2, dim_z=1)
+                kf.x = np.array([ground, 0.0])
+                kf.P = np.diag([var, config.rate_sigma0**2])
+                kf.H = np.array([[1.0, 0.0]])
+            else:
+                dt = t - last_t[beacon]
+                if dt > 0:
+                    q = config.accel_sigma**2
+                    f = np.array([[1.0, dt], [0.0, 1.0]])
+                    kf.predict(F=f, Q=q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]]))
+                kf.update(ground, R=var)
+            last_t[beacon] = t
+        at = t_step + 0.06
+        table = b.ranges(at)
+        for beacon, kf in ref.items():
+            ahead = max(at - last_t[beacon], 0.0)
+            d = max(float(kf.x[0]) + float(kf.x[1]) * ahead, 0.0)
+            p = kf.P
+            var = float(p[0, 0]) + ahead * (2 * float(p[0, 1]) + ahead * float(p[1, 1]))
+            got = table[beacon]
+            assert got.d == pytest.approx(d, rel=1e-9, abs=1e-9)
+            assert got.rate == pytest.approx(float(kf.x[1]), rel=1e-9, abs=1e-9)
+            assert got.var == pytest.approx(var, rel=1e-9, abs=1e-12)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
@@ -101,8 +101,10 @@ class View:
 
     t_s: float
     pose: Pose
-    ranges: tuple[tuple[str, Range], ...]
-    """Every beacon heard, farthest first (ties by id)."""
+    ranges: Sequence[tuple[str, Range]]
+    """Every beacon heard, farthest first (ties by id); built on demand, item by item
+    (:class:`drone.ranging.SortedRanges`), so a strategy that reads the first pays for
+    one."""
     locator: Locator
 
 

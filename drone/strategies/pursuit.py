@@ -28,6 +28,7 @@ tracker's estimates, the drone's own pose and time — never true positions.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +36,7 @@ import numpy as np
 from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
-from shared.geometry import smallest_enclosing_circle
+from shared.geometry import REL_EPS, Circle, on_circle, smallest_enclosing_circle
 from shared.radio import RadioModel
 
 
@@ -89,6 +90,8 @@ class PursuitStrategy(Strategy):
         self._tracker = GroupTracker(
             TrackerConfig.from_radio(RadioModel.from_config(config.radio), config.mobile)
         )
+        self._circle = WarmCircle()
+        self._ahead = WarmCircle()
         self._committed = False
         self._orbiting = False
         self._cruising = False
@@ -121,9 +124,9 @@ class PursuitStrategy(Strategy):
             # least squares its first geometry.
             drone = self.config.drone
             return Plan(VehicleCommand(drone.u_max, drone.v_max, 0.0), farthest=farthest)
-        circle = smallest_enclosing_circle(points)
+        circle = self._circle(points)
         center = (circle.x, circle.y)
-        estimates = {b: (float(points[i, 0]), float(points[i, 1])) for i, b in enumerate(snap.ids)}
+        estimates = PointMap(snap, points)
         base = Plan(STOP, farthest=farthest, center=center, radius_m=circle.r, estimates=estimates)
         if self.config.mobile:
             return self._plan_mobile(view, snap, points, circle.r, base)
@@ -184,10 +187,9 @@ class PursuitStrategy(Strategy):
             return _with(base, self._orbit(view.pose, center, orbit, velocity))
         return self._follow(view.pose, velocity, center, base)
 
-    @staticmethod
-    def _center_velocity(snap: Snapshot, points: np.ndarray, center: Point) -> Point:
+    def _center_velocity(self, snap: Snapshot, points: np.ndarray, center: Point) -> Point:
         """Velocity of the Welzl centre: the centre of the estimates one second on."""
-        ahead = smallest_enclosing_circle(points + snap.velocities * snap.trusted[:, None])
+        ahead = self._ahead(points + snap.velocities * snap.trusted[:, None])
         return (ahead.x - center[0], ahead.y - center[1])
 
     @staticmethod
@@ -346,6 +348,59 @@ class PursuitStrategy(Strategy):
         u = max(-drone.u_max, min(drone.u_max, error / dt))
         v = min(drone.v_max, speed) * max(0.0, math.cos(error))
         return _with(base, VehicleCommand(u, v, 0.0))
+
+
+class WarmCircle:
+    """The smallest enclosing circle of a point set that changes a little per call.
+
+    Warm start: the circle of last call's boundary points (two or three), recomputed at
+    their new places, is tested against every point (one vectorised pass); the circle
+    of a subset that contains every point *is* the smallest circle of all of them (no
+    smaller circle can contain the subset), so the answer is Welzl's, exact up to
+    rounding. Points found outside join the subset (the worst first) and the test
+    repeats; after a few rounds without success, plain Welzl on all points.
+    """
+
+    _ROUNDS = 4
+
+    def __init__(self) -> None:
+        self._support: np.ndarray | None = None
+
+    def __call__(self, points: np.ndarray) -> Circle:
+        n = len(points)
+        circle: Circle | None = None
+        support = self._support
+        if support is not None and len(support) and int(support.max()) < n:
+            for _ in range(self._ROUNDS):
+                c = smallest_enclosing_circle(points[support])
+                gap = np.hypot(points[:, 0] - c.x, points[:, 1] - c.y)
+                out = np.flatnonzero(gap > c.r * (1.0 + REL_EPS))
+                if not len(out):
+                    circle = c
+                    break
+                worst = out[np.argsort(-gap[out])[:4]]
+                support = np.union1d(support, worst)
+        if circle is None:
+            circle = smallest_enclosing_circle(points)
+        self._support = np.array(on_circle(points, circle), dtype=np.int64)
+        return circle
+
+
+class PointMap(Mapping[str, Point | None]):
+    """The estimates a plan used, by beacon, read from the points array on demand."""
+
+    def __init__(self, snap: Snapshot, points: np.ndarray) -> None:
+        self._ids, self._index, self._points = snap.ids, snap.index(), points
+
+    def __getitem__(self, beacon: str) -> Point | None:
+        i = self._index[beacon]
+        return (float(self._points[i, 0]), float(self._points[i, 1]))
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)
 
 
 def _with(
