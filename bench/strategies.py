@@ -8,7 +8,9 @@ experiments' own runners (the same runs as ``python -m groundstation experiment`
 - shadowing σ = 2 and 4 dB, m ∈ {10, 30, 60} × 20 seeds (``noise``): ratio median / p95;
 - the Fig. 7 moving group (``fig7``): mean gap 60–120 s noise-free and at 2 dB (mean
   over 20 noise draws);
-- compute per control step at m = 60 and m = 1000 (``bench.step_time``), one core.
+- compute per control step at m = 60 and m = 1000, one core: ``bench.step_time``'s
+  measurement (observe of the step's samples + step, mean over the flight, fastest of
+  its repeats).
 
 Runs on 2 worker processes with a progress bar; prints one table, the target beside
 each figure, and the wall time.
@@ -16,10 +18,9 @@ each figure, and the wall time.
 
 from __future__ import annotations
 
-import statistics
 import time
 
-from bench.step_time import CASES, measure
+from bench.step_time import CASES, best
 from groundstation.analysis import experiment_cases as cases
 from groundstation.analysis import experiment_noise as noise
 from groundstation.analysis import experiment_table3 as table3
@@ -29,12 +30,10 @@ from groundstation.analysis.experiment_targets import key_figures, key_text
 
 
 def step_means(strategy: str) -> tuple[float, float]:
-    """Mean seconds per ``DroneCore.step`` at m = 60 and m = 1000."""
+    """Mean seconds of a control step's work (its ``observe`` calls + ``step``) at m = 60
+    and m = 1000, as ``python -m bench step`` measures it (fastest of its repeats)."""
     (m1, n1), (m2, n2) = CASES
-    return (
-        statistics.fmean(measure(m1, n1, strategy)[0]),
-        statistics.fmean(measure(m2, n2, strategy)[0]),
-    )
+    return (best(m1, n1, strategy).mean_ms() / 1e3, best(m2, n2, strategy).mean_ms() / 1e3)
 
 
 def main() -> None:
