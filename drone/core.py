@@ -288,9 +288,10 @@ class DroneCore:
     def _decision(self, command: VehicleCommand, ranges: RangeTable | None, plan: Plan) -> Decision:
         farthest: str | None = None
         max_range: float | None = None
-        if ranges:
-            farthest = ranges.farthest()
-            max_range = float(ranges.d[ranges.order()[0]])
+        row = ranges.farthest_row() if ranges is not None else None
+        if ranges is not None and row is not None:
+            farthest = ranges.ids[row]
+            max_range = float(ranges.d[row])
         return Decision(
             command=command,
             mode=self._mode,

@@ -189,6 +189,12 @@ class MotionFit:
 
     def solve(self, t_s: float, slots: np.ndarray) -> FitResult:
         """Advance every fit to ``t_s``, take one LM step each, scan where needed."""
+        # Degenerate geometry gives inf/NaN costs and singular matrices; the fit checks
+        # them (a step that does not lower a finite cost is refused), so no warnings.
+        with np.errstate(all="ignore"):
+            return self._solve(t_s, slots)
+
+    def _solve(self, t_s: float, slots: np.ndarray) -> FitResult:
         shift = t_s - self._t_ref
         if shift:
             self._theta[:, 0:2] += self._theta[:, 2:4] * shift

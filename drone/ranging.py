@@ -131,8 +131,21 @@ class RangeTable(Mapping[str, Range]):
                 self._order = np.argsort(-self.d, kind="stable")
         return self._order
 
+    def farthest_row(self) -> int | None:
+        """Row of the farthest beacon (equal ranges: the smallest id), or None."""
+        if not self.ids:
+            return None
+        if self._order is not None:
+            return int(self._order[0])
+        i = int(np.argmax(self.d))
+        ties = np.flatnonzero(self.d == self.d[i])
+        if len(ties) > 1:
+            i = int(min(ties, key=lambda k: self.ids[k]))
+        return i
+
     def farthest(self) -> str | None:
-        return self.ids[int(self.order()[0])] if self.ids else None
+        i = self.farthest_row()
+        return None if i is None else self.ids[i]
 
     def sorted(self) -> SortedRanges:
         return SortedRanges(self)
@@ -305,11 +318,12 @@ class RangeBank:
         slot = batch[:, 0].astype(np.int64)
         # A beacon with two samples in one step: fold in rounds, each touching each
         # beacon once, in arrival order.
-        for pick in rounds(slot) if repeats else [None]:
-            if pick is None:
-                self._fold(slot, batch)
-            else:
-                self._fold(slot[pick], batch[pick])
+        with np.errstate(all="ignore"):
+            for pick in rounds(slot) if repeats else [None]:
+                if pick is None:
+                    self._fold(slot, batch)
+                else:
+                    self._fold(slot[pick], batch[pick])
 
     def _fold(self, slot: np.ndarray, batch: np.ndarray) -> None:
         t, z = batch[:, 1], batch[:, 3]

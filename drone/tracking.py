@@ -56,6 +56,8 @@ from shared.radio import RadioModel
 Point = tuple[float, float]
 
 _LN10 = math.log(10.0)
+_MIN_RANGE_SQ = 1e-4
+"""Squared ranges are floored here (shared.radio clamps distances to 0.01 m)."""
 _SMOOTHING = 0.1
 """Weight of a new reading in the smoothed squared range used for early weights."""
 
@@ -143,6 +145,8 @@ class GroupTracker:
         self._free: list[int] = []
         self._pending: list[float] = []
         """Queued readings, flat: slot, time, RSSI, slot, …"""
+        self._queued: set[int] = set()
+        self._repeats = False
         self._last_pose: np.ndarray | None = None
         self._last_t = -math.inf
         self._t = 0.0
@@ -243,6 +247,10 @@ class GroupTracker:
         slot = self._slots.get(beacon)
         if slot is None:
             slot = self._slot(beacon)
+        if slot in self._queued:
+            self._repeats = True
+        else:
+            self._queued.add(slot)
         self._pending.extend((slot, t_s, rssi_dbm))
 
     def add(self, pose: Pose, ranges: Mapping[str, Range] | None = None, t_s: float = 0.0) -> None:
@@ -254,27 +262,41 @@ class GroupTracker:
         if before is None or t_s <= t_before:
             before, t_before = now, t_s
         rows = self._pending
-        self._pending = []
+        repeats = self._repeats
+        self._pending, self._repeats = [], False
+        self._queued.clear()
         self._last_pose, self._last_t = now, t_s
         self._t = t_s
-        if rows:
-            batch = np.fromiter(rows, np.float64, len(rows)).reshape(-1, 3)
-            span = t_s - t_before
-            share = (
-                np.clip((batch[:, 1] - t_before) / span, 0.0, 1.0)
-                if span > 0
-                else np.ones(len(batch))
-            )
-            where = before[None, :] + share[:, None] * (now - before)[None, :]
-            full = np.column_stack([batch, where])
-            # A beacon rarely has two readings in one step; when it does, fold them in
-            # rounds so that each round touches each beacon once (fancy-index += is
-            # unsafe with repeats).
-            for pick in rounds(batch[:, 0].astype(np.int64)):
-                self._fold(full if pick is None else full[pick])
-        # Solved every step, whoever looks: the EKFs start from these fixes, so their
-        # course must not depend on when a strategy happens to ask.
-        self._snapshot = self._solve()
+        # Degenerate input (a drone at zero altitude right over a target, a singular
+        # matrix) yields inf/NaN that the checks below turn into "no fix": not warnings.
+        with np.errstate(all="ignore"):
+            if rows:
+                self._fold_rows(rows, repeats, before, t_before, now, t_s)
+            # Solved every step, whoever looks: the EKFs start from these fixes, so
+            # their course must not depend on when a strategy happens to ask.
+            self._snapshot = self._solve()
+
+    def _fold_rows(
+        self,
+        rows: list[float],
+        repeats: bool,
+        before: np.ndarray,
+        t_before: float,
+        now: np.ndarray,
+        t_s: float,
+    ) -> None:
+        batch = np.fromiter(rows, np.float64, len(rows)).reshape(-1, 3)
+        span = t_s - t_before
+        share = (
+            np.clip((batch[:, 1] - t_before) / span, 0.0, 1.0) if span > 0 else np.ones(len(batch))
+        )
+        where = before[None, :] + share[:, None] * (now - before)[None, :]
+        full = np.column_stack([batch, where])
+        # A beacon rarely has two readings in one step; when it does, fold them in
+        # rounds so that each round touches each beacon once (fancy-index += is
+        # unsafe with repeats).
+        for pick in rounds(batch[:, 0].astype(np.int64)) if repeats else [None]:
+            self._fold(full if pick is None else full[pick])
 
     def _fold(self, batch: np.ndarray) -> None:
         cfg = self.config
@@ -302,6 +324,7 @@ class GroupTracker:
             (x - est[:, 0]) ** 2 + (y - est[:, 1]) ** 2 + z * z,
             np.where(known, np.maximum(before, z * z + 1.0), 2.0 * z * z),
         )
+        pred_sq = np.maximum(pred_sq, _MIN_RANGE_SQ)
         w = 1.0 / (4.0 * self._s2 * pred_sq * pred_sq)
         b = ground_sq - x * x - y * y
         a = np.stack([-2 * x, -2 * y, np.ones_like(x)], axis=1)
@@ -345,6 +368,7 @@ class GroupTracker:
         self._x[slot] = new
         self._cov[slot] = out
         self._pos[slot] = new
+        self._sd[slot] = np.sqrt(np.maximum(out[:, 0, 0] + out[:, 1, 1], 0.0))
         self._version += 1
 
     # -- output --------------------------------------------------------------------
@@ -352,7 +376,8 @@ class GroupTracker:
     def snapshot(self) -> Snapshot:
         """Every beacon's estimate as of the last :meth:`add`."""
         if self._snapshot is None:
-            self._snapshot = self._solve()
+            with np.errstate(all="ignore"):
+                self._snapshot = self._solve()
         return self._snapshot
 
     def _order(self) -> tuple[tuple[str, ...], np.ndarray]:
@@ -378,11 +403,6 @@ class GroupTracker:
             todo = slots[~self._ekf_on[slots]]
         if len(todo):
             self._least_squares(todo)
-        use = self._ekf_on[slots]
-        if use.any():
-            on = slots[use]
-            c = self._cov[on]
-            self._sd[on] = np.sqrt(np.maximum(c[:, 0, 0] + c[:, 1, 1], 0.0))
         positions = self._pos[slots]
         return Snapshot(
             self._t,

@@ -111,6 +111,10 @@ class PursuitStrategy(Strategy):
         return self._tracker
 
     def plan(self, view: View) -> Plan:
+        with np.errstate(all="ignore"):
+            return self._plan(view)
+
+    def _plan(self, view: View) -> Plan:
         snap = self._tracker.snapshot()
         if not snap.ids:
             return Plan(command=STOP)

@@ -1,0 +1,305 @@
+"""The default strategy ``pursuit``: regressions on small missions, the moving group, the
+cruising mode, and commands that stay finite whatever the readings."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from drone.core import Decision, DroneCore, Mode
+from drone.strategies import make_strategy
+from drone.strategies.pursuit import PursuitStrategy, WarmCircle
+from drone.vehicle import Pose, Unicycle
+from groundstation.simulate import simulate
+from shared.geometry import smallest_enclosing_circle
+from shared.radio import RadioModel
+from shared.scenario import Scenario, parse_scenario
+
+
+def static(m: int, seed: int, sigma_db: float = 0.0, duration_s: float = 120.0) -> Scenario:
+    return parse_scenario(
+        {
+            "mission": {"name": "t", "duration_s": duration_s, "seed": seed, "dt_s": 0.1},
+            "drone": {"start": [0.0, 0.0], "heading_rad": 1.5 * math.pi, "strategy": "pursuit"},
+            "radio": {"shadowing_sigma_db": sigma_db, "rate_hz": 10.0},
+            "targets": {"count": m, "area": [0.0, 0.0, 10.0, 10.0]},
+        },
+        f"static m={m} seed={seed}",
+    )
+
+
+def mobile(seed: int, sigma_db: float = 0.0, duration_s: float = 120.0) -> Scenario:
+    """The paper's Fig. 7 case: ten targets drifting +X at speeds drawn from [0, 0.2] m/s."""
+    return parse_scenario(
+        {
+            "mission": {"name": "t", "duration_s": duration_s, "seed": seed, "dt_s": 0.1},
+            "drone": {"start": [0.0, 0.0], "heading_rad": 1.5 * math.pi, "strategy": "pursuit"},
+            "radio": {"shadowing_sigma_db": sigma_db, "rate_hz": 10.0},
+            "targets": {"count": 10, "speed_range": [0.0, 0.2], "direction_rad": 0.0},
+        },
+        f"mobile seed={seed}",
+    )
+
+
+def gaps(run_times: np.ndarray, poses: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Largest distance to a target minus the current Welzl radius, per step."""
+    out = []
+    for p, group in zip(poses, targets, strict=True):
+        circle = smallest_enclosing_circle(group)
+        out.append(np.max(np.hypot(*(group - p[:2]).T)) - circle.r)
+    return np.array(out)
+
+
+# -- static groups -------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_noise_free_small_group_converges_near_the_optimum(seed: int) -> None:
+    run = simulate(static(10, seed))
+    assert run.goal_reached
+    assert run.result.ratio is not None and run.result.ratio <= 1.02
+    assert run.result.covered
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_two_db_shadowing_converges_close_to_the_optimum(seed: int) -> None:
+    run = simulate(static(10, seed, sigma_db=2.0, duration_s=400.0))
+    assert run.goal_reached
+    assert run.result.ratio is not None and run.result.ratio <= 1.10
+
+
+# -- a moving group ------------------------------------------------------------------
+
+
+def test_noise_free_pursuit_of_a_moving_welzl_centre() -> None:
+    run = simulate(mobile(seed=2, duration_s=90.0))
+    assert run.modes[-1] == Mode.FOLLOWING
+    late = run.times >= 60.0
+    gap = gaps(run.times[late], run.poses[late], run.targets[late])
+    assert gap.mean() < 0.02
+    assert gap.max() < 0.1
+
+
+class RecordingCore(DroneCore):
+    """The core, keeping (distance from the drone to its goal, largest range) per step."""
+
+    def __init__(self, scenario: Scenario, strategy: str | None = None) -> None:
+        super().__init__(scenario, strategy)
+        self.goals: list[tuple[float, float]] = []
+
+    def step(self, t_s: float, pose: Pose) -> Decision:
+        decision = super().step(t_s, pose)
+        if decision.center is not None and decision.max_range_m is not None:
+            self.goals.append((math.dist(decision.center, pose.xy()), decision.max_range_m))
+        return decision
+
+
+def test_moving_group_under_two_db_stays_close_and_never_flies_off() -> None:
+    cores: list[RecordingCore] = []
+
+    def factory(scenario: Scenario, strategy: str | None) -> DroneCore:
+        cores.append(RecordingCore(scenario, strategy))
+        return cores[-1]
+
+    run = simulate(mobile(seed=3, sigma_db=2.0), core_factory=factory)
+    late = run.times >= 60.0
+    gap = gaps(run.times[late], run.poses[late], run.targets[late])
+    assert gap.mean() < 0.6  # measured ~0.15 for this seed; the 7-parameter fit diverged
+    # The goal is always within the largest filtered range (plus its noise): no estimate
+    # can send the drone away from the group.
+    assert all(d <= r + 3.0 for d, r in cores[0].goals)
+
+
+# -- cruising --------------------------------------------------------------------------
+
+SPREAD = [(-40.0, 0.0), (40.0, 0.0), (0.0, 15.0), (5.0, -20.0)]
+
+
+def spread(velocity: float = 0.0) -> Scenario:
+    beacons = [
+        {"id": f"b{i}", "position": list(p), "velocity": [velocity, 0.0]}
+        for i, p in enumerate(SPREAD)
+    ]
+    return parse_scenario(
+        {
+            "mission": {"name": "spread", "duration_s": 600.0},
+            "drone": {"strategy": "pursuit", "start": [0.0, -30.0], "z_max_m": 30.0},
+            "beacon": beacons,
+        },
+        "spread.toml",
+    )
+
+
+def fly(
+    sc: Scenario, seconds: float, velocity: float = 0.0
+) -> tuple[list[Decision], dict[int, list[float]]]:
+    """Fly ``sc`` noise-free; (decisions, times each target was in the camera's view)."""
+    core = DroneCore(sc)
+    core.command("start")
+    d = sc.drone
+    car = Unicycle(
+        Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
+        d.v_max,
+        d.u_max,
+        d.w_max,
+        d.z_min_m,
+        d.z_max_m,
+    )
+    model = RadioModel.from_config(sc.radio)
+    half = math.tan(0.5 * d.camera_fov_rad)
+    seen: dict[int, list[float]] = {i: [] for i in range(len(SPREAD))}
+    decisions: list[Decision] = []
+    for k in range(round(seconds / 0.1)):
+        t = 0.1 * k
+        p = car.pose
+        for i, (x, y) in enumerate(SPREAD):
+            x += velocity * t
+            core.observe(f"b{i}", model.rssi_dbm(math.hypot(p.x - x, p.y - y, p.z)), t)
+            if math.hypot(p.x - x, p.y - y) <= p.z * half:
+                seen[i].append(t)
+        decision = core.step(t, p)
+        decisions.append(decision)
+        car.apply(car.limit(decision.command), 0.1)
+    return decisions, seen
+
+
+@pytest.mark.parametrize("velocity", [0.0, 0.1])
+def test_a_group_too_spread_for_z_max_is_cruised_and_every_target_revisited(
+    velocity: float,
+) -> None:
+    decisions, seen = fly(spread(velocity), 600.0, velocity)
+    cruising = [i for i, d in enumerate(decisions) if d.mode == Mode.CRUISING]
+    assert cruising and cruising[0] < 100  # decided within seconds, noise-free
+    assert all(d.mode == Mode.CRUISING for d in decisions[cruising[0] :])
+    # it climbs to z_max first (vertical alone), then flies the orbit
+    climb = [d.command for d in decisions[cruising[0] : cruising[0] + 20]]
+    assert all(c.w > 0 and c.u == 0 and c.v == 0 for c in climb)
+    revisit = decisions[-1].revisit_s
+    assert revisit is not None
+    # 80 m apart: r = 40 m, footprint 30 m at z_max = 30 m: one ring at 15 m
+    speed = 0.5 - velocity
+    assert revisit == pytest.approx(2 * math.pi * 15.0 / speed, rel=0.01)
+    # once on the orbit (climb 25 s + reaching the ring), every target is in view at
+    # least once in every window of revisit_s
+    settled = 120.0
+    for times in seen.values():
+        ts = np.array([t for t in times if t >= settled])
+        assert len(ts)
+        edges = np.concatenate([[settled], ts, [599.9]])
+        assert np.diff(edges).max() <= revisit
+
+
+def test_rings_sweep_the_whole_disc_of_a_very_wide_group() -> None:
+    sc = spread()
+    strategy = make_strategy("pursuit", sc)
+    assert isinstance(strategy, PursuitStrategy)
+    cover = strategy.config.max_footprint_m
+    for need in (35.0, 54.0, 60.0, 100.0, 250.0):
+        rings = strategy.rings(need)
+        assert rings == sorted(rings, reverse=True)
+        # every distance from the centre in [0, need] is within the footprint of a ring
+        q = np.linspace(0.0, need, 2001)
+        near = np.min(np.abs(q[:, None] - np.array(rings)[None, :]), axis=1)
+        assert near.max() <= cover
+        assert strategy.revisit_s(need) >= 2 * math.pi * sum(rings) / sc.drone.v_max
+
+
+def test_cruising_ends_and_the_drone_descends_when_the_group_fits_again() -> None:
+    sc = spread()
+    strategy = make_strategy("pursuit", sc)
+    assert isinstance(strategy, PursuitStrategy)
+    cover = strategy.config.max_footprint_m
+    assert strategy._too_spread(1.01 * cover, 0.0)
+    assert strategy._too_spread(0.95 * cover, 0.0)  # hysteresis
+    assert not strategy._too_spread(0.85 * cover, 0.0)
+
+
+# -- the warm-started circle -----------------------------------------------------------
+
+
+def test_warm_circle_is_welzls_circle() -> None:
+    rng = np.random.default_rng(4)
+    warm = WarmCircle()
+    points = rng.uniform(0, 10, (200, 2))
+    for _ in range(300):
+        points = points + rng.normal(0, 0.05, points.shape)
+        if rng.random() < 0.05:
+            points[rng.integers(200)] += rng.normal(0, 5, 2)  # a jump
+        got, want = warm(points), smallest_enclosing_circle(points)
+        assert got.r == pytest.approx(want.r, rel=1e-9)
+        assert math.dist((got.x, got.y), (want.x, want.y)) < 1e-7 * max(want.r, 1)
+
+
+# -- no NaN or inf ever in a command ---------------------------------------------------
+
+readings = st.lists(
+    st.tuples(
+        st.sampled_from(["b0", "b1", "b2", "x/y", ""]),
+        st.one_of(
+            st.floats(-120.0, 10.0),
+            st.floats(allow_nan=True, allow_infinity=True),
+            st.sampled_from([-200.0, 50.0, -40.0]),
+        ),
+        st.floats(0.0, 0.3),
+    ),
+    max_size=12,
+)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    steps=st.lists(
+        st.tuples(
+            readings,
+            st.floats(-50.0, 50.0),
+            st.floats(-50.0, 50.0),
+            st.floats(0.0, 40.0),
+            st.floats(-10.0, 10.0),
+        ),
+        min_size=1,
+        max_size=40,
+    ),
+    mobile_group=st.booleans(),
+    sigma=st.sampled_from([0.0, 2.0]),
+)
+def test_commands_are_always_finite_and_within_limits(
+    steps: list[tuple[list[tuple[str, float, float]], float, float, float, float]],
+    mobile_group: bool,
+    sigma: float,
+) -> None:
+    beacons = [{"id": f"b{i}", "position": [float(i), 0.0]} for i in range(3)]
+    if mobile_group:
+        beacons[0]["velocity"] = [0.1, 0.0]
+    sc = parse_scenario(
+        {
+            "drone": {"strategy": "pursuit"},
+            "radio": {"shadowing_sigma_db": sigma},
+            "beacon": beacons,
+        },
+        "random.toml",
+    )
+    core = DroneCore(sc)
+    core.command("start")
+    d = sc.drone
+    for k, (batch, x, y, z, heading) in enumerate(steps):
+        t = 0.1 * k
+        for beacon, rssi, dt in batch:
+            core.observe(beacon, rssi, t - dt)
+        decision = core.step(t, Pose(x, y, z, heading))
+        c = decision.command
+        assert all(math.isfinite(v) for v in (c.u, c.v, c.w))
+        assert abs(c.u) <= d.u_max + 1e-12 and 0.0 <= c.v <= d.v_max + 1e-12
+        assert abs(c.w) <= d.w_max + 1e-12
+        if decision.center is not None:
+            assert all(math.isfinite(v) for v in decision.center)
+
+
+def test_the_same_mission_flies_the_same() -> None:
+    # Determinism: the same scenario and seed give the same flight, step for step.
+    a = simulate(mobile(seed=5, sigma_db=2.0, duration_s=30.0))
+    b = simulate(mobile(seed=5, sigma_db=2.0, duration_s=30.0))
+    np.testing.assert_array_equal(a.poses, b.poses)
