@@ -50,6 +50,8 @@ from dataclasses import dataclass
 import numpy as np
 
 _LN10 = math.log(10.0)
+_RIDGE = 1e-9
+"""Added to the normal matrix: negligible information, and never a singular matrix."""
 
 
 @dataclass(frozen=True)
@@ -279,7 +281,7 @@ class MotionFit:
         cost, chi2, a, b = self._pass(theta, data, True)
         eye = np.eye(4)
         for _ in range(steps):
-            damped = a + lam[:, None, None] * (a * eye)
+            damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
             step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
             trial = theta + step
             new_cost, _, _, _ = self._pass(trial, data, False)
@@ -300,7 +302,10 @@ class MotionFit:
         dof = np.maximum(data[5].sum(axis=1) - 4.0, 1.0)
         self._misfit[slots] = (chi2 - dof) > cfg.misfit_z * np.sqrt(2.0 * dof)
         scale = (chi2 + cfg.prior_weight) / (dof + cfg.prior_weight)
-        self._cov[slots] = np.linalg.inv(a) * scale[:, None, None]
+        # The ridge keeps a direction the data do not see (a target on the line of a
+        # straight leg) invertible: its variance comes out huge, so the fit is not
+        # trusted - never a singular-matrix error.
+        self._cov[slots] = np.linalg.inv(a + _RIDGE * np.eye(4)) * scale[:, None, None]
 
     def _step(self, slots: np.ndarray) -> None:
         data = self._window(slots)

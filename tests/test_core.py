@@ -189,3 +189,68 @@ def test_the_core_keeps_no_scenario_and_no_target_list() -> None:
     held = [v for v in vars(core).values() if isinstance(v, Scenario)]
     assert held == []
     assert "beacons" not in vars(core) and "_scenario" not in vars(core)
+
+
+class CruiseThenSettle(Strategy):
+    """A test strategy: cruises (orbit command, z_max, revisit 120 s) for its first 80
+    plans, then navigates straight on."""
+
+    name = "cruise-then-settle"
+    calls = 0
+
+    def plan(self, view: View) -> Plan:
+        self.calls += 1
+        if self.calls <= 80:
+            return Plan(
+                command=VehicleCommand(0.5, 0.5, 0.0),
+                cruising=True,
+                altitude_m=8.0,
+                revisit_s=120.0,
+            )
+        return Plan(command=VehicleCommand(0.0, 0.5, 0.0))
+
+
+def test_cruising_climbs_first_then_orbits_and_descends_when_it_ends(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setitem(STRATEGIES, CruiseThenSettle.name, CruiseThenSettle)
+    core = DroneCore(scenario(), strategy=CruiseThenSettle.name)
+    core.command("start")
+    decisions = fly(core, 140, z=5.0)
+    cruising = decisions[:80]
+    assert all(d.mode == Mode.CRUISING and d.revisit_s == 120.0 for d in cruising)
+    # 3 m up at 1 m/s, vertically alone, then the orbit command
+    assert all(d.command == VehicleCommand(0.0, 0.0, 1.0) for d in cruising[:30])
+    assert all(d.command == VehicleCommand(0.5, 0.5, 0.0) for d in cruising[31:])
+    after = decisions[80:]
+    assert all(d.mode == Mode.NAVIGATING and d.revisit_s is None for d in after)
+    # back down to the navigation altitude (5 m) before flying on
+    assert all(d.command.w < 0 and d.command.v == 0 for d in after[:29])
+    assert all(d.command == VehicleCommand(0.0, 0.5, 0.0) for d in after[31:])
+
+
+def test_hold_and_resume_while_cruising(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(STRATEGIES, CruiseThenSettle.name, CruiseThenSettle)
+    core = DroneCore(scenario(), strategy=CruiseThenSettle.name)
+    core.command("start")
+    fly(core, 5)
+    assert core.mode == Mode.CRUISING
+    assert core.command("start") == (True, Mode.CRUISING, None)
+    assert core.command("hold") == (True, Mode.HOLDING, None)
+    assert core.command("resume") == (True, Mode.CRUISING, None)
+
+
+def test_observe_fast_path_and_checked_path_agree() -> None:
+    # A known id with plain floats takes the fast path; the same sample as ints or a
+    # numpy float takes the checked one: same outcome either way.
+    import numpy as np
+
+    core = DroneCore(scenario())
+    assert core.observe("b0", -50.0, 1.0)
+    assert core.observe("b0", -50, 1)  # ints are numbers too
+    assert core.observe("b0", np.float64(-50.0), np.float64(1.5))
+    assert not core.observe("b0", -50.0, 1.2)  # stale either way
+    assert not core.observe("b0", 51.0, 2.0)
+    assert dict(core.dropped) == {"rssi/stale": 1, "rssi/range": 1}
+    decision = core.step(2.0, Pose(0.0, 0.0, 5.0, 0.0))
+    assert [e.beacon for e in decision.estimates] == ["b0"]

@@ -1,10 +1,12 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
+from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
 
@@ -110,3 +112,69 @@ def test_many_beacons_grow_the_arrays() -> None:
         tracker.observe(f"x{i}", -55.0, 0.0)
     tracker.add(Pose(0.0, 0.0, Z, 0.0), None, 0.0)
     assert len(tracker.snapshot().ids) == 40
+
+
+# -- the moving group (drone.motion_fit) -----------------------------------------------
+
+DRIFT = np.array([[0.1, 0.0], [0.05, 0.0], [0.2, 0.0], [0.0, 0.0]])
+
+
+def test_a_moving_target_seen_from_a_straight_leg_is_not_trusted() -> None:
+    tracker = GroupTracker(TrackerConfig(mobile=True))
+    # (a scan starts some fits on the drone's line, where the normal matrix is singular)
+    fly(tracker, [(0.05 * i - 5.0, -3.0) for i in range(300)], velocities=DRIFT)
+    snap = tracker.snapshot()
+    assert not snap.trusted.any()  # the mirror image fits as well
+    assert np.isfinite(snap.positions).all()
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_moving_targets_under_two_db_are_placed_within_their_spread(seed: int) -> None:
+    tracker = GroupTracker(TrackerConfig(mobile=True, shadowing_sigma_db=2.0))
+    fly(tracker, orbit(600, radius=4.0), sigma_db=2.0, seed=seed, velocities=DRIFT)
+    snap = tracker.snapshot()
+    now = TARGETS + DRIFT * 59.9
+    error = np.hypot(*(snap.positions - now).T)
+    assert snap.trusted.sum() >= 3
+    assert np.median(error) < 1.0 and error.max() < 2.0  # the fastest is 13 m off by now
+    assert (error < 4.0 * snap.sd + 0.2).all()  # the stated spread is honest
+    assert np.abs(snap.velocities - DRIFT).max() < 0.06
+
+
+def test_the_group_prior_learns_the_common_direction() -> None:
+    # The four targets all drift along +X: the cross-track velocity of each is learned
+    # tighter with the group's prior than with the plain N(0, 0.2²) one.
+    errors = {}
+    for group in (False, True):
+        tracker = GroupTracker(TrackerConfig(mobile=True, shadowing_sigma_db=2.0))
+        assert tracker._fit is not None
+        tracker._fit.config = replace(tracker._fit.config, group_prior=group)
+        fly(tracker, orbit(900, radius=4.0), sigma_db=2.0, seed=4, velocities=DRIFT)
+        errors[group] = np.abs(tracker.snapshot().velocities[:, 1]).mean()
+    assert errors[True] < errors[False]
+
+
+def test_a_long_history_is_thinned_and_still_fits() -> None:
+    config = MotionFitConfig(history_max=64)
+    fit = MotionFit(config, capacity=4, history=16)
+    slots = np.arange(4)
+    path = orbit(600)
+    for i, (x, y) in enumerate(path):
+        t = 0.1 * i
+        where = TARGETS + DRIFT * t
+        d3 = np.sqrt(((where - (x, y)) ** 2).sum(axis=1) + Z * Z)
+        rssi = -40.0 - 20.0 * np.log10(d3)
+        fit.append(slots, np.column_stack([np.full(4, t), np.full(4, x), np.full(4, y),
+                                           np.full(4, Z), rssi]))  # fmt: skip
+        result = fit.solve(t, slots)
+    assert int(fit._n.max()) <= 64
+    np.testing.assert_allclose(result.positions, TARGETS + DRIFT * 59.9, atol=1e-3)
+    assert result.trusted.all()
+
+
+def test_forget_a_moving_target() -> None:
+    tracker = GroupTracker(TrackerConfig(mobile=True))
+    fly(tracker, orbit(200), velocities=DRIFT)
+    tracker.forget("b2")
+    assert "b2" not in tracker.snapshot().ids and tracker.estimate("b2") is None
+    assert tracker.snapshot().trusted.all()
