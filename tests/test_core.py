@@ -145,7 +145,7 @@ def test_bad_samples_are_dropped_and_counted_by_reason() -> None:
     assert not core.observe("b0", -50.0, math.nan)
     assert not core.observe("b0", -50.0, -1.0)
     assert not core.observe("b0", -50.0, 0.5)
-    assert not core.observe("b0", True, 2.0)  # type: ignore[arg-type]
+    assert not core.observe("b0", True, 2.0)
     assert not core.observe(None, -50.0, 2.0)  # type: ignore[arg-type]
     assert core.observe("b1", -50.0, 1.0) and core.observe("b2", -50.0, 1.0)
     assert not core.observe("b3", -50.0, 1.0)
