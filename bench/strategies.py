@@ -5,7 +5,7 @@ experiments' own runners (the same runs as ``python -m groundstation experiment`
 
 - static noise-free groups, m = 10…60 × 50 seeds (``table3``): share converged, ratio
   median / p95 / max, time to converge / lower bound (median);
-- shadowing σ = 2 and 4 dB, m ∈ {10, 30, 60} × 20 seeds (``noise``): ratio median / p95;
+- shadowing σ = 2 and 4 dB, m ∈ {10, 30, 60} × 50 seeds (``noise``): ratio median / p95;
 - the Fig. 7 moving group (``fig7``): mean gap 60–120 s noise-free and at 2 dB (mean
   over 20 noise draws);
 - compute per control step at m = 60 and m = 1000, one core: ``bench.step_time``'s

@@ -57,7 +57,7 @@ def plan(settings: Settings) -> NoisePlan:
     clean = table3_plan(settings).duration_s
     if settings.quick:
         return NoisePlan((0.0, 2.0), (10,), settings.count(20, 1), 60.0, clean)
-    return NoisePlan((0.0, 1.0, 2.0, 4.0), (10, 30, 60), settings.count(20, 1), 400.0, clean)
+    return NoisePlan((0.0, 1.0, 2.0, 4.0), (10, 30, 60), settings.count(50, 1), 400.0, clean)
 
 
 @dataclass(frozen=True)

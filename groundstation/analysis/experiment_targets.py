@@ -109,12 +109,14 @@ def key_figures(
             )
         )
     if noise is not None:
+        nsizes = ", ".join(map(str, noise.plan.sizes))
         for sigma, paper, limits in ((2.0, "≥ 1.15", (1.03, 1.06)), (4.0, "≈ 2", (1.07, 1.15))):
             if sigma not in noise.plan.sigmas_db:
                 continue
             out.append(
                 _fig(
-                    f"shadowing σ = {sigma:g} dB: ratio median / p95",
+                    f"shadowing σ = {sigma:g} dB, m = {nsizes} × {noise.plan.seeds} seeds:"
+                    " ratio median / p95",
                     paper,
                     f"≤ {limits[0]} / ≤ {limits[1]}",
                     strategies,
