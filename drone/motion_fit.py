@@ -37,9 +37,10 @@ its spread is small. A fit that is not yet trusted, or whose residuals stop fitt
 the noise model, is scanned again every ``rescan_s``; at most ``scan_budget`` targets
 are scanned per step, so a large group does not stall a step.
 
-Memory: at most ``history_max`` readings per target; past it, every other reading of
-the older half is dropped and the kept ones count double (their weight ``w``), so a
-long mission keeps a bounded, slowly coarsening history.
+Memory: at most ``history_max`` entries per target; past it, the older half's readings
+are merged in consecutive pairs (weighted means, weights ``w`` summed) up to
+``merge_max`` readings an entry, and then the oldest are forgotten: memory is bounded
+(1024 entries × 48 bytes a target) and the history slides over the last ~400 s.
 """
 
 from __future__ import annotations
@@ -71,11 +72,11 @@ class MotionFitConfig:
     recheck_s: float = 6.0
     """…and a trusted one this often, in case a better basin has appeared (s)."""
     refit_s: float = 0.5
-    """A trusted fit takes its Levenberg–Marquardt step this often (s); between steps it
-    is carried forward at its velocity. A fit not yet trusted steps every solve."""
-    scan_budget: int = 16
+    """Every fit takes a Levenberg–Marquardt step this often (s); in between it is
+    carried forward at its velocity (and a scan may restart it)."""
+    scan_budget: int = 4
     """At most this many targets are scanned in one step."""
-    scan_points: int = 240
+    scan_points: int = 120
     """A scan fits a thinned copy of the history of about this many readings."""
     group_prior: bool = True
     """Learn the velocity prior from the group's trusted fits (see ``_group_prior``)."""
@@ -88,7 +89,9 @@ class MotionFitConfig:
     """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
     misfit_z: float = 5.0
     """Residuals this many standard deviations above the noise model count as a misfit."""
-    history_max: int = 4096
+    history_max: int = 1024
+    merge_max: int = 4
+    """Readings merged into one entry at most when a history is full (see _thin)."""
     prior_weight: float = 10.0
     """Pseudo-observations of the residual variance at σ² (as in drone.tracking)."""
 
@@ -179,13 +182,39 @@ class MotionFit:
         self._n[slots] += 1
 
     def _thin(self, slot: int) -> None:
-        """Drop every other reading of the older half; the kept ones count double."""
-        n, half = int(self._n[slot]), int(self._n[slot]) // 2
+        """Make room in a full history: merge consecutive pairs of the older half whose
+        merged weight stays within ``merge_max`` readings (weighted means of time,
+        position and RSSI in dB, where the noise is Gaussian; weights summed). Readings
+        a period apart were taken centimetres apart, so a small merge keeps nearly all
+        their information, where dropping one would lose half of it. Once the older
+        half is merged as far as that goes, its oldest quarter is forgotten (the history
+        then slides: about ``history_max``·``merge_max`` readings are kept)."""
+        n = int(self._n[slot])
         rows = self._data[:, slot]
-        keep = np.concatenate([np.arange(0, half, 2), np.arange(half, n)])
-        rows[5, 0:half:2] *= 2.0
-        rows[:, : len(keep)] = rows[:, keep]
-        self._n[slot] = len(keep)
+        pairs = (n // 2) // 2
+        w = rows[5, : 2 * pairs]
+        can = (w[0::2] + w[1::2]) <= self.config.merge_max
+        if can.sum() < max(n // 16, 1):
+            drop = n // 4
+            rows[:, : n - drop] = rows[:, drop:n].copy()
+            self._n[slot] = n - drop
+            return
+        old = rows[:, : 2 * pairs].reshape(6, pairs, 2)
+        total = old[5].sum(axis=1)
+        merged = np.empty((6, pairs))
+        merged[:5] = (old[:5] * old[5]).sum(axis=2) / total
+        merged[5] = total
+        # each pair becomes one merged entry or stays two entries, in order
+        keep = np.empty((6, pairs, 2))
+        keep[:, :, 0] = np.where(can, merged, old[:, :, 0])
+        keep[:, :, 1] = old[:, :, 1]
+        alive = np.stack([np.ones(pairs, dtype=bool), ~can], axis=1).reshape(-1)
+        head = keep.reshape(6, -1)[:, alive]
+        rest = rows[:, 2 * pairs : n].copy()
+        m = head.shape[1]
+        rows[:, :m] = head
+        rows[:, m : m + rest.shape[1]] = rest
+        self._n[slot] = m + rest.shape[1]
 
     # -- the fit -------------------------------------------------------------------
 
@@ -210,7 +239,7 @@ class MotionFit:
         if refit:
             self._refit_t = t_s
             self._group_prior()
-        live = slots[self._fitted[slots] & (refit | ~trusted)]
+        live = slots[self._fitted[slots]] if refit else slots[:0]
         if len(live):
             self._step(live)
             trusted = self._trusted(slots)
@@ -284,11 +313,16 @@ class MotionFit:
             damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
             step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
             trial = theta + step
-            new_cost, _, _, _ = self._pass(trial, data, False)
-            better = np.isfinite(new_cost) & (new_cost <= cost)
+            # One pass at the trial gives its cost and, if it is taken, the normal
+            # equations of the next step.
+            t_cost, t_chi2, t_a, t_b = self._pass(trial, data, True)
+            better = np.isfinite(t_cost) & (t_cost <= cost)
             theta = np.where(better[:, None], trial, theta)
+            cost = np.where(better, t_cost, cost)
+            chi2 = np.where(better, t_chi2, chi2)
+            a = np.where(better[:, None, None], t_a, a)
+            b = np.where(better[:, None], t_b, b)
             lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
-            cost, chi2, a, b = self._pass(theta, data, True)
         return theta, lam, cost, chi2, a
 
     def _store(

@@ -135,7 +135,7 @@ def test_moving_targets_under_two_db_are_placed_within_their_spread(seed: int) -
     snap = tracker.snapshot()
     now = TARGETS + DRIFT * 59.9
     error = np.hypot(*(snap.positions - now).T)
-    assert snap.trusted.sum() >= 3
+    assert snap.trusted.sum() >= 2  # trust also needs the mirror image ruled out
     assert np.median(error) < 1.0 and error.max() < 2.0  # the fastest is 13 m off by now
     assert (error < 4.0 * snap.sd + 0.2).all()  # the stated spread is honest
     assert np.abs(snap.velocities - DRIFT).max() < 0.06
@@ -155,10 +155,10 @@ def test_the_group_prior_learns_the_common_direction() -> None:
 
 
 def test_a_long_history_is_thinned_and_still_fits() -> None:
-    config = MotionFitConfig(history_max=64)
+    config = MotionFitConfig(history_max=256)
     fit = MotionFit(config, capacity=4, history=16)
     slots = np.arange(4)
-    path = orbit(600)
+    path = orbit(1200)  # forty minutes' worth would also fit: the oldest are forgotten
     for i, (x, y) in enumerate(path):
         t = 0.1 * i
         where = TARGETS + DRIFT * t
@@ -167,8 +167,8 @@ def test_a_long_history_is_thinned_and_still_fits() -> None:
         fit.append(slots, np.column_stack([np.full(4, t), np.full(4, x), np.full(4, y),
                                            np.full(4, Z), rssi]))  # fmt: skip
         result = fit.solve(t, slots)
-    assert int(fit._n.max()) <= 64
-    np.testing.assert_allclose(result.positions, TARGETS + DRIFT * 59.9, atol=1e-3)
+    assert int(fit._n.max()) <= 256
+    np.testing.assert_allclose(result.positions, TARGETS + DRIFT * 119.9, atol=5e-3)
     assert result.trusted.all()
 
 

@@ -14,11 +14,22 @@ optimum itself once the estimates are right:
 - **uncertain** (shadowing noise): orbit the estimated centre at ``orbit_share``·r.
   Staying on the centre would add readings from one place only, which narrows the
   range to each target but not its bearing; the orbit keeps the geometry rich.
-- **moving group** (declared mobile): never stop; follow the centre with the velocity
-  of the centre of the predicted estimates as feed-forward.
-- **too spread** (r larger than the footprint at z_max): cruise — orbit the centre at
-  the radius that sweeps the footprint over the circle's rim, at z_max; every target is
-  seen once per lap, 2π·ρ/v̄ (``Plan.revisit_s``).
+- **moving group** (declared mobile): never stop. Each target is fitted with a
+  constant-velocity model by maximum likelihood (:mod:`drone.motion_fit`). While the
+  fixes are uncertain (or for at most ``mobile_budget_s``) the drone approaches the
+  moving centre and orbits it at ``mobile_orbit_m`` in the centre's moving frame
+  (feed-forward of the centre's velocity), which gives every target the bearings a
+  straight follow would not (a drone moving uniformly with the group leaves each
+  target's track free to rotate about it); then it follows the centre with its
+  velocity as feed-forward. Every fix is gated against its beacon's filtered range
+  (a fix that disagrees is put at that range on its bearing), so the goal is never
+  farther than the largest range: a wild fix cannot send the drone away.
+- **too spread** (r plus margin larger than the footprint at z_max): cruise
+  (Mode CRUISING in the core) — climb to z_max and orbit the (moving) centre on the
+  ring(s) that sweep the footprint over the whole circle (one ring at r − R plus a
+  quarter of the spare width while r ≤ 1.8 R; concentric rings beyond); every target
+  is in view at least once per ``Plan.revisit_s`` = the ring cycle's length over the
+  drone's speed relative to the centre (2π·ρ/v̄ for one ring over a static group).
 
 Before the first fix (the first few tenths of a second) the drone turns at ū while
 moving at v̄: the arc gives the least squares the geometry it needs. Inputs are the
@@ -33,6 +44,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drone.ranging import RangeTable
 from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
@@ -220,10 +232,7 @@ class PursuitStrategy(Strategy):
         pos = snap.positions
         if not np.isfinite(pos).all():
             return None
-        filtered = dict(view.ranges)
-        d = np.array([filtered[b].d if b in filtered else np.nan for b in snap.ids])
-        var = np.array([filtered[b].var if b in filtered else np.inf for b in snap.ids])
-        d = np.where(np.isfinite(d), d, np.nan_to_num(snap.ranges, nan=0.0))
+        d, var = self._filtered(snap, view)
         here = np.array(view.pose.xy())
         rel = pos - here
         norm = np.hypot(rel[:, 0], rel[:, 1])
@@ -231,6 +240,21 @@ class PursuitStrategy(Strategy):
         agree = np.abs(norm - d) <= tol
         scaled = here + rel * (d / np.maximum(norm, 1e-9))[:, None]
         return np.where(agree[:, None], pos, scaled)
+
+    @staticmethod
+    def _filtered(snap: Snapshot, view: View) -> tuple[np.ndarray, np.ndarray]:
+        """Each beacon's filtered range and its variance, in the snapshot's order (the
+        newest raw range where the filter has none)."""
+        table = getattr(view.ranges, "table", None)
+        if isinstance(table, RangeTable):
+            rows = [table.position(b) for b in snap.ids]
+            if all(r is not None for r in rows):
+                idx = np.array(rows, dtype=np.int64)
+                return table.d[idx], table.var[idx]
+        filtered = dict(view.ranges)
+        d = np.array([filtered[b].d if b in filtered else np.nan for b in snap.ids])
+        var = np.array([filtered[b].var if b in filtered else np.inf for b in snap.ids])
+        return np.where(np.isfinite(d), d, np.nan_to_num(snap.ranges, nan=0.0)), var
 
     @staticmethod
     def _uncertainty(snap: Snapshot, points: np.ndarray, center: Point, r: float) -> float:
