@@ -11,6 +11,11 @@ Each case runs ``REPEATS`` times and the fastest run is reported (the machine is
 the fastest run is the one least disturbed by other processes).
 
 Targets (issue 4): ≤ 100 µs mean at m = 60 and ≤ 2 ms at m = 1000, one core.
+
+A moving group (``MOBILE``: targets drifting +X at speeds drawn from [0, 0.2] m/s,
+σ = 2 dB, the Fig. 7 case and a larger one) is timed too, with the mean, median and
+99th percentile per step: its maximum-likelihood fits cost more (drone.motion_fit) and
+come in bursts (the multi-start scans).
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ import statistics
 import time
 from dataclasses import dataclass
 
+import numpy as np
+
 from drone.core import DroneCore, Mode
 from drone.vehicle import Pose, Unicycle
 from shared.radio import RadioModel
@@ -27,6 +34,8 @@ from shared.scenario import Scenario, parse_scenario
 
 CASES = ((60, 300), (1000, 100))
 """(targets, control steps timed)."""
+MOBILE = ((10, 1200), (60, 600))
+"""(targets, control steps timed) of a moving group at σ = 2 dB, strategy pursuit."""
 STRATEGIES = ("pursuit", "paper")
 REPEATS = 3
 
@@ -46,19 +55,27 @@ class StepTimes:
             values = [v for v, nav in zip(values, self.navigating, strict=True) if nav]
         return 1e3 * statistics.fmean(values) if values else math.nan
 
+    def percentile_ms(self, q: float) -> float:
+        return 1e3 * float(np.percentile(self.total_s, q))
 
-def scenario(m: int, strategy: str = "pursuit") -> Scenario:
+
+def scenario(
+    m: int, strategy: str = "pursuit", sigma_db: float = 0.0, speed: float = 0.0
+) -> Scenario:
     data = {
         "mission": {"name": "bench", "seed": 1},
         "drone": {"strategy": strategy, "max_beacons": max(2000, m)},
-        "targets": {"count": m},
+        "radio": {"shadowing_sigma_db": sigma_db},
+        "targets": {"count": m, "speed_range": [0.0, speed]},
     }
     return parse_scenario(data, "bench")
 
 
-def measure(m: int, steps: int, strategy: str = "pursuit") -> StepTimes:
+def measure(
+    m: int, steps: int, strategy: str = "pursuit", sigma_db: float = 0.0, speed: float = 0.0
+) -> StepTimes:
     """Times of ``steps`` control steps of a closed-loop flight among ``m`` targets."""
-    sc = scenario(m, strategy)
+    sc = scenario(m, strategy, sigma_db, speed)
     core = DroneCore(sc)
     core.command("start")
     d = sc.drone
@@ -71,12 +88,16 @@ def measure(m: int, steps: int, strategy: str = "pursuit") -> StepTimes:
         d.z_max_m,
     )
     model = RadioModel.from_config(sc.radio)
-    targets = [(b.id, b.position) for b in sc.beacons]
+    rng = np.random.default_rng(7) if sigma_db > 0 else None
+    targets = [(b.id, b.position, b.velocity) for b in sc.beacons]
     out = StepTimes([], [], [], [])
     for i in range(steps):
         t = i * sc.mission.dt_s
         p = car.pose
-        samples = [(b, model.rssi_dbm(math.hypot(p.x - x, p.y - y, p.z))) for b, (x, y) in targets]
+        samples = [
+            (b, model.rssi_dbm(math.hypot(p.x - x - vx * t, p.y - y - vy * t, p.z), rng))
+            for b, (x, y), (vx, vy) in targets
+        ]
         mode = core.mode
         start = time.perf_counter()
         for b, rssi in samples:
@@ -112,3 +133,11 @@ def main() -> None:
                 f" {r.mean_ms(navigating_only=True):>14.3f} {r.mean_ms('step'):>8.3f}"
                 f" {1e3 * r.mean_ms('observe'):>11.2f}"
             )
+    print("\nA moving group (drifting +X, speeds in [0, 0.2] m/s, σ = 2 dB), pursuit, one run")
+    print(f"{'m':>5} {'steps':>5} {'mean ms':>8} {'median ms':>10} {'p99 ms':>7} {'max ms':>7}")
+    for m, steps in MOBILE:
+        r = measure(m, steps, "pursuit", sigma_db=2.0, speed=0.2)
+        print(
+            f"{m:>5} {steps:>5} {r.mean_ms():>8.3f} {r.percentile_ms(50):>10.3f}"
+            f" {r.percentile_ms(99):>7.2f} {1e3 * max(r.total_s):>7.2f}"
+        )

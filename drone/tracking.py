@@ -185,15 +185,15 @@ class GroupTracker:
         self._range = np.full(capacity, np.nan)
         self._smooth = np.full(capacity, np.nan)
         self._ekf_on = np.zeros(capacity, dtype=bool)
-        self._x = np.zeros((capacity, 2))
-        self._cov = np.zeros((capacity, 2, 2))
+        self._ekf = np.zeros((capacity, 5))
+        """Per beacon: the EKF's state sₓ, s_y and covariance P00, P01 (= P10), P11."""
         self._pos = np.full((capacity, 2), np.nan)
         self._sd = np.full(capacity, np.inf)
         self._trusted = np.zeros(capacity, dtype=bool)
 
     def _arrays(self) -> tuple[np.ndarray, ...]:
         return (self._m, self._r, self._bb, self._n, self._est, self._range, self._smooth,
-                self._ekf_on, self._x, self._cov, self._pos, self._sd, self._trusted)  # fmt: skip
+                self._ekf_on, self._ekf, self._pos, self._sd, self._trusted)  # fmt: skip
 
     def _grow(self) -> None:
         old = self._arrays()
@@ -224,7 +224,7 @@ class GroupTracker:
         rows = self._pending
         self._pending = [v for i in range(0, len(rows), 3) if rows[i] != slot
                          for v in rows[i : i + 3]]  # fmt: skip
-        for array in (self._m, self._r, self._bb, self._n, self._x, self._cov):
+        for array in (self._m, self._r, self._bb, self._n, self._ekf):
             array[slot] = 0
         self._est[slot] = self._pos[slot] = np.nan
         self._range[slot] = self._smooth[slot] = np.nan
@@ -344,31 +344,24 @@ class GroupTracker:
             return
         if not on.all():
             slot, rssi, x, y, z = slot[on], rssi[on], x[on], y[on], z[on]
-        state, cov = self._x[slot], self._cov[slot]
+        sx, sy, c00, c01, c11 = self._ekf[slot].T
         cfg = self.config
-        dx, dy = x - state[:, 0], y - state[:, 1]
+        dx, dy = x - sx, y - sy
         q_sq = dx * dx + dy * dy + z * z
-        h = cfg.tx_power_dbm - 5.0 * cfg.path_loss_exponent * np.log10(q_sq)
+        innovation = rssi - (cfg.tx_power_dbm - 5.0 * cfg.path_loss_exponent * np.log10(q_sq))
         # d h / d s = gain · (P − s) / q²; P Hᵀ, S = H P Hᵀ + R, K = P Hᵀ / S,
-        # x += K (z − h), P −= K (P Hᵀ)ᵀ — for a 2-state filter, entry by entry.
-        jx, jy = self._gain * dx / q_sq, self._gain * dy / q_sq
-        c00, c01, c10, c11 = cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1]
-        ph0, ph1 = c00 * jx + c01 * jy, c10 * jx + c11 * jy
+        # x += K (z − h), P −= K (P Hᵀ)ᵀ — for a 2-state filter, entry by entry (P stays
+        # symmetric: K₀ (PHᵀ)₁ = K₁ (PHᵀ)₀).
+        g = self._gain / q_sq
+        jx, jy = g * dx, g * dy
+        ph0, ph1 = c00 * jx + c01 * jy, c01 * jx + c11 * jy
         s = jx * ph0 + jy * ph1 + self._r_db
         k0, k1 = ph0 / s, ph1 / s
-        innovation = rssi - h
-        new = np.empty_like(state)
-        new[:, 0] = state[:, 0] + k0 * innovation
-        new[:, 1] = state[:, 1] + k1 * innovation
-        off = 0.5 * ((c01 - k0 * ph1) + (c10 - k1 * ph0))
-        out = np.empty_like(cov)
-        out[:, 0, 0] = c00 - k0 * ph0
-        out[:, 1, 1] = c11 - k1 * ph1
-        out[:, 0, 1] = out[:, 1, 0] = off
-        self._x[slot] = new
-        self._cov[slot] = out
-        self._pos[slot] = new
-        self._sd[slot] = np.sqrt(np.maximum(out[:, 0, 0] + out[:, 1, 1], 0.0))
+        new = np.stack([sx + k0 * innovation, sy + k1 * innovation,
+                        c00 - k0 * ph0, c01 - k0 * ph1, c11 - k1 * ph1], axis=1)  # fmt: skip
+        self._ekf[slot] = new
+        self._pos[slot] = new[:, 0:2]
+        self._sd[slot] = np.sqrt(np.maximum(new[:, 2] + new[:, 4], 0.0))
         self._version += 1
 
     # -- output --------------------------------------------------------------------
@@ -471,10 +464,9 @@ class GroupTracker:
         ranges_3d: np.ndarray,
     ) -> None:
         on = self._ekf_on[slots]
-        ekf_pos = self._x[slots]
-        gap = np.hypot(*(ekf_pos - pos).T)
-        ekf_var = self._cov[slots, 0, 0] + self._cov[slots, 1, 1]
-        ekf_sd = np.sqrt(np.maximum(ekf_var, 0.0))
+        ekf = self._ekf[slots]
+        gap = np.hypot(*(ekf[:, 0:2] - pos).T)
+        ekf_sd = np.sqrt(np.maximum(ekf[:, 2] + ekf[:, 4], 0.0))
         # Restart only a filter that has clearly lost the target (a mirror image, a
         # start from a poor fix): both estimates carry noise, so the test adds both
         # spreads; a small disagreement is what the EKF is for.
@@ -485,14 +477,14 @@ class GroupTracker:
         if start.any():
             s = slots[start]
             self._ekf_on[s] = True
-            self._x[s] = pos[start]
-            self._cov[s] = cov2[start]
+            c = cov2[start]
+            c01 = 0.5 * (c[:, 0, 1] + c[:, 1, 0])
+            self._ekf[s] = np.column_stack([pos[start], c[:, 0, 0], c01, c[:, 1, 1]])
         use = self._ekf_on[slots] & ~start
         if use.any():
             u = slots[use]
-            self._pos[u] = self._x[u]
-            c = self._cov[u]
-            self._sd[u] = np.sqrt(np.maximum(c[:, 0, 0] + c[:, 1, 1], 0.0))
+            self._pos[u] = self._ekf[u, 0:2]
+            self._sd[u] = np.sqrt(np.maximum(self._ekf[u, 2] + self._ekf[u, 4], 0.0))
 
     def _solve_moving(self, ids: tuple[str, ...], slots: np.ndarray) -> Snapshot:
         assert self._fit is not None
