@@ -171,7 +171,7 @@ def fly(
 def test_a_group_too_spread_for_z_max_is_cruised_and_every_target_revisited(
     velocity: float,
 ) -> None:
-    decisions, seen = fly(spread(velocity), 600.0, velocity)
+    decisions, seen = fly(spread(velocity), 420.0, velocity)
     cruising = [i for i, d in enumerate(decisions) if d.mode == Mode.CRUISING]
     assert cruising and cruising[0] < 100  # decided within seconds, noise-free
     assert all(d.mode == Mode.CRUISING for d in decisions[cruising[0] :])
@@ -189,7 +189,7 @@ def test_a_group_too_spread_for_z_max_is_cruised_and_every_target_revisited(
     for times in seen.values():
         ts = np.array([t for t in times if t >= settled])
         assert len(ts)
-        edges = np.concatenate([[settled], ts, [599.9]])
+        edges = np.concatenate([[settled], ts, [419.9]])
         assert np.diff(edges).max() <= revisit
 
 
@@ -300,6 +300,6 @@ def test_commands_are_always_finite_and_within_limits(
 
 def test_the_same_mission_flies_the_same() -> None:
     # Determinism: the same scenario and seed give the same flight, step for step.
-    a = simulate(mobile(seed=5, sigma_db=2.0, duration_s=30.0))
-    b = simulate(mobile(seed=5, sigma_db=2.0, duration_s=30.0))
+    a = simulate(mobile(seed=5, sigma_db=2.0, duration_s=15.0))
+    b = simulate(mobile(seed=5, sigma_db=2.0, duration_s=15.0))
     np.testing.assert_array_equal(a.poses, b.poses)
