@@ -1,7 +1,8 @@
 """The drone's pure core: RSSI samples and its own pose in, vehicle commands out.
 
-    observe(beacon, rssi, t) ─► RangeBank (d, ḋ per beacon)
-    step(t, pose) ─► Localizer.add ─► Strategy.plan ─► mode machine ─► Decision
+    observe(beacon, rssi, t) ─► queued (RangeBank, and the strategy's tracker)
+    step(t, pose) ─► RangeBank (d, ḋ per beacon, batched) ─► tracker.add
+                  ─► Strategy.plan ─► mode machine ─► Decision
 
 Modes (a small state machine; commands arrive through :meth:`DroneCore.command`):
 

@@ -94,7 +94,10 @@ def _wrap(angle: float) -> float:
 
 class PursuitStrategy(Strategy):
     name = "pursuit"
-    summary = "fly to the Welzl centre of every target's estimate (weighted LS + log-RSSI EKF)"
+    summary = (
+        "fly to the Welzl centre of every target's estimate (weighted LS + log-RSSI EKF;"
+        " a moving group: constant-velocity maximum likelihood); cruise if too spread"
+    )
 
     def __init__(self, config: StrategyConfig, params: PursuitConfig | None = None) -> None:
         super().__init__(config)
@@ -130,7 +133,11 @@ class PursuitStrategy(Strategy):
         snap = self._tracker.snapshot()
         if not snap.ids:
             return Plan(command=STOP)
-        farthest = view.ranges[0][0] if view.ranges else None
+        table = getattr(view.ranges, "table", None)
+        if isinstance(table, RangeTable):
+            farthest = table.farthest()
+        else:
+            farthest = view.ranges[0][0] if view.ranges else None
         if self.config.mobile:
             points = self._points_gated(snap, view)
         else:
