@@ -219,6 +219,8 @@ class RangeBank:
         # (shared.radio raises for it): below this RSSI, with a hair of slack for the
         # rounding at the boundary (those few go through the model itself).
         self._rssi_far = model.tx_power_dbm - self._eps10 * math.log10(MAX_DISTANCE_M * self._bias)
+        self._rssi_near = max(self._rssi_far + 1e-9, RSSI_MIN_DBM)
+        """Above this (and up to RSSI_MAX_DBM) a reading is plainly in range."""
         self._q = config.accel_sigma**2
         # D̂² / bias² = exp(c·rssi + c0), with c = −2 ln10 / (10ε)
         self._c = -2.0 * math.log(10.0) / self._eps10
@@ -248,13 +250,17 @@ class RangeBank:
                 return "beacon/overflow"
         elif t_s < self._last[slot]:
             return "rssi/stale"
-        if not (0.0 <= altitude_m <= MAX_DISTANCE_M) or not self._in_range(rssi_dbm):
+        if not 0.0 <= altitude_m <= MAX_DISTANCE_M:
+            return "rssi/range"
+        if not self._rssi_near < rssi_dbm <= RSSI_MAX_DBM and not self._in_range(rssi_dbm):
             return "rssi/range"
         if slot is None:
             slot = self._new_slot(beacon)
-        elif self._mark[slot] == self._round:
-            self._repeats = True
-        self._mark[slot] = self._round
+        else:
+            mark = self._mark
+            if mark[slot] == self._round:
+                self._repeats = True
+            mark[slot] = self._round
         self._last[slot] = t_s
         self._pending.extend((slot, t_s, rssi_dbm, altitude_m))
         return None

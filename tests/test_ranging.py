@@ -172,3 +172,13 @@ def test_the_batch_is_filterpys_kalman_filter_sample_for_sample() -> None:
             assert got.d == pytest.approx(d, rel=1e-9, abs=1e-9)
             assert got.rate == pytest.approx(float(kf.x[1]), rel=1e-9, abs=1e-9)
             assert got.var == pytest.approx(var, rel=1e-9, abs=1e-12)
+
+
+def test_a_reading_beyond_the_model_range_is_dropped_as_the_model_says() -> None:
+    # -200 dBm at p_t = -40 dBm, ε = 2 is 10⁸ m: beyond shared.radio's 10⁷ m.
+    b = bank()
+    assert b.observe("a", -200.0, 0.0, 5.0) == "rssi/range"
+    far = MODEL.rssi_dbm(0.999e7)
+    assert b.observe("a", far, 0.0, 5.0) is None
+    assert b.observe("a", MODEL.rssi_dbm(1e7) - 0.01, 0.1, 5.0) == "rssi/range"
+    assert b.observe("a", math.nan, 0.2, 5.0) == "rssi/range"

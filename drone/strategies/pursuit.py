@@ -48,7 +48,7 @@ from drone.ranging import RangeTable
 from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
-from shared.geometry import REL_EPS, Circle, on_circle, smallest_enclosing_circle
+from shared.geometry import REL_EPS, Circle, smallest_enclosing_circle
 from shared.radio import RadioModel
 
 
@@ -404,6 +404,7 @@ class WarmCircle:
     def __call__(self, points: np.ndarray) -> Circle:
         n = len(points)
         circle: Circle | None = None
+        gap: np.ndarray | None = None
         support = self._support
         if support is not None and len(support) and int(support.max()) < n:
             for _ in range(self._ROUNDS):
@@ -417,7 +418,11 @@ class WarmCircle:
                 support = np.union1d(support, worst)
         if circle is None:
             circle = smallest_enclosing_circle(points)
-        self._support = np.array(on_circle(points, circle), dtype=np.int64)
+            gap = None
+        if gap is None:
+            gap = np.hypot(points[:, 0] - circle.x, points[:, 1] - circle.y)
+        # the boundary points, as shared.geometry.on_circle finds them
+        self._support = np.flatnonzero(np.abs(gap - circle.r) <= 1e-9 * max(circle.r, 1.0))
         return circle
 
 
