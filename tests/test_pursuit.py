@@ -303,3 +303,34 @@ def test_the_same_mission_flies_the_same() -> None:
     a = simulate(mobile(seed=5, sigma_db=2.0, duration_s=15.0))
     b = simulate(mobile(seed=5, sigma_db=2.0, duration_s=15.0))
     np.testing.assert_array_equal(a.poses, b.poses)
+
+
+def test_a_beacon_that_never_gets_a_fix_does_not_stall_the_others() -> None:
+    # "ghost" is heard once, so it never has a fix; after the grace period the drone
+    # plans with the others (it would otherwise arc on the spot for good) — orbiting
+    # their centre, since it cannot count as certain while a beacon is unplaced — and
+    # the ghost is reported without a position.
+    sc = static(10, 1)
+    core = DroneCore(sc)
+    core.command("start")
+    d = sc.drone
+    car = Unicycle(Pose(0.0, 0.0, d.altitude_m, d.heading_rad), d.v_max, d.u_max, d.w_max,
+                   d.z_min_m, d.z_max_m)  # fmt: skip
+    model = RadioModel.from_config(sc.radio)
+    core.observe("ghost", -60.0, 0.0)
+    for k in range(400):
+        t = 0.1 * k
+        p = car.pose
+        for b in sc.beacons:
+            x, y = b.position
+            core.observe(b.id, model.rssi_dbm(math.hypot(p.x - x, p.y - y, p.z)), t)
+        decision = core.step(t, p)
+        car.apply(car.limit(decision.command), 0.1)
+    truth = smallest_enclosing_circle([b.position for b in sc.beacons])
+    assert decision.center is not None
+    assert math.dist(decision.center, (truth.x, truth.y)) < 0.05
+    assert math.dist(car.pose.xy(), (truth.x, truth.y)) < 0.8 * truth.r + 1.0
+    assert math.dist(car.pose.xy(), (0.0, 0.0)) > 3.0
+    assert decision.mode == Mode.NAVIGATING
+    ghost = [e for e in decision.estimates if e.beacon == "ghost"]
+    assert ghost and ghost[0].position is None

@@ -40,7 +40,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -80,6 +80,9 @@ class PursuitConfig:
     """After this long uncertain, follow a moving group anyway."""
     cruise_release: float = 0.9
     """Cruising ends once the circle (plus margin) fits this share of the footprint."""
+    fixless_grace_s: float = 10.0
+    """A beacon still without a fix this long after the start is left out of the circle
+    (and keeps the drone from counting as certain) rather than stalling the mission."""
     gate_sigmas: float = 4.0
     """A fix farther than this many standard deviations from its measured range is not used."""
 
@@ -114,6 +117,7 @@ class PursuitStrategy(Strategy):
         self._swept = 0.0
         self._bearing: float | None = None
         self._start_s: float | None = None
+        self._first_s: float | None = None
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
 
@@ -142,18 +146,37 @@ class PursuitStrategy(Strategy):
             points = self._points_gated(snap, view)
         else:
             points = self._points(snap, view.pose)
-        if points is None:
+        have = np.isfinite(points).all(axis=1)
+        missing = not have.all()
+        if self._first_s is None:
+            self._first_s = view.t_s
+        waited = view.t_s - self._first_s >= self.params.fixless_grace_s
+        if not have.any() or (missing and not waited):
             # No fix yet for some beacon: an arc at full speed and turn rate gives the
             # least squares its first geometry.
             drone = self.config.drone
             return Plan(VehicleCommand(drone.u_max, drone.v_max, 0.0), farthest=farthest)
+        estimates = PointMap(snap, points)
+        if missing:
+            # A beacon still without a fix after the grace period (heard too rarely,
+            # too little geometry) does not stall the others: plan with the fixed ones,
+            # and never count as certain while it lasts.
+            snap = replace(
+                snap,
+                ids=tuple(b for b, ok in zip(snap.ids, have, strict=True) if ok),
+                positions=snap.positions[have],
+                velocities=snap.velocities[have],
+                sd=snap.sd[have],
+                trusted=snap.trusted[have],
+                ranges=snap.ranges[have],
+            )
+            points = points[have]
         circle = self._circle(points)
         center = (circle.x, circle.y)
-        estimates = PointMap(snap, points)
         base = Plan(STOP, farthest=farthest, center=center, radius_m=circle.r, estimates=estimates)
         if self.config.mobile:
-            return self._plan_mobile(view, snap, points, circle.r, base)
-        uncertainty = self._uncertainty(snap, points, center, circle.r)
+            return self._plan_mobile(view, snap, points, circle.r, base, missing)
+        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, circle.r)
         threshold = self.params.certainty * max(circle.r, 1.0)
         if self._committed:
             self._committed = uncertainty < self.params.release * threshold
@@ -186,13 +209,19 @@ class PursuitStrategy(Strategy):
     # -- estimates -----------------------------------------------------------------
 
     def _plan_mobile(
-        self, view: View, snap: Snapshot, points: np.ndarray, r: float, base: Plan
+        self,
+        view: View,
+        snap: Snapshot,
+        points: np.ndarray,
+        r: float,
+        base: Plan,
+        missing: bool = False,
     ) -> Plan:
         """Orbit the moving centre until the fixes are certain (or the budget is spent),
         then follow it."""
         assert base.center is not None
         center = base.center
-        uncertainty = self._uncertainty(snap, points, center, r)
+        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r)
         threshold = self.params.mobile_certainty * max(r, 1.0)
         limit = threshold * (self.params.release if self._committed else 1.0)
         self._committed = uncertainty < limit
@@ -216,13 +245,11 @@ class PursuitStrategy(Strategy):
         return (ahead.x - center[0], ahead.y - center[1])
 
     @staticmethod
-    def _points(snap: Snapshot, pose: Pose) -> np.ndarray | None:
+    def _points(snap: Snapshot, pose: Pose) -> np.ndarray:
         """Trusted fixes as they are; an untrusted one keeps its bearing but is put at
         its measured range (the range is known far better than the bearing early on).
-        None while some beacon has no fix at all."""
+        NaN rows for beacons without a fix."""
         pos = snap.positions
-        if not np.isfinite(pos).all():
-            return None
         here = np.array(pose.xy())
         rel = pos - here
         norm = np.hypot(rel[:, 0], rel[:, 1])
@@ -230,15 +257,14 @@ class PursuitStrategy(Strategy):
         scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
         return np.where(snap.trusted[:, None], pos, scaled)
 
-    def _points_gated(self, snap: Snapshot, view: View) -> np.ndarray | None:
+    def _points_gated(self, snap: Snapshot, view: View) -> np.ndarray:
         """Every fix that agrees with its beacon's filtered range (within ``gate_sigmas``
-        of the range's spread, plus 0.5 m) as it is; any other keeps its bearing and is put at the
-        filtered range. So no estimate is farther than its range says, and the centre of
-        the points is never farther from the drone than the largest range (it lies in
-        their convex hull): the drone cannot be sent off by a wild fit."""
+        of the range's spread, plus 0.5 m) as it is; any other keeps its bearing and is
+        put at the filtered range. So no estimate is farther than its range says, and the
+        centre of the points is never farther from the drone than the largest range (it
+        lies in their convex hull): the drone cannot be sent off by a wild fit. NaN rows
+        for beacons without a fix."""
         pos = snap.positions
-        if not np.isfinite(pos).all():
-            return None
         d, var = self._filtered(snap, view)
         here = np.array(view.pose.xy())
         rel = pos - here
@@ -434,7 +460,8 @@ class PointMap(Mapping[str, Point | None]):
 
     def __getitem__(self, beacon: str) -> Point | None:
         i = self._index[beacon]
-        return (float(self._points[i, 0]), float(self._points[i, 1]))
+        x, y = float(self._points[i, 0]), float(self._points[i, 1])
+        return (x, y) if math.isfinite(x) and math.isfinite(y) else None
 
     def __iter__(self) -> Iterator[str]:
         return iter(self._ids)
