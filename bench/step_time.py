@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.core import DroneCore, Mode
-from drone.vehicle import Pose, Unicycle
+from drone.vehicle import Unicycle
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
 
@@ -79,14 +79,7 @@ def measure(
     core = DroneCore(sc)
     core.command("start")
     d = sc.drone
-    car = Unicycle(
-        Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
-        d.v_max,
-        d.u_max,
-        d.w_max,
-        d.z_min_m,
-        d.z_max_m,
-    )
+    car = Unicycle.for_drone(d)
     model = RadioModel.from_config(sc.radio)
     rng = np.random.default_rng(7) if sigma_db > 0 else None
     targets = [(b.id, b.position, b.velocity) for b in sc.beacons]

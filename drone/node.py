@@ -141,14 +141,7 @@ class DroneNode:
         if autostart:
             self.core.command("start")
         d = scenario.drone
-        self.vehicle = Unicycle(
-            initial_pose or Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
-            d.v_max,
-            d.u_max,
-            d.w_max,
-            d.z_min_m,
-            d.z_max_m,
-        )
+        self.vehicle = Unicycle.for_drone(d, initial_pose)
         self.period_ns = round(scenario.mission.dt_s * NS_PER_S)
         self._drops = DropLog(_log)
         self.dropped: Counter[str] = self._drops.counts

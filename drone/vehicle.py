@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from shared.scenario import DroneConfig
+
 TAU = 2.0 * math.pi
 _STRAIGHT = 1e-9
 """Below this |u·dt| (rad) the arc is integrated as a straight line."""
@@ -66,6 +68,13 @@ def wrap_angle(angle: float) -> float:
 
 class Unicycle:
     """The simulated vehicle: holds the true pose and applies commands over dt."""
+
+    @classmethod
+    def for_drone(cls, drone: DroneConfig, pose: Pose | None = None) -> Unicycle:
+        """The vehicle of ``[drone]``, at ``pose`` (default: its start, at the
+        navigation altitude and heading)."""
+        start = pose or Pose(drone.start[0], drone.start[1], drone.altitude_m, drone.heading_rad)
+        return cls(start, drone.v_max, drone.u_max, drone.w_max, drone.z_min_m, drone.z_max_m)
 
     def __init__(
         self,

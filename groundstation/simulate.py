@@ -81,14 +81,7 @@ def simulate(
     core = core_factory(scenario, strategy)
     core.command("start")
     drone = scenario.drone
-    vehicle = Unicycle(
-        Pose(drone.start[0], drone.start[1], drone.altitude_m, drone.heading_rad),
-        drone.v_max,
-        drone.u_max,
-        drone.w_max,
-        drone.z_min_m,
-        drone.z_max_m,
-    )
+    vehicle = Unicycle.for_drone(drone)
     model = RadioModel.from_config(scenario.radio)
     seed = scenario.mission.seed
     motions = [motion_for(b) for b in scenario.beacons]

@@ -141,14 +141,7 @@ def fly(
     core = DroneCore(sc)
     core.command("start")
     d = sc.drone
-    car = Unicycle(
-        Pose(d.start[0], d.start[1], d.altitude_m, d.heading_rad),
-        d.v_max,
-        d.u_max,
-        d.w_max,
-        d.z_min_m,
-        d.z_max_m,
-    )
+    car = Unicycle.for_drone(d)
     model = RadioModel.from_config(sc.radio)
     half = math.tan(0.5 * d.camera_fov_rad)
     seen: dict[int, list[float]] = {i: [] for i in range(len(SPREAD))}
