@@ -84,6 +84,12 @@ RESUME_TIMEOUT_S = 1.0
 RESUME_RETRY_S = 0.05
 STALE_LIMIT_S = 1.0
 """Default: no horizontal motion once the newest RSSI stamp is older than this."""
+SEQ_RATE_MARGIN = 2.0
+SEQ_JUMP_SLACK = 20
+"""A beacon's seq may run ahead of its last one by at most ``SEQ_RATE_MARGIN`` × the
+scenario's RSSI rate × the stamps' difference + ``SEQ_JUMP_SLACK``; a bigger jump
+(``rssi/seq_jump``) is dropped without moving the beacon's seq on: one forged sample with
+a huge seq would otherwise make every genuine one after it look ``rssi/repeated``."""
 
 
 @dataclass
@@ -150,7 +156,9 @@ class DroneNode:
         self._core_lock = threading.Lock()
         self._intake: deque[tuple[str, bytes, int, int | None]] = deque()
         """(key, payload, receipt on the mission clock, publish→receipt wall ns)"""
-        self._last_seq: dict[str, int] = {}
+        self._last_seq: dict[str, tuple[int, int]] = {}
+        """Per beacon: (seq, stamp_ns) of the newest sample accepted."""
+        self._seq_rate_per_ns = SEQ_RATE_MARGIN * scenario.radio.rate_hz / NS_PER_S
         self._gone: set[str] = set()
         self._seq = 0
         self._overflow = 0
@@ -299,14 +307,19 @@ class DroneNode:
             if sample.stamp_ns > t_ns + FUTURE_LIMIT_NS:
                 self._drop("rssi/future", key, f"stamp {sample.stamp_ns} at tick {t_ns}")
                 continue
-            last = self._last_seq.get(beacon)
-            if last is not None:
+            previous = self._last_seq.get(beacon)
+            if previous is not None:
+                last, last_stamp_ns = previous
                 if sample.seq <= last:
                     self._drop("rssi/repeated", key, f"seq {sample.seq} after {last}")
                     continue
+                elapsed_ns = max(0, sample.stamp_ns - last_stamp_ns)
+                if sample.seq - last > elapsed_ns * self._seq_rate_per_ns + SEQ_JUMP_SLACK:
+                    self._drop("rssi/seq_jump", key, f"seq {sample.seq} after {last}")
+                    continue
                 if sample.seq > last + 1:
                     self.dropped["rssi/lost"] += sample.seq - last - 1
-            self._last_seq[beacon] = sample.seq
+            self._last_seq[beacon] = (sample.seq, sample.stamp_ns)
             self.stats.received += 1
             self.stats.add(delay_ns, round((received_ns - sample.stamp_ns) / scale))
             accepted.append((beacon, sample))

@@ -126,8 +126,39 @@ def test_valid_looking_samples_with_any_seq_and_stamp(
     assert all(s.stamp_ns <= t_ns + FUTURE_LIMIT_NS for _, s in node._held)
     # Seq numbers accepted per beacon strictly increase (old/repeated ones were dropped).
     assert node.dropped["rssi/repeated"] == len(samples) - node.stats.received - sum(
-        node.dropped[k] for k in ("rssi/future",)
+        node.dropped[k] for k in ("rssi/future", "rssi/seq_jump")
     )
+
+
+def _push(node: DroneNode, seq: int, stamp_ns: int) -> None:
+    sample = RssiSample(beacon="b01", seq=seq, stamp_ns=stamp_ns, rssi_dbm=-50.0)
+    node._intake.append((keys.beacon_rssi(MISSION, "b01"), encode(sample), stamp_ns, None))
+
+
+def test_a_forged_huge_seq_does_not_mute_the_beacon(session: zenoh.Session, tmp_path: Path) -> None:
+    node = make_node(session, tmp_path)
+    period_ns = NS_PER_S // 10  # the scenario's 10 Hz
+    for seq in range(10):
+        _push(node, seq, (seq + 1) * period_ns)
+    _push(node, 2**62, 10 * period_ns)  # one forged sample, seq far ahead
+    for seq in range(10, 20):
+        _push(node, seq, (seq + 1) * period_ns)
+    node._fold_rssi(20 * period_ns)
+    assert node.stats.received == 20, dict(node.dropped)
+    assert node.dropped["rssi/seq_jump"] == 1
+    assert node.dropped["rssi/repeated"] == 0
+
+
+def test_a_gap_the_stamps_explain_is_lost_samples_not_a_jump(
+    session: zenoh.Session, tmp_path: Path
+) -> None:
+    node = make_node(session, tmp_path)
+    _push(node, 0, NS_PER_S)
+    _push(node, 100, 11 * NS_PER_S)  # a 10 s outage at 10 Hz: 99 samples never arrived
+    node._fold_rssi(11 * NS_PER_S)
+    assert node.stats.received == 2
+    assert node.dropped["rssi/lost"] == 99
+    assert node.dropped["rssi/seq_jump"] == 0
 
 
 def test_stale_rssi_stops_horizontal_motion_only(session: zenoh.Session, tmp_path: Path) -> None:
