@@ -117,6 +117,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--beacon", dest="beacons", action="append", default=[], help="beacon id (repeatable)"
     )
     certs.add_argument("--endpoint", default="tls/127.0.0.1:7447", help="the router's TLS endpoint")
+    certs.add_argument(
+        "--relay",
+        action="store_true",
+        help="the router is the drone's relay (topology c: python -m drone.relay), not the"
+        " ground station's",
+    )
     return parser
 
 
@@ -197,6 +203,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 drone=args.drone,
                 beacons=args.beacons,
                 endpoint=args.endpoint,
+                relay=args.relay,
             )
     except RangecoverError as exc:
         print(f"error: {exc}", file=sys.stderr)

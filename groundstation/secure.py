@@ -14,7 +14,15 @@ The router's access control (``default_permission: deny``), subjects by certific
   declare only its own liveliness token ``alive/beacon/<its id>``;
 - only the ground station may query the drone's ``cmd``;
 - the drone may subscribe to the beacons' RSSI and liveliness, never to ``truth/**``,
-  and may put its own state, estimate, truth and logs, and answer commands.
+  and may put its own state, estimate, truth and logs, and answer commands; the one
+  truth it may ask for is its own vehicle's (``get truth/drone/<id>``, for ``--resume``).
+
+The router runs on the ground station (topology b; its listen certificate is the ground
+station's) or, with ``relay=True``, on the drone device (topology c; the drone's). In (c)
+the router is its own process, ``python -m drone.relay``, beside the flight program, which
+connects to it like every other device: a router's access control binds its remote
+sessions, not its own, so the flight program must not be the router for the rules above
+to bind it.
 
 Zenoh drops a denied message silently (FIELD-NOTES.md), so nothing denied reaches the
 drone; a connection without a certificate of the CA fails at the TLS handshake.
@@ -215,6 +223,9 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
         ),
         allow("drone-cmd", ["declare_queryable", "reply"], [own], ["ingress"]),
         allow("drone-cmd-in", ["query"], [drone_cmd(mission, drone)], ["egress"]),
+        # --resume: a restarted drone asks the recorder for its own vehicle's last pose.
+        allow("drone-resume", ["query"], [truth_drone(mission, drone)], ["ingress"]),
+        allow("drone-resume-in", ["reply"], [truth_drone(mission, drone)], ["egress"]),
     ]
     policies.append({"rules": drone_rules, "subjects": [d.cn]})
 
@@ -269,16 +280,18 @@ def router_config(
     drone: str,
     beacons: Sequence[str],
     listen: str = "tls/127.0.0.1:7447",
-    cn: str | None = None,
+    relay: bool = False,
 ) -> dict[str, Any]:
-    """The router's configuration: TLS + mTLS on ``listen`` and the access control."""
+    """The router's configuration: TLS + mTLS on ``listen`` and the access control; its
+    certificate is the ground station's, or the drone's when it is the ``relay``."""
+    cn = (Device("drone", drone) if relay else Device("groundstation", GROUNDSTATION)).cn
     return {
         "mode": "router",
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {
             "link": {
-                "tls": _tls(certs, cn or Device("groundstation", GROUNDSTATION).cn, listen=True),
+                "tls": _tls(certs, cn, listen=True),
                 "tx": {"lease": LOSSY_LINK["transport/link/tx/lease"], "keep_alive": 4},
             }
         },
@@ -309,11 +322,14 @@ def write_secure_profile(
     drone: str,
     beacons: Sequence[str],
     endpoint: str = "tls/127.0.0.1:7447",
+    relay: bool = False,
 ) -> list[Path]:
     """``router.json5`` and ``<cn>.json5`` per device in ``out`` (JSON is JSON5)."""
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "router.json5"]
-    config = router_config(certs, mission=mission, drone=drone, beacons=beacons, listen=endpoint)
+    config = router_config(
+        certs, mission=mission, drone=drone, beacons=beacons, listen=endpoint, relay=relay
+    )
     written[0].write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     for device in devices(drone, beacons):
         path = out / f"{device.cn}.json5"
@@ -324,7 +340,15 @@ def write_secure_profile(
     return written
 
 
-def run_certs(out: Path, *, mission: str, drone: str, beacons: Sequence[str], endpoint: str) -> int:
+def run_certs(
+    out: Path,
+    *,
+    mission: str,
+    drone: str,
+    beacons: Sequence[str],
+    endpoint: str,
+    relay: bool = False,
+) -> int:
     """``groundstation certs``: certificates in ``out`` and the configs in ``out/zenoh``."""
     names = devices(drone, beacons)
     make_certs(out, names, host=_host_of(endpoint))
@@ -335,6 +359,7 @@ def run_certs(out: Path, *, mission: str, drone: str, beacons: Sequence[str], en
         drone=drone,
         beacons=beacons,
         endpoint=endpoint,
+        relay=relay,
     ):
         print(path)
     return 0

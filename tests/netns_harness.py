@@ -1,7 +1,7 @@
 """Network namespaces for the multi-host tests, always deleted; and a state watcher.
 
-:class:`Netns` makes one namespace per device (``rc<pid>-gs``, ``rc<pid>-drone``,
-``rc<pid>-bcn``) plus a bridge namespace ``rc<pid>-br`` holding a bridge and one veth per
+:class:`Netns` makes one namespace per device (by default ``rc<pid>-gs``, ``rc<pid>-drone``
+and one per beacon group, ``rc<pid>-bcn1``, ``rc<pid>-bcn2``) plus a bridge namespace ``rc<pid>-br`` holding a bridge and one veth per
 device; the device end (``eth0``) moves straight into the device's namespace, so nothing
 is ever created, changed or addressed in the host's own namespace. Addresses
 ``10.203.<n>.<i>/24`` exist only inside those namespaces. :meth:`Netns.close` kills the
@@ -26,7 +26,7 @@ from pathlib import Path
 
 from tests.mission_harness import ROOT, kill_group
 
-DEVICES = ("gs", "drone", "bcn")
+DEVICES = ("gs", "drone", "bcn1", "bcn2")
 # Lease and reconnect for a lossy link (deploy/README.md), on both ends.
 LOSSY_LINK = [
     "--zenoh-set",
@@ -60,13 +60,15 @@ def _ip(*args: str) -> None:
 class Netns:
     """The namespaces of one test, the bridge between them, and the processes in them."""
 
-    def __init__(self, tmp_path: Path, tag: str | None = None) -> None:
+    def __init__(
+        self, tmp_path: Path, tag: str | None = None, devices: Sequence[str] = DEVICES
+    ) -> None:
         self.tmp_path = tmp_path
         self.tag = tag or f"rc{os.getpid()}"
         self.subnet = 20 + os.getpid() % 200
         self.bridge = f"{self.tag}-br"
-        self.names = {d: f"{self.tag}-{d}" for d in DEVICES}
-        self.addresses = {d: f"10.203.{self.subnet}.{i + 1}" for i, d in enumerate(DEVICES)}
+        self.names = {d: f"{self.tag}-{d}" for d in devices}
+        self.addresses = {d: f"10.203.{self.subnet}.{i + 1}" for i, d in enumerate(devices)}
         self.processes: list[subprocess.Popen[bytes]] = []
         self.made: list[str] = []
 

@@ -1,7 +1,7 @@
 """A mission across network namespaces, and the drone's link cut for 5 s.
 
-The ground station (recorder, a Zenoh router), the drone and the beacons each run in
-their own network namespace, linked by veth pairs through a bridge namespace
+The ground station (recorder, a Zenoh router), the drone and each of two beacon groups
+run in their own network namespace, linked by veth pairs through a bridge namespace
 (tests/netns_harness.py); drone and beacons are clients of the recorder's router at
 ``tcp/10.203.<n>.1``, with the lossy-link lease and reconnect settings of deploy/. During
 the mission the drone's port on the bridge goes down for 5 s: the drone must hold its
@@ -32,7 +32,9 @@ PORT = 7447
 TIME_SCALE = 2.0
 CUT_S = 5.0  # wall seconds: 10 s of mission time, far beyond the 1 s stale limit
 STALE_LIMIT_S = 1.0
-BEACONS = ("b01", "b02", "b03", "b04")
+GROUPS = {"bcn1": ("b01", "b02"), "bcn2": ("b03", "b04")}
+"""Beacon groups, each a process in its own namespace."""
+BEACONS = tuple(b for group in GROUPS.values() for b in group)
 
 SCENARIO = f"""
 [mission]
@@ -118,7 +120,8 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
     )
     live = LineReader(watcher)
     common = ["--scenario", str(scenario), *clock.to_argv(), *client]
-    n.spawn("bcn", "beacon", ["--ids", ",".join(BEACONS), *common], name="beacons")
+    for device, group in GROUPS.items():
+        n.spawn(device, "beacon", ["--ids", ",".join(group), *common], name=device)
     n.spawn("drone", "drone", [*common, "--autostart"], name="drone")
 
     def moving() -> bool:
