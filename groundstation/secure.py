@@ -46,6 +46,7 @@ from shared.keys import (
     drone_cmd,
     drone_estimate,
     drone_state,
+    log,
     mission_all,
     truth_beacon,
     truth_drone,
@@ -190,10 +191,25 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
     ]
     policies.append({"rules": gs_rules, "subjects": [gs.cn]})
 
+    # A declared publisher sends only once the router has told it of a matching subscriber
+    # (Zenoh 1.x writer-side filtering); a subscription such as the drone's
+    # ``beacon/*/rssi`` or the recorder's ``**`` is wider than any one device's keys, so
+    # every device may be told of every subscription of the mission. It learns which keys
+    # are listened to, nothing more: what it may put is ruled above and below.
+    told_of_subscribers = allow(
+        "told-of-subscribers", ["declare_subscriber"], [mission_all(mission)], ["egress"]
+    )
+
     # Drone: hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd.
     d = Device("drone", drone)
     subjects.append({"id": d.cn, "cert_common_names": [d.cn]})
     own = f"rangecover/{mission}/drone/{drone}/**"
+    drone_puts = [
+        drone_state(mission, drone),
+        drone_estimate(mission, drone),
+        truth_drone(mission, drone),
+        log(mission, "drone", drone),
+    ]
     drone_rules = [
         allow("drone-hear", ["declare_subscriber"], [all_beacon_rssi(mission)], ["ingress"]),
         allow("drone-rssi-in", ["put"], [all_beacon_rssi(mission)], ["egress"]),
@@ -210,17 +226,8 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
             ["egress"],
         ),
         allow("drone-token", ["liveliness_token"], [alive(mission, "drone", drone)], ["ingress"]),
-        allow(
-            "drone-own",
-            ["put"],
-            [
-                drone_state(mission, drone),
-                drone_estimate(mission, drone),
-                truth_drone(mission, drone),
-                f"rangecover/{mission}/log/drone/{drone}",
-            ],
-            ["ingress"],
-        ),
+        allow("drone-own", ["put"], drone_puts, ["ingress"]),
+        told_of_subscribers,
         allow("drone-cmd", ["declare_queryable", "reply"], [own], ["ingress"]),
         allow("drone-cmd-in", ["query"], [drone_cmd(mission, drone)], ["egress"]),
         # --resume: a restarted drone asks the recorder for its own vehicle's last pose.
@@ -242,10 +249,11 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
                         [
                             f"rangecover/{mission}/beacon/{b}/**",
                             truth_beacon(mission, b),
-                            f"rangecover/{mission}/log/beacon/{b}",
+                            log(mission, "beacon", b),
                         ],
                         ["ingress"],
                     ),
+                    told_of_subscribers,
                     allow(
                         f"{dev.cn}-token",
                         ["liveliness_token"],
@@ -332,10 +340,9 @@ def write_secure_profile(
     )
     written[0].write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
     for device in devices(drone, beacons):
+        config = client_config(certs, device, endpoint)
         path = out / f"{device.cn}.json5"
-        path.write_text(
-            json.dumps(client_config(certs, device, endpoint), indent=2) + "\n", encoding="utf-8"
-        )
+        path.write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
         written.append(path)
     return written
 

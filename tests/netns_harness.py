@@ -1,29 +1,45 @@
 """Network namespaces for the multi-host tests, always deleted; and a state watcher.
 
 :class:`Netns` makes one namespace per device (by default ``rc<pid>-gs``, ``rc<pid>-drone``
-and one per beacon group, ``rc<pid>-bcn1``, ``rc<pid>-bcn2``) plus a bridge namespace ``rc<pid>-br`` holding a bridge and one veth per
-device; the device end (``eth0``) moves straight into the device's namespace, so nothing
-is ever created, changed or addressed in the host's own namespace. Addresses
+and one per beacon group, ``rc<pid>-bcn1``, ``rc<pid>-bcn2``) plus a bridge namespace
+``rc<pid>-br`` holding a bridge and one veth per device; the device end (``eth0``) moves
+straight into the device's namespace, so nothing is ever created, changed or addressed in
+the host's own namespace. Addresses
 ``10.203.<n>.<i>/24`` exist only inside those namespaces. :meth:`Netns.close` kills the
 processes it started (each in its own process group) and deletes every namespace.
 
 ``python -m tests.netns_harness watch --mission M --connect EP`` (run inside a namespace
-with ``ip netns exec``) prints every DroneState of drone ``d1`` as one JSON line on
-stdout, so a test in the host namespace can follow the mission live.
+with ``ip netns exec``; any Zenoh flags) prints every DroneState of drone ``d1`` as one
+JSON line on stdout, so a test in the host namespace can follow the mission live.
+``… intrude …`` is a misbehaving device for the secure profile's tests (see ``_intrude``).
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
+import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import zenoh
+
+from shared import keys
+from shared.messages import RssiSample, encode
+from shared.session import (
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    zenoh_options_from_args,
+)
 from tests.mission_harness import ROOT, kill_group
 
 DEVICES = ("gs", "drone", "bcn1", "bcn2")
@@ -151,23 +167,22 @@ class LineReader:
             return list(self.lines)
 
 
+def _options(args: argparse.Namespace) -> ZenohOptions:
+    options = zenoh_options_from_args(args)
+    if options.config_file is None and options.mode is None:
+        options = dataclasses.replace(options, mode="client")
+    return options
+
+
 def _watch(argv: Sequence[str]) -> int:
-    import zenoh
-
-    from shared import keys
-    from shared.session import ZenohOptions, open_session
-
     parser = argparse.ArgumentParser(prog="python -m tests.netns_harness watch")
     parser.add_argument("--mission", required=True)
-    parser.add_argument("--connect", required=True)
+    add_zenoh_arguments(parser)
     args = parser.parse_args(argv)
     stop = threading.Event()
-    import signal
-
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    options = ZenohOptions(mode="client", connect=(args.connect,))
-    with open_session(options) as session:
+    with open_session(_options(args)) as session:
         sub = session.declare_subscriber(
             keys.drone_state(args.mission, "d1"), zenoh.handlers.FifoChannel(1 << 14)
         )
@@ -182,7 +197,55 @@ def _watch(argv: Sequence[str]) -> int:
     return 0
 
 
+INTRUDER_MARK = -1.25
+"""The RSSI value of every forged sample, so that a recording shows whether one got in."""
+
+
+def _intrude(argv: Sequence[str]) -> int:
+    """A device with a valid beacon certificate that misbehaves: it puts forged RSSI on
+    another beacon's key and asks the drone to abort; and a device whose certificate is
+    of another CA tries to connect. Prints one JSON line of what it did and got."""
+    parser = argparse.ArgumentParser(prog="python -m tests.netns_harness intrude")
+    parser.add_argument("--mission", required=True)
+    parser.add_argument("--as-beacon", required=True, help="whose certificate the config holds")
+    parser.add_argument("--victim", required=True, help="beacon whose RSSI is forged")
+    parser.add_argument("--rogue-config", type=Path, required=True)
+    parser.add_argument("--count", type=int, default=500)
+    parser.add_argument("--period-s", type=float, default=0.01)
+    add_zenoh_arguments(parser)
+    args = parser.parse_args(argv)
+    done: dict[str, object] = {}
+    try:
+        with zenoh.open(zenoh.Config.from_file(str(args.rogue_config))):
+            done["rogue_connected"] = True
+    except zenoh.ZError:
+        done["rogue_connected"] = False
+    with open_session(_options(args)) as session:
+        # Allowed, as a positive control that the session works: the drone's true pose.
+        heard: list[None] = []
+        truth = session.declare_subscriber(
+            keys.truth_drone(args.mission, "d1"), lambda _: heard.append(None)
+        )
+        victim = keys.beacon_rssi(args.mission, args.victim)
+        replies = 0
+        for i in range(args.count):
+            forged = RssiSample(beacon=args.victim, seq=i, stamp_ns=0, rssi_dbm=INTRUDER_MARK)
+            session.put(victim, encode(forged))
+            if i % 50 == 0:
+                abort = b'{"command": "abort"}'
+                query = keys.drone_cmd(args.mission, "d1")
+                replies += sum(1 for r in session.get(query, payload=abort, timeout=0.5) if r.ok)
+            time.sleep(args.period_s)
+        truth.undeclare()
+        done.update(
+            forged=args.count, aborts=args.count // 50 + 1, replies=replies, heard_truth=len(heard)
+        )
+    sys.stdout.write(json.dumps(done) + "\n")
+    return 0
+
+
 if __name__ == "__main__":
-    if sys.argv[1:2] == ["watch"]:
-        raise SystemExit(_watch(sys.argv[2:]))
-    raise SystemExit("usage: python -m tests.netns_harness watch --mission M --connect EP")
+    commands = {"watch": _watch, "intrude": _intrude}
+    if len(sys.argv) > 1 and sys.argv[1] in commands:
+        raise SystemExit(commands[sys.argv[1]](sys.argv[2:]))
+    raise SystemExit("usage: python -m tests.netns_harness watch|intrude …")

@@ -11,6 +11,8 @@ after the link returns, and still reach its goal. Skipped unless root with ``ip`
 
 from __future__ import annotations
 
+import json
+import shutil
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,14 +20,22 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from groundstation.secure import Device, client_config, devices, make_certs, write_secure_profile
 from shared import keys
 from shared.clock import NS_PER_S, MissionClock
-from shared.messages import DroneState, decode
+from shared.messages import DroneState, RssiSample, decode
 from shared.scenario import load_scenario
 from tests.mission_harness import wait_for
-from tests.netns_harness import CLIENT_RETRY, LOSSY_LINK, LineReader, Netns, unavailable
+from tests.netns_harness import (
+    CLIENT_RETRY,
+    INTRUDER_MARK,
+    LOSSY_LINK,
+    LineReader,
+    Netns,
+    unavailable,
+)
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(150)
 
 MISSION = "netns"
 PORT = 7447
@@ -79,12 +89,16 @@ def states_of(reader: LineReader) -> list[DroneState]:
     return [decode(DroneState, line.encode()) for line in reader.snapshot() if line]
 
 
-def read_recording(path: Path) -> dict[str, list[bytes]]:
+def read_recording(path: Path) -> tuple[dict[str, list[bytes]], dict[str, str]]:
+    """Every message by topic, and what the recorder counted as dropped (its metadata)."""
     topics: dict[str, list[bytes]] = {}
     with path.open("rb") as stream:
-        for _, channel, message in make_reader(stream).iter_messages():
+        reader = make_reader(stream)
+        for _, channel, message in reader.iter_messages():
             topics.setdefault(channel.topic, []).append(message.data)
-    return topics
+        dropped = [dict(m.metadata) for m in reader.iter_metadata() if m.name == "recorder"]
+    assert len(dropped) == 1, "no recorder metadata: not a clean stop"
+    return topics, dropped[0]
 
 
 def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_path: Path) -> None:
@@ -149,7 +163,8 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
     n.stop(recorder)
     assert recorder.returncode == 0, n.log("recorder")
 
-    topics = read_recording(mcap_path)
+    topics, dropped = read_recording(mcap_path)
+    assert dropped == {}, f"the recorder dropped samples: {dropped}"
     states = [decode(DroneState, d) for d in topics[keys.drone_state(MISSION, "d1")]]
     states.sort(key=lambda s: s.seq)
     assert any(s.goal_reached and s.mode == "HOVERING" for s in states)
@@ -184,4 +199,169 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
         f" {stale_after - stale_before}; moving again {resume_s:.2f} s mission after link-up;"
         f" {len(during)} states recorded while stale; {lost} DroneState lost of"
         f" {states[-1].seq - states[0].seq + 1}; {moved_m:.2f} m flown across the cut"
+    )
+
+
+RELAY_BACKHAUL_CUT_S = 5.0
+"""Longer than the 3 s lease: both ends drop the session and make a new one. Measured
+(zenoh 1.10.2, TLS + access control): for about 1.5 s after the link returns the
+recorder gets samples under wrong keys — another of its own key expressions as the
+prefix, ``…/alive/beacon/b01/rssi`` — until the session settles; it drops and counts them
+(``unknown-key``). deploy/README.md has the figures."""
+SETTLE_AFTER_CUT_S = 3.0
+"""Wait this long after the backhaul returns before the intruder starts, so that the
+recording would show whatever of it got through."""
+
+
+def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_intruders(
+    netns: Netns, tmp_path: Path
+) -> None:
+    """Topology (c) under the secure profile: the drone device runs the router
+    (``drone.relay``, TLS + mTLS + access control); every beacon is its own process with
+    its own certificate, two groups in two namespaces; the ground station is a client over
+    the backhaul. An intruder with beacon b03's certificate forges b01's RSSI and asks the
+    drone to abort, and a device with another CA's certificate tries to connect: nothing of
+    theirs gets in. The backhaul is cut for 5 s: the control loop (beacons → drone) never
+    crosses it, so the drone flies on and reaches its goal."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed")
+    n = netns
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(SCENARIO, encoding="utf-8")
+    endpoint = f"tls/{n.addresses['drone']}:{PORT}"
+    host = n.addresses["drone"]
+    certs = make_certs(tmp_path / "certs", devices("d1", BEACONS), host=host)
+    rogue = make_certs(tmp_path / "rogue", [Device("beacon", "b01")], host=host)
+    configs = tmp_path / "zenoh"
+    write_secure_profile(
+        configs, certs, mission=MISSION, drone="d1", beacons=BEACONS, endpoint=endpoint, relay=True
+    )
+    rogue_config = client_config(rogue, Device("beacon", "b01"), endpoint)
+    rogue_config["transport"]["link"]["tls"]["root_ca_certificate"] = str(certs / "ca.pem")
+    rogue_file = tmp_path / "rogue.json5"
+    rogue_file.write_text(json.dumps(rogue_config), encoding="utf-8")
+
+    def config_of(device: Device) -> list[str]:
+        return ["--zenoh-config", str(configs / f"{device.cn}.json5")]
+
+    clock = MissionClock.starting_in(6.0, TIME_SCALE)
+    mcap_path = tmp_path / f"{MISSION}.mcap"
+    t0 = time.monotonic()
+    relay = n.spawn(
+        "drone", "drone.relay", ["--zenoh-config", str(configs / "router.json5")], name="relay"
+    )
+    # Clients fail at once when nothing listens yet: wait for the relay's "up".
+    wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
+    assert relay.poll() is None, n.log("relay")
+    gs = config_of(Device("groundstation", "gs"))
+    recorder = n.spawn(
+        "gs",
+        "groundstation",
+        [
+            "record",
+            *("--mission", MISSION, "--out", str(mcap_path), "--scenario", str(scenario)),
+            *gs,
+            *clock.to_argv(),
+        ],
+        name="recorder",
+    )
+    watcher = n.spawn(
+        "gs",
+        "tests.netns_harness",
+        ["watch", "--mission", MISSION, *gs],
+        name="watcher",
+        stdout_pipe=True,
+    )
+    live = LineReader(watcher)
+    common = ["--scenario", str(scenario), *clock.to_argv()]
+    for device, group in GROUPS.items():
+        for b in group:  # one certificate, so one process, per beacon
+            n.spawn(
+                device, "beacon", ["--ids", b, *common, *config_of(Device("beacon", b))], name=b
+            )
+    drone_cn = Device("drone", "d1")
+    n.spawn("drone", "drone", [*common, *config_of(drone_cn), "--autostart"], name="drone")
+
+    def moving() -> bool:
+        s = states_of(live)
+        return bool(s) and s[-1].mode == "NAVIGATING" and s[-1].speed_mps > 0.1
+
+    wait_for("the drone navigating behind its relay", moving, 30)
+    up_s = time.monotonic() - t0
+    n.link("gs", up=False)
+    cut_ns = clock.now_ns()
+    time.sleep(RELAY_BACKHAUL_CUT_S)
+    n.link("gs", up=True)
+    back_ns = clock.now_ns()
+    time.sleep(SETTLE_AFTER_CUT_S)
+    assert not states_of(live)[-1].goal_reached, "goal reached before the intruder: no test"
+
+    intruder = n.spawn(
+        "bcn2",
+        "tests.netns_harness",
+        [
+            "intrude",
+            *("--mission", MISSION, "--as-beacon", "b03", "--victim", "b01"),
+            *("--rogue-config", str(rogue_file)),
+            *config_of(Device("beacon", "b03")),
+        ],
+        name="intruder",
+        stdout_pipe=True,
+    )
+    intruded = LineReader(intruder)
+    intrude_ns = clock.now_ns()
+
+    wait_for("the intruder's report", lambda: intruded.snapshot(), 30)
+    goal = wait_for(
+        "the goal behind the relay", lambda: [s for s in states_of(live) if s.goal_reached], 60
+    )[0]
+    goal_s = time.monotonic() - t0
+    assert goal.mode == "HOVERING", "an intruder's abort was obeyed"
+    report = json.loads(intruded.snapshot()[0])
+    assert report["rogue_connected"] is False, "a certificate of another CA got in"
+    assert report["replies"] == 0, "the drone answered a beacon's command"
+    assert report["heard_truth"] > 0, "control: the intruder's session did not work at all"
+    for p in list(n.processes):
+        if p is not recorder:
+            n.stop(p)
+    n.stop(recorder)
+    assert recorder.returncode == 0, n.log("recorder")
+
+    topics, dropped = read_recording(mcap_path)
+    # See RELAY_BACKHAUL_CUT_S: right after the backhaul returns, samples under wrong keys
+    # are dropped and counted, never recorded under a wrong topic.
+    assert set(dropped) <= {"unknown-key"}, dropped
+    states = sorted(
+        (decode(DroneState, d) for d in topics[keys.drone_state(MISSION, "d1")]),
+        key=lambda s: s.seq,
+    )
+    assert any(s.goal_reached and s.mode == "HOVERING" for s in states)
+    assert all(s.mode != "ABORTED" for s in states)
+    for b in BEACONS:
+        assert topics[keys.beacon_rssi(MISSION, b)], f"no RSSI of {b} recorded"
+    forged = [
+        d
+        for d in topics[keys.beacon_rssi(MISSION, "b01")]
+        if decode(RssiSample, d).rssi_dbm == INTRUDER_MARK
+    ]
+    assert forged == [], f"{len(forged)} forged samples of b01 got through the relay"
+    # The recording was whole again while the intruder ran: it would show a forged sample.
+    assert any(intrude_ns <= s.stamp_ns for s in states)
+    b02 = [decode(RssiSample, d) for d in topics[keys.beacon_rssi(MISSION, "b02")]]
+    assert any(r.stamp_ns >= intrude_ns for r in b02)
+
+    # The backhaul cut did not stop the drone: no stale ticks across it, and it flew on.
+    before = [s for s in states if s.stamp_ns <= cut_ns]
+    after = [s for s in states if s.stamp_ns > back_ns]
+    assert before and after
+    assert after[0].dropped.get("tick/stale", 0) == before[-1].dropped.get("tick/stale", 0)
+    (x0, y0, _), (x1, y1, _) = before[-1].position, after[0].position
+    flown_m = ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5
+    gap_s = (after[0].stamp_ns - before[-1].stamp_ns) / NS_PER_S
+    assert flown_m > 0.5, f"only {flown_m:.2f} m flown in {gap_s:.1f} s of backhaul cut"
+    missing = after[0].seq - before[-1].seq - 1
+    print(
+        f"secure relay: up {up_s:.1f} s, goal at {goal_s:.1f} s wall; backhaul cut"
+        f" {RELAY_BACKHAUL_CUT_S} s wall: {flown_m:.2f} m flown across it, {missing} DroneStates"
+        f" not recorded ({gap_s:.1f} s mission); recorder dropped {dropped}; intruder {report}"
     )

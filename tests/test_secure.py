@@ -175,3 +175,54 @@ def test_certs_command_writes_certificates_and_configs(tmp_path: Path) -> None:
     router = json.loads((out / "zenoh" / "router.json5").read_text())
     assert router["access_control"]["default_permission"] == "deny"
     zenoh.Config.from_json5(json.dumps(router))
+
+
+def test_declared_publishers_reach_their_subscribers_through_the_router(
+    net: Net, drone: dict[str, Any]
+) -> None:
+    """A declared publisher sends only once the router has told it of a subscriber (Zenoh
+    1.x writer-side filtering), so the rules must let the router tell each device of the
+    subscribers of its own keys — and only of those."""
+    gs = net.client(Device("groundstation", "gs"))
+    b01 = net.client(Device("beacon", "b01"))
+    drone_session = net.client(Device("drone", "d1"))
+    heard: list[str] = []
+    try:
+        sub = gs.declare_subscriber(
+            f"rangecover/{MISSION}/drone/d1/**", lambda s: heard.append(str(s.key_expr))
+        )
+        time.sleep(SETTLE_S)
+        rssi_pub = b01.declare_publisher(keys.beacon_rssi(MISSION, "b01"))
+        state_pub = drone_session.declare_publisher(keys.drone_state(MISSION, "d1"))
+        time.sleep(SETTLE_S)
+        rssi_pub.put(_rssi("b01"))
+        state_pub.put(b"{}")
+        time.sleep(SETTLE_S)
+        assert drone["rssi"] == [keys.beacon_rssi(MISSION, "b01")], "beacon's RSSI lost"
+        assert heard == [keys.drone_state(MISSION, "d1")], "the drone's state lost"
+        rssi_pub.undeclare()
+        state_pub.undeclare()
+        sub.undeclare()
+    finally:
+        drone_session.close()
+        b01.close()
+        gs.close()
+
+
+def test_a_restarted_drone_may_ask_for_its_own_truth_only(net: Net) -> None:
+    gs = net.client(Device("groundstation", "gs"))
+    drone_session = net.client(Device("drone", "d1"))
+    truth = encode(Truth(id="d1", stamp_ns=1, position=(1.0, 2.0)))
+    try:
+        queryable = gs.declare_queryable(
+            f"rangecover/{MISSION}/truth/**", lambda q: q.reply(q.key_expr, truth)
+        )
+        time.sleep(SETTLE_S)
+        own = list(drone_session.get(keys.truth_drone(MISSION, "d1"), timeout=2.0))
+        other = list(drone_session.get(keys.truth_beacon(MISSION, "b01"), timeout=1.0))
+        assert [r.ok is not None for r in own] == [True]
+        assert all(r.ok is None for r in other), "the drone read a beacon's truth"
+        queryable.undeclare()
+    finally:
+        drone_session.close()
+        gs.close()
