@@ -135,6 +135,13 @@ class Netns:
     def stop(self, process: subprocess.Popen[bytes]) -> None:
         kill_group(process)
 
+    def stop_all(self, last: subprocess.Popen[bytes]) -> None:
+        """Stop every process, ``last`` (the recorder) after all the others."""
+        for process in self.processes:
+            if process is not last:
+                self.stop(process)
+        self.stop(last)
+
     def close(self) -> None:
         for process in reversed(self.processes):
             kill_group(process)

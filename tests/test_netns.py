@@ -157,10 +157,7 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
     )[0]
     goal_s = time.monotonic() - t0
     assert goal.mode == "HOVERING"
-    for p in list(n.processes):
-        if p is not recorder:
-            n.stop(p)
-    n.stop(recorder)
+    n.stop_all(last=recorder)
     assert recorder.returncode == 0, n.log("recorder")
 
     topics, dropped = read_recording(mcap_path)
@@ -321,10 +318,7 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     assert report["rogue_connected"] is False, "a certificate of another CA got in"
     assert report["replies"] == 0, "the drone answered a beacon's command"
     assert report["heard_truth"] > 0, "control: the intruder's session did not work at all"
-    for p in list(n.processes):
-        if p is not recorder:
-            n.stop(p)
-    n.stop(recorder)
+    n.stop_all(last=recorder)
     assert recorder.returncode == 0, n.log("recorder")
 
     topics, dropped = read_recording(mcap_path)
