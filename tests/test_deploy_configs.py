@@ -19,3 +19,22 @@ def test_there_are_configs_for_every_topology() -> None:
 @pytest.mark.parametrize("path", CONFIGS, ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_zenoh_accepts_the_config(path: Path) -> None:
     zenoh.Config.from_file(str(path))
+
+
+def test_the_secure_example_is_what_the_certs_command_writes(tmp_path: Path) -> None:
+    """deploy/secure/ never drifts from the access rules in groundstation/secure.py."""
+    import json
+
+    from groundstation.secure import write_secure_profile
+
+    made = write_secure_profile(
+        tmp_path,
+        Path("deploy/secure/certs"),
+        mission="fig5",
+        drone="d1",
+        beacons=[f"b{i:02d}" for i in range(1, 11)],
+        endpoint="tls/192.168.1.10:7447",
+    )
+    for path in made:
+        example = DEPLOY / "secure" / path.name
+        assert json.loads(example.read_text()) == json.loads(path.read_text()), example.name
