@@ -15,7 +15,9 @@ The router's access control (``default_permission: deny``), subjects by certific
 - only the ground station may query the drone's ``cmd``;
 - the drone may subscribe to the beacons' RSSI and liveliness, never to ``truth/**``,
   and may put its own state, estimate, truth and logs, and answer commands; the one
-  truth it may ask for is its own vehicle's (``get truth/drone/<id>``, for ``--resume``).
+  truth it may ask for is its own vehicle's (``get truth/drone/<id>``, for ``--resume``);
+- every device may be told of the mission's subscriptions, without which a declared
+  publisher never sends (Zenoh 1.x writer-side filtering).
 
 The router runs on the ground station (topology b; its listen certificate is the ground
 station's) or, with ``relay=True``, on the drone device (topology c; the drone's). In (c)
