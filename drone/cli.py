@@ -76,9 +76,7 @@ def run_drone(
         mission = scenario.mission.name
         with (
             open_session(zenoh) as session,
-            process_logging(
-                session, scenario.mission.name, "drone", scenario.drone.id, clock
-            ) as log,
+            process_logging(session, mission, "drone", scenario.drone.id, clock) as log,
         ):
             initial = resume_pose(session, mission, scenario.drone.id) if resume else None
             if resume:

@@ -42,11 +42,9 @@ from drone.strategies import make_strategy
 from drone.strategies.base import Plan, View
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.messages import BeaconEstimate
-from shared.radio import RadioModel
+from shared.radio import RSSI_MAX_DBM, RSSI_MIN_DBM, RadioModel
 from shared.scenario import Scenario
 
-RSSI_MIN_DBM = -200.0
-RSSI_MAX_DBM = 50.0
 COORD_MAX_M = 1e7
 ALTITUDE_TOL_M = 1e-6
 _ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")

@@ -36,7 +36,7 @@ from typing import Any
 
 import zenoh
 
-from drone.core import COMMANDS, Decision, DroneCore, Mode
+from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
@@ -70,7 +70,6 @@ _log = logging.getLogger("rangecover.drone")
 RSSI_CHANNEL_CAPACITY = 1 << 16
 INTAKE_CAPACITY = 1 << 18
 """Samples queued between two ticks before new ones are dropped (``rssi/overflow``)."""
-COORD_LIMIT = 1e7
 DELAY_KEEP = 200_000
 WAKE_AFTER_SHARE = 0.25
 WAKE_AFTER_MAX_NS = 5_000_000
@@ -82,8 +81,6 @@ otherwise be held for ever."""
 RESUME_TIMEOUT_S = 1.0
 """How long a restarted drone waits for the recorder's newest truth of its vehicle."""
 RESUME_RETRY_S = 0.05
-STALE_LIMIT_S = 1.0
-"""Default: no horizontal motion once the newest RSSI stamp is older than this."""
 SEQ_RATE_MARGIN = 2.0
 SEQ_JUMP_SLACK = 20
 """A beacon's seq may run ahead of its last one by at most ``SEQ_RATE_MARGIN`` × the
@@ -212,6 +209,10 @@ class DroneNode:
             wall_period_ns = self.period_ns / self.clock.time_scale
             wake_after = round(min(wall_period_ns * WAKE_AFTER_SHARE, WAKE_AFTER_MAX_NS))
             self.loop = DeadlineLoop(self.clock, self.period_ns, stop, wake_after_ns=wake_after)
+            # The geofence and altitude limits (drone.safety) are checked over two
+            # periods: a late tick flies the command for longer than one.
+            horizon_s = 2 * self.period_ns / NS_PER_S
+            coalesce_after_ns = wall_period_ns / 2
             last: tuple[int, VehicleCommand] | None = None
             for tick in self.loop:
                 if last is not None:
@@ -220,15 +221,11 @@ class DroneNode:
                 if self.publish_truth:
                     pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
                 self._take_liveliness(live)
-                self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > wall_period_ns / 2)
+                self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > coalesce_after_ns)
                 with self._core_lock:
                     decision = self.core.step(tick.t_ns / NS_PER_S, pose)
                 wanted = self._unless_stale(tick.t_ns, decision.command)
-                # The geofence and altitude limits (drone.safety), checked over two periods:
-                # a late tick flies the command for longer than one.
-                safe = limit_command(
-                    wanted, pose, 2 * self.period_ns / NS_PER_S, self.limits, self.fence
-                )
+                safe = limit_command(wanted, pose, horizon_s, self.limits, self.fence)
                 flown = self.vehicle.limit(safe)
                 state, estimate = self._messages(tick.t_ns, pose, flown, decision)
                 pub_state.put(encode(state))
@@ -414,7 +411,7 @@ class DroneNode:
             speed_mps=flown.v if flown.w == 0.0 else 0.0,  # w ≠ 0 moves only vertically
             mode=str(decision.mode),
             farthest=decision.farthest,
-            max_range_m=None if max_range is None else min(max_range, COORD_LIMIT),
+            max_range_m=None if max_range is None else min(max_range, COORD_MAX_M),
             beacons=len(decision.estimates),
             goal_reached=decision.goal_reached,
             dropped=dropped,
@@ -425,7 +422,7 @@ class DroneNode:
             stamp_ns=t_ns,
             beacons=decision.estimates,
             center=decision.center,
-            radius_m=None if decision.radius_m is None else min(decision.radius_m, COORD_LIMIT),
+            radius_m=None if decision.radius_m is None else min(decision.radius_m, COORD_MAX_M),
         )
         return state, estimate
 

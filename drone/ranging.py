@@ -196,6 +196,12 @@ def rounds(slots: np.ndarray) -> list[np.ndarray | None]:
     return [np.flatnonzero(rank == r) for r in range(int(rank.max()) + 1)]
 
 
+def without_slot(rows: list[float], width: int, slot: int) -> list[float]:
+    """A flat queue of ``width``-value records (slot first) without ``slot``'s records."""
+    return [v for i in range(0, len(rows), width) if rows[i] != slot
+            for v in rows[i : i + width]]  # fmt: skip
+
+
 class RangeBank:
     """One Kalman filter of (d, ḋ) per beacon heard, at most ``max_beacons``, batched."""
 
@@ -296,9 +302,7 @@ class RangeBank:
         slot = self._slots.pop(beacon, None)
         if slot is None:
             return
-        rows = self._pending
-        self._pending = [v for i in range(0, len(rows), 4) if rows[i] != slot
-                         for v in rows[i : i + 4]]  # fmt: skip
+        self._pending = without_slot(self._pending, 4, slot)
         self._last[slot] = -math.inf
         self._free.append(slot)
         self._ids = None

@@ -150,14 +150,14 @@ def limit_command(
         return VehicleCommand(0.0, 0.0, w)  # the vehicle climbs xor moves (drone.vehicle)
     if fence is None or v == 0.0:
         return VehicleCommand(u, v, 0.0)
-    vehicle = Unicycle(pose, limits.v_max, limits.u_max, limits.w_max, limits.z_min, limits.z_max)
     if not contains(fence, pose.x, pose.y):
-        return _come_back(fence, pose, u, v, limits)
+        return _come_back(fence, pose, v, limits)
+    vehicle = Unicycle(pose, limits.v_max, limits.u_max, limits.w_max, limits.z_min, limits.z_max)
     for scale in (1.0, *SLOWER):
         candidate = VehicleCommand(u, v * scale, 0.0)
         if _stays_inside(vehicle, candidate, dt, fence):
             return candidate
-    return VehicleCommand(_turn_toward(fence, pose, limits), 0.0, 0.0)
+    return VehicleCommand(_turn_toward(_bearing_error(fence, pose), limits), 0.0, 0.0)
 
 
 def _stays_inside(vehicle: Unicycle, cmd: VehicleCommand, dt: float, fence: Fence) -> bool:
@@ -176,16 +176,17 @@ def _bearing_error(fence: Fence, pose: Pose) -> float:
     return wrap_angle(bearing - pose.heading + math.pi) - math.pi
 
 
-def _turn_toward(fence: Fence, pose: Pose, limits: Limits) -> float:
-    error = _bearing_error(fence, pose)
+def _turn_toward(error: float, limits: Limits) -> float:
+    """Full turn rate toward the inside point, ``error`` rad off the heading."""
     return limits.u_max if error >= 0.0 else -limits.u_max
 
 
-def _come_back(fence: Fence, pose: Pose, u: float, v: float, limits: Limits) -> VehicleCommand:
+def _come_back(fence: Fence, pose: Pose, v: float, limits: Limits) -> VehicleCommand:
     """Outside the fence: forward only while heading roughly toward its inside point."""
-    if abs(_bearing_error(fence, pose)) <= BACK_CONE_RAD:
+    error = _bearing_error(fence, pose)
+    if abs(error) <= BACK_CONE_RAD:
         return VehicleCommand(0.0, v if v > 0.0 else limits.v_max, 0.0)
-    return VehicleCommand(_turn_toward(fence, pose, limits), 0.0, 0.0)
+    return VehicleCommand(_turn_toward(error, limits), 0.0, 0.0)
 
 
 __all__ = [

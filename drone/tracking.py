@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.motion_fit import MotionFit, MotionFitConfig
-from drone.ranging import Range, rounds
+from drone.ranging import Range, rounds, without_slot
 from drone.vehicle import Pose
 from shared.radio import RadioModel
 
@@ -221,9 +221,7 @@ class GroupTracker:
         slot = self._slots.pop(beacon, None)
         if slot is None:
             return
-        rows = self._pending
-        self._pending = [v for i in range(0, len(rows), 3) if rows[i] != slot
-                         for v in rows[i : i + 3]]  # fmt: skip
+        self._pending = without_slot(self._pending, 3, slot)
         for array in (self._m, self._r, self._bb, self._n, self._ekf):
             array[slot] = 0
         self._est[slot] = self._pos[slot] = np.nan

@@ -300,10 +300,15 @@ class PursuitStrategy(Strategy):
 
     # -- cruising ------------------------------------------------------------------
 
+    def _need(self, r: float, uncertainty: float) -> float:
+        """The radius the camera must cover: the circle's plus ``cover_sigmas`` times the
+        uncertainty (none while it is unknown)."""
+        return r + self.params.cover_sigmas * (uncertainty if math.isfinite(uncertainty) else 0.0)
+
     def _too_spread(self, r: float, uncertainty: float) -> bool:
         """Whether the circle, with its margin, is wider than the footprint at z_max
         (with hysteresis: once cruising, until it fits ``cruise_release`` of it)."""
-        need = r + self.params.cover_sigmas * (uncertainty if math.isfinite(uncertainty) else 0.0)
+        need = self._need(r, uncertainty)
         cover = self.config.max_footprint_m
         self._cruising = need > cover * (self.params.cruise_release if self._cruising else 1.0)
         if not self._cruising:
@@ -337,7 +342,7 @@ class PursuitStrategy(Strategy):
         self, pose: Pose, center: Point, r: float, uncertainty: float, drift: Point, base: Plan
     ) -> Plan:
         """The paper's cruising mode: orbit the centre at z_max on the current ring."""
-        need = r + self.params.cover_sigmas * (uncertainty if math.isfinite(uncertainty) else 0.0)
+        need = self._need(r, uncertainty)
         rings = self.rings(need)
         self._ring %= len(rings)
         rho = rings[self._ring]
