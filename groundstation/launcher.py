@@ -139,17 +139,18 @@ class _Say:
         self.tty = sys.stderr.isatty()
         self._status = False
 
-    def line(self, text: str) -> None:
+    def _clear_status(self) -> None:
         if self._status:
             sys.stderr.write("\r\033[K")
             self._status = False
+
+    def line(self, text: str) -> None:
+        self._clear_status()
         if not self.quiet:
             print(text, file=sys.stderr, flush=True)
 
     def error(self, text: str) -> None:
-        if self._status:
-            sys.stderr.write("\r\033[K")
-            self._status = False
+        self._clear_status()
         print(f"error: {text}", file=sys.stderr, flush=True)
 
     def status(self, text: str) -> None:
@@ -385,9 +386,7 @@ class Launch:
             if self._child_died():
                 return False
             if time.monotonic() > deadline:
-                missing = sorted(
-                    k.rsplit("/", 2)[-2] + "/" + k.rsplit("/", 1)[-1] for k in expected - alive_now
-                )
+                missing = sorted("/".join(k.rsplit("/", 2)[-2:]) for k in expected - alive_now)
                 shown = ", ".join(missing[:20]) + (" …" if len(missing) > 20 else "")
                 self.failure = (
                     f"not up after {self.timings.ready_timeout_s:g} s: {shown}"

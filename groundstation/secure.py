@@ -55,6 +55,7 @@ from shared.keys import (
 )
 
 GROUNDSTATION = "gs"
+DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
 DAYS = 3650
 
 
@@ -150,6 +151,17 @@ LOSSY_LINK: dict[str, Any] = {
 """Lease and keep-alive for a lossy radio link (FIELD-NOTES.md: with these and the
 retry below, a session reconnected 0.44 s after the link came back)."""
 RETRY = {"period_init_ms": 200, "period_max_ms": 500, "period_increase_factor": 1.5}
+
+
+def _link(tls: dict[str, Any]) -> dict[str, Any]:
+    """``transport/link`` of a secure configuration: its TLS and the lossy-link timings."""
+    return {
+        "tls": tls,
+        "tx": {
+            "lease": LOSSY_LINK["transport/link/tx/lease"],
+            "keep_alive": LOSSY_LINK["transport/link/tx/keep_alive"],
+        },
+    }
 
 
 def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
@@ -289,7 +301,7 @@ def router_config(
     mission: str,
     drone: str,
     beacons: Sequence[str],
-    listen: str = "tls/127.0.0.1:7447",
+    listen: str = DEFAULT_ENDPOINT,
     relay: bool = False,
 ) -> dict[str, Any]:
     """The router's configuration: TLS + mTLS on ``listen`` and the access control; its
@@ -299,12 +311,7 @@ def router_config(
         "mode": "router",
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
-        "transport": {
-            "link": {
-                "tls": _tls(certs, cn, listen=True),
-                "tx": {"lease": LOSSY_LINK["transport/link/tx/lease"], "keep_alive": 4},
-            }
-        },
+        "transport": {"link": _link(_tls(certs, cn, listen=True))},
         "access_control": _acl(mission, drone, beacons),
     }
 
@@ -315,12 +322,7 @@ def client_config(certs: Path, device: Device, connect: str) -> dict[str, Any]:
         "mode": "client",
         "connect": {"endpoints": [connect], "retry": RETRY},
         "scouting": {"multicast": {"enabled": False}},
-        "transport": {
-            "link": {
-                "tls": _tls(certs, device.cn, listen=False),
-                "tx": {"lease": LOSSY_LINK["transport/link/tx/lease"], "keep_alive": 4},
-            }
-        },
+        "transport": {"link": _link(_tls(certs, device.cn, listen=False))},
     }
 
 
@@ -331,7 +333,7 @@ def write_secure_profile(
     mission: str,
     drone: str,
     beacons: Sequence[str],
-    endpoint: str = "tls/127.0.0.1:7447",
+    endpoint: str = DEFAULT_ENDPOINT,
     relay: bool = False,
 ) -> list[Path]:
     """``router.json5`` and ``<cn>.json5`` per device in ``out`` (JSON is JSON5)."""

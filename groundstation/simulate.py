@@ -95,6 +95,7 @@ def simulate(
     limits = limits_of(drone)
 
     dt_ns = round(scenario.mission.dt_s * _NS)
+    dt_s = dt_ns / _NS
     n_steps = math.floor(scenario.mission.duration_s * _NS / dt_ns + 1e-9)
     rate = scenario.radio.rate_hz
     duration = scenario.mission.duration_s
@@ -114,8 +115,8 @@ def simulate(
     rows: list[tuple[float, Pose, Decision, tuple[float, float, float]]] = []
     j = 0
     stop_time: float | None = None
-    while sample(j) <= 0:
-        emit(sample(j), vehicle.pose.xyz())
+    while (s_ns := sample(j)) <= 0:
+        emit(s_ns, vehicle.pose.xyz())
         j += 1
     for i in range(n_steps + 1):
         t_ns = i * dt_ns
@@ -123,7 +124,7 @@ def simulate(
         pose = vehicle.pose
         decision = core.step(t, pose)
         # The same last gate as the drone node: geofence and altitude limits.
-        safe = limit_command(decision.command, pose, dt_ns / _NS, limits, fence)
+        safe = limit_command(decision.command, pose, dt_s, limits, fence)
         flown = vehicle.limit(safe)
         rows.append((t, pose, decision, (flown.u, flown.v, flown.w)))
         if decision.stopped and stop_time is None:
@@ -133,10 +134,10 @@ def simulate(
         if (decision.goal_reached and not core.mobile) or i == n_steps:
             break
         next_ns = t_ns + dt_ns
-        while sample(j) <= next_ns:
-            emit(sample(j), vehicle.predict(flown, (sample(j) - t_ns) / _NS).xyz())
+        while (s_ns := sample(j)) <= next_ns:
+            emit(s_ns, vehicle.predict(flown, (s_ns - t_ns) / _NS).xyz())
             j += 1
-        vehicle.apply(flown, dt_ns / _NS)
+        vehicle.apply(flown, dt_s)
 
     return _record(scenario, core, rows, motions, stop_time)
 

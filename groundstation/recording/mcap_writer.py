@@ -140,7 +140,9 @@ class StreamingWriter:
         elif log_time > chunk.end:
             chunk.end = log_time
         index = chunk.index.get(channel_id)
-        if index is None:
+        if index is None:  # a channel's first message in this chunk: check it once here
+            if channel_id not in self._counts:
+                raise ValueError(f"channel {channel_id} was never registered")
             index = chunk.index[channel_id] = array("Q")
         index.append(log_time)
         index.append(chunk.size)
@@ -156,14 +158,6 @@ class StreamingWriter:
         )
         chunk.add(data)
         chunk.messages += 1
-        if self._message_count == 0:
-            self._start_time = self._end_time = log_time
-        elif log_time < self._start_time:
-            self._start_time = log_time
-        elif log_time > self._end_time:
-            self._end_time = log_time
-        self._message_count += 1
-        self._counts[channel_id] += 1
         if chunk.size > self._chunk_size:
             self._finalize_chunk()
 
@@ -244,6 +238,13 @@ class StreamingWriter:
         if chunk.messages == 0:
             return
         self._chunk = _OpenChunk()
+        # The file's statistics, a chunk at a time (every message is in one chunk).
+        if self._message_count == 0:
+            self._start_time, self._end_time = chunk.start, chunk.end
+        else:
+            self._start_time = min(self._start_time, chunk.start)
+            self._end_time = max(self._end_time, chunk.end)
+        self._message_count += chunk.messages
         data = b"".join(chunk.parts)
         if self._compression == CompressionType.ZSTD:
             name, packed = "zstd", zstandard.compress(data)
@@ -266,6 +267,7 @@ class StreamingWriter:
         offsets: dict[int, int] = {}
         position = index_start
         for channel_id, pairs in chunk.index.items():
+            self._counts[channel_id] += len(pairs) // 2  # (log time, offset) per message
             offsets[channel_id] = position
             body = pairs.tobytes() if _LITTLE_ENDIAN else _swapped(pairs)
             self._out.write(

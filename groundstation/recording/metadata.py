@@ -20,11 +20,12 @@ from pathlib import Path
 
 import zenoh
 
+from groundstation.recording.reading import MISSION_METADATA
 from groundstation.recording.writer import RecordingError, Sink
 from shared.errors import RangecoverError
 from shared.session import ZenohOptions, make_config
 
-METADATA_NAME = "rangecover"
+METADATA_NAME = MISSION_METADATA
 SCENARIO_MEDIA_TYPE = "application/toml"
 
 

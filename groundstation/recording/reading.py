@@ -29,12 +29,12 @@ from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
 from groundstation.recording.foxglove import is_view_topic
+from groundstation.recording.mcap_writer import MAGIC
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from shared.errors import RangecoverError
 from shared.keys import ROOT, alive_of_key, log_of_key
 from shared.messages import LogRecord
 
-MAGIC = b"\x89MCAP0\r\n"
 MISSION_METADATA = "rangecover"
 RECORDER_METADATA = "recorder"
 RECOVER_HINT = "recover it first: python -m groundstation recover IN OUT"

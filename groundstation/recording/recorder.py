@@ -33,6 +33,7 @@ import msgspec
 import zenoh
 
 from groundstation.recording.metadata import write_header
+from groundstation.recording.reading import RECORDER_METADATA
 from groundstation.recording.sinks import SinkOptions, open_sink
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import RecordingError, Sink
@@ -268,7 +269,9 @@ def run_recorder(
                 log.info(f"recording {mission_all(mission)} to {out}")
                 while not stop.wait(0.5):  # a timeout: see stop_on_signals
                     pass
-            sink.add_metadata("recorder", {k: str(v) for k, v in sorted(recorder.dropped.items())})
+            sink.add_metadata(
+                RECORDER_METADATA, {k: str(v) for k, v in sorted(recorder.dropped.items())}
+            )
     summary = msgspec.json.encode(
         {"messages": sink.messages, "topics": len(sink.topics()), "dropped": recorder.dropped}
     ).decode()

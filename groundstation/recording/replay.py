@@ -54,6 +54,11 @@ class ReplayError(RangecoverError):
         super().__init__(f"{what}: {reason}")
 
 
+def _check_rate(rate: float) -> None:
+    if not (math.isfinite(rate) and rate >= 0):
+        raise ReplayError("--rate", f"{rate!r} must be a finite number >= 0")
+
+
 @dataclass(frozen=True)
 class Item:
     topic: str
@@ -85,8 +90,7 @@ class Replayer:
         *,
         clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
-        if not (math.isfinite(rate) and rate >= 0):
-            raise ReplayError("--rate", f"{rate!r} must be a finite number >= 0")
+        _check_rate(rate)
         self.publish = publish
         self.token = token
         self.rate = rate
@@ -219,8 +223,7 @@ def run_replay(
     delay_s: float = DEFAULT_DELAY_S,
 ) -> int:
     """The ``replay`` subcommand (bad input raises RangecoverError: exit 2)."""
-    if not (math.isfinite(rate) and rate >= 0):
-        raise ReplayError("--rate", f"{rate!r} must be a finite number >= 0")
+    _check_rate(rate)
     if not (math.isfinite(delay_s) and delay_s >= 0):
         raise ReplayError("--delay", f"{delay_s!r} must be a finite number of seconds >= 0")
     recording = open_recording(path)

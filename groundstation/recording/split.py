@@ -22,6 +22,7 @@ metadata record: its index and the name of the part before it.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -58,12 +59,13 @@ class SplittingSink(FinishOnExit):
         self.split_duration_ns = None if split_duration_s is None else round(split_duration_s * _NS)
         self._options = sink_options
         self._lock = threading.Lock()
-        self._header: list[tuple[str, tuple[Any, ...]]] = []
+        self._header: list[Callable[[McapSink], None]] = []
+        """The header records, to add again to every part."""
         self.parts: list[Path] = []
         self.messages = 0
         self.finished = False
         self._part_first_log: int | None = None
-        self._part_messages = 0
+        """The log time of the open part's first message (None: the part is empty)."""
         self._topics: set[str] = set()
         self._sink = self._open_part(first_sequences=None)
 
@@ -75,32 +77,25 @@ class SplittingSink(FinishOnExit):
         index = len(self.parts)
         path = part_path(self.path, index)
         sink = McapSink(path, first_sequences=first_sequences, **self._options)
-        for kind, args in self._header:
-            if kind == "metadata":
-                sink.add_metadata(*args)
-            else:
-                sink.add_attachment(*args)
+        for add in self._header:
+            add(sink)
         previous = self.parts[-1].name if self.parts else ""
         sink.add_metadata(
             SPLIT_METADATA, {"index": str(index), "previous": previous, "base": self.path.name}
         )
         self.parts.append(path)
         self._part_first_log = None
-        self._part_messages = 0
         return sink
 
     def _due(self, log_time: int) -> bool:
-        if self._part_messages == 0:
+        first = self._part_first_log
+        if first is None:
             return False
-        if (
-            self.split_duration_ns is not None
-            and self._part_first_log is not None
-            and log_time - self._part_first_log >= self.split_duration_ns
-        ):
+        if self.split_duration_ns is not None and log_time - first >= self.split_duration_ns:
             return True
         return (
             self.split_size_bytes is not None
-            and self._part_messages % _SIZE_CHECK_EVERY == 0
+            and self._sink.messages % _SIZE_CHECK_EVERY == 0
             and self._sink.size_bytes >= self.split_size_bytes
         )
 
@@ -122,20 +117,22 @@ class SplittingSink(FinishOnExit):
             self._sink.write(topic, schema_type, payload, log_time, publish_time)
             if self._part_first_log is None:
                 self._part_first_log = log_time
-            self._part_messages += 1
             self.messages += 1
             self._topics.add(topic)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         with self._lock:
             if self.messages == 0:
-                self._header.append(("metadata", (name, dict(data))))
+                copy = dict(data)
+                self._header.append(lambda sink: sink.add_metadata(name, copy))
             self._sink.add_metadata(name, data)
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
         with self._lock:
             if self.messages == 0:
-                self._header.append(("attachment", (name, media_type, data, log_time)))
+                self._header.append(
+                    lambda sink: sink.add_attachment(name, media_type, data, log_time)
+                )
             self._sink.add_attachment(name, media_type, data, log_time)
 
     def topics(self) -> list[str]:

@@ -163,16 +163,16 @@ class McapSink(FinishOnExit):
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._file.flush()  # the magic and header are on disk from the start
         self._schemas: dict[str, int] = {}
-        self._channels: dict[str, tuple[int, int]] = {}
-        """topic -> (channel id, next sequence number)"""
+        self._channels: dict[str, list[int]] = {}
+        """topic -> [channel id, next sequence number]"""
         self._first_sequences = dict(first_sequences or {})
         self.messages = 0
         self.finished = False
         self.flushes = 0
         """Chunks closed by the time-based flush (not by size)."""
         self._lock = threading.Lock()
-        self._pending = 0
-        """Messages written since the last flush (in the open chunk)."""
+        self._flushed_at = 0
+        """``messages`` at the last flush: those after it are in the open chunk."""
         self._interval_ns = round((flush_interval_s or 0.0) * _NS)
         self._due_ns = time.monotonic_ns() + self._interval_ns
         self._fsync = fsync
@@ -215,18 +215,16 @@ class McapSink(FinishOnExit):
                     message_encoding=MESSAGE_ENCODING,
                     schema_id=self.schema_id(schema_type),
                 )
-                entry = (cid, self._first_sequences.get(topic, 0))
-            cid, sequence = entry
+                entry = self._channels[topic] = [cid, self._first_sequences.get(topic, 0)]
             self._writer.add_message(
-                channel_id=cid,
+                channel_id=entry[0],
                 log_time=log_time,
                 data=payload,
                 publish_time=publish_time,
-                sequence=sequence,
+                sequence=entry[1],
             )
-            self._channels[topic] = (cid, sequence + 1)
+            entry[1] += 1
             self.messages += 1
-            self._pending += 1
             if self._interval_ns > 0 and time.monotonic_ns() >= self._due_ns:
                 self._flush_locked()
 
@@ -273,11 +271,11 @@ class McapSink(FinishOnExit):
                 self._flush_locked()
 
     def _flush_locked(self) -> None:
-        if self._pending:
+        if self.messages != self._flushed_at:
             self._writer.flush()
             self.flushes += 1
             self._synced = False
-        self._pending = 0
+        self._flushed_at = self.messages
         self._due_ns = time.monotonic_ns() + self._interval_ns
 
     def _flush_loop(self) -> None:
