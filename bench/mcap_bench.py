@@ -129,24 +129,32 @@ with open_session(ZenohOptions(connect=(endpoint,))) as session:
 """
 
 
+def _child_env() -> dict[str, str]:
+    return dict(os.environ, PYTHONPATH=str(ROOT))
+
+
+def _publisher(endpoint: str, n: int) -> subprocess.Popen[str]:
+    """The :data:`PUBLISHER` process: ``n`` samples to ``endpoint``; prints its put rate."""
+    return subprocess.Popen(
+        [sys.executable, "-c", PUBLISHER, endpoint, str(n)],
+        cwd=ROOT,
+        env=_child_env(),
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+
+
 def subscriber_alone(n: int) -> tuple[float, int]:
     """(rate, received) of a bare FIFO subscriber (recv + to_bytes): Zenoh's own ceiling."""
     import zenoh
 
     endpoint = loopback_endpoint(free_loopback_port())
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     with open_session(ZenohOptions(listen=(endpoint,))) as session:
         sub = session.declare_subscriber(
             keys.mission_all(MISSION), zenoh.handlers.FifoChannel(1 << 16)
         )
         token = session.liveliness().declare_token(keys.alive(MISSION, "recorder", "bare"))
-        child = subprocess.Popen(
-            [sys.executable, "-c", PUBLISHER, endpoint, str(n)],
-            cwd=ROOT,
-            env=env,
-            stdout=subprocess.PIPE,
-            text=True,
-        )
+        child = _publisher(endpoint, n)
         received = 0
         first = last = time.monotonic()
         while received < n:
@@ -172,17 +180,10 @@ def recorder_over_zenoh(n: int, path: Path) -> tuple[float, int, float]:
     from groundstation.recording.recorder import Recorder
 
     endpoint = loopback_endpoint(free_loopback_port())
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
     with open_session(ZenohOptions(listen=(endpoint,))) as session, McapSink(path) as sink:
         recorder = Recorder(session, MISSION, sink, MissionClock(time.time_ns()))
         with recorder:
-            child = subprocess.Popen(
-                [sys.executable, "-c", PUBLISHER, endpoint, str(n)],
-                cwd=ROOT,
-                env=env,
-                stdout=subprocess.PIPE,
-                text=True,
-            )
+            child = _publisher(endpoint, n)
             first: float | None = None
             last_count, last_change = 0, time.monotonic()
             while True:
@@ -320,7 +321,7 @@ def _memory_in_child() -> dict[str, Any]:
     result = subprocess.run(
         [sys.executable, "-c", "from bench.mcap_bench import memory_main; memory_main()"],
         cwd=ROOT,
-        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+        env=_child_env(),
         capture_output=True,
         text=True,
         timeout=600,

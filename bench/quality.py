@@ -19,8 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from groundstation.analysis.experiment_runs import StaticTask, static_scenario
 from groundstation.simulate import simulate
-from shared.scenario import Scenario, parse_scenario
+from shared.scenario import Scenario
 
 SIZES = (10, 20, 30, 40, 50, 60)
 SEEDS = 50
@@ -37,13 +38,8 @@ class Outcome:
 
 
 def scenario(m: int, seed: int, strategy: str = "paper", sigma_db: float = 0.0) -> Scenario:
-    data = {
-        "mission": {"name": "quality", "duration_s": DURATION_S, "seed": seed, "dt_s": 0.1},
-        "drone": {"start": [0.0, 0.0], "heading_rad": 1.5 * math.pi, "strategy": strategy},
-        "radio": {"shadowing_sigma_db": sigma_db, "rate_hz": 10.0},
-        "targets": {"count": m, "area": [0.0, 0.0, 10.0, 10.0]},
-    }
-    return parse_scenario(data, f"quality m={m} seed={seed}")
+    """Table 3's setting (the experiments' static runs), for at most :data:`DURATION_S`."""
+    return static_scenario(StaticTask(strategy, m, seed, sigma_db, DURATION_S))
 
 
 def run_one(m: int, seed: int, strategy: str = "paper", sigma_db: float = 0.0) -> Outcome:

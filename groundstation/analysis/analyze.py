@@ -232,9 +232,7 @@ def _rssi_ranges(
         for b in ids:
             s = data.beacons[b]
             if len(s.truth_t):
-                bt = np.asarray(s.truth_t)
-                order = np.argsort(bt, kind="stable")
-                txy = sample_at(bt[order], s.truth_xy()[order], t + t0)
+                txy = sample_at(*s.sorted_truth(), t + t0)
                 true_ranges[b] = (t, np.hypot(txy[:, 0] - xyz[:, 0], txy[:, 1] - xyz[:, 1]))
     return plots.plot_rssi_ranges(
         path, rssi, ranges, true_ranges=true_ranges or None, max_beacons=10

@@ -29,6 +29,7 @@ from groundstation.analysis.experiment_common import (
     mean,
     median,
     num,
+    xy,
 )
 from groundstation.analysis.experiment_runs import (
     STRATEGIES,
@@ -51,12 +52,27 @@ def grid(rows: int, cols: int, width: float, height: float) -> tuple[Figure, np.
     return fig, axes
 
 
-def _xy(p: tuple[float, float] | np.ndarray) -> str:
-    return f"({float(p[0]):.2f}, {float(p[1]):.2f})"
-
-
 def _case_cost(task: CaseTask) -> float:
     return 2.0 if task.sigma_db is None else 1.0
+
+
+def _max_distance_grid(
+    traces: tuple[CaseTrace, ...], figure: str, what: str, converge: bool
+) -> tuple[Figure, np.ndarray]:
+    """One largest-distance panel per trace (Figs. 6 and 8), titled "FIGURE — strategy: WHAT"."""
+    n = len(traces)
+    fig, axes = grid(n, 1, 7.0, 3.6 * n)
+    for ax, tr in zip(axes[:, 0], traces, strict=True):
+        plots.plot_max_distance(
+            ax,
+            tr.times,
+            tr.max_distance,
+            tr.welzl[:, 2],
+            max_range=(tr.times, tr.max_range),
+            converge_time=tr.result.time_to_converge_s if converge else None,
+            title=f"{figure} — {tr.strategy}: {what}",
+        )
+    return fig, axes
 
 
 # --- Fig. 5 / 6 -----------------------------------------------------------------------
@@ -129,17 +145,9 @@ def render_fig5(data: Fig5Data, figures: Figures) -> Section:
         )
         _mark_switches(ax, tr)
     plots.save(fig, figures.path("fig5_trajectory"))
-    fig, axes = grid(n, 1, 7.0, 3.6 * n)
-    for ax, tr in zip(axes[:, 0], data.traces, strict=True):
-        plots.plot_max_distance(
-            ax,
-            tr.times,
-            tr.max_distance,
-            tr.welzl[:, 2],
-            max_range=(tr.times, tr.max_range),
-            converge_time=tr.result.time_to_converge_s,
-            title=f"Fig. 6 — {tr.strategy}: largest distance to a target",
-        )
+    fig, _ = _max_distance_grid(
+        data.traces, "Fig. 6", "largest distance to a target", converge=True
+    )
     plots.save(fig, figures.path("fig6_max_distance"))
 
     rows = []
@@ -148,16 +156,17 @@ def render_fig5(data: Fig5Data, figures: Figures) -> Section:
         r = tr.result
         bound = tr.lower_bound_s
         t_conv = r.time_to_converge_s
+        settle = tr.settle_time(SETTLE_M)
         rows.append(
             [
                 tr.strategy,
                 "yes" if r.converged else "no",
                 num(t_conv, 1, " s"),
                 num(None if t_conv is None else t_conv / bound, 2),
-                num(tr.settle_time(SETTLE_M), 1, " s"),
-                _xy(r.final_position[:2]),
+                num(settle, 1, " s"),
+                xy(r.final_position[:2]),
                 num(r.radius_m, 3),
-                _xy(r.optimal_center),
+                xy(r.optimal_center),
                 num(r.optimal_radius_m, 3),
                 num(r.ratio, 4),
                 _switch_text(tr),
@@ -168,7 +177,7 @@ def render_fig5(data: Fig5Data, figures: Figures) -> Section:
             "time_to_converge_s": t_conv,
             "lower_bound_s": bound,
             "raw_switches": tr.raw_switches,
-            "settle_s": tr.settle_time(SETTLE_M),
+            "settle_s": settle,
             "final_center": r.final_position[:2],
             "final_radius_m": r.radius_m,
             "welzl_center": r.optimal_center,
@@ -281,16 +290,10 @@ def render_fig7(data: Fig7Data, figures: Figures) -> Section:
             )
     plots.save(fig, figures.path("fig7_trajectory"))
 
-    fig, axes = grid(n, 1, 7.0, 3.6 * n)
-    for ax, tr in zip(axes[:, 0], data.clean, strict=True):
-        plots.plot_max_distance(
-            ax,
-            tr.times,
-            tr.max_distance,
-            tr.welzl[:, 2],
-            max_range=(tr.times, tr.max_range),
-            title=f"Fig. 8 — {tr.strategy}: largest distance vs current optimum",
-        )
+    fig, axes = _max_distance_grid(
+        data.clean, "Fig. 8", "largest distance vs current optimum", converge=False
+    )
+    for ax in axes[:, 0]:
         ax.axvspan(*p.window, color="tab:gray", alpha=0.12)
     plots.save(fig, figures.path("fig8_max_distance"))
 
@@ -322,11 +325,12 @@ def render_fig7(data: Fig7Data, figures: Figures) -> Section:
     json_runs = {}
     for tr in data.clean:
         gaps = data.gaps_noisy(tr.strategy)
+        settle = tr.settle_time(SETTLE_M)
         rows.append(
             [
                 tr.strategy,
                 num(tr.gap_mean, 3, " m"),
-                num(tr.settle_time(SETTLE_M), 1, " s"),
+                num(settle, 1, " s"),
                 num(tr.result.ratio, 4),
                 num(mean(gaps), 3, " m"),
                 num(median(gaps), 3, " m"),
@@ -335,7 +339,7 @@ def render_fig7(data: Fig7Data, figures: Figures) -> Section:
         )
         json_runs[tr.strategy] = {
             "gap_mean_m": tr.gap_mean,
-            "settle_s": tr.settle_time(SETTLE_M),
+            "settle_s": settle,
             "final_ratio": tr.result.ratio,
             "noisy_gap_mean_m": gaps,
         }

@@ -202,6 +202,11 @@ def pct(value: float | None) -> str:
     return num(None if value is None else 100.0 * value, 0, " %")
 
 
+def xy(point: Sequence[float]) -> str:
+    """A 2D point for a table: ``(x, y)`` with 2 decimals."""
+    return f"({float(point[0]):.2f}, {float(point[1]):.2f})"
+
+
 def md_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]

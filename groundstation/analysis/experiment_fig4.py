@@ -41,6 +41,12 @@ class Fig4Plan:
     def tasks(self) -> list[OnCircleTask]:
         return [OnCircleTask(m, self.sets, self.tolerances_m) for m in self.sizes]
 
+    @property
+    def main_index(self) -> int:
+        """Index of :data:`MAIN_TOLERANCE_M` in ``tolerances_m`` (the first if absent)."""
+        tols = self.tolerances_m
+        return tols.index(MAIN_TOLERANCE_M) if MAIN_TOLERANCE_M in tols else 0
+
 
 def plan(settings: Settings) -> Fig4Plan:
     sizes = (10, 50, 90) if settings.quick else tuple(range(10, 91, 10))
@@ -100,7 +106,7 @@ def _plot(data: Fig4Data, figures: Figures) -> None:
         f" {p.sets} sets per m, by tolerance"
     )
     top.legend(fontsize=7)
-    main = p.tolerances_m.index(MAIN_TOLERANCE_M) if MAIN_TOLERANCE_M in p.tolerances_m else 0
+    main = p.main_index
     bottom_stack = np.zeros(len(p.sizes))
     for k in ks:
         share = np.array([data.distribution(main, m)[k] for m in p.sizes])
@@ -127,13 +133,13 @@ def _plot(data: Fig4Data, figures: Figures) -> None:
 def render(data: Fig4Data, figures: Figures) -> Section:
     p = data.plan
     _plot(data, figures)
-    pooled = [
-        [_label(tol)]
-        + [num(data.distribution(i)[k], 3) for k in range(2, MAX_SHOWN + 1)]
-        + [num(data.distribution(i)[1], 3)]
-        for i, tol in enumerate(p.tolerances_m)
-    ]
-    main = p.tolerances_m.index(MAIN_TOLERANCE_M) if MAIN_TOLERANCE_M in p.tolerances_m else 0
+    pooled = []
+    for i, tol in enumerate(p.tolerances_m):
+        dist = data.distribution(i)
+        pooled.append(
+            [_label(tol)] + [num(dist[k], 3) for k in range(2, MAX_SHOWN + 1)] + [num(dist[1], 3)]
+        )
+    main = p.main_index
     by_m = [
         [str(m)] + [num(data.distribution(main, m)[k], 3) for k in range(2, MAX_SHOWN + 1)]
         for m in p.sizes

@@ -24,6 +24,7 @@ from groundstation.analysis.experiment_common import (
     md_table,
     num,
     pct,
+    xy,
 )
 from groundstation.analysis.experiment_runs import (
     STRATEGIES,
@@ -58,14 +59,12 @@ class Table3Plan:
     duration_s: float
     strategies: tuple[str, ...] = STRATEGIES
 
-    def tasks(
-        self, sizes: Sequence[int] | None = None, seeds: int | None = None
-    ) -> list[StaticTask]:
+    def tasks(self) -> list[StaticTask]:
         return [
             StaticTask(s, m, seed, 0.0, self.duration_s)
             for s in self.strategies
-            for m in (sizes or self.sizes)
-            for seed in range(1, (seeds or self.seeds) + 1)
+            for m in self.sizes
+            for seed in range(1, self.seeds + 1)
         ]
 
 
@@ -115,25 +114,19 @@ def _representative(data: Table3Data) -> str:
                 continue
             o = runs[0]
             welzl = o
-            row += [_xy(o.final_center), f"{o.final_radius_m:.2f}"]
+            row += [xy(o.final_center), f"{o.final_radius_m:.2f}"]
         row += (
-            ["–", "–"]
-            if welzl is None
-            else [_xy(welzl.welzl_center), f"{welzl.welzl_radius_m:.2f}"]
+            ["–", "–"] if welzl is None else [xy(welzl.welzl_center), f"{welzl.welzl_radius_m:.2f}"]
         )
         claimed = PAPER_TABLE3.get(m)
         row.append(
             "–"
             if claimed is None
-            else f"{_xy(claimed[0])}, {claimed[1]:.2f} / {claimed[3]:.2f}"
+            else f"{xy(claimed[0])}, {claimed[1]:.2f} / {claimed[3]:.2f}"
             f" (ratio ≥ {claimed[1] / claimed[3]:.3f})"
         )
         rows.append(row)
     return md_table(header, rows)
-
-
-def _xy(p: tuple[float, float]) -> str:
-    return f"({p[0]:.2f}, {p[1]:.2f})"
 
 
 def summary_rows(data: Table3Data, sizes: Sequence[int]) -> list[list[str]]:

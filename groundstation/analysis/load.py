@@ -64,6 +64,12 @@ class BeaconSeries:
     def truth_xy(self) -> np.ndarray:
         return np.column_stack([np.asarray(self.truth_x), np.asarray(self.truth_y)])
 
+    def sorted_truth(self) -> tuple[np.ndarray, np.ndarray]:
+        """(t, xy) of the truth samples in time order (stable: ties keep their order)."""
+        t = np.asarray(self.truth_t)
+        order = np.argsort(t, kind="stable")
+        return t[order], self.truth_xy()[order]
+
 
 @dataclass
 class MissionData:

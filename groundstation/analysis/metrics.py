@@ -126,10 +126,7 @@ def build_timeline(data: MissionData, span: Span | None, max_points: int = 1000)
     ids = tuple(sorted(b for b, s in data.beacons.items() if len(s.truth_t)))
     targets = np.full((len(t), len(ids), 2), np.nan)
     for j, ident in enumerate(ids):
-        series = data.beacons[ident]
-        bt = np.asarray(series.truth_t)
-        order = np.argsort(bt, kind="stable")
-        targets[:, j, :] = sample_at(bt[order], series.truth_xy()[order], t)
+        targets[:, j, :] = sample_at(*data.beacons[ident].sorted_truth(), t)
     optimal = np.full((len(t), 3), np.nan)
     last_key: bytes | None = None
     last_circle = (np.nan, np.nan, np.nan)
@@ -265,9 +262,7 @@ def estimate_errors(
         est = np.column_stack([np.asarray(s.est_x), np.asarray(s.est_y)])
         order = np.argsort(et, kind="stable")
         at = sample_at(et[order], est[order], t)
-        bt = np.asarray(s.truth_t)
-        border = np.argsort(bt, kind="stable")
-        truth = sample_at(bt[border], s.truth_xy()[border], t)
+        truth = sample_at(*s.sorted_truth(), t)
         err = np.hypot(at[:, 0] - truth[:, 0], at[:, 1] - truth[:, 1])
         ok = np.isfinite(err)
         total[ok] += err[ok]

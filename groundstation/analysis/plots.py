@@ -56,6 +56,15 @@ def save(fig: Figure, path: str | Path) -> Path:
     return path
 
 
+def _finish(ax: Axes, xlabel: str, ylabel: str, title: str) -> None:
+    """What every single-axes plot ends with: labels, a light grid, the legend, the title."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    ax.set_title(title)
+
+
 def _draw(target: Target, draw: Any, size: tuple[float, float] = (6.4, 4.8)) -> Any:
     if isinstance(target, Axes):
         draw(target)
@@ -124,11 +133,7 @@ def plot_trajectory(
             )
             ax.plot(c.x, c.y, marker="+", color=c.color, ms=8, ls="")
         ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x (m)")
-        ax.set_ylabel("y (m)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
-        ax.set_title(title or "trajectory")
+        _finish(ax, "x (m)", "y (m)", title or "trajectory")
 
     return _draw(target, draw, (6.4, 6.0))
 
@@ -169,11 +174,7 @@ def plot_max_distance(
             )
         if converge_time is not None:
             ax.axvline(converge_time, color="k", lw=0.8, ls="-.", label="converged")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("distance (m)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
-        ax.set_title(title or "max distance vs optimum")
+        _finish(ax, "time (s)", "distance (m)", title or "max distance vs optimum")
 
     return _draw(target, draw)
 
@@ -186,11 +187,7 @@ def plot_ratio(
         ax.axhline(1.0, color="k", lw=0.6)
         if converge_time is not None:
             ax.axvline(converge_time, color="k", lw=0.8, ls="-.", label="converged")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("ratio")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        ax.set_title("ratio to the optimum")
+        _finish(ax, "time (s)", "ratio", "ratio to the optimum")
 
     return _draw(target, draw)
 
@@ -213,11 +210,7 @@ def plot_altitude(
         ):
             if value is not None:
                 ax.axhline(value, color="tab:gray", ls=style, lw=1.0, label=label)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("z (m)")
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        ax.set_title("altitude")
+        _finish(ax, "time (s)", "z (m)", "altitude")
 
     return _draw(target, draw)
 
@@ -281,11 +274,7 @@ def plot_estimate_error(
             ax.plot(t, e, color=f"C{i}", lw=1.2, label=label)
         if converge_time is not None:
             ax.axvline(converge_time, color="k", lw=0.8, ls="-.", label="converged")
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel("mean position error (m)")
         ax.set_yscale("symlog", linthresh=0.01)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7)
-        ax.set_title(title or "target estimate error")
+        _finish(ax, "time (s)", "mean position error (m)", title or "target estimate error")
 
     return _draw(target, draw)

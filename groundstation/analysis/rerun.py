@@ -153,14 +153,7 @@ Lookup = dict[str, tuple[np.ndarray, np.ndarray]]
 
 
 def _truth_lookup(data: MissionData, ids: list[str]) -> Lookup:
-    out: Lookup = {}
-    for b in ids:
-        s = data.beacons[b]
-        if len(s.truth_t):
-            bt = np.asarray(s.truth_t)
-            order = np.argsort(bt, kind="stable")
-            out[b] = (bt[order], s.truth_xy()[order])
-    return out
+    return {b: data.beacons[b].sorted_truth() for b in ids if len(data.beacons[b].truth_t)}
 
 
 def _errors(locator: Locator, beacons: Any, truth: Lookup, t: float) -> dict[str, float | None]:
