@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
-from beacon.motion import Motion, motion_for
+from beacon.motion import Motion, Static, motion_for
 from beacon.rssi_source import RssiSource, SimulatedRssi
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
 from shared.errors import MessageError
@@ -131,9 +131,17 @@ class BeaconNode:
         self.mission = scenario.mission.name
         self._sources = sources
         self.loop: DeadlineLoop | None = None
-        self.published = 0
-        self.per_beacon: dict[str, int] = {}
-        """Samples published per beacon (its next seq)."""
+        self._hosted: list[HostedBeacon] = []
+
+    @property
+    def published(self) -> int:
+        """Samples published, all beacons together."""
+        return sum(b.seq for b in self._hosted)
+
+    @property
+    def per_beacon(self) -> dict[str, int]:
+        """Samples published per beacon that has published any (its next seq)."""
+        return {b.ident: b.seq for b in self._hosted if b.seq}
 
     def run(self, stop: threading.Event) -> None:
         session = self.session
@@ -148,7 +156,7 @@ class BeaconNode:
             drone_pose = DronePose(pose_sub)
         model = RadioModel.from_config(self.scenario.radio)
         seed = self.scenario.mission.seed
-        hosted: list[HostedBeacon] = []
+        hosted = self._hosted = []
         tokens: list[zenoh.LivelinessToken] = []
         try:
             for ident in self.ids:
@@ -165,7 +173,7 @@ class BeaconNode:
                     truth_pub: zenoh.Publisher | None = session.declare_publisher(
                         truth_beacon(self.mission, ident), congestion_control=block, express=EXPRESS
                     )
-                    static = spec.velocity == (0.0, 0.0)
+                    static = isinstance(motion, Static)
                     every = max(1, round(self.scenario.radio.rate_hz)) if static else 1
                     hosted.append(HostedBeacon(ident, source, motion, rssi_pub, truth_pub, every))
                 else:
@@ -180,8 +188,9 @@ class BeaconNode:
                 if drone_pose is not None:
                     drone_pose.refresh()
                     drone_pose.t_ns = tick.t_ns
+                t_s = tick.t_ns / NS_PER_S
                 for beacon in hosted:
-                    self._publish(beacon, tick.t_ns)
+                    self._publish(beacon, tick.t_ns, t_s)
         finally:
             for token in tokens:
                 token.undeclare()
@@ -192,9 +201,9 @@ class BeaconNode:
             if pose_sub is not None:
                 pose_sub.undeclare()
 
-    def _publish(self, beacon: HostedBeacon, t_ns: int) -> None:
-        """The reading of tick ``t_ns`` (its stamp: the time the reading is for)."""
-        t_s = t_ns / NS_PER_S
+    def _publish(self, beacon: HostedBeacon, t_ns: int, t_s: float) -> None:
+        """The reading of tick ``t_ns`` (``t_s`` in seconds; its stamp: the time the
+        reading is for)."""
         if beacon.motion is not None and beacon.truth is not None:
             if beacon.ticks % beacon.truth_every == 0:
                 x, y = beacon.motion.position(t_s)
@@ -207,5 +216,3 @@ class BeaconNode:
         # The Zenoh timestamp says when the sample left (its stamp: what time it is for).
         beacon.rssi.put(encode(sample), timestamp=self.session.new_timestamp())
         beacon.seq += 1
-        self.published += 1
-        self.per_beacon[beacon.ident] = beacon.seq

@@ -20,7 +20,6 @@ stream would fail the whole read.
 from __future__ import annotations
 
 import math
-import re
 import threading
 from collections import Counter
 from collections.abc import Callable, Iterable
@@ -31,7 +30,8 @@ import numpy as np
 
 from beacon.motion import Motion
 from shared.errors import RangecoverError
-from shared.radio import RSSI_MAX_DBM, RSSI_MIN_DBM, RadioModel
+from shared.keys import is_name
+from shared.radio import MAX_DISTANCE_M, RSSI_MAX_DBM, RSSI_MIN_DBM, RadioModel
 
 DronePosition = tuple[float, float, float]
 
@@ -46,8 +46,6 @@ LINE_REASONS = (
     "unknown-id",  # a well-formed reading of a beacon this feed has no source for
 )
 """The reasons a line is dropped, the keys of :attr:`LineRssiFeed.dropped`."""
-
-_ID = re.compile(r"[A-Za-z0-9_\-]{1,64}")
 
 
 class RssiSourceError(RangecoverError, ValueError):
@@ -101,7 +99,7 @@ class SimulatedRssi:
             return None
         bx, by = self.motion.position(t_s)
         distance = math.sqrt((x - bx) ** 2 + (y - by) ** 2 + z * z)
-        rssi = self.model.rssi_dbm(min(distance, 1e7), self.rng)
+        rssi = self.model.rssi_dbm(min(distance, MAX_DISTANCE_M), self.rng)
         if rssi < self.sensitivity_dbm:
             self.dropped["below-sensitivity"] += 1
             return None
@@ -141,7 +139,7 @@ class LineRssiFeed:
 
     def register(self, beacon_id: str) -> None:
         """Accept readings of ``beacon_id`` from now on."""
-        if not isinstance(beacon_id, str) or not _ID.fullmatch(beacon_id):
+        if not isinstance(beacon_id, str) or not is_name(beacon_id):
             raise RssiSourceError(
                 f"beacon id {beacon_id!r}", "must be 1-64 letters, digits, '_' or '-'"
             )
@@ -195,7 +193,7 @@ class LineRssiFeed:
         if len(fields) != 2:
             return "fields"
         ident, text = fields
-        if not _ID.fullmatch(ident):
+        if not is_name(ident):
             return "bad-id"
         try:
             value = float(text)

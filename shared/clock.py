@@ -211,14 +211,13 @@ class DeadlineLoop:
     def __iter__(self) -> Iterator[Tick]:
         clock = self.clock
         index = 0
-        previous: int | None = None
         while not self.stop.is_set():
             t_ns = self.start_ns + index * self.period_ns
             if self.end_ns is not None and t_ns > self.end_ns:
                 return
             deadline = clock.monotonic_ns_at(t_ns) + self.wake_after_ns
             now = time.monotonic_ns()
-            if previous is not None and now > deadline:
+            if index > 0 and now > deadline:  # the previous tick's work overran
                 self.stats.overruns += 1
             if now < deadline:
                 while now < deadline:  # Event.wait may wake a little early
@@ -235,7 +234,6 @@ class DeadlineLoop:
                     deadline = clock.monotonic_ns_at(t_ns) + self.wake_after_ns
             late = now - deadline
             self.stats.record(late)
-            previous = index
             yield Tick(index=index, t_ns=t_ns, late_ns=late)
             self.stats.record_work(time.monotonic_ns() - now)
             index += 1

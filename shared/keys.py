@@ -17,9 +17,14 @@ _NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
 """Mission names and ids become key chunks: no '/', '*', '$', '?', '#' or spaces."""
 
 
+def is_name(name: str) -> bool:
+    """Whether ``name`` can be a key chunk (a mission name or an id)."""
+    return _NAME.fullmatch(name) is not None
+
+
 def check_name(kind: str, name: str) -> str:
     """Return ``name`` if it is a valid key chunk, else raise :class:`KeyNameError`."""
-    if not _NAME.fullmatch(name):
+    if not is_name(name):
         raise KeyNameError(kind, name)
     return name
 

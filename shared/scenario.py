@@ -154,11 +154,14 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     )
 
     m = r.table(data, "mission")
+    mdf = MissionConfig()
     mission = MissionConfig(
-        name=r.name(m, "mission", "name", "mission"),
-        duration_s=r.number(m, "mission", "duration_s", 120.0, lambda x: x > 0, "must be > 0"),
-        seed=r.integer(m, "mission", "seed", 1, lambda x: x >= 0, "must be >= 0"),
-        dt_s=r.number(m, "mission", "dt_s", 0.1, lambda x: 0 < x <= 10, "must be in (0, 10]"),
+        name=r.name(m, "mission", "name", mdf.name),
+        duration_s=r.number(
+            m, "mission", "duration_s", mdf.duration_s, lambda x: x > 0, "must be > 0"
+        ),
+        seed=r.integer(m, "mission", "seed", mdf.seed, lambda x: x >= 0, "must be >= 0"),
+        dt_s=r.number(m, "mission", "dt_s", mdf.dt_s, lambda x: 0 < x <= 10, "must be in (0, 10]"),
     )
     r.known_keys("mission", m, {"name", "duration_s", "seed", "dt_s"})
 
@@ -265,7 +268,14 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     sf = r.table(data, "safety")
     r.known_keys("safety", sf, set(SafetyConfig.__dataclass_fields__))
     safety = SafetyConfig(
-        stale_limit_s=r.number(sf, "safety", "stale_limit_s", 1.0, lambda x: x > 0, "must be > 0")
+        stale_limit_s=r.number(
+            sf,
+            "safety",
+            "stale_limit_s",
+            SafetyConfig().stale_limit_s,
+            lambda x: x > 0,
+            "must be > 0",
+        )
     )
     return Scenario(
         mission=mission,
