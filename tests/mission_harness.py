@@ -69,6 +69,20 @@ def wait_for(what: str, check: Callable[[], Any], timeout_s: float, every_s: flo
         time.sleep(every_s)
 
 
+def run_module(
+    module: str, *args: str, timeout_s: float = 120.0
+) -> subprocess.CompletedProcess[str]:
+    """``python -m module args…`` from the repository root to its end, output as text."""
+    return subprocess.run(
+        [sys.executable, "-m", module, *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+    )
+
+
 def kill_group(process: subprocess.Popen[bytes], grace_s: float = 5.0) -> None:
     """SIGINT to the child's group, then SIGKILL if it is still there after ``grace_s``."""
     if process.poll() is None:
@@ -101,26 +115,43 @@ def children_of(parent_pid: int) -> list[int]:
 
 
 class Harness:
-    """A hub session, a mission clock, and the children started on them."""
+    """A hub session, a mission clock, and the children started on them.
 
-    def __init__(self, tmp_path: Path, mission: str, *, time_scale: float = 1.0) -> None:
+    ``zenoh_extra``: further settings of the hub session; ``states``: the handler of its
+    DroneState subscriber (the newest state only, by default).
+    """
+
+    def __init__(
+        self,
+        tmp_path: Path,
+        mission: str,
+        *,
+        time_scale: float = 1.0,
+        zenoh_extra: dict[str, object] | None = None,
+        states: Any = None,
+    ) -> None:
         self.tmp_path = tmp_path
         self.mission = mission
         self.endpoint = loopback_endpoint(free_loopback_port())
         self.clock = MissionClock.starting_in(0.5, time_scale)
         self.processes: list[subprocess.Popen[bytes]] = []
-        self._session_cm = open_session(ZenohOptions(listen=(self.endpoint,)))
+        self._session_cm = open_session(
+            ZenohOptions(listen=(self.endpoint,), extra=dict(zenoh_extra or {}))
+        )
         self.session: zenoh.Session = self._session_cm.__enter__()
         self._live = self.session.liveliness().declare_subscriber(
             keys.all_alive(mission), zenoh.handlers.FifoChannel(4096), history=True
         )
         self.alive: set[str] = set()
         self._states = self.session.declare_subscriber(
-            keys.drone_state(mission, "d1"), zenoh.handlers.RingChannel(1)
+            keys.drone_state(mission, "d1"),
+            zenoh.handlers.RingChannel(1) if states is None else states,
         )
         self.state: DroneState | None = None
 
-    def spawn(self, module: str, *args: str, name: str) -> subprocess.Popen[bytes]:
+    def spawn(
+        self, module: str, *args: str, name: str, stdin: int = subprocess.DEVNULL
+    ) -> subprocess.Popen[bytes]:
         argv = [
             sys.executable,
             "-m",
@@ -134,7 +165,7 @@ class Harness:
         process = subprocess.Popen(
             argv,
             cwd=ROOT,
-            stdin=subprocess.DEVNULL,
+            stdin=stdin,
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
@@ -147,17 +178,20 @@ class Harness:
         return (self.tmp_path / f"{name}.log").read_text(errors="replace")
 
     def refresh(self) -> None:
+        self._refresh_alive()
+        newest = None
+        while (sample := self._states.try_recv()) is not None:
+            newest = sample
+        if newest is not None:
+            self.state = decode(DroneState, newest.payload.to_bytes())
+
+    def _refresh_alive(self) -> None:
         while (sample := self._live.try_recv()) is not None:
             key = str(sample.key_expr)
             if sample.kind == zenoh.SampleKind.PUT:
                 self.alive.add(key)
             else:
                 self.alive.discard(key)
-        newest = None
-        while (sample := self._states.try_recv()) is not None:
-            newest = sample
-        if newest is not None:
-            self.state = decode(DroneState, newest.payload.to_bytes())
 
     def wait_alive(self, role: str, ids: Iterable[str], timeout_s: float = 30.0) -> None:
         wanted = {keys.alive(self.mission, role, i) for i in ids}

@@ -23,13 +23,46 @@ from groundstation.recording.writer import McapSink
 from shared import keys
 from shared.messages import (
     BeaconEstimate,
+    Command,
+    CommandReply,
     DroneEstimate,
     DroneState,
     LogRecord,
+    Message,
     RssiSample,
     Truth,
     encode,
 )
+
+EXAMPLE_MESSAGES: dict[type[Message], Message] = {
+    RssiSample: RssiSample(beacon="b01", seq=3, stamp_ns=1_000, rssi_dbm=-52.5),
+    DroneState: DroneState(
+        drone="d1",
+        seq=1,
+        stamp_ns=5,
+        position=(1.0, 2.0, 5.0),
+        heading_rad=4.7,
+        speed_mps=0.5,
+        mode="NAVIGATING",
+        farthest="b02",
+        max_range_m=6.1,
+        beacons=10,
+        dropped={"rssi/decode": 2},
+    ),
+    DroneEstimate: DroneEstimate(
+        drone="d1",
+        seq=2,
+        stamp_ns=7,
+        beacons=(BeaconEstimate(beacon="b01", range_m=3.0, range_rate_mps=-0.1),),
+        center=(4.0, 5.0),
+        radius_m=5.5,
+    ),
+    Truth: Truth(id="b01", stamp_ns=9, position=(3.0, 4.0), heading_rad=1.0),
+    Command: Command(command="start"),
+    CommandReply: CommandReply(ok=False, mode="IDLE", error="unknown command"),
+    LogRecord: LogRecord(role="drone", id="d1", stamp_ns=3, level=2, message="hi"),
+}
+"""One valid message of every type of shared.messages (a value per field kind)."""
 
 MISSION = "syn"
 TARGETS = {"b1": (-2.0, 0.0), "b2": (2.0, 0.0), "b3": (0.0, 1.0)}

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -17,10 +15,10 @@ from groundstation.analysis.analyze import PLOT_FILES, analyze_file, run_analyze
 from groundstation.cli import main as cli_main
 from groundstation.recording.writer import McapSink, RawSchema
 from shared.messages import RssiSample, encode
+from tests.mission_harness import run_module
 from tests.synthetic import l_shaped, rssi_counts, write_mission
 from tests.test_plots import assert_png_with_content
 
-ROOT = Path(__file__).resolve().parent.parent
 STEP_S = 0.1
 
 
@@ -180,13 +178,7 @@ def test_bad_input_from_the_command_line_has_no_traceback(tmp_path: Path) -> Non
     path = tmp_path / "cut.mcap"
     data = write_mission(tmp_path / "ok.mcap", foxglove=False).read_bytes()
     path.write_bytes(data[:-10])
-    result = subprocess.run(
-        [sys.executable, "-m", "groundstation", "analyze", str(path)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    result = run_module("groundstation", "analyze", str(path), timeout_s=60)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "recover" in result.stderr and len(result.stderr.strip().splitlines()) == 1

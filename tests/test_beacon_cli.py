@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -11,7 +10,7 @@ import zenoh
 
 from shared import keys
 from shared.messages import RssiSample, decode
-from tests.mission_harness import ROOT, Harness, kill_group, wait_for, write_scenario
+from tests.mission_harness import Harness, kill_group, run_module, wait_for, write_scenario
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -28,19 +27,12 @@ def test_readings_from_stdin_are_published_per_beacon_and_bad_lines_counted(
         truth = h.session.declare_subscriber(
             keys.all_truth_beacons("lines"), zenoh.handlers.FifoChannel(10)
         )
-        argv = [sys.executable, "-m", "beacon", "--scenario", str(s), "--ids", "b01,b02"]
-        argv += ["--rssi-from", "-", *h.clock.to_argv(), "--connect", h.endpoint]
-        log = tmp_path / "beacon.log"
-        with open(log, "wb") as out:
-            beacon = subprocess.Popen(
-                argv,
-                cwd=ROOT,
-                stdin=subprocess.PIPE,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
-        h.processes.append(beacon)
+        beacon = h.spawn(
+            "beacon",
+            *("--scenario", str(s), "--ids", "b01,b02", "--rssi-from", "-"),
+            name="beacon",
+            stdin=subprocess.PIPE,
+        )
         assert beacon.stdin is not None
         h.wait_alive("beacon", ["b01", "b02"])
         got: list[RssiSample] = []
@@ -62,7 +54,7 @@ def test_readings_from_stdin_are_published_per_beacon_and_bad_lines_counted(
         sub.undeclare()
         truth.undeclare()
         kill_group(beacon)
-        text = log.read_text()
+        text = h.log("beacon")
         assert '"lines_dropped": {"not-a-number": 1, "unknown-id": 1}' in text, text
     finally:
         h.close()
@@ -70,13 +62,7 @@ def test_readings_from_stdin_are_published_per_beacon_and_bad_lines_counted(
 
 def test_an_unknown_beacon_id_is_refused_naming_the_known_ones(tmp_path: Path) -> None:
     s = write_scenario(tmp_path / "s.toml", name="bad", count=2)
-    done = subprocess.run(
-        [sys.executable, "-m", "beacon", "--scenario", str(s), "--ids", "b01,b07"],
-        cwd=ROOT,
-        capture_output=True,
-        timeout=30,
-        check=False,
-    )
+    done = run_module("beacon", "--scenario", str(s), "--ids", "b01,b07", timeout_s=30)
     assert done.returncode == 2
-    err = done.stderr.decode()
+    err = done.stderr
     assert "b07" in err and "known: b01, b02" in err

@@ -7,7 +7,6 @@ import json
 import math
 import re
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -30,9 +29,9 @@ from groundstation.analysis.experiment_runs import (
 from groundstation.analysis.experiment_targets import key_figures
 from groundstation.analysis.experiments import EXPERIMENTS, NAMES
 from groundstation.cli import main
+from tests.mission_harness import run_module
 from tests.test_plots import assert_png_with_content
 
-ROOT = Path(__file__).resolve().parents[1]
 SECTION_TITLES = {
     "table3": "Table 3",
     "fig4": "Fig. 4",
@@ -114,14 +113,7 @@ def test_seeds_option_sets_the_number_of_runs(tmp_path: Path) -> None:
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "groundstation", "experiment", *args],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
+    return run_module("groundstation", "experiment", *args)
 
 
 def test_unknown_name_exits_2_with_one_line_naming_the_known_ones(tmp_path: Path) -> None:

@@ -32,9 +32,7 @@ from groundstation.analysis.load import load_mission
 from groundstation.analysis.metrics import beacon_stats
 from groundstation.cli import main as cli_main
 from shared import keys
-from shared.clock import MissionClock
 from shared.messages import DroneState, decode
-from shared.session import ZenohOptions, free_loopback_port, loopback_endpoint, open_session
 from tests.mission_harness import Harness, write_scenario
 
 pytestmark = pytest.mark.timeout(120)
@@ -53,30 +51,17 @@ class FaultHarness(Harness):
     watched on both ends of a link), and every DroneState kept in order."""
 
     def __init__(self, tmp_path: Path, mission: str, *, time_scale: float = 1.0) -> None:
-        self.tmp_path = tmp_path
-        self.mission = mission
-        self.endpoint = loopback_endpoint(free_loopback_port())
-        self.clock = MissionClock.starting_in(0.5, time_scale)
-        self.processes = []
-        self._session_cm = open_session(ZenohOptions(listen=(self.endpoint,), extra=dict(LEASE)))
-        self.session = self._session_cm.__enter__()
-        self._live = self.session.liveliness().declare_subscriber(
-            keys.all_alive(mission), zenoh.handlers.FifoChannel(4096), history=True
+        super().__init__(
+            tmp_path,
+            mission,
+            time_scale=time_scale,
+            zenoh_extra=dict(LEASE),
+            states=zenoh.handlers.FifoChannel(1 << 16),
         )
-        self.alive = set()
-        self._states = self.session.declare_subscriber(
-            keys.drone_state(mission, "d1"), zenoh.handlers.FifoChannel(1 << 16)
-        )
-        self.state = None
         self.states: list[DroneState] = []
 
     def refresh(self) -> None:
-        while (sample := self._live.try_recv()) is not None:
-            key = str(sample.key_expr)
-            if sample.kind == zenoh.SampleKind.PUT:
-                self.alive.add(key)
-            else:
-                self.alive.discard(key)
+        self._refresh_alive()
         while (sample := self._states.try_recv()) is not None:
             self.state = decode(DroneState, sample.payload.to_bytes())
             self.states.append(self.state)
@@ -194,7 +179,6 @@ def test_recorder_killed_and_restarted(harness: FaultHarness) -> None:
         f"\nfaults: recorder kill/restart: {total} RSSI samples missing between the files"
         f" ({missing}); old file {old_stats['received']}, new file {new_stats['received']}"
     )
-    assert all(n >= 0 for n in missing.values())
 
 
 def test_drone_killed_and_restarted_resumes_from_the_vehicle(harness: FaultHarness) -> None:

@@ -20,49 +20,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from shared.errors import MessageError
-from shared.messages import (
-    MESSAGE_TYPES,
-    BeaconEstimate,
-    Command,
-    CommandReply,
-    DroneEstimate,
-    DroneState,
-    LogRecord,
-    Message,
-    RssiSample,
-    Truth,
-    decode,
-    encode,
-)
+from shared.messages import MESSAGE_TYPES, LogRecord, Message, decode, encode
+from tests.synthetic import EXAMPLE_MESSAGES
 
-VALID: dict[type[Message], Message] = {
-    RssiSample: RssiSample(beacon="b01", seq=3, stamp_ns=1_000, rssi_dbm=-52.5),
-    DroneState: DroneState(
-        drone="d1",
-        seq=1,
-        stamp_ns=5,
-        position=(1.0, 2.0, 5.0),
-        heading_rad=4.7,
-        speed_mps=0.5,
-        mode="NAVIGATING",
-        farthest="b02",
-        max_range_m=6.1,
-        beacons=10,
-        dropped={"rssi/decode": 2},
-    ),
-    DroneEstimate: DroneEstimate(
-        drone="d1",
-        seq=2,
-        stamp_ns=7,
-        beacons=(BeaconEstimate(beacon="b01", range_m=3.0, range_rate_mps=-0.1),),
-        center=(4.0, 5.0),
-        radius_m=5.5,
-    ),
-    Truth: Truth(id="b01", stamp_ns=9, position=(3.0, 4.0), heading_rad=1.0),
-    Command: Command(command="start"),
-    CommandReply: CommandReply(ok=False, mode="IDLE", error="unknown command"),
-    LogRecord: LogRecord(role="drone", id="d1", stamp_ns=3, level=2, message="hi"),
-}
 TYPES = (*MESSAGE_TYPES, LogRecord)
 
 NASTY_NUMBERS: list[Any] = [
@@ -138,7 +98,7 @@ def _mutate(message_type: type[Message], plan: int) -> bytes:
     """A valid message of ``message_type`` with 1-3 fields replaced (by any JSON value
     or a nasty number/string), removed or added, as chosen by the digits of ``plan``
     (one integer draw keeps a case cheap; hypothesis still shrinks it)."""
-    fields: dict[str, Any] = msgspec.to_builtins(VALID[message_type])
+    fields: dict[str, Any] = msgspec.to_builtins(EXAMPLE_MESSAGES[message_type])
     names = sorted(fields)
     nasty = NASTY_NUMBERS + NASTY_STRINGS
     for _ in range(1 + plan % 3):
@@ -161,7 +121,7 @@ def mutated(message_type: type[Message]) -> st.SearchStrategy[bytes]:
 
 
 def payloads(message_type: type[Message]) -> st.SearchStrategy[bytes]:
-    valid = encode(VALID[message_type])
+    valid = encode(EXAMPLE_MESSAGES[message_type])
     return st.one_of(
         st.binary(max_size=120),
         JSON_ANY.map(_dump),
@@ -218,9 +178,9 @@ def test_decode_raises_only_message_error(message_type: type[Message]) -> None:
 
 @pytest.mark.parametrize("message_type", TYPES, ids=lambda t: t.__name__)
 def test_decode_accepts_str_bytearray_and_memoryview_alike(message_type: type[Message]) -> None:
-    valid = encode(VALID[message_type])
+    valid = encode(EXAMPLE_MESSAGES[message_type])
     for payload in (valid, bytearray(valid), memoryview(valid), valid.decode()):
-        assert decode(message_type, payload) == VALID[message_type]
+        assert decode(message_type, payload) == EXAMPLE_MESSAGES[message_type]
     for bad in ("\udcff", bytearray(b"\xff\xfe"), memoryview(b"{")):
         with pytest.raises(MessageError):
             decode(message_type, bad)

@@ -8,50 +8,21 @@ import pytest
 from shared.errors import MessageError
 from shared.messages import (
     MESSAGE_TYPES,
-    BeaconEstimate,
-    Command,
-    CommandReply,
-    DroneEstimate,
-    DroneState,
+    LogRecord,
     Message,
     RssiSample,
-    Truth,
     decode,
     encode,
     json_schema,
 )
+from tests.synthetic import EXAMPLE_MESSAGES
 
-EXAMPLES: list[Message] = [
-    RssiSample(beacon="b01", seq=3, stamp_ns=1_000, rssi_dbm=-52.5),
-    DroneState(
-        drone="d1",
-        seq=1,
-        stamp_ns=5,
-        position=(1.0, 2.0, 5.0),
-        heading_rad=4.7,
-        speed_mps=0.5,
-        mode="navigating",
-        farthest="b02",
-        max_range_m=6.1,
-        beacons=10,
-        dropped={"rssi/decode": 2},
-    ),
-    DroneEstimate(
-        drone="d1",
-        seq=2,
-        stamp_ns=7,
-        beacons=(BeaconEstimate(beacon="b01", range_m=3.0, range_rate_mps=-0.1),),
-        center=(4.0, 5.0),
-        radius_m=5.5,
-    ),
-    Truth(id="b01", stamp_ns=9, position=(3.0, 4.0)),
-    Command(command="start"),
-    CommandReply(ok=False, mode="idle", error="unknown command"),
-]
+EXAMPLES = list(EXAMPLE_MESSAGES.values())
 
 
 def test_every_type_has_an_example() -> None:
-    assert {type(m) for m in EXAMPLES} == set(MESSAGE_TYPES)
+    assert {type(m) for m in EXAMPLES} == set(MESSAGE_TYPES) | {LogRecord}
+    assert all(type(m) is t for t, m in EXAMPLE_MESSAGES.items())
 
 
 @pytest.mark.parametrize("message", EXAMPLES, ids=lambda m: type(m).__name__)

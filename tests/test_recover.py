@@ -3,8 +3,6 @@ bad input is one line and exit 2."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -18,8 +16,7 @@ from groundstation.recording.reading import RecordingReadError, open_recording
 from groundstation.recording.recover import recover
 from groundstation.recording.writer import McapSink, RecordingError
 from shared.messages import RssiSample, encode
-
-ROOT = Path(__file__).resolve().parent.parent
+from tests.mission_harness import run_module
 
 
 def full_recording(path: Path, n: int = 4000) -> Path:
@@ -124,12 +121,8 @@ def bad_files(tmp_path: Path) -> dict[str, Path]:
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, kind: str) -> None:
     path = bad_files(tmp_path)[kind]
-    result = subprocess.run(
-        [sys.executable, "-m", "groundstation", "recover", str(path), str(tmp_path / "o.mcap")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=60,
+    result = run_module(
+        "groundstation", "recover", str(path), str(tmp_path / "o.mcap"), timeout_s=60
     )
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()

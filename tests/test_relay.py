@@ -19,7 +19,7 @@ from shared.session import (
     make_config,
     open_session,
 )
-from tests.mission_harness import ROOT, wait_for
+from tests.mission_harness import ROOT, run_module, wait_for
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -68,12 +68,6 @@ def test_two_clients_talk_through_the_relay_and_it_stops_on_sigterm() -> None:
 def test_a_bad_config_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
     bad = tmp_path / "router.json5"
     bad.write_text("{ mode: 'router', listen: { endpoints: 7 } }", encoding="utf-8")
-    done = subprocess.run(
-        [sys.executable, "-m", "drone.relay", "--zenoh-config", str(bad)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=30,
-    )
+    done = run_module("drone.relay", "--zenoh-config", str(bad), timeout_s=30)
     assert done.returncode == 2
     assert done.stderr.startswith(f"relay: error: {bad}"), done.stderr

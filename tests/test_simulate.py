@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +21,7 @@ from groundstation.cli import main as cli_main
 from groundstation.simulate import SimulationRun, simulate
 from shared.result import parse_result, result_json
 from shared.scenario import Scenario, load_scenario, parse_scenario
+from tests.mission_harness import run_module
 
 REPO = Path(__file__).resolve().parent.parent
 FIG5 = REPO / "scenarios" / "fig5.toml"
@@ -43,14 +43,7 @@ position = [6.0, 1.0]
 
 
 def simulate_cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "groundstation", "simulate", *args],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        timeout=120,
-        check=False,
-    )
+    return run_module("groundstation", "simulate", *args)
 
 
 def test_same_seed_gives_byte_identical_json() -> None:
