@@ -93,8 +93,8 @@ def circle_from_2(a: Sequence[float], b: Sequence[float]) -> Circle:
 
 def circle_from_3(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> Circle | None:
     """The circumcircle of triangle ``abc``, or ``None`` if the three points are collinear
-    up to rounding (twice the area at most ``1e-14 (|ab|² + |ac|²)``), which includes two
-    of them (nearly) coinciding."""
+    up to rounding (twice the area at most ``1e-14 (|ab|² + |ac|²)``) or two of them
+    (nearly) coincide (a side at most 1e-8 of the longest)."""
     return _circle3(float(a[0]), float(a[1]), float(b[0]), float(b[1]), float(c[0]), float(c[1]))
 
 
@@ -204,8 +204,12 @@ def _circle3(ax: float, ay: float, bx: float, by: float, px: float, py: float) -
     d = 2.0 * (ebx * epy - eby * epx)
     b2 = ebx * ebx + eby * eby
     p2 = epx * epx + epy * epy
-    # Collinear (or coincident) when the doubled area is tiny against the side lengths.
-    if abs(d) <= 1e-14 * (b2 + p2):
+    # Collinear when the doubled area is tiny against the side lengths; and two points
+    # (nearly) coincident when one side is below 1e-8 of the longest: the direction
+    # between them, and so the centre, is then known only to ~eps / 1e-8 (a point 1e-12
+    # from another put the three 2e-5 × r off the circle).
+    bp2 = (px - bx) ** 2 + (py - by) ** 2
+    if abs(d) <= 1e-14 * (b2 + p2) or min(b2, p2, bp2) <= 1e-16 * max(b2, p2, bp2):
         return None
     cx = ax + (epy * b2 - eby * p2) / d
     cy = ay + (ebx * p2 - epx * b2) / d

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 import shared.geometry as geometry
@@ -204,12 +204,15 @@ def test_circle_from_2_and_3() -> None:
 
 @settings(max_examples=200, deadline=None)
 @given(st.tuples(coords, coords), st.tuples(coords, coords), st.tuples(coords, coords))
+@example((1.0, 0.0), (1.8107057794973308e-12, 2.0), (0.0, 2.0))  # b, c 1.8e-12 apart
 def test_circle_from_3_passes_through_its_points(a: Pt, b: Pt, c: Pt) -> None:
     circle = circle_from_3(a, b, c)
     if circle is None:
         cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        sides = (math.dist(a, b), math.dist(a, c), math.dist(b, c))
         # Collinear up to rounding, or two points (nearly) coincident.
-        assert abs(cross) <= 1e-13 * (math.dist(a, b) ** 2 + math.dist(a, c) ** 2)
+        collinear = abs(cross) <= 1e-13 * (sides[0] ** 2 + sides[1] ** 2)
+        assert collinear or min(sides) <= 1e-8 * max(sides)
         return
     for p in (a, b, c):
         assert math.dist(p, circle.center) <= circle.r
