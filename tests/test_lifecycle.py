@@ -10,7 +10,7 @@ import threading
 
 import pytest
 
-from shared.lifecycle import die_with_parent, stop_on_signals
+from shared.lifecycle import stop_on_signals
 
 pytestmark = pytest.mark.timeout(30)
 
@@ -52,5 +52,28 @@ def test_a_child_whose_parent_is_gone_stops_at_once() -> None:
     assert done.returncode == 0
 
 
+PDEATHSIG_AFTER = """
+import ctypes, sys
+from shared.lifecycle import die_with_parent
+die_with_parent(None if sys.argv[1] == "none" else int(sys.argv[1]))
+sig = ctypes.c_int(-1)
+ctypes.CDLL(None).prctl(2, ctypes.byref(sig), 0, 0, 0)  # PR_GET_PDEATHSIG
+print(sig.value)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl is Linux only")
 def test_no_parent_pid_is_a_no_op() -> None:
-    die_with_parent(None)
+    def death_signal(arg: str) -> int:
+        done = subprocess.run(
+            [sys.executable, "-c", PDEATHSIG_AFTER, arg],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=30,
+        )
+        return int(done.stdout)
+
+    assert death_signal("none") == 0
+    # Control: with our pid as the parent, the child does ask for SIGTERM.
+    assert death_signal(str(os.getpid())) == int(signal.SIGTERM)

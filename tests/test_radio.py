@@ -6,11 +6,11 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from shared.errors import RangecoverError
-from shared.radio import MIN_DISTANCE_M, RadioError, RadioModel
+from shared.radio import MIN_DISTANCE_M, RSSI_MAX_DBM, RSSI_MIN_DBM, RadioError, RadioModel
 from shared.scenario import RadioConfig
 
 distances = st.floats(MIN_DISTANCE_M, 1e5)
@@ -23,10 +23,10 @@ exponents = st.floats(1.0, 6.0)
 def test_inverse_of_forward_is_identity_without_noise(d: float, pt: float, eps: float) -> None:
     model = RadioModel(tx_power_dbm=pt, path_loss_exponent=eps)
     p = model.rssi_dbm(d)
-    if -200.0 <= p <= 50.0:
-        assert model.distance_3d_m(p) == pytest.approx(d, rel=1e-9)
-        assert model.distance_3d_m(p, unbiased="median") == pytest.approx(d, rel=1e-9)
-        assert model.squared_distance_3d_m2(p) == pytest.approx(d * d, rel=1e-9)
+    assume(RSSI_MIN_DBM <= p <= RSSI_MAX_DBM)  # a reading out of range has no inverse
+    assert model.distance_3d_m(p) == pytest.approx(d, rel=1e-9)
+    assert model.distance_3d_m(p, unbiased="median") == pytest.approx(d, rel=1e-9)
+    assert model.squared_distance_3d_m2(p) == pytest.approx(d * d, rel=1e-9)
 
 
 @settings(max_examples=100, deadline=None)
