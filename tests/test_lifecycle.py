@@ -15,15 +15,27 @@ from shared.lifecycle import stop_on_signals
 pytestmark = pytest.mark.timeout(30)
 
 
+BURST = """
+import os, signal, sys, threading
+from shared.lifecycle import stop_on_signals
+stop = threading.Event()
+with stop_on_signals(stop):
+    for _ in range(200):  # each signal may land while the main thread is in wait()
+        os.kill(os.getpid(), signal.SIGINT)
+        stop.wait(0.0005)
+    if not stop.wait(5):
+        sys.exit(3)
+    os.kill(os.getpid(), signal.SIGTERM)
+sys.exit(4 if signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set()) else 0)
+"""
+
+
 def test_signals_set_stop_even_when_they_arrive_in_bursts_during_waits() -> None:
-    stop = threading.Event()
-    with stop_on_signals(stop):
-        for _ in range(200):  # each signal may land while the main thread is in wait()
-            os.kill(os.getpid(), signal.SIGINT)
-            stop.wait(0.0005)
-        assert stop.wait(5)
-        os.kill(os.getpid(), signal.SIGTERM)
-    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    # In a fresh interpreter, as the programs use it: a process-directed signal can then
+    # only go to the signal thread. (In pytest's own process, threads of earlier tests
+    # may take a signal late, after the block restored Python's SIGINT handler.)
+    done = subprocess.run([sys.executable, "-c", BURST], timeout=20, check=False)
+    assert done.returncode == 0
 
 
 def test_outside_the_main_thread_nothing_is_installed() -> None:
