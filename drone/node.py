@@ -39,7 +39,7 @@ import zenoh
 from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
-from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
+from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, append_bounded, percentile
 from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.keys import (
@@ -102,21 +102,13 @@ class NodeStats:
 
     def add(self, delay_ns: int | None, age_ns: int) -> None:
         if delay_ns is not None:
-            _append_bounded(self.delays_ns, delay_ns)
-        _append_bounded(self.age_ns, age_ns)
-
-
-def _append_bounded(values: list[int], value: int) -> None:
-    if len(values) >= DELAY_KEEP:
-        del values[: DELAY_KEEP // 2]
-    values.append(value)
+            append_bounded(self.delays_ns, delay_ns, DELAY_KEEP)
+        append_bounded(self.age_ns, age_ns, DELAY_KEEP)
 
 
 def _percentile_us(values: list[int], q: float) -> float | None:
-    if not values:
-        return None
-    ordered = sorted(values)
-    return round(ordered[min(len(ordered) - 1, int(q / 100 * len(ordered)))] / 1000, 1)
+    ns = percentile(values, q)
+    return None if ns is None else round(ns / 1000, 1)
 
 
 class DroneNode:
@@ -394,13 +386,7 @@ class DroneNode:
     ) -> tuple[DroneState, DroneEstimate]:
         seq = self._seq
         self._seq += 1
-        dropped = dict(self.dropped)
-        if self._overflow:
-            dropped["rssi/overflow"] = self._overflow
-        with self._core_lock:
-            dropped.update(self._cmd_dropped)
-        for reason, count in self.core.dropped.items():
-            dropped[reason] = dropped.get(reason, 0) + count
+        dropped = self._dropped_counts()
         max_range = decision.max_range_m
         state = DroneState(
             drone=self.ident,
@@ -437,10 +423,19 @@ class DroneNode:
             "age_p50_us": _percentile_us(stats.age_ns, 50),
             "age_p99_us": _percentile_us(stats.age_ns, 99),
             "loop": None if self.loop is None else self.loop.stats.summary(),
-            "dropped": dict(
-                sorted({**self.dropped, **self._cmd_dropped, **self.core.dropped}.items())
-            ),
+            "dropped": dict(sorted(self._dropped_counts().items())),
         }
+
+    def _dropped_counts(self) -> dict[str, int]:
+        """Every drop so far by reason: the intake's, the queue's overflow, the command
+        handler's and the core's (one count per reason, summed where two count it)."""
+        dropped = Counter(dict(self.dropped))  # dict(): one C-level copy, safe against the intake
+        if self._overflow:
+            dropped["rssi/overflow"] += self._overflow
+        with self._core_lock:
+            dropped.update(self._cmd_dropped)
+            dropped.update(self.core.dropped)
+        return dict(dropped)
 
 
 def resume_pose(

@@ -141,19 +141,14 @@ class LoopStats:
 
     def record(self, late_ns: int) -> None:
         self.ticks += 1
-        _append_bounded(self.lateness_ns, late_ns, self.keep)
+        append_bounded(self.lateness_ns, late_ns, self.keep)
 
     def record_work(self, work_ns: int) -> None:
-        _append_bounded(self.work_ns, work_ns, self.keep)
+        append_bounded(self.work_ns, work_ns, self.keep)
 
     def percentile_ns(self, q: float, of: list[int] | None = None) -> int | None:
         """The q-th percentile (0-100) of the kept lateness (or ``of``), None if empty."""
-        values = self.lateness_ns if of is None else of
-        if not values:
-            return None
-        ordered = sorted(values)
-        index = min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))
-        return ordered[index]
+        return percentile(self.lateness_ns if of is None else of, q)
 
     def summary(self) -> dict[str, object]:
         p50 = self.percentile_ns(50)
@@ -170,7 +165,16 @@ class LoopStats:
         }
 
 
-def _append_bounded(values: list[int], value: int, keep: int) -> None:
+def percentile(values: list[int], q: float) -> int | None:
+    """The q-th percentile (0-100) of ``values`` by nearest rank, None if empty."""
+    if not values:
+        return None
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))]
+
+
+def append_bounded(values: list[int], value: int, keep: int) -> None:
+    """Append ``value``; once ``keep`` are held, the older half goes first (bounded memory)."""
     if len(values) >= keep:
         del values[: keep // 2]
     values.append(value)

@@ -176,3 +176,20 @@ def test_stale_rssi_stops_horizontal_motion_only(session: zenoh.Session, tmp_pat
     )
     assert node._unless_stale(10 * NS_PER_S, climb) == climb
     assert node.dropped["tick/stale"] == 2
+
+
+def test_the_summary_counts_every_drop_the_states_count(
+    session: zenoh.Session, tmp_path: Path
+) -> None:
+    node = make_node(session, tmp_path)
+    _push(node, 0, NS_PER_S)
+    _push(node, 0, NS_PER_S)  # repeated
+    node._intake.append((keys.beacon_rssi(MISSION, "b01"), b"{", NS_PER_S, None))
+    node._overflow = 3  # as the intake thread counts a full queue
+    node._fold_rssi(NS_PER_S)
+    decision = node.core.step(1.0, node.vehicle.pose)
+    state, _ = node._messages(NS_PER_S, node.vehicle.pose, decision.command, decision)
+    summary = node.summary()["dropped"]
+    assert state.dropped == summary
+    assert summary["rssi/overflow"] == 3
+    assert summary["rssi/repeated"] == 1 and summary["rssi/decode"] == 1
