@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from drone.core import Decision, DroneCore, Mode
 from drone.strategies import make_strategy
-from drone.strategies.pursuit import PursuitStrategy, WarmCircle
+from drone.strategies.pursuit import PursuitConfig, PursuitStrategy, WarmCircle
 from drone.vehicle import Pose, Unicycle
 from groundstation.simulate import simulate
 from shared.geometry import smallest_enclosing_circle
@@ -63,6 +63,10 @@ def test_noise_free_small_group_converges_near_the_optimum(seed: int) -> None:
     assert run.goal_reached
     assert run.result.ratio is not None and run.result.ratio <= 1.02
     assert run.result.covered
+    # With room to spare: the footprint (centred under the drone, a few mm off the centre)
+    # must hold the true group, not only the estimated circle.
+    spare = run.result.footprint_radius_m - run.result.radius_m
+    assert spare >= 0.5 * PursuitConfig().cover_floor_m
 
 
 @pytest.mark.parametrize("seed", [1, 2])

@@ -64,7 +64,11 @@ class PursuitConfig:
     arrive_share: float = 0.1
     """…or this share of the centre's uncertainty, if larger."""
     cover_sigmas: float = 2.0
-    """Margin of the final altitude: the circle's radius plus this many standard deviations."""
+    """Margin of the final altitude: the circle's radius plus this many standard deviations…"""
+    cover_floor_m: float = 0.01
+    """…plus the drone's offset from the centre and at least this (m): even a noise-free
+    estimate of the circle is a fraction of a millimetre small, and the footprint must
+    hold the true one."""
     follow_time_s: float = 0.5
     """Time constant of the follow mode's position loop (s)."""
     release: float = 1.5
@@ -200,10 +204,11 @@ class PursuitStrategy(Strategy):
         if math.isfinite(uncertainty):
             arrive = max(arrive, self.params.arrive_share * uncertainty)
         if certain and distance <= arrive:
-            margin = self.params.cover_sigmas * uncertainty
-            return _with(
-                base, STOP, converged=True, altitude_m=self.config.altitude_for(circle.r + margin)
-            )
+            # The footprint is centred under the drone, not on the estimated centre; an
+            # unknown uncertainty (budget spent) asks for z_max.
+            margin = self.params.cover_sigmas * uncertainty + distance + self.params.cover_floor_m
+            need = circle.r + margin
+            return _with(base, STOP, converged=True, altitude_m=self.config.altitude_for(need))
         return _with(base, self._goto(view.pose, center))
 
     # -- estimates -----------------------------------------------------------------
