@@ -8,7 +8,8 @@ its own: under the ``secure`` profile (``groundstation certs --relay``) the rule
 flight program too, e.g. it may never subscribe to ``truth/**``.
 
 Without a configuration file it is a router listening on the ``--listen`` endpoints
-(multicast scouting off). It holds the session until SIGINT/SIGTERM and then closes it.
+(multicast scouting off) with the lossy-link profile of ``shared.session.LOSSY_LINK``.
+It holds the session until SIGINT/SIGTERM and then closes it.
 """
 
 from __future__ import annotations
@@ -22,7 +23,13 @@ from collections.abc import Sequence
 
 from shared.errors import RangecoverError
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
-from shared.session import ZenohOptions, add_zenoh_arguments, open_session, zenoh_options_from_args
+from shared.session import (
+    LOSSY_LINK,
+    ZenohOptions,
+    add_zenoh_arguments,
+    open_session,
+    zenoh_options_from_args,
+)
 
 EXIT_OK = 0
 EXIT_BAD_INPUT = 2
@@ -40,10 +47,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def relay_options(options: ZenohOptions) -> ZenohOptions:
-    """``options`` with router mode unless a file or ``--mode`` says otherwise."""
-    if options.config_file is None and options.mode is None:
-        return dataclasses.replace(options, mode="router")
-    return options
+    """``options`` with router mode unless a file or ``--mode`` says otherwise, and,
+    without a file, the lossy-link profile under any ``--zenoh-set``: above all the short
+    wait on a full queue, so that a dead ground station does not hold up what the relay
+    forwards to the drone."""
+    if options.config_file is not None:
+        return options
+    return dataclasses.replace(
+        options, mode=options.mode or "router", extra={**LOSSY_LINK, **options.extra}
+    )
 
 
 def run_relay(options: ZenohOptions, *, parent_pid: int | None = None) -> int:

@@ -53,6 +53,7 @@ from shared.keys import (
     truth_beacon,
     truth_drone,
 )
+from shared.session import BLOCK_WAIT_KEY, KEEP_ALIVE_KEY, LEASE_KEY, LOSSY_LINK, RECONNECT_RETRY
 
 GROUNDSTATION = "gs"
 DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
@@ -144,22 +145,16 @@ def _tls(certs: Path, cn: str, *, listen: bool) -> dict[str, Any]:
     return tls
 
 
-LOSSY_LINK: dict[str, Any] = {
-    "transport/link/tx/lease": 3000,
-    "transport/link/tx/keep_alive": 4,
-}
-"""Lease and keep-alive for a lossy radio link (FIELD-NOTES.md: with these and the
-retry below, a session reconnected 0.44 s after the link came back)."""
-RETRY = {"period_init_ms": 200, "period_max_ms": 500, "period_increase_factor": 1.5}
-
-
 def _link(tls: dict[str, Any]) -> dict[str, Any]:
     """``transport/link`` of a secure configuration: its TLS and the lossy-link timings."""
     return {
         "tls": tls,
         "tx": {
-            "lease": LOSSY_LINK["transport/link/tx/lease"],
-            "keep_alive": LOSSY_LINK["transport/link/tx/keep_alive"],
+            "lease": LOSSY_LINK[LEASE_KEY],
+            "keep_alive": LOSSY_LINK[KEEP_ALIVE_KEY],
+            "queue": {
+                "congestion_control": {"block": {"wait_before_close": LOSSY_LINK[BLOCK_WAIT_KEY]}}
+            },
         },
     }
 
@@ -320,7 +315,7 @@ def client_config(certs: Path, device: Device, connect: str) -> dict[str, Any]:
     """A device's configuration: a client of the router over TLS with its certificate."""
     return {
         "mode": "client",
-        "connect": {"endpoints": [connect], "retry": RETRY},
+        "connect": {"endpoints": [connect], "retry": RECONNECT_RETRY},
         "scouting": {"multicast": {"enabled": False}},
         "transport": {"link": _link(_tls(certs, device.cn, listen=False))},
     }

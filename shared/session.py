@@ -27,6 +27,23 @@ LOCAL_LISTEN = f"tcp/{LOOPBACK}:0"
 """The local default listen endpoint: loopback, any free port (no fixed port)."""
 
 
+LEASE_KEY = "transport/link/tx/lease"
+KEEP_ALIVE_KEY = "transport/link/tx/keep_alive"
+BLOCK_WAIT_KEY = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+LOSSY_LINK: dict[str, object] = {LEASE_KEY: 3000, KEEP_ALIVE_KEY: 4, BLOCK_WAIT_KEY: 250_000}
+"""The field profile for a lossy radio link (deploy/README.md has the measurements): a
+3 s lease (Zenoh's default 10 s keeps a dead link for 10 s), and a ``BLOCK`` put that
+waits at most 0.25 s (µs here; default 5 s) for a full queue before the transport to that
+peer is closed — a router forwarding to a dead ground station otherwise holds up what it
+forwards to everyone else, the beacons' RSSI to the drone among it."""
+RECONNECT_RETRY: dict[str, float] = {
+    "period_init_ms": 200,
+    "period_max_ms": 500,
+    "period_increase_factor": 1.5,
+}
+"""``connect/retry`` of a client on a lossy link (default backoff grows to 4 s)."""
+
+
 class SessionConfigError(RangecoverError):
     """The Zenoh configuration given on the command line cannot be used."""
 

@@ -34,7 +34,9 @@ import zenoh
 
 from shared import keys
 from shared.messages import RssiSample, encode
+from shared.session import LOSSY_LINK as SESSION_LOSSY_LINK
 from shared.session import (
+    RECONNECT_RETRY,
     ZenohOptions,
     add_zenoh_arguments,
     open_session,
@@ -43,19 +45,13 @@ from shared.session import (
 from tests.mission_harness import ROOT, kill_group
 
 DEVICES = ("gs", "drone", "bcn1", "bcn2")
-# Lease and reconnect for a lossy link (deploy/README.md), on both ends.
+# Lease, blocking wait and reconnect for a lossy link (deploy/README.md), on every end.
 LOSSY_LINK = [
-    "--zenoh-set",
-    "transport/link/tx/lease=3000",
-    "--zenoh-set",
-    "transport/link/tx/keep_alive=4",
+    *ZenohOptions(extra=dict(SESSION_LOSSY_LINK)).to_argv(),
     "--zenoh-set",
     "scouting/multicast/enabled=false",
 ]
-CLIENT_RETRY = [
-    "--zenoh-set",
-    'connect/retry={"period_init_ms": 200, "period_max_ms": 500, "period_increase_factor": 1.5}',
-]
+CLIENT_RETRY = ZenohOptions(extra={"connect/retry": RECONNECT_RETRY}).to_argv()
 
 
 def unavailable() -> str | None:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -38,3 +39,18 @@ def test_the_secure_example_is_what_the_certs_command_writes(tmp_path: Path) -> 
     for path in made:
         example = DEPLOY / "secure" / path.name
         assert json.loads(example.read_text()) == json.loads(path.read_text()), example.name
+
+
+@pytest.mark.parametrize(
+    "path",
+    [p for p in CONFIGS if p.parent.name != "a-local"],
+    ids=lambda p: f"{p.parent.name}/{p.name}",
+)
+def test_field_configs_carry_the_lossy_link_profile(path: Path) -> None:
+    """Every device of topologies (b), (c) and secure: the lease and the bounded wait on a
+    full queue of shared.session.LOSSY_LINK (what the relay uses without a file)."""
+    from shared.session import LOSSY_LINK
+
+    config = zenoh.Config.from_file(str(path))
+    for key, value in LOSSY_LINK.items():
+        assert json.loads(config.get_json(key)) == value, key

@@ -359,3 +359,101 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
         f" {RELAY_BACKHAUL_CUT_S} s wall: {flown_m:.2f} m flown across it, {missing} DroneStates"
         f" not recorded ({gap_s:.1f} s mission); recorder dropped {dropped}; intruder {report}"
     )
+
+
+RECORDER_GRACE_S = 5.0
+
+
+def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: Path) -> None:
+    """Topology (c) without TLS: the drone device's router (``drone.relay``, lossy-link
+    profile) serves the beacons; the ground station (recorder, watcher) is a client over
+    the backhaul, which is cut for 5 s — longer than the 3 s lease, so both ends drop the
+    session. The mission reaches its goal, and the ground station hears the drone again
+    soon after the link returns. Printed, not asserted: stale ticks across the cut (the
+    relay may hold up forwarding to the drone while it gives up the dead session)."""
+    n = netns
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(SCENARIO, encoding="utf-8")
+    endpoint = f"tcp/{n.addresses['drone']}:{PORT}"
+    clock = MissionClock.starting_in(6.0, TIME_SCALE)
+    mcap_path = tmp_path / f"{MISSION}.mcap"
+    relay = n.spawn("drone", "drone.relay", ["--listen", endpoint, *LOSSY_LINK], name="relay")
+    wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
+    assert relay.poll() is None, n.log("relay")
+    client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
+    recorder = n.spawn(
+        "gs",
+        "groundstation",
+        [
+            "record",
+            *("--mission", MISSION, "--out", str(mcap_path), "--scenario", str(scenario)),
+            *client,
+            *clock.to_argv(),
+        ],
+        name="recorder",
+    )
+    watcher = n.spawn(
+        "gs",
+        "tests.netns_harness",
+        ["watch", "--mission", MISSION, *client],
+        name="watcher",
+        stdout_pipe=True,
+    )
+    live = LineReader(watcher)
+    common = ["--scenario", str(scenario), *clock.to_argv(), *client]
+    for device, group in GROUPS.items():
+        n.spawn(device, "beacon", ["--ids", ",".join(group), *common], name=device)
+    n.spawn("drone", "drone", [*common, "--autostart"], name="drone")
+
+    def moving() -> bool:
+        s = states_of(live)
+        return bool(s) and s[-1].mode == "NAVIGATING" and s[-1].speed_mps > 0.1
+
+    wait_for("the drone navigating behind its relay", moving, 30)
+    n.link("gs", up=False)
+    cut_ns = clock.now_ns()
+    time.sleep(RELAY_BACKHAUL_CUT_S)
+    n.link("gs", up=True)
+    back_ns = clock.now_ns()
+    back_wall = time.monotonic()
+    heard = wait_for(
+        "the drone heard again after the cut",
+        lambda: [s for s in states_of(live) if s.stamp_ns > back_ns],
+        30,
+    )[0]
+    heard_s = time.monotonic() - back_wall
+    # Both ends dropped the session (lease 3 s); the client retries every 0.5 s at most.
+    # Without the profile's bounded wait on a full queue the relay kept the dead session
+    # for seconds and refused the new one (MAX_LINKS): 1.6-7 s measured.
+    assert heard_s <= 2.0, f"the ground station heard the drone only {heard_s:.1f} s after"
+    goal = wait_for(
+        "the goal behind the relay", lambda: [s for s in states_of(live) if s.goal_reached], 60
+    )[0]
+    assert goal.mode == "HOVERING"
+    # The drone hovers on, publishing: time for a recorder slower to reconnect than the
+    # watcher (seen once in ten runs: nothing recorded after the cut by the goal) to show.
+    time.sleep(RECORDER_GRACE_S)
+    n.stop_all(last=recorder)
+    assert recorder.returncode == 0, n.log("recorder")
+
+    topics, dropped = read_recording(mcap_path)
+    states = sorted(
+        (decode(DroneState, d) for d in topics[keys.drone_state(MISSION, "d1")]),
+        key=lambda s: s.seq,
+    )
+    before = [s for s in states if s.stamp_ns <= cut_ns]
+    after = [s for s in states if s.stamp_ns > back_ns]
+    assert before, "nothing recorded before the cut"
+    assert after, f"nothing recorded after the cut (the watcher heard state {heard.seq})"
+    assert dropped == {}, f"the recorder dropped samples: {dropped}"
+    recorded_s = (after[0].stamp_ns - back_ns) / NS_PER_S / TIME_SCALE
+    stale = after[0].dropped.get("tick/stale", 0) - before[-1].dropped.get("tick/stale", 0)
+    for b in BEACONS:
+        rssi = [decode(RssiSample, d) for d in topics[keys.beacon_rssi(MISSION, b)]]
+        assert any(r.stamp_ns > back_ns for r in rssi), f"no RSSI of {b} recorded after the cut"
+    print(
+        f"plain relay: backhaul cut {RELAY_BACKHAUL_CUT_S} s wall; watcher heard the drone"
+        f" {heard_s:.2f} s wall after link-up (state {heard.seq}); recording resumed"
+        f" {recorded_s:.2f} s wall after link-up; stale ticks across the cut {stale};"
+        f" recorder dropped {dropped}"
+    )

@@ -71,3 +71,15 @@ def test_a_bad_config_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
     done = run_module("drone.relay", "--zenoh-config", str(bad), timeout_s=30)
     assert done.returncode == 2
     assert done.stderr.startswith(f"relay: error: {bad}"), done.stderr
+
+
+def test_without_a_file_the_relay_is_a_router_with_the_lossy_link_profile() -> None:
+    from drone.relay import relay_options
+    from shared.session import BLOCK_WAIT_KEY, LEASE_KEY, LOSSY_LINK
+
+    options = relay_options(ZenohOptions(listen=("tcp/127.0.0.1:0",), extra={LEASE_KEY: 9000}))
+    assert options.mode == "router"
+    assert options.extra[BLOCK_WAIT_KEY] == LOSSY_LINK[BLOCK_WAIT_KEY]
+    assert options.extra[LEASE_KEY] == 9000, "a --zenoh-set wins over the profile"
+    with_file = ZenohOptions(config_file=Path("router.json5"))
+    assert relay_options(with_file) == with_file, "a file is taken as it is"
