@@ -17,6 +17,7 @@ from typing import IO
 
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
 from shared.errors import RangecoverError
+from shared.exits import EXIT_BAD_INPUT, EXIT_OK
 from shared.keys import check_name
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
@@ -28,8 +29,6 @@ from shared.session import (
     zenoh_options_from_args,
 )
 
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
 SIM = "sim"
 
 

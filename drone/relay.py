@@ -22,6 +22,7 @@ import threading
 from collections.abc import Sequence
 
 from shared.errors import RangecoverError
+from shared.exits import EXIT_BAD_INPUT, EXIT_OK
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.session import (
     LOSSY_LINK,
@@ -31,8 +32,6 @@ from shared.session import (
     zenoh_options_from_args,
 )
 
-EXIT_OK = 0
-EXIT_BAD_INPUT = 2
 POLL_S = 0.5
 """How often the main thread wakes while waiting for a stop signal."""
 

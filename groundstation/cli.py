@@ -14,10 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from shared.errors import RangecoverError
-
-EXIT_OK = 0
-EXIT_GOAL_FAILED = 1
-EXIT_BAD_INPUT = 2
+from shared.exits import EXIT_BAD_INPUT
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -42,6 +42,7 @@ from groundstation.processes import Child, stop_all
 from groundstation.recording.readback import Recording, read_mission
 from shared.clock import MissionClock
 from shared.errors import MessageError, RangecoverError
+from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.keys import alive, alive_of_key, all_alive, drone_state
 from shared.lifecycle import stop_on_signals
 from shared.messages import DroneState, decode
@@ -55,8 +56,6 @@ from shared.session import (
     open_session,
 )
 
-EXIT_OK = 0
-EXIT_GOAL_FAILED = 1
 RECORDER_ID = "recorder"
 
 

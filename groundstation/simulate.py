@@ -28,12 +28,11 @@ from beacon.rssi_source import SimulatedRssi
 from drone.core import Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle
+from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.radio import RadioModel
 from shared.result import MissionResult, mission_result, result_json
 from shared.scenario import Scenario, load_scenario
 
-EXIT_OK = 0
-EXIT_GOAL_FAILED = 1
 _NS = 1_000_000_000
 
 Progress = Callable[[float, float], None]
