@@ -45,6 +45,8 @@ from shared.keys import (
     alive,
     all_alive_role,
     all_beacon_rssi,
+    beacon_all,
+    drone_all,
     drone_cmd,
     drone_estimate,
     drone_state,
@@ -212,7 +214,7 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
     # Drone: hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd.
     d = Device("drone", drone)
     subjects.append({"id": d.cn, "cert_common_names": [d.cn]})
-    own = f"rangecover/{mission}/drone/{drone}/**"
+    own = drone_all(mission, drone)
     drone_puts = [
         drone_state(mission, drone),
         drone_estimate(mission, drone),
@@ -256,7 +258,7 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
                         f"{dev.cn}-put",
                         ["put"],
                         [
-                            f"rangecover/{mission}/beacon/{b}/**",
+                            beacon_all(mission, b),
                             truth_beacon(mission, b),
                             log(mission, "beacon", b),
                         ],

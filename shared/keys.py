@@ -42,8 +42,18 @@ def beacon_rssi(mission: str, beacon: str) -> str:
     return f"{mission_prefix(mission)}/beacon/{check_name('beacon', beacon)}/rssi"
 
 
+def beacon_all(mission: str, beacon: str) -> str:
+    """Every key under one beacon (what the secure profile lets that beacon put)."""
+    return f"{mission_prefix(mission)}/beacon/{check_name('beacon', beacon)}/**"
+
+
 def all_beacon_rssi(mission: str) -> str:
     return f"{mission_prefix(mission)}/beacon/*/rssi"
+
+
+def drone_all(mission: str, drone: str) -> str:
+    """Every key under one drone (its state, estimate and ``cmd``)."""
+    return f"{mission_prefix(mission)}/drone/{check_name('drone', drone)}/**"
 
 
 def drone_state(mission: str, drone: str) -> str:
