@@ -14,6 +14,7 @@ BENCHMARKS: dict[str, str] = {
     "quality": "bench.quality",
     "strategies": "bench.strategies",
     "step": "bench.step_time",
+    "intake": "bench.intake",
     "localization": "bench.localization",
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",

@@ -47,10 +47,10 @@ from shared.keys import (
     alive_of_key,
     all_alive_role,
     all_beacon_rssi,
-    beacon_of_rssi_key,
     drone_cmd,
     drone_estimate,
     drone_state,
+    rssi_key_reader,
     truth_drone,
 )
 from shared.messages import (
@@ -130,6 +130,7 @@ class DroneNode:
         self.scenario = scenario
         self.clock = clock
         self.mission = scenario.mission.name
+        self._beacon_of_key = rssi_key_reader(self.mission)
         self.ident = scenario.drone.id
         self.publish_truth = publish_truth
         self.core = DroneCore(scenario, strategy)
@@ -275,10 +276,11 @@ class DroneNode:
         """
         accepted, self._held = self._held, []
         intake = self._intake
+        beacon_of = self._beacon_of_key
         scale = self.clock.time_scale
         for _ in range(len(intake)):
             key, payload, received_ns, delay_ns = intake.popleft()
-            beacon = beacon_of_rssi_key(self.mission, key)
+            beacon = beacon_of(key)
             if beacon is None:
                 self._drop("rssi/key", key)
                 continue

@@ -8,6 +8,7 @@ edit and two missions on one machine can never share a key.
 from __future__ import annotations
 
 import re
+from collections.abc import Callable
 
 from shared.errors import KeyNameError
 
@@ -115,10 +116,23 @@ def chunks_after_prefix(mission: str, key: str) -> list[str] | None:
 
 def beacon_of_rssi_key(mission: str, key: str) -> str | None:
     """The beacon id of a ``beacon/<id>/rssi`` key, or None for any other key."""
-    chunks = chunks_after_prefix(mission, key)
-    if chunks is None or len(chunks) != 3 or chunks[0] != "beacon" or chunks[2] != "rssi":
-        return None
-    return chunks[1]
+    return rssi_key_reader(mission)(key)
+
+
+def rssi_key_reader(mission: str) -> Callable[[str], str | None]:
+    """:func:`beacon_of_rssi_key` for one mission, its prefix built once: the drone
+    calls it for every sample (a thousand beacons: 10 000 a second)."""
+    prefix = f"{mission_prefix(mission)}/beacon/"
+    suffix = "/rssi"
+    shortest = len(prefix) + len(suffix)
+
+    def beacon_of(key: str) -> str | None:
+        if len(key) < shortest or not key.startswith(prefix) or not key.endswith(suffix):
+            return None
+        beacon = key[len(prefix) : -len(suffix)]
+        return None if "/" in beacon else beacon
+
+    return beacon_of
 
 
 def alive_of_key(mission: str, key: str) -> tuple[str, str] | None:

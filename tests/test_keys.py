@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from shared import keys
 from shared.errors import KeyNameError
@@ -46,3 +48,20 @@ def test_parsing_keys_back() -> None:
     assert keys.alive_of_key("m", keys.truth_drone("m", "d1")) is None
     # A mission whose name is a prefix of another never matches the other's keys.
     assert keys.beacon_of_rssi_key("m", keys.beacon_rssi("m2", "b1")) is None
+
+
+@given(
+    st.lists(st.sampled_from(["beacon", "rssi", "b01", "", "x*", "a-b", "m"]), max_size=5).map(
+        "/".join
+    )
+)
+def test_the_rssi_key_reader_agrees_with_splitting_the_key(tail: str) -> None:
+    """The drone's per-sample parser against the plain definition: the chunks after the
+    mission prefix are exactly ``beacon``, an id, ``rssi``."""
+    key = f"rangecover/m/{tail}"
+    chunks = tail.split("/")
+    expected = (
+        chunks[1] if len(chunks) == 3 and chunks[0] == "beacon" and chunks[2] == "rssi" else None
+    )
+    assert keys.rssi_key_reader("m")(key) == expected
+    assert keys.rssi_key_reader("m")(f"rangecover/other/{tail}") is None
