@@ -28,6 +28,7 @@ never subscribes to the beacons' truth.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import Counter, deque
@@ -35,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
+import zenoh.ext
 
 from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
@@ -82,6 +84,12 @@ RESUME_TIMEOUT_S = 1.0
 """How long a restarted drone waits for the recorder's newest truth of its vehicle."""
 RESUME_RETRY_S = 0.05
 SEQ_RATE_MARGIN = 2.0
+CACHE_WALL_S = 60.0
+"""How much of its own output (state, estimate, truth) the drone keeps for a recorder
+that was cut off, in wall seconds: a backhaul outage up to this long loses nothing."""
+HEARTBEAT_S = 0.5
+"""How often the cached publishers announce their newest sequence number, so that a
+reconnected recorder learns of a gap even while nothing new is published."""
 SEQ_JUMP_SLACK = 20
 """A beacon's seq may run ahead of its last one by at most ``SEQ_RATE_MARGIN`` × the
 scenario's RSSI rate × the stamps' difference + ``SEQ_JUMP_SLACK``; a bigger jump
@@ -165,19 +173,28 @@ class DroneNode:
         """Commands refused (``cmd/decode``, ``cmd/refused``, ``cmd/reply``); written by the
         command thread under the core lock."""
 
+    def _cached_publisher(self, key: str) -> zenoh.ext.AdvancedPublisher:
+        """A publisher that keeps its last ``CACHE_WALL_S`` of samples and sends a
+        heartbeat: a recorder cut off (backhaul down) sees the gap in the sequence and
+        fetches what it missed from this cache when the link returns (zenoh-ext)."""
+        per_s = self.clock.time_scale / self.scenario.mission.dt_s
+        return zenoh.ext.declare_advanced_publisher(
+            self.session,
+            key,
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            express=True,
+            cache=zenoh.ext.CacheConfig(max(1, math.ceil(CACHE_WALL_S * per_s))),
+            sample_miss_detection=zenoh.ext.MissDetectionConfig(
+                heartbeat=HEARTBEAT_S, sporadic_heartbeat=None
+            ),
+        )
+
     # -- the main loop -------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
         session = self.session
-        block = zenoh.CongestionControl.BLOCK
-        pub_state = session.declare_publisher(
-            drone_state(self.mission, self.ident), congestion_control=block, express=True
-        )
-        pub_estimate = session.declare_publisher(
-            drone_estimate(self.mission, self.ident), congestion_control=block, express=True
-        )
-        pub_truth = session.declare_publisher(
-            truth_drone(self.mission, self.ident), congestion_control=block, express=True
-        )
+        pub_state = self._cached_publisher(drone_state(self.mission, self.ident))
+        pub_estimate = self._cached_publisher(drone_estimate(self.mission, self.ident))
+        pub_truth = self._cached_publisher(truth_drone(self.mission, self.ident))
         rssi = session.declare_subscriber(
             all_beacon_rssi(self.mission), zenoh.handlers.FifoChannel(RSSI_CHANNEL_CAPACITY)
         )

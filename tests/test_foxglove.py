@@ -185,6 +185,17 @@ def test_scene_and_path_are_throttled_and_the_path_stays_bounded() -> None:
     assert newest["poses"][0]["position"]["x"] == 0.0
 
 
+def test_a_state_recovered_late_is_not_drawn_over_the_newest() -> None:
+    """After a cut link the recorder fetches the drone's missed states from its cache:
+    they arrive after newer ones. They are recorded, but the live views stay current."""
+    views = fx.FoxgloveViews("m")
+    topic = "rangecover/m/drone/d1/state"
+    assert docs(views.observe(topic, state(10_000_000_000, (5.0, 5.0, 5.0)), 1), fx.TOPIC_POSE)
+    assert views.observe(topic, state(4_000_000_000, (1.0, 1.0, 5.0)), 2) == []
+    (pose,) = docs(views.observe(topic, state(10_100_000_000, (5.1, 5.0, 5.0)), 3), fx.TOPIC_POSE)
+    assert pose["pose"]["position"]["x"] == 5.1
+
+
 def test_logs_and_liveliness_become_foxglove_logs() -> None:
     views = fx.FoxgloveViews("m")
     record = LogRecord(

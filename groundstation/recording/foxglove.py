@@ -250,6 +250,8 @@ class FoxgloveViews:
     def observe(self, topic: str, message: object, log_time: int) -> list[View]:
         """The views that ``message`` (received on ``topic`` at ``log_time``) gives."""
         if isinstance(message, DroneState):
+            if self._state is not None and message.stamp_ns < self._state.stamp_ns:
+                return []  # recovered late (a cut link): recorded, but the views stay current
             return self._on_state(message, log_time)
         if isinstance(message, Truth):
             chunks = chunks_after_prefix(self.mission, topic)
@@ -262,6 +264,8 @@ class FoxgloveViews:
                 self._truth_dirty = True
             return []
         if isinstance(message, DroneEstimate):
+            if self._estimate is not None and message.stamp_ns < self._estimate.stamp_ns:
+                return []
             self._estimate = message
             self._estimate_dirty = True
             return []

@@ -31,6 +31,7 @@ from typing import Any
 
 import msgspec
 import zenoh
+import zenoh.ext
 
 from groundstation.recording.metadata import write_header
 from groundstation.recording.reading import RECORDER_METADATA
@@ -87,18 +88,23 @@ class Recorder:
         """Set when writing fails (the recorder then only empties its channels)."""
         self._lock = threading.Lock()
         self._types: dict[str, type[Message] | None] = {}
-        self._subscribers: list[zenoh.Subscriber[Any]] = []
+        self._subscribers: list[zenoh.Subscriber[Any] | zenoh.ext.AdvancedSubscriber[Any]] = []
         self._threads: list[threading.Thread] = []
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable[Any] | None = None
-        self._last_truth: dict[str, bytes] = {}
+        self._last_truth: dict[str, tuple[int, bytes]] = {}
         """The newest payload recorded on each ``truth/drone/<id>`` key: a restarted
         drone asks for it (``get``) to resume from where its vehicle is."""
 
     # -- lifecycle ---------------------------------------------------------------------
     def start(self) -> None:
-        data = self.session.declare_subscriber(
-            mission_all(self.mission), zenoh.handlers.FifoChannel(self.capacity)
+        data = zenoh.ext.declare_advanced_subscriber(
+            self.session,
+            mission_all(self.mission),
+            zenoh.handlers.FifoChannel(self.capacity),
+            # Samples of a cached publisher (the drone's) missed while cut off are
+            # fetched from its cache once the heartbeat shows the gap.
+            recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
         )
         live = self.session.liveliness().declare_subscriber(
             all_alive(self.mission), zenoh.handlers.FifoChannel(self.capacity), history=True
@@ -194,7 +200,11 @@ class Recorder:
             return
         stamp: int = getattr(message, "stamp_ns", 0)
         if message_type is Truth and "/truth/drone/" in key:
-            self._last_truth[key] = payload
+            # The newest by stamp: a sample recovered from the drone's cache after a cut
+            # link arrives after newer ones.
+            newest = self._last_truth.get(key)
+            if newest is None or stamp >= newest[0]:
+                self._last_truth[key] = (stamp, payload)
         with self._lock:
             self.sink.write(key, message_type, payload, self.clock.stamp_ns(), stamp)
 
@@ -207,7 +217,7 @@ class Recorder:
                 return  # undeclared and empty
             with query:
                 wanted = query.key_expr
-                for key, payload in list(self._last_truth.items()):
+                for key, (_, payload) in list(self._last_truth.items()):
                     if wanted.intersects(zenoh.KeyExpr(key)):
                         try:
                             query.reply(key, payload)
