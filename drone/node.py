@@ -22,7 +22,9 @@ Inputs, none of them worked on in a Zenoh callback:
 
 Outputs every tick (``dt_s`` of mission time, on a deadline loop): ``DroneState``,
 ``DroneEstimate`` and, in simulation, the true pose on ``truth/drone/<id>``. The drone
-never subscribes to the beacons' truth.
+never subscribes to the beacons' truth. The three are zenoh-ext advanced publishers that
+keep the last ``CACHE_WALL_S`` in a cache and send a heartbeat, so that a recorder cut
+off by a backhaul outage fetches what it missed when the link returns.
 """
 
 from __future__ import annotations

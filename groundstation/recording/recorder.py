@@ -1,9 +1,12 @@
 """The Zenoh side of the recorder: ``python -m groundstation record``.
 
-:class:`Recorder` subscribes to everything a mission publishes (``rangecover/<m>/**``)
-and to its liveliness tokens (with history, so tokens declared before it are recorded
-too). Zenoh's callbacks do no work: samples wait in bounded FIFO channels, and the
-recorder's own threads take them out, check them, and write them to an
+:class:`Recorder` subscribes to everything a mission publishes (``rangecover/<m>/**``,
+a zenoh-ext advanced subscriber: what a cached publisher — the drone's — sent while the
+recorder was cut off is fetched from that publisher's cache once the link is back, and
+arrives late, with a ``log_time`` after newer samples) and to its liveliness tokens
+(with history, so tokens declared before it are recorded too). Zenoh's callbacks do no
+work: samples wait in bounded FIFO channels, and the recorder's own threads take them
+out, check them, and write them to an
 :class:`~groundstation.recording.writer.McapSink`:
 
 - topic = the key expression; schema = the key's message type (topics.py);
