@@ -378,8 +378,8 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     session. The mission reaches its goal, the ground station hears the drone again soon
     after the link returns, and the recording has every DroneState of the mission: those
     of the cut come from the drone's publisher cache (zenoh-ext) once the link is back.
-    Printed, not asserted: stale ticks across the cut (the
-    relay may hold up forwarding to the drone while it gives up the dead session)."""
+    Printed, not asserted: stale ticks across the cut (the relay may hold up forwarding
+    to the drone while it gives up the dead session)."""
     n = netns
     scenario = tmp_path / "s.toml"
     scenario.write_text(SCENARIO, encoding="utf-8")
@@ -468,8 +468,9 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
         assert any(r.stamp_ns > back_ns for r in rssi), f"no RSSI of {b} recorded after the cut"
     print(
         f"plain relay: backhaul cut {RELAY_BACKHAUL_CUT_S} s wall; watcher heard the drone"
-        f" {heard_s:.2f} s wall after link-up (state {heard.seq}); recording resumed"
-        f" {recorded_s:.2f} s wall after link-up; stale ticks across the cut {stale};"
+        f" {heard_s:.2f} s wall after link-up (state {heard.seq}); first state recorded"
+        f" after link-up stamped {recorded_s:.2f} s wall after it; stale ticks across the"
+        f" cut {stale};"
         f" {len(states)} DroneStates recorded of {states[-1].seq - states[0].seq + 1};"
         f" recorder dropped {dropped}"
     )
