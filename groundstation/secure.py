@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -55,7 +55,7 @@ from shared.keys import (
     truth_beacon,
     truth_drone,
 )
-from shared.session import BLOCK_WAIT_KEY, KEEP_ALIVE_KEY, LEASE_KEY, LOSSY_LINK, RECONNECT_RETRY
+from shared.session import LOSSY_LINK, RECONNECT_RETRY
 
 GROUNDSTATION = "gs"
 DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
@@ -148,17 +148,20 @@ def _tls(certs: Path, cn: str, *, listen: bool) -> dict[str, Any]:
 
 
 def _link(tls: dict[str, Any]) -> dict[str, Any]:
-    """``transport/link`` of a secure configuration: its TLS and the lossy-link timings."""
-    return {
-        "tls": tls,
-        "tx": {
-            "lease": LOSSY_LINK[LEASE_KEY],
-            "keep_alive": LOSSY_LINK[KEEP_ALIVE_KEY],
-            "queue": {
-                "congestion_control": {"block": {"wait_before_close": LOSSY_LINK[BLOCK_WAIT_KEY]}}
-            },
-        },
-    }
+    """``transport/link`` of a secure configuration: its TLS and the lossy-link profile."""
+    return {"tls": tls, **_nested(LOSSY_LINK)["transport"]["link"]}
+
+
+def _nested(settings: Mapping[str, object]) -> dict[str, Any]:
+    """``{"a/b/c": v}`` as ``{"a": {"b": {"c": v}}}``: the shape of a Zenoh config file."""
+    out: dict[str, Any] = {}
+    for key, value in settings.items():
+        *parents, leaf = key.split("/")
+        node = out
+        for part in parents:
+            node = node.setdefault(part, {})
+        node[leaf] = value
+    return out
 
 
 def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:

@@ -114,14 +114,10 @@ def chunks_after_prefix(mission: str, key: str) -> list[str] | None:
     return key[len(prefix) :].split("/")
 
 
-def beacon_of_rssi_key(mission: str, key: str) -> str | None:
-    """The beacon id of a ``beacon/<id>/rssi`` key, or None for any other key."""
-    return rssi_key_reader(mission)(key)
-
-
 def rssi_key_reader(mission: str) -> Callable[[str], str | None]:
-    """:func:`beacon_of_rssi_key` for one mission, its prefix built once: the drone
-    calls it for every sample (a thousand beacons: 10 000 a second)."""
+    """A function from a key to the beacon id of a ``beacon/<id>/rssi`` key of
+    ``mission``, or None for any other key; the prefix is built once, as the drone calls
+    it for every sample (a thousand beacons: 10 000 a second)."""
     prefix = f"{mission_prefix(mission)}/beacon/"
     suffix = "/rssi"
     shortest = len(prefix) + len(suffix)

@@ -40,14 +40,14 @@ def test_names_that_would_break_the_key_space_are_rejected(bad: str) -> None:
 
 
 def test_parsing_keys_back() -> None:
-    assert keys.beacon_of_rssi_key("m", keys.beacon_rssi("m", "b7")) == "b7"
-    assert keys.beacon_of_rssi_key("m", keys.beacon_rssi("other", "b7")) is None
-    assert keys.beacon_of_rssi_key("m", keys.drone_state("m", "d1")) is None
-    assert keys.beacon_of_rssi_key("m", "rangecover/m/beacon/b7/rssi/extra") is None
+    assert keys.rssi_key_reader("m")(keys.beacon_rssi("m", "b7")) == "b7"
+    assert keys.rssi_key_reader("m")(keys.beacon_rssi("other", "b7")) is None
+    assert keys.rssi_key_reader("m")(keys.drone_state("m", "d1")) is None
+    assert keys.rssi_key_reader("m")("rangecover/m/beacon/b7/rssi/extra") is None
     assert keys.alive_of_key("m", keys.alive("m", "beacon", "b7")) == ("beacon", "b7")
     assert keys.alive_of_key("m", keys.truth_drone("m", "d1")) is None
     # A mission whose name is a prefix of another never matches the other's keys.
-    assert keys.beacon_of_rssi_key("m", keys.beacon_rssi("m2", "b1")) is None
+    assert keys.rssi_key_reader("m")(keys.beacon_rssi("m2", "b1")) is None
 
 
 @given(

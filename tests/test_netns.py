@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -103,6 +104,35 @@ def read_recording(path: Path) -> tuple[dict[str, list[bytes]], dict[str, str]]:
     return topics, dropped[0]
 
 
+def spawn_recorder(
+    n: Netns, mcap_path: Path, scenario: Path, clock: MissionClock, zenoh: list[str]
+) -> subprocess.Popen[bytes]:
+    """The ground station's recorder of the mission, in the gs namespace."""
+    return n.spawn(
+        "gs",
+        "groundstation",
+        [
+            "record",
+            *("--mission", MISSION, "--out", str(mcap_path), "--scenario", str(scenario)),
+            *zenoh,
+            *clock.to_argv(),
+        ],
+        name="recorder",
+    )
+
+
+def spawn_watcher(n: Netns, zenoh: list[str]) -> LineReader:
+    """The ground station's live view of the drone's states, in the gs namespace."""
+    watcher = n.spawn(
+        "gs",
+        "tests.netns_harness",
+        ["watch", "--mission", MISSION, *zenoh],
+        name="watcher",
+        stdout_pipe=True,
+    )
+    return LineReader(watcher)
+
+
 def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_path: Path) -> None:
     n = netns
     scenario = tmp_path / "s.toml"
@@ -112,29 +142,13 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
     mcap_path = tmp_path / f"{MISSION}.mcap"
     t0 = time.monotonic()
 
-    recorder = n.spawn(
-        "gs",
-        "groundstation",
-        [
-            "record",
-            *("--mission", MISSION, "--out", str(mcap_path), "--scenario", str(scenario)),
-            *("--mode", "router", "--listen", endpoint),
-            *LOSSY_LINK,
-            *clock.to_argv(),
-        ],
-        name="recorder",
+    recorder = spawn_recorder(
+        n, mcap_path, scenario, clock, [*("--mode", "router", "--listen", endpoint), *LOSSY_LINK]
     )
     client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
     wait_for("the recorder's router", lambda: mcap_path.exists() or recorder.poll(), 15)
     assert recorder.poll() is None, n.log("recorder")
-    watcher = n.spawn(
-        "gs",
-        "tests.netns_harness",
-        ["watch", "--mission", MISSION, "--connect", endpoint],
-        name="watcher",
-        stdout_pipe=True,
-    )
-    live = LineReader(watcher)
+    live = spawn_watcher(n, ["--connect", endpoint])
     common = ["--scenario", str(scenario), *clock.to_argv(), *client]
     for device, group in GROUPS.items():
         n.spawn(device, "beacon", ["--ids", ",".join(group), *common], name=device)
@@ -253,25 +267,8 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
     assert relay.poll() is None, n.log("relay")
     gs = config_of(Device("groundstation", "gs"))
-    recorder = n.spawn(
-        "gs",
-        "groundstation",
-        [
-            "record",
-            *("--mission", MISSION, "--out", str(mcap_path), "--scenario", str(scenario)),
-            *gs,
-            *clock.to_argv(),
-        ],
-        name="recorder",
-    )
-    watcher = n.spawn(
-        "gs",
-        "tests.netns_harness",
-        ["watch", "--mission", MISSION, *gs],
-        name="watcher",
-        stdout_pipe=True,
-    )
-    live = LineReader(watcher)
+    recorder = spawn_recorder(n, mcap_path, scenario, clock, gs)
+    live = spawn_watcher(n, gs)
     common = ["--scenario", str(scenario), *clock.to_argv()]
     for device, group in GROUPS.items():
         for b in group:  # one certificate, so one process, per beacon
@@ -390,25 +387,8 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
     assert relay.poll() is None, n.log("relay")
     client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
-    recorder = n.spawn(
-        "gs",
-        "groundstation",
-        [
-            "record",
-            *("--mission", MISSION, "--out", str(mcap_path), "--scenario", str(scenario)),
-            *client,
-            *clock.to_argv(),
-        ],
-        name="recorder",
-    )
-    watcher = n.spawn(
-        "gs",
-        "tests.netns_harness",
-        ["watch", "--mission", MISSION, *client],
-        name="watcher",
-        stdout_pipe=True,
-    )
-    live = LineReader(watcher)
+    recorder = spawn_recorder(n, mcap_path, scenario, clock, client)
+    live = spawn_watcher(n, client)
     common = ["--scenario", str(scenario), *clock.to_argv(), *client]
     for device, group in GROUPS.items():
         n.spawn(device, "beacon", ["--ids", ",".join(group), *common], name=device)

@@ -166,8 +166,7 @@ def test_stale_rssi_stops_horizontal_motion_only(session: zenoh.Session, tmp_pat
     go = VehicleCommand(0.3, 1.0, 0.0)
     climb = VehicleCommand(0.0, 0.0, 0.5)
     assert node._unless_stale(0, go) == VehicleCommand(0.0, 0.0, 0.0)  # no RSSI yet
-    sample = RssiSample(beacon="b01", seq=0, stamp_ns=NS_PER_S, rssi_dbm=-50.0)
-    node._intake.append((keys.beacon_rssi(MISSION, "b01"), encode(sample), NS_PER_S, None))
+    _push(node, 0, NS_PER_S)
     node._fold_rssi(NS_PER_S)
     assert node.newest_rssi_ns == NS_PER_S
     assert node._unless_stale(NS_PER_S + node.stale_limit_ns, go) == go
