@@ -25,7 +25,6 @@ import logging
 import threading
 from dataclasses import dataclass
 
-import numpy as np
 import zenoh
 
 from beacon.motion import Motion, Static, motion_for
@@ -34,7 +33,6 @@ from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
 from shared.errors import MessageError
 from shared.keys import alive, beacon_rssi, truth_beacon, truth_drone
 from shared.messages import RssiSample, Truth, decode, encode
-from shared.radio import RadioModel
 from shared.scenario import Scenario
 
 _log = logging.getLogger("rangecover.beacon")
@@ -154,7 +152,6 @@ class BeaconNode:
                 truth_drone(self.mission, self.scenario.drone.id), zenoh.handlers.RingChannel(2)
             )
             drone_pose = DronePose(pose_sub)
-        model = RadioModel.from_config(self.scenario.radio)
         seed = self.scenario.mission.seed
         hosted = self._hosted = []
         tokens: list[zenoh.LivelinessToken] = []
@@ -167,8 +164,8 @@ class BeaconNode:
                     assert drone_pose is not None
                     index, spec = specs[ident]
                     motion = motion_for(spec)
-                    source: RssiSource = SimulatedRssi(
-                        model, motion, np.random.default_rng([seed, index]), drone_pose
+                    source: RssiSource = SimulatedRssi.for_beacon(
+                        self.scenario.radio, seed, index, motion, drone_pose
                     )
                     truth_pub: zenoh.Publisher | None = session.declare_publisher(
                         truth_beacon(self.mission, ident), congestion_control=block, express=EXPRESS

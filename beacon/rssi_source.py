@@ -3,9 +3,10 @@
 A source answers ``read(t_s) -> float | None``: the RSSI (dBm) the drone's radio measures
 from this beacon at mission time ``t_s``, or ``None`` when there is no new reading.
 
-- :class:`SimulatedRssi` computes it from eq. (4) (:class:`shared.radio.RadioModel`) at the
+- :class:`SimulatedRssi` computes it with the beacon's simulated channel
+  (:mod:`shared.channel`: eq. (4), offsets, shadowing, fading, loss, quantisation) at the
   3D distance between the beacon (on the ground, at its :mod:`beacon.motion` position) and
-  the drone's true pose, with seeded shadowing.
+  the drone's true pose, seeded.
 - :class:`LineRssiFeed` reads text lines ``<beacon-id> <rssi_dbm>`` from one stream (a
   serial port, a pipe, a file) and keeps the newest unread reading of each beacon it
   knows; :class:`LineRssiSource` is one beacon's view of a feed. One stream can feed many
@@ -29,9 +30,11 @@ from typing import IO, Protocol
 import numpy as np
 
 from beacon.motion import Motion
+from shared.channel import BeaconChannel
 from shared.errors import RangecoverError
 from shared.keys import is_name
-from shared.radio import MAX_DISTANCE_M, RSSI_MAX_DBM, RSSI_MIN_DBM, RadioModel
+from shared.radio import RSSI_MAX_DBM, RSSI_MIN_DBM, RadioModel
+from shared.scenario import RadioConfig
 
 DronePosition = tuple[float, float, float]
 
@@ -64,30 +67,58 @@ class RssiSource(Protocol):
 
 
 class SimulatedRssi:
-    """The RSSI the drone's radio would measure now: eq. (4) plus seeded shadowing.
+    """The RSSI the drone's radio would measure now: the beacon's channel
+    (:class:`shared.channel.BeaconChannel`: eq. (4) plus what ``[radio]`` adds) at the 3D
+    distance between the beacon (on the ground, at its :mod:`beacon.motion` position) and
+    the drone's true pose.
 
     ``drone_position()`` returns the drone's true ``(x, y, z)``, or ``None`` while it is
-    unknown (then ``read`` returns ``None``). Readings below ``sensitivity_dbm`` are not
-    heard (``None``, counted ``below-sensitivity``); readings above
-    :data:`shared.radio.RSSI_MAX_DBM` and drone positions that are not finite are dropped
-    and counted (``out-of-range``, ``drone-position``) in :attr:`dropped`.
+    unknown (then ``read`` returns ``None``). Readings the channel loses, readings below
+    ``sensitivity_dbm`` (not heard), readings above :data:`shared.radio.RSSI_MAX_DBM` and
+    drone positions that are not finite give ``None`` and are counted (``lost``,
+    ``below-sensitivity``, ``out-of-range``, ``drone-position``) in :attr:`dropped`.
+    Build one with :meth:`for_beacon` (the channel of a scenario's beacon), or from a
+    plain :class:`~shared.radio.RadioModel` (the paper's channel).
     """
 
     def __init__(
         self,
-        model: RadioModel,
+        model: RadioModel | BeaconChannel,
         motion: Motion,
         rng: np.random.Generator,
         drone_position: Callable[[], DronePosition | None],
         *,
         sensitivity_dbm: float = RSSI_MIN_DBM,
     ) -> None:
-        self.model = model
+        if isinstance(model, RadioModel):
+            radio = RadioConfig(
+                tx_power_dbm=model.tx_power_dbm,
+                path_loss_exponent=model.path_loss_exponent,
+                shadowing_sigma_db=model.shadowing_sigma_db,
+            )
+            model = BeaconChannel(radio, 0, 0)
+        self.channel = model
         self.motion = motion
         self.rng = rng
         self.drone_position = drone_position
-        self.sensitivity_dbm = max(float(sensitivity_dbm), RSSI_MIN_DBM)
+        self.sensitivity_dbm = max(
+            float(sensitivity_dbm), model.config.sensitivity_dbm, RSSI_MIN_DBM
+        )
         self.dropped: Counter[str] = Counter()
+
+    @classmethod
+    def for_beacon(
+        cls,
+        radio: RadioConfig,
+        seed: int,
+        index: int,
+        motion: Motion,
+        drone_position: Callable[[], DronePosition | None],
+    ) -> SimulatedRssi:
+        """The source of the scenario's beacon number ``index`` (0-based), seeded from
+        the mission seed: the same in ``simulate`` and in the beacon processes."""
+        channel = BeaconChannel(radio, seed, index)
+        return cls(channel, motion, np.random.default_rng([seed, index]), drone_position)
 
     def read(self, t_s: float) -> float | None:
         pose = self.drone_position()
@@ -97,9 +128,10 @@ class SimulatedRssi:
         if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
             self.dropped["drone-position"] += 1
             return None
-        bx, by = self.motion.position(t_s)
-        distance = math.sqrt((x - bx) ** 2 + (y - by) ** 2 + z * z)
-        rssi = self.model.rssi_dbm(min(distance, MAX_DISTANCE_M), self.rng)
+        rssi = self.channel.read((x, y, z), self.motion.position(t_s), self.rng)
+        if rssi is None:
+            self.dropped["lost"] += 1
+            return None
         if rssi < self.sensitivity_dbm:
             self.dropped["below-sensitivity"] += 1
             return None

@@ -1,7 +1,7 @@
 """``python -m groundstation simulate``: a whole mission in one process, deterministic.
 
-The beacons (``beacon.motion`` + ``beacon.rssi_source.SimulatedRssi``, one seeded
-generator per beacon: ``np.random.default_rng([seed, index])``) produce RSSI at
+The beacons (``beacon.motion`` + ``beacon.rssi_source.SimulatedRssi``, each with its
+seeded channel, ``shared.channel``) produce RSSI at
 ``[radio] rate_hz`` from the drone's TRUE pose; the :class:`drone.core.DroneCore` gets
 only ``(beacon id, rssi, time)`` and its own pose, and the unicycle flies its command for
 ``dt_s``. Time is counted in integer nanoseconds so that the schedule of samples and
@@ -29,7 +29,6 @@ from drone.core import Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
-from shared.radio import RadioModel
 from shared.result import MissionResult, mission_result, result_json
 from shared.scenario import Scenario, load_scenario
 
@@ -81,12 +80,11 @@ def simulate(
     core.command("start")
     drone = scenario.drone
     vehicle = Unicycle.for_drone(drone)
-    model = RadioModel.from_config(scenario.radio)
     seed = scenario.mission.seed
     motions = [motion_for(b) for b in scenario.beacons]
     radio_at: list[tuple[float, float, float]] = [vehicle.pose.xyz()]
     sources = [
-        SimulatedRssi(model, m, np.random.default_rng([seed, i]), lambda: radio_at[0])
+        SimulatedRssi.for_beacon(scenario.radio, seed, i, m, lambda: radio_at[0])
         for i, m in enumerate(motions)
     ]
     ids = scenario.beacon_ids()

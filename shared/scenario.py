@@ -50,10 +50,47 @@ class DroneConfig:
 
 @dataclass(frozen=True)
 class RadioConfig:
+    """``[radio]``: the nominal model of eq. (4) (what the drone is told: ``tx_power_dbm``,
+    ``path_loss_exponent``, ``shadowing_sigma_db``, ``rate_hz``) and the simulated channel
+    beyond it (what only the simulated beacons use, :mod:`shared.channel`). ``preset``
+    names a set of channel values; keys given beside it override them."""
+
     tx_power_dbm: float = -40.0
     path_loss_exponent: float = 2.0
     shadowing_sigma_db: float = 0.0
     rate_hz: float = 10.0
+    preset: str = "paper"
+    tx_offset_db: float = 0.0
+    """Each beacon's true p_t is drawn uniformly within ± this of ``tx_power_dbm``."""
+    path_loss_exponent_spread: float = 0.0
+    """Each beacon's true ε is drawn uniformly within ± this of ``path_loss_exponent``."""
+    shadowing_decorrelation_m: float = 0.0
+    """0: i.i.d. shadowing per reading (the paper); > 0: a spatial field over the drone's
+    position with correlation exp(−d / this) (Gudmundson)."""
+    fading_k_db: float = math.inf
+    """Rician K factor of fast fading, independent per reading; inf: no fading."""
+    quantization_db: float = 0.0
+    """Readings are rounded to multiples of this (1.0: integer dBm); 0: not rounded."""
+    loss_rate: float = 0.0
+    """Probability that a reading is lost."""
+    sensitivity_dbm: float = -200.0
+    """Readings below this are not heard."""
+
+
+RADIO_PRESETS: dict[str, dict[str, float]] = {
+    "paper": {},
+    "field": {
+        "tx_offset_db": 3.0,
+        "path_loss_exponent_spread": 0.3,
+        "shadowing_sigma_db": 3.0,
+        "shadowing_decorrelation_m": 5.0,
+        "fading_k_db": 6.0,
+        "quantization_db": 1.0,
+        "loss_rate": 0.1,
+        "sensitivity_dbm": -95.0,
+    },
+}
+"""``[radio] preset``: channel values that the keys of ``[radio]`` override."""
 
 
 @dataclass(frozen=True)
@@ -203,31 +240,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     )
     r.known_keys("drone", d, set(DroneConfig.__dataclass_fields__))
 
-    rd = r.table(data, "radio")
-    rdf = RadioConfig()
-    radio = RadioConfig(
-        tx_power_dbm=r.number(rd, "radio", "tx_power_dbm", rdf.tx_power_dbm),
-        path_loss_exponent=r.number(
-            rd,
-            "radio",
-            "path_loss_exponent",
-            rdf.path_loss_exponent,
-            lambda x: x > 0,
-            "must be > 0",
-        ),
-        shadowing_sigma_db=r.number(
-            rd,
-            "radio",
-            "shadowing_sigma_db",
-            rdf.shadowing_sigma_db,
-            lambda x: 0 <= x <= 30,
-            "must be in [0, 30]",
-        ),
-        rate_hz=r.number(
-            rd, "radio", "rate_hz", rdf.rate_hz, lambda x: 0 < x <= 1000, "must be in (0, 1000]"
-        ),
-    )
-    r.known_keys("radio", rd, set(RadioConfig.__dataclass_fields__))
+    radio = r.radio(r.table(data, "radio"))
 
     n = r.table(data, "navigation")
     ndf = NavigationConfig()
@@ -420,6 +433,45 @@ class _Reader:
                 raise self.fail(where, value, "must hold finite numbers")
             out.append(float(item))
         return tuple(out)
+
+    def radio(self, rd: Mapping[str, Any]) -> RadioConfig:
+        self.known_keys("radio", rd, set(RadioConfig.__dataclass_fields__))
+        preset = self.string(rd, "radio", "preset", RadioConfig.preset)
+        if preset not in RADIO_PRESETS:
+            raise self.fail("[radio] preset", preset, f"must be one of {', '.join(RADIO_PRESETS)}")
+        base = replace(RadioConfig(), preset=preset, **RADIO_PRESETS[preset])
+
+        def number(key: str, rule: Callable[[float], bool], text: str) -> float:
+            return self.number(rd, "radio", key, getattr(base, key), rule, text)
+
+        fading = rd.get("fading_k_db", base.fading_k_db)
+        if not (isinstance(fading, float) and fading == math.inf):
+            fading = number("fading_k_db", lambda x: -30 <= x <= 60, "must be in [-30, 60] or inf")
+        eps = number("path_loss_exponent", lambda x: 0 < x <= 10, "must be in (0, 10]")
+        return replace(
+            base,
+            tx_power_dbm=number("tx_power_dbm", lambda x: -150 <= x <= 50, "must be in [-150, 50]"),
+            path_loss_exponent=eps,
+            shadowing_sigma_db=number(
+                "shadowing_sigma_db", lambda x: 0 <= x <= 30, "must be in [0, 30]"
+            ),
+            rate_hz=number("rate_hz", lambda x: 0 < x <= 1000, "must be in (0, 1000]"),
+            tx_offset_db=number("tx_offset_db", lambda x: 0 <= x <= 30, "must be in [0, 30]"),
+            path_loss_exponent_spread=number(
+                "path_loss_exponent_spread",
+                lambda x: 0 <= x < eps,
+                "must be >= 0 and below path_loss_exponent",
+            ),
+            shadowing_decorrelation_m=number(
+                "shadowing_decorrelation_m", lambda x: 0 <= x <= 1e4, "must be in [0, 10000]"
+            ),
+            fading_k_db=fading,
+            quantization_db=number("quantization_db", lambda x: 0 <= x <= 10, "must be in [0, 10]"),
+            loss_rate=number("loss_rate", lambda x: 0 <= x < 1, "must be in [0, 1)"),
+            sensitivity_dbm=number(
+                "sensitivity_dbm", lambda x: -200 <= x <= 50, "must be in [-200, 50]"
+            ),
+        )
 
     def geofence(self, table: object) -> GeofenceConfig:
         if not isinstance(table, dict):
