@@ -39,13 +39,15 @@ from functools import cached_property
 from drone.localization import Point
 from drone.ranging import RangeBank, RangeFilterConfig, RangeTable
 from drone.strategies import make_strategy
-from drone.strategies.base import Plan, View
+from drone.strategies.base import Belief, Plan, View
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.messages import BeaconEstimate
 from shared.radio import RSSI_MAX_DBM, RSSI_MIN_DBM, RadioModel
 from shared.scenario import Scenario
 
 COORD_MAX_M = 1e7
+_VAR_MAX = 1e14
+"""Covariances are clamped to the bounds of BeaconEstimate.covariance (m²)."""
 ALTITUDE_TOL_M = 1e-6
 _ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 COMMANDS = ("start", "hold", "resume", "land", "abort")
@@ -89,6 +91,10 @@ class Decision:
     """Every beacon's filtered range this step (arrays; see :class:`RangeTable`)."""
     positions: Mapping[str, Point | None] = field(default_factory=dict, repr=False, compare=False)
     """The position estimates the strategy used this step."""
+    beliefs: Mapping[str, Belief] = field(default_factory=dict, repr=False, compare=False)
+    """Their uncertainty, by beacon."""
+    confidence: float | None = None
+    """The strategy's probability that every target is in the footprint (see Plan)."""
 
     @cached_property
     def estimates(self) -> tuple[BeaconEstimate, ...]:
@@ -98,12 +104,7 @@ class Decision:
         if table is None:
             return ()
         return tuple(
-            BeaconEstimate(
-                beacon=b,
-                range_m=min(float(d), COORD_MAX_M),
-                range_rate_mps=float(rate),
-                position=self.positions.get(b),
-            )
+            _estimate(b, d, rate, self.positions.get(b), self.beliefs.get(b))
             for b, d, rate in zip(table.ids, table.d.tolist(), table.rate.tolist(), strict=True)
         )
 
@@ -298,12 +299,33 @@ class DroneCore:
             max_range_m=max_range,
             ranges=ranges,
             positions=plan.estimates,
+            beliefs=plan.beliefs,
+            confidence=plan.confidence,
             center=plan.center,
             radius_m=plan.radius_m,
             goal_reached=self._mode == Mode.HOVERING,
             stopped=self._stopped,
             revisit_s=plan.revisit_s if self._mode == Mode.CRUISING else None,
         )
+
+
+def _estimate(
+    beacon: str, d: float, rate: float, position: Point | None, belief: Belief | None
+) -> BeaconEstimate:
+    if belief is None:
+        return BeaconEstimate(
+            beacon=beacon, range_m=min(d, COORD_MAX_M), range_rate_mps=rate, position=position
+        )
+    cov = tuple(max(-_VAR_MAX, min(_VAR_MAX, c)) for c in belief.covariance)
+    return BeaconEstimate(
+        beacon=beacon,
+        range_m=min(d, COORD_MAX_M),
+        range_rate_mps=rate,
+        position=position,
+        covariance=(cov[0], cov[1], cov[2]) if all(math.isfinite(c) for c in cov) else None,
+        tx_offset_db=belief.tx_offset_db,
+        tx_offset_sd_db=belief.tx_offset_sd_db,
+    )
 
 
 def _number(value: object) -> float:

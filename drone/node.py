@@ -422,6 +422,7 @@ class DroneNode:
             beacons=len(decision.estimates),
             goal_reached=decision.goal_reached,
             dropped=dropped,
+            confidence=decision.confidence,
         )
         estimate = DroneEstimate(
             drone=self.ident,
@@ -430,6 +431,7 @@ class DroneNode:
             beacons=decision.estimates,
             center=decision.center,
             radius_m=None if decision.radius_m is None else min(decision.radius_m, COORD_MAX_M),
+            confidence=decision.confidence,
         )
         return state, estimate
 

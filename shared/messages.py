@@ -27,6 +27,9 @@ Distance = Annotated[float, msgspec.Meta(ge=0.0, le=1e7)]
 Rate = Annotated[float, msgspec.Meta(ge=-1e4, le=1e4)]
 Ident = Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z0-9_\-]{1,64}$(?!\n)")]
 Count = Annotated[int, msgspec.Meta(ge=0)]
+Variance = Annotated[float, msgspec.Meta(ge=-1e14, le=1e14)]
+Probability = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Decibel = Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]
 
 
 class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
@@ -59,6 +62,9 @@ class DroneState(Message, frozen=True):
     goal_reached: bool = False
     dropped: dict[str, Count] = msgspec.field(default_factory=dict)
     """Inputs dropped since start, per reason (e.g. ``rssi/decode``, ``rssi/stale``)."""
+    confidence: Probability | None = None
+    """The drone's own probability, under its estimates' uncertainty, that every target
+    is in the camera's footprint now (None before it has an estimate of every target)."""
 
 
 class BeaconEstimate(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
@@ -68,6 +74,12 @@ class BeaconEstimate(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     range_m: Distance
     range_rate_mps: Rate
     position: tuple[Coordinate, Coordinate] | None = None
+    covariance: tuple[Variance, Variance, Variance] | None = None
+    """The position's covariance (m²): σₓₓ, σₓᵧ, σᵧᵧ."""
+    tx_offset_db: Decibel | None = None
+    """The estimated offset of this beacon's p_t from the nominal one (dB)…"""
+    tx_offset_sd_db: Decibel | None = None
+    """…and its standard deviation (dB)."""
 
 
 class DroneEstimate(Message, frozen=True):
@@ -80,6 +92,8 @@ class DroneEstimate(Message, frozen=True):
     center: tuple[Coordinate, Coordinate] | None = None
     """Where the strategy believes the centre of the smallest circle is, if it does."""
     radius_m: Distance | None = None
+    confidence: Probability | None = None
+    """As :attr:`DroneState.confidence`."""
 
 
 class Truth(Message, frozen=True):

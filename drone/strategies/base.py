@@ -109,6 +109,17 @@ class View:
 
 
 @dataclass(frozen=True)
+class Belief:
+    """How sure a strategy's tracker is of one beacon."""
+
+    covariance: tuple[float, float, float]
+    """Of the position estimate (m²): σₓₓ, σₓᵧ, σᵧᵧ."""
+    tx_offset_db: float | None = None
+    """The beacon's p_t minus the nominal one, as estimated (dB), and its deviation."""
+    tx_offset_sd_db: float | None = None
+
+
+@dataclass(frozen=True)
 class Plan:
     """A strategy's answer for one step."""
 
@@ -128,6 +139,11 @@ class Plan:
     mode), in mode CRUISING."""
     revisit_s: float | None = None
     """While cruising: every target is in the camera's footprint at least once this often."""
+    beliefs: Mapping[str, Belief] = field(default_factory=dict)
+    """The uncertainty of ``estimates``, by beacon (where the tracker states one)."""
+    confidence: float | None = None
+    """The strategy's probability that every target is in the footprint at the altitude
+    it asks for (None when it cannot say)."""
 
 
 class Strategy(ABC):
