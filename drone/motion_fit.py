@@ -50,6 +50,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from shared.radio import RadioModel
+
 _LN10 = math.log(10.0)
 _RIDGE = 1e-9
 """Added to the normal matrix: negligible information, and never a singular matrix."""
@@ -57,11 +59,8 @@ _RIDGE = 1e-9
 
 @dataclass(frozen=True)
 class MotionFitConfig:
-    tx_power_dbm: float = -40.0
-    path_loss_exponent: float = 2.0
-    sigma_db: float = 0.0
-    """Shadowing σ (dB); a floor applies so a noise-free radio stays well posed."""
     sigma_floor_db: float = 1e-3
+    """The model's shadowing σ is floored here, so a noise-free radio stays well posed."""
     speed_prior_mps: float = 0.2
     """Standard deviation of the prior on each velocity component (m/s)."""
     min_readings: int = 12
@@ -116,10 +115,13 @@ Data = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndar
 class MotionFit:
     """Per-slot histories and fits; slots are small integers chosen by the caller."""
 
-    def __init__(self, config: MotionFitConfig, capacity: int = 16, history: int = 256) -> None:
+    def __init__(
+        self, model: RadioModel, config: MotionFitConfig, capacity: int = 16, history: int = 256
+    ) -> None:
+        self.model = model
         self.config = config
-        self._r = max(config.sigma_db, config.sigma_floor_db) ** 2
-        self._gain = 10.0 * config.path_loss_exponent / _LN10
+        self._r = max(model.shadowing_sigma_db, config.sigma_floor_db) ** 2
+        self._gain = 10.0 * model.path_loss_exponent / _LN10
         self._v_mean = np.zeros(2)
         self._v_info = np.eye(2) / config.speed_prior_mps**2
         self._t_ref = 0.0
@@ -276,7 +278,7 @@ class MotionFit:
         dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
         dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
         rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
-        e = p - (cfg.tx_power_dbm - 5.0 * cfg.path_loss_exponent * np.log10(rho))
+        e = p - self.model.mean_rssi(rho)
         we = w * e
         chi2 = np.einsum("ij,ij->i", we, e) / self._r
         dv = theta[:, 2:4] - self._v_mean
@@ -357,8 +359,7 @@ class MotionFit:
         rows = np.arange(k)
         last = self._n[slots] - 1
         recent = np.clip(last[:, None] - np.arange(10)[None, :], 0, None)
-        eps10 = 10.0 * cfg.path_loss_exponent
-        d3_sq = 10.0 ** (2.0 * (cfg.tx_power_dbm - self._data[4, slots[:, None], recent]) / eps10)
+        d3_sq = self.model.median_distance_sq(self._data[4, slots[:, None], recent])
         px, py, pz = (self._data[i, slots, last] for i in (1, 2, 3))
         ground = np.sqrt(np.maximum(np.median(d3_sq, axis=1) - pz**2, 0.25))
         angles = 2.0 * math.pi * np.arange(ring) / ring

@@ -415,7 +415,7 @@ class DroneNode:
             stamp_ns=t_ns,
             position=pose.xyz(),
             heading_rad=pose.heading,
-            speed_mps=flown.v if flown.w == 0.0 else 0.0,  # w ≠ 0 moves only vertically
+            speed_mps=flown.v,
             mode=str(decision.mode),
             farthest=decision.farthest,
             max_range_m=None if max_range is None else min(max_range, COORD_MAX_M),

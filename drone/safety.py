@@ -146,18 +146,17 @@ def limit_command(
     v = command.v if math.isfinite(command.v) else 0.0
     u = max(-limits.u_max, min(limits.u_max, u))
     v = max(0.0, min(limits.v_max, v))
-    if w != 0.0:
-        return VehicleCommand(0.0, 0.0, w)  # the vehicle climbs xor moves (drone.vehicle)
     if fence is None or v == 0.0:
-        return VehicleCommand(u, v, 0.0)
+        return VehicleCommand(u, v, w)
     if not contains(fence, pose.x, pose.y):
-        return _come_back(fence, pose, v, limits)
+        back = _come_back(fence, pose, v, limits)
+        return VehicleCommand(back.u, back.v, w)
     vehicle = Unicycle(pose, limits.v_max, limits.u_max, limits.w_max, limits.z_min, limits.z_max)
     for scale in (1.0, *SLOWER):
-        candidate = VehicleCommand(u, v * scale, 0.0)
+        candidate = VehicleCommand(u, v * scale, w)
         if _stays_inside(vehicle, candidate, dt, fence):
             return candidate
-    return VehicleCommand(_turn_toward(_bearing_error(fence, pose), limits), 0.0, 0.0)
+    return VehicleCommand(_turn_toward(_bearing_error(fence, pose), limits), 0.0, w)
 
 
 def _stays_inside(vehicle: Unicycle, cmd: VehicleCommand, dt: float, fence: Fence) -> bool:

@@ -2,11 +2,11 @@
 
     ẋ = v cos θ,   ẏ = v sin θ,   θ̇ = u,   ż = w
 
-with |u| ≤ ū, 0 ≤ v ≤ v̄, |w| ≤ w̄ and z kept in [z_min, z_max]. As in the paper,
-horizontal and vertical motion are separate: a command with w ≠ 0 moves only
-vertically (u and v are treated as 0). A command is held constant over one control
-period and integrated exactly: a straight segment when u ≈ 0, a circular arc of radius
-v/u otherwise. A non-finite component of a command counts as 0 (stop), never as a
+with |u| ≤ ū, 0 ≤ v ≤ v̄, |w| ≤ w̄ and z kept in [z_min, z_max]; the four equations
+hold at once, so the drone may climb while it flies (the paper's Algorithm 1 only
+commands w once it has stopped, and its strategy still does so). A command is held
+constant over one control period and integrated exactly: a straight segment when
+u ≈ 0, a circular arc of radius v/u otherwise, and z moving at w. A non-finite component of a command counts as 0 (stop), never as a
 crash.
 """
 
@@ -102,13 +102,11 @@ class Unicycle:
         return self._pose
 
     def limit(self, cmd: VehicleCommand) -> VehicleCommand:
-        """The command the vehicle actually flies: clamped, and vertical xor horizontal."""
+        """The command the vehicle actually flies: each component clamped to its limit."""
         w = _clip(_finite_or_zero(cmd.w), -self.w_max, self.w_max)
-        if w != 0.0:
-            return VehicleCommand(0.0, 0.0, w)
         u = _clip(_finite_or_zero(cmd.u), -self.u_max, self.u_max)
         v = _clip(_finite_or_zero(cmd.v), 0.0, self.v_max)
-        return VehicleCommand(u, v, 0.0)
+        return VehicleCommand(u, v, w)
 
     def predict(self, cmd: VehicleCommand, dt: float) -> Pose:
         """The pose after flying ``cmd`` for ``dt`` seconds, without moving."""
@@ -116,9 +114,7 @@ class Unicycle:
             return self._pose
         c = self.limit(cmd)
         p = self._pose
-        if c.w != 0.0:
-            z = _clip(p.z + c.w * dt, self.z_min, self.z_max)
-            return Pose(p.x, p.y, z, p.heading)
+        z = _clip(p.z + c.w * dt, self.z_min, self.z_max) if c.w != 0.0 else p.z
         turn = c.u * dt
         if abs(turn) < _STRAIGHT:
             x = p.x + c.v * dt * math.cos(p.heading)
@@ -127,7 +123,7 @@ class Unicycle:
             radius = c.v / c.u
             x = p.x + radius * (math.sin(p.heading + turn) - math.sin(p.heading))
             y = p.y - radius * (math.cos(p.heading + turn) - math.cos(p.heading))
-        return Pose(x, y, p.z, wrap_angle(p.heading + turn))
+        return Pose(x, y, z, wrap_angle(p.heading + turn))
 
     def apply(self, cmd: VehicleCommand, dt: float) -> Pose:
         """Fly ``cmd`` for ``dt`` seconds and return the new pose."""

@@ -6,12 +6,13 @@ in every part, and each part is a ``[radio]`` key (``preset = "field"`` sets the
 - **its own transmitter**: the true p_t of each beacon is drawn uniformly within
   ±``tx_offset_db`` of the nominal one, its true ε within ±``path_loss_exponent_spread``;
 - **shadowing that is a place, not a draw**: with ``shadowing_decorrelation_m`` L > 0 the
-  shadowing is a zero-mean Gaussian random field over the drone's ground position with
-  the exponential correlation of Gudmundson's model, ρ(Δ) = exp(−|Δ| / L), and standard
-  deviation ``shadowing_sigma_db`` — the drone that comes back to a place reads the same
-  value there. The field is a sum of ``features`` random Fourier features: for
-  ρ(Δ) = exp(−|Δ|/L) in 2D the spectral density is the bivariate Cauchy law scaled by
-  1/L, so f(x) = σ √(2/N) Σₖ cos(ωₖ·x + φₖ) with ωₖ = gₖ / (|tₖ| L), gₖ ~ N(0, I₂),
+  shadowing is a zero-mean Gaussian random field over the drone's position (x, y, z)
+  with the exponential correlation of Gudmundson's model, ρ(Δ) = exp(−|Δ| / L), and
+  standard deviation ``shadowing_sigma_db`` — the drone that comes back to a place reads
+  the same value there, and one that climbs L decorrelates as one that flies L. The
+  field is a sum of ``features`` random Fourier features: for ρ(Δ) = exp(−|Δ|/L) in 3D
+  the spectral density is the trivariate Cauchy law scaled by 1/L, so
+  f(x) = σ √(2/N) Σₖ cos(ωₖ·x + φₖ) with ωₖ = gₖ / (|tₖ| L), gₖ ~ N(0, I₃),
   tₖ ~ N(0, 1), φₖ ~ U(0, 2π) has exactly that covariance in expectation and is nearly
   Gaussian for N in the hundreds; with L = 0 each reading draws its own shadowing
   (the paper);
@@ -44,24 +45,24 @@ _PER_READING = 0xFADE
 
 
 class ShadowingField:
-    """A seeded Gaussian random field over the plane with exponential correlation."""
+    """A seeded Gaussian random field over space with exponential correlation."""
 
     def __init__(
         self, sigma_db: float, decorrelation_m: float, rng: np.random.Generator, features: int
     ) -> None:
         self.sigma_db = float(sigma_db)
         self.decorrelation_m = float(decorrelation_m)
-        g = rng.standard_normal((features, 2))
+        g = rng.standard_normal((features, 3))
         t = np.abs(rng.standard_normal(features))
         self._omega = g / (np.maximum(t, 1e-12) * self.decorrelation_m)[:, None]
         self._phase = rng.uniform(0.0, 2.0 * math.pi, features)
         self._amplitude = self.sigma_db * math.sqrt(2.0 / features)
 
-    def __call__(self, xy: np.ndarray) -> np.ndarray:
-        """The field at ``xy`` ((2,) or (n, 2) metres): dB, one value per point."""
-        points = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+    def __call__(self, xyz: np.ndarray) -> np.ndarray:
+        """The field at ``xyz`` ((3,) or (n, 3) metres): dB, one value per point."""
+        points = np.atleast_2d(np.asarray(xyz, dtype=np.float64))
         values = self._amplitude * np.cos(points @ self._omega.T + self._phase).sum(axis=1)
-        return values if np.ndim(xy) > 1 else values[:1]
+        return values if np.ndim(xyz) > 1 else values[:1]
 
 
 class BeaconChannel:
@@ -122,7 +123,7 @@ class BeaconChannel:
         distance = math.sqrt((x - bx) ** 2 + (y - by) ** 2 + z * z)
         rssi = self.model.rssi_dbm(min(distance, MAX_DISTANCE_M), rng)
         if self.field is not None:
-            rssi += float(self.field(np.array([x, y]))[0])
+            rssi += float(self.field(np.array([x, y, z]))[0])
         rssi += self.fading_db()
         if cfg.loss_rate > 0 and self._draws.random() < cfg.loss_rate:
             return None

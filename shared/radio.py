@@ -122,6 +122,18 @@ class RadioModel:
         p = _rssi(rssi_dbm)
         return 10.0 ** ((self.tx_power_dbm - p) / (10.0 * self.path_loss_exponent))
 
+    def median_distance_sq(self, rssi_dbm: np.ndarray) -> np.ndarray:
+        """D̂² for an array of readings (unchecked; numpy-friendly)."""
+        return np.power(10.0, (self.tx_power_dbm - rssi_dbm) / (5.0 * self.path_loss_exponent))
+
+    def mean_rssi(self, distance_sq_3d: np.ndarray) -> np.ndarray:
+        """Eq. (4) without noise for an array of squared 3D distances (unchecked,
+        floored at MIN_DISTANCE_M²)."""
+        floor = MIN_DISTANCE_M * MIN_DISTANCE_M
+        return self.tx_power_dbm - 5.0 * self.path_loss_exponent * np.log10(
+            np.maximum(distance_sq_3d, floor)
+        )
+
     def distance_3d_m(self, rssi_dbm: float, unbiased: Unbiased = "mean") -> float:
         """Inverse of eq. (4): the 3D range of one reading (see the module docstring).
 

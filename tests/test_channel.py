@@ -27,8 +27,8 @@ def _fields(sigma: float, length: float, count: int) -> list[ShadowingField]:
 @pytest.mark.parametrize("length", [2.0, 5.0, 10.0])
 def test_the_field_has_the_stated_deviation_and_exponential_correlation(length: float) -> None:
     fields = _fields(3.0, length, 600)
-    origin = np.array([[1.0, 2.0]])
-    direction = np.array([math.cos(0.7), math.sin(0.7)])
+    origin = np.array([[1.0, 2.0, 5.0]])
+    direction = np.array([math.cos(0.7), math.sin(0.7) * 0.6, math.sin(0.7) * 0.8])
     at0 = np.array([f(origin)[0] for f in fields])
     assert np.std(at0) == pytest.approx(3.0, rel=0.1)
     for lag, tol in ((0.5 * length, 0.08), (length, 0.08), (3.0 * length, 0.08)):
@@ -38,8 +38,10 @@ def test_the_field_has_the_stated_deviation_and_exponential_correlation(length: 
 
 
 def test_the_field_is_a_place_the_same_value_on_revisit() -> None:
-    channel = BeaconChannel(replace(FIELD, fading_k_db=math.inf, loss_rate=0.0), 3, 2)
-    path = [(0.0, 0.0, 5.0), (4.0, 1.0, 5.0), (9.0, -3.0, 5.0), (0.0, 0.0, 5.0)]
+    channel = BeaconChannel(
+        replace(FIELD, fading_k_db=math.inf, loss_rate=0.0, quantization_db=0.0), 3, 2
+    )
+    path = [(0.0, 0.0, 5.0), (4.0, 1.0, 5.0), (0.0, 0.0, 9.0), (0.0, 0.0, 5.0)]
     values = [channel.read(p, (5.0, 5.0), None) for p in path]
     assert values[0] == values[3]
     assert len({values[0], values[1], values[2]}) == 3

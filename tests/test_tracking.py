@@ -9,6 +9,7 @@ import pytest
 from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
+from shared.radio import RadioModel
 
 TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
 Z = 5.0
@@ -47,8 +48,9 @@ def orbit(
 
 
 def test_noise_free_fixes_are_exact_and_certain() -> None:
-    tracker = GroupTracker(TrackerConfig())
-    fly(tracker, orbit(60))
+    # p_t and ε offsets are estimated too: 12 s of orbit separate them from the range
+    tracker = GroupTracker(RadioModel(), TrackerConfig())
+    fly(tracker, orbit(120))
     snap = tracker.snapshot()
     assert snap.trusted.all()
     np.testing.assert_allclose(snap.positions, TARGETS, atol=1e-6)
@@ -57,7 +59,7 @@ def test_noise_free_fixes_are_exact_and_certain() -> None:
 
 
 def test_a_straight_path_is_never_trusted() -> None:
-    tracker = GroupTracker(TrackerConfig())
+    tracker = GroupTracker(RadioModel(), TrackerConfig())
     fly(tracker, [(0.1 * i, 0.0) for i in range(100)])
     snap = tracker.snapshot()
     assert not snap.trusted.any()  # the mirror image explains the ranges equally well
@@ -66,7 +68,7 @@ def test_a_straight_path_is_never_trusted() -> None:
 
 @pytest.mark.parametrize("sigma_db", [2.0, 4.0])
 def test_noisy_fixes_converge_and_their_spread_is_honest(sigma_db: float) -> None:
-    tracker = GroupTracker(TrackerConfig(shadowing_sigma_db=sigma_db))
+    tracker = GroupTracker(RadioModel(shadowing_sigma_db=sigma_db), TrackerConfig())
     fly(tracker, orbit(3000, radius=4.0), sigma_db=sigma_db, seed=3)
     snap = tracker.snapshot()
     error = np.hypot(*(snap.positions - TARGETS).T)
@@ -76,9 +78,8 @@ def test_noisy_fixes_converge_and_their_spread_is_honest(sigma_db: float) -> Non
     assert np.median(error / snap.sd) < 3.0
 
 
-def test_weights_from_the_readings_would_bias_the_fix() -> None:
-    # Regression guard for the weighting: the fix must not be pulled toward the drone.
-    tracker = GroupTracker(TrackerConfig(shadowing_sigma_db=2.0, ekf=False))
+def test_the_fix_is_not_pulled_toward_the_drone() -> None:
+    tracker = GroupTracker(RadioModel(shadowing_sigma_db=2.0), TrackerConfig())
     fly(tracker, orbit(3000, radius=4.0), sigma_db=2.0, seed=5)
     snap = tracker.snapshot()
     center = np.array([5.0, 5.0])
@@ -88,7 +89,7 @@ def test_weights_from_the_readings_would_bias_the_fix() -> None:
 
 def test_moving_targets_are_tracked_with_their_velocity() -> None:
     velocities = np.array([[0.1, 0.0], [0.05, 0.0], [0.2, 0.0], [0.0, 0.0]])
-    tracker = GroupTracker(TrackerConfig(mobile=True))
+    tracker = GroupTracker(RadioModel(), TrackerConfig(mobile=True))
     fly(tracker, orbit(300), velocities=velocities)
     snap = tracker.snapshot()
     now = TARGETS + velocities * 29.9
@@ -97,7 +98,7 @@ def test_moving_targets_are_tracked_with_their_velocity() -> None:
 
 
 def test_forget_and_rejoin() -> None:
-    tracker = GroupTracker(TrackerConfig())
+    tracker = GroupTracker(RadioModel(), TrackerConfig())
     fly(tracker, orbit(60))
     tracker.forget("b1")
     assert "b1" not in tracker.snapshot().ids
@@ -107,7 +108,7 @@ def test_forget_and_rejoin() -> None:
 
 
 def test_many_beacons_grow_the_arrays() -> None:
-    tracker = GroupTracker(TrackerConfig(), capacity=2)
+    tracker = GroupTracker(RadioModel(), TrackerConfig(), capacity=2)
     for i in range(40):
         tracker.observe(f"x{i}", -55.0, 0.0)
     tracker.add(Pose(0.0, 0.0, Z, 0.0), None, 0.0)
@@ -120,7 +121,7 @@ DRIFT = np.array([[0.1, 0.0], [0.05, 0.0], [0.2, 0.0], [0.0, 0.0]])
 
 
 def test_a_moving_target_seen_from_a_straight_leg_is_not_trusted() -> None:
-    tracker = GroupTracker(TrackerConfig(mobile=True))
+    tracker = GroupTracker(RadioModel(), TrackerConfig(mobile=True))
     # (a scan starts some fits on the drone's line, where the normal matrix is singular)
     fly(tracker, [(0.05 * i - 5.0, -3.0) for i in range(300)], velocities=DRIFT)
     snap = tracker.snapshot()
@@ -130,7 +131,7 @@ def test_a_moving_target_seen_from_a_straight_leg_is_not_trusted() -> None:
 
 @pytest.mark.parametrize("seed", [1, 2])
 def test_moving_targets_under_two_db_are_placed_within_their_spread(seed: int) -> None:
-    tracker = GroupTracker(TrackerConfig(mobile=True, shadowing_sigma_db=2.0))
+    tracker = GroupTracker(RadioModel(shadowing_sigma_db=2.0), TrackerConfig(mobile=True))
     fly(tracker, orbit(600, radius=4.0), sigma_db=2.0, seed=seed, velocities=DRIFT)
     snap = tracker.snapshot()
     now = TARGETS + DRIFT * 59.9
@@ -146,9 +147,9 @@ def test_the_group_prior_learns_the_common_direction() -> None:
     # tighter with the group's prior than with the plain N(0, 0.2²) one.
     errors = {}
     for group in (False, True):
-        tracker = GroupTracker(TrackerConfig(mobile=True, shadowing_sigma_db=2.0))
-        assert tracker._fit is not None
-        tracker._fit.config = replace(tracker._fit.config, group_prior=group)
+        tracker = GroupTracker(RadioModel(shadowing_sigma_db=2.0), TrackerConfig(mobile=True))
+        assert tracker._moving is not None
+        tracker._moving.config = replace(tracker._moving.config, group_prior=group)
         fly(tracker, orbit(900, radius=4.0), sigma_db=2.0, seed=4, velocities=DRIFT)
         errors[group] = np.abs(tracker.snapshot().velocities[:, 1]).mean()
     assert errors[True] < errors[False]
@@ -156,7 +157,7 @@ def test_the_group_prior_learns_the_common_direction() -> None:
 
 def test_a_long_history_is_thinned_and_still_fits() -> None:
     config = MotionFitConfig(history_max=256)
-    fit = MotionFit(config, capacity=4, history=16)
+    fit = MotionFit(RadioModel(), config, capacity=4, history=16)
     slots = np.arange(4)
     path = orbit(1200)  # forty minutes' worth would also fit: the oldest are forgotten
     for i, (x, y) in enumerate(path):
@@ -173,7 +174,7 @@ def test_a_long_history_is_thinned_and_still_fits() -> None:
 
 
 def test_forget_a_moving_target() -> None:
-    tracker = GroupTracker(TrackerConfig(mobile=True))
+    tracker = GroupTracker(RadioModel(), TrackerConfig(mobile=True))
     fly(tracker, orbit(200), velocities=DRIFT)
     tracker.forget("b2")
     assert "b2" not in tracker.snapshot().ids and tracker.estimate("b2") is None

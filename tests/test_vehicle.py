@@ -57,11 +57,12 @@ def test_limits_are_clamped() -> None:
     assert v.limit(VehicleCommand(0.0, 0.0, -9.0)) == VehicleCommand(0.0, 0.0, -1.0)
 
 
-def test_vertical_command_stops_horizontal_motion() -> None:
-    v = vehicle(x=3.0, y=4.0, heading=1.0)
-    pose = v.apply(VehicleCommand(1.0, 0.5, 0.5), 2.0)
-    assert (pose.x, pose.y, pose.heading) == (3.0, 4.0, 1.0)
-    assert pose.z == pytest.approx(6.0)
+def test_climbing_and_flying_at_once_is_the_arc_plus_the_climb() -> None:
+    both = vehicle(x=3.0, y=4.0, heading=1.0).apply(VehicleCommand(1.0, 0.5, 0.5), 2.0)
+    flat = vehicle(x=3.0, y=4.0, heading=1.0).apply(VehicleCommand(1.0, 0.5, 0.0), 2.0)
+    assert (both.x, both.y, both.heading) == (flat.x, flat.y, flat.heading)
+    assert (flat.x, flat.y) != (3.0, 4.0)
+    assert both.z == pytest.approx(flat.z + 1.0)
 
 
 def test_altitude_is_clamped() -> None:
@@ -106,7 +107,6 @@ def test_invariants(u: float, v: float, w: float, dt: float, heading: float, z: 
     assert 0.0 <= after.heading < 2 * math.pi
     moved = math.hypot(after.x - before.x, after.y - before.y)
     assert moved <= flown.v * dt + 1e-9  # a chord is never longer than the arc
-    if flown.w != 0.0:
-        assert moved == 0.0 and after.heading == before.heading
-    else:
+    assert abs(after.z - before.z) <= abs(flown.w) * dt + 1e-9
+    if flown.w == 0.0:
         assert after.z == before.z

@@ -110,7 +110,7 @@ class PursuitStrategy(Strategy):
         super().__init__(config)
         self.params = params or PursuitConfig()
         self._tracker = GroupTracker(
-            TrackerConfig.from_radio(RadioModel.from_config(config.radio), config.mobile)
+            RadioModel.from_config(config.radio), TrackerConfig(mobile=config.mobile)
         )
         self._circle = WarmCircle()
         self._ahead = WarmCircle()
@@ -165,15 +165,7 @@ class PursuitStrategy(Strategy):
             # A beacon still without a fix after the grace period (heard too rarely,
             # too little geometry) does not stall the others: plan with the fixed ones,
             # and never count as certain while it lasts.
-            snap = replace(
-                snap,
-                ids=tuple(b for b, ok in zip(snap.ids, have, strict=True) if ok),
-                positions=snap.positions[have],
-                velocities=snap.velocities[have],
-                sd=snap.sd[have],
-                trusted=snap.trusted[have],
-                ranges=snap.ranges[have],
-            )
+            snap = snap.subset(have)
             points = points[have]
         circle = self._circle(points)
         center = (circle.x, circle.y)
@@ -466,7 +458,7 @@ class PointMap(Mapping[str, Point | None]):
     """The estimates a plan used, by beacon, read from the points array on demand."""
 
     def __init__(self, snap: Snapshot, points: np.ndarray) -> None:
-        self._ids, self._index, self._points = snap.ids, snap.index(), points
+        self._ids, self._index, self._points = snap.ids, snap.index, points
 
     def __getitem__(self, beacon: str) -> Point | None:
         i = self._index[beacon]
