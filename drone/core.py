@@ -269,7 +269,13 @@ class DroneCore:
             return climb if climb.w != 0.0 else plan.command
         if self._mode == Mode.CRUISING:
             self._mode = Mode.FOLLOWING if self._mobile else Mode.NAVIGATING
-            self._restore_altitude = True
+            self._restore_altitude = plan.altitude_m is None
+        if plan.altitude_m is not None and not plan.converged:
+            # The strategy holds an altitude while it flies (its coverage): climb or
+            # descend toward it at the same time.
+            self._restore_altitude = False
+            w = self._vertical(pose.z, plan.altitude_m).w
+            return VehicleCommand(plan.command.u, plan.command.v, w)
         if self._restore_altitude:
             back = self._vertical(pose.z, self._nav_altitude)
             if back.w != 0.0:

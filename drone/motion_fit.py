@@ -272,7 +272,6 @@ class MotionFit:
         self, theta: np.ndarray, data: Data, normal: bool
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cost (with the prior), χ² of the data, normal matrix and gradient side."""
-        cfg = self.config
         t, x, y, z, p, w = data
         tau = t - self._t_ref
         dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)

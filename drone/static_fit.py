@@ -1,37 +1,41 @@
 """Static targets on a field radio: position, p_t offset and ε offset per beacon.
 
-Each reading i of a beacon, taken with the drone's horizontal position at Pᵢ and its
-altitude zᵢ, is modelled in dB, where the noise is additive:
+Each reading i of a beacon, taken with the drone at Pᵢ = (xᵢ, yᵢ, zᵢ), is modelled in
+dB, where the noise is additive:
 
-    rssiᵢ = p_t + b − 5 (ε + e) log10(|Pᵢ − s|² + zᵢ²) + u(Pᵢ) + νᵢ
+    rssiᵢ = p_t + b − 5 (ε + e) log10(|Pᵢ,xy − s|² + zᵢ²) + u(Pᵢ) + νᵢ
 
 with θ = (sₓ, s_y, b, e): the target's position, its p_t offset and its path-loss-exponent
-offset from the nominal model the drone is told (priors b ~ N(0, σ_b²), e ~ N(0, σ_e²)).
-Two noises: u, shadowing that belongs to the *place* (the same value where the drone
-comes back; correlated over a few metres), and ν, noise that belongs to the *reading*
-(fast fading, quantisation; independent). Readings a metre apart under a 5 m
-correlation are nearly one reading; counting them as independent is what made the
-old tracker certain of wrong fixes.
+offset from the nominal model the drone is told (priors b ~ N(0, σ_b²), e ~ N(0, σ_e²),
+learned from the group). Two noises: u, shadowing that belongs to the *place* — a
+Gaussian field with exponential correlation σ_u² exp(−|ΔP| / L), the same value where
+the drone comes back — and ν, noise of the *reading* (fast fading, quantisation),
+independent, variance σ_ν². Readings a metre apart under a 5 m correlation are nearly
+one reading; counting them as independent is what made a tracker certain of wrong fixes.
 
-**The place model.** Space is cut into cubic cells of ``cell_m`` (the assumed
-decorrelation length); u is one value per cell and beacon, independent between cells,
-variance σ_u²; ν has variance σ_ν² per reading. So the readings of a cell share one
-random effect, and the generalised least squares with that covariance (Woodbury per
-cell: C⁻¹ = W/σ_ν² − (W1)(1ᵀW) / (σ_ν² (λ + n_c)), λ = σ_ν²/σ_u²) counts a cell's n
-readings as n when u is small and as about one when it dominates. σ_ν² and σ_u² are
-*estimated* from the residuals of the trusted fits of the whole group (the channel is
-common): σ_ν² from the spread within cells, σ_u² from the cell means' excess over
-σ_ν²/n — an i.i.d. radio (the paper's) gives σ_u² ≈ 0 and full weight to every reading.
-Until enough residuals exist the told shadowing σ is split between the two.
+**Segments.** The drone's path is cut into segments of ``segment_m`` of travel (3D);
+each beacon's readings are summed per segment (residual and Jacobian means, counts), so
+a segment's mean carries σ_ν²/n of reading noise and the field's value there. Between
+segments the field's covariance is the kernel at their centres' distance — Euclidean,
+so an orbit that comes back over the same ground gains little, as it should. The fit is
+generalised least squares on the segment means with C = K + diag(σ_ν²/n), one small
+matrix per beacon, inverted once per refit (it does not depend on θ). When the path
+grows past ``segments_max`` segments, neighbours are merged (the segment doubles).
 
-**The fit** is Levenberg–Marquardt on the whole (bounded) history every ``refit_s``;
-found, and re-checked every ``scan_s``, by a multi-start scan (a ring of starts round
-the drone at the measured range, and the incumbent): the lowest cost wins, and the
-*margin* to the best start that ended at a distinct place says how much less likely the
-rival basin (a mirror image across a straight leg) is. Readings far off the model
-(deep fades) are down-weighted by Huber's rule on their residual. The covariance is
-the inverse of the GLS normal matrix, times the beacon's own χ²/dof when that exceeds
-1 (a model that fits worse than the noise says is less sure, never more).
+**Noise learned from the group.** σ_ν² is the spread of readings within segments,
+pooled over the trusted fits. σ_u² and L maximise the Gaussian likelihood of the trusted
+fits' segment residuals over a grid (L from ``lengths``, σ_u² a share of their mean
+square, none included): the paper's i.i.d. radio comes out as σ_u² ≈ 0 and every
+segment counts fully; a field radio as the correlation it has. Until enough fits are
+trusted, the told σ is split between the two at the first grid length.
+
+**The fit** is Levenberg–Marquardt every ``refit_s``; found, and re-checked every
+``scan_s``, by a multi-start scan (a ring of starts round the drone at the measured
+range, and the incumbent): the lowest cost wins, and the *margin* to the best start that
+ended at a distinct place says how much less likely the rival basin (a mirror image
+across a straight leg) is. The covariance is the inverse of the GLS normal matrix
+(with the priors), times the beacon's χ²/dof when that exceeds 1 (a model that fits
+worse than its noise says is less sure, never more).
 """
 
 from __future__ import annotations
@@ -45,41 +49,45 @@ from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
 _RIDGE = 1e-9
+_UNSEEN = 1e12
+"""Variance given to a segment in which a beacon has no reading (it then weighs 0)."""
 
 
 @dataclass(frozen=True)
 class StaticFitConfig:
     offset_prior_db: float = 3.0
-    """Standard deviation of the prior on each beacon's p_t offset (dB)."""
+    """Standard deviation of the prior on each beacon's p_t offset (dB), before the
+    group's own spread is learned."""
     exponent_prior: float = 0.2
-    """Standard deviation of the prior on each beacon's ε offset."""
-    cell_m: float = 4.0
-    """Side of the cells that share one shadowing value (m): the decorrelation length
-    the drone assumes."""
+    """Standard deviation of the prior on each beacon's ε offset, likewise."""
+    segment_m: float = 2.0
+    """Travel (m) per segment of the path, before merging."""
+    segments_max: int = 48
+    lengths: tuple[float, ...] = (5.0, 2.5, 10.0, 20.0)
+    """Correlation lengths (m) tried for the shadowing field; the first is the default."""
     noise_floor_db: float = 0.01
     """The per-reading noise never goes below this (dB): a noise-free radio stays
     well posed."""
     min_readings: int = 8
     refit_s: float = 0.5
+    noise_s: float = 5.0
+    """How often the noise model is re-estimated (s)."""
     scan_s: float = 3.0
-    """A fit is re-checked by a scan this often (s); an untrusted one too."""
+    """A fit is re-checked by a scan this often (s); an untrusted one twice as often."""
     scan_starts: int = 12
     scan_steps: int = 8
-    scan_points: int = 160
     scan_budget: int = 6
     margin_min: float = 16.0
     """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
-    huber_k: float = 3.0
-    """Residuals beyond this many σ_ν get Huber's weight k/|z|."""
     history_max: int = 1536
     merge_max: int = 8
-    prior_cells: float = 5.0
     group_min: int = 4
-    """The offsets' prior is learned from the group once this many fits are trusted."""
+    """The offsets' prior is learned from the group once this many fits are informed."""
     group_inflation: float = 2.0
     offset_floor_db: float = 0.002
     exponent_floor: float = 0.0002
-    """Pseudo-cells of the noise estimate at the told σ while data are few."""
+    noise_group_max: int = 16
+    """At most this many trusted fits feed the noise model's likelihood."""
 
 
 @dataclass(frozen=True)
@@ -104,19 +112,33 @@ class StaticFit:
         self._told = told
         self.noise_var = (0.5 * told + config.noise_floor_db**2, 0.5 * told)
         """(σ_ν², σ_u²): the per-reading and per-place noise variances (dB²) in use."""
+        self.length_m = config.lengths[0]
+        """The shadowing field's correlation length in use (m)."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
-        self._cells: dict[tuple[int, ...], int] = {}
+        self._segment_m = config.segment_m
+        self._travel = 0.0
+        self._last: np.ndarray | None = None
+        self._centres = np.zeros((0, 4))
+        """Per segment: Σx, Σy, Σz, count of the readings' drone positions."""
         self._refit_t = -math.inf
+        self._noise_t = -math.inf
         self._t = 0.0
+        self._cinv: np.ndarray | None = None
+        self._cinv_slots = np.zeros(0, dtype=np.int64)
         self._alloc(capacity, 128)
+
+    @property
+    def offset_prior_var(self) -> float:
+        """The prior variance of a beacon's p_t offset in use (dB²)."""
+        return float(1.0 / self._prior[2])
 
     # -- storage -------------------------------------------------------------------
 
     def _alloc(self, capacity: int, history: int) -> None:
         self._cap, self._hist = capacity, history
         self._data = np.zeros((6, capacity, history))
-        """Rows x, y, z, rssi, weight, cell."""
+        """Rows x, y, z, rssi, weight, segment."""
         self._n = np.zeros(capacity, dtype=np.int64)
         self._theta = np.zeros((capacity, 4))
         self._cov = np.full((capacity, 4, 4), np.inf)
@@ -152,12 +174,31 @@ class StaticFit:
         self._margin[slot] = 0.0
         self._scanned[slot] = -np.inf
 
-    def _cell(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
-        size = self.config.cell_m
-        keys = zip(*(np.floor(v / size).astype(np.int64).tolist() for v in (x, y, z)),
-                   strict=True)  # fmt: skip
-        cells = self._cells
-        return np.array([cells.setdefault(k, len(cells)) for k in keys], dtype=np.float64)
+    def _segment(self, where: np.ndarray) -> int:
+        """The segment of readings taken at ``where`` (the drone's mean position)."""
+        if self._last is not None:
+            self._travel += float(np.linalg.norm(where - self._last))
+        self._last = where
+        seg = int(self._travel // self._segment_m)
+        if seg >= len(self._centres):
+            grow = np.zeros((seg + 1 - len(self._centres), 4))
+            self._centres = np.vstack([self._centres, grow])
+        if len(self._centres) > self.config.segments_max:
+            self._coarsen()
+            seg = int(self._travel // self._segment_m)
+        self._centres[seg, 0:3] += where
+        self._centres[seg, 3] += 1.0
+        return seg
+
+    def _coarsen(self) -> None:
+        """Merge neighbouring segments: the segment length doubles."""
+        self._segment_m *= 2.0
+        n = len(self._centres)
+        merged = np.zeros(((n + 1) // 2, 4))
+        np.add.at(merged, np.arange(n) // 2, self._centres)
+        self._centres = merged
+        self._data[5] = np.floor(self._data[5] / 2.0)
+        self._cinv = None
 
     def append(self, slots: np.ndarray, values: np.ndarray) -> None:
         """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
@@ -168,14 +209,15 @@ class StaticFit:
             else:
                 for s in full:
                     self._thin(int(s))
+        seg = self._segment(values[:, 1:4].mean(axis=0))
         at = self._n[slots]
         self._data[0:4, slots, at] = values[:, 1:5].T
         self._data[4, slots, at] = 1.0
-        self._data[5, slots, at] = self._cell(values[:, 1], values[:, 2], values[:, 3])
+        self._data[5, slots, at] = float(seg)
         self._n[slots] += 1
 
     def _thin(self, slot: int) -> None:
-        """Make room: merge consecutive pairs of the older half taken in the same cell
+        """Make room: merge consecutive pairs of the older half taken in one segment
         (weighted means of position and RSSI; weights summed, up to ``merge_max``);
         if too few can merge, forget the oldest quarter."""
         n = int(self._n[slot])
@@ -226,7 +268,9 @@ class StaticFit:
                 self._refit_t = t_s
                 live = slots[self._fitted[slots]]
                 if len(live):
-                    self._estimate_noise(live)
+                    if t_s - self._noise_t >= cfg.noise_s - 1e-9:
+                        self._noise_t = t_s
+                        self._estimate_noise(live)
                     self._group_prior(live)
                     self._refine(live, 1)
             trusted = self._trusted(slots)
@@ -238,67 +282,79 @@ class StaticFit:
                 self._scan(wanted[order[: cfg.scan_budget]])
             return self._result(slots)
 
-    def _pass(
-        self, theta: np.ndarray, data: tuple[np.ndarray, ...], ncell: int
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """GLS cost (with priors), the data's χ², the normal matrix and gradient side."""
-        x, y, z, p, w0, c = data
-        k, h = x.shape
-        var_nu, var_u = self.noise_var
+    def _sums(self, slots: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per slot: the segments' reading counts n (k, S), mean residuals ē (k, S) and
+        mean Jacobians J̄ (k, S, 4); and the within-segment normal matrix (k, 4, 4),
+        gradient side (k, 4) and sum of squares (k,) — the deviations of readings from
+        their segment's mean, which the field (one value per segment) does not touch."""
+        x, y, z, p, w, seg = self._window(slots)
+        k = len(slots)
+        segs = max(len(self._centres), 1)
         eps = self.model.path_loss_exponent + theta[:, 3:4]
         dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
         rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
         log_rho = np.log10(rho)
         e = p - (self.model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
-        # Huber: a reading far off the model (a deep fade) counts as k/|z| of one.
-        total = var_nu + var_u
-        zed = np.abs(e) / math.sqrt(total)
-        k_h = self.config.huber_k
-        out = zed > k_h
-        w = w0 * np.where(out, k_h / np.maximum(zed, 1e-12), 1.0)
-        # The weighted square of an outlier is k|z|; Huber's loss is 2k|z| − k²: the
-        # difference joins the cost, or a fit that made every reading an outlier
-        # would look cheap.
-        huber = (w0 * np.where(out, k_h * zed - k_h * k_h, 0.0)).sum(axis=1) * total
         g = 10.0 * eps / (_LN10 * rho)
         jac = np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
+        key = (np.arange(k)[:, None] * segs + seg.astype(np.int64)).ravel()
+        size = k * segs
+        n = np.bincount(key, w.ravel(), size).reshape(k, segs)
+        safe = np.maximum(n, 1e-300)
+        mean_e = np.bincount(key, (w * e).ravel(), size).reshape(k, segs) / safe
+        mean_j = np.stack(
+            [np.bincount(key, (w * jac[:, :, i]).ravel(), size).reshape(k, segs) / safe
+             for i in range(4)],
+            axis=2,
+        )  # fmt: skip
         wj = w[:, :, None] * jac
-        a = wj.transpose(0, 2, 1) @ jac
-        b = (wj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0]
-        chi = np.einsum("kh,kh->k", w * e, e)
-        if var_u > 0.0:
-            # the shared effect of each (beacon, cell): Woodbury, cell by cell
-            key = (np.arange(k)[:, None] * ncell + c.astype(np.int64)).ravel()
-            size = k * ncell
-            n_c = np.bincount(key, w.ravel(), size).reshape(k, ncell)
-            s_e = np.bincount(key, (w * e).ravel(), size).reshape(k, ncell)
-            s_j = np.stack(
-                [np.bincount(key, wj[:, :, i].ravel(), size) for i in range(4)], axis=1
-            ).reshape(k, ncell, 4)
-            shrink = var_u / (var_nu + var_u * n_c)
-            shrunk = (shrink[:, :, None] * s_j).transpose(0, 2, 1)
-            a -= shrunk @ s_j
-            b -= (shrunk @ s_e[:, :, None])[:, :, 0]
-            chi -= (shrink * s_e * s_e).sum(axis=1)
-        a /= var_nu
-        b /= var_nu
-        chi = (chi + huber) / var_nu
+        nj = n[:, :, None] * mean_j
+        a_in = wj.transpose(0, 2, 1) @ jac - nj.transpose(0, 2, 1) @ mean_j
+        b_in = (wj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] - (
+            nj.transpose(0, 2, 1) @ mean_e[:, :, None]
+        )[:, :, 0]
+        sq_in = (w * e * e).sum(axis=1) - (n * mean_e * mean_e).sum(axis=1)
+        return n, mean_e, mean_j, a_in, b_in, sq_in
+
+    def _kernel(self, var_u: float, length: float) -> np.ndarray:
+        c = self._centres
+        centre = c[:, 0:3] / np.maximum(c[:, 3:4], 1.0)
+        d = np.sqrt(((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2))
+        return var_u * np.exp(-d / max(length, 1e-9))
+
+    def _inverse(self, n: np.ndarray, var_nu: float, var_u: float, length: float) -> np.ndarray:
+        """(k, S, S): C⁻¹ of each slot's segment means (unseen segments weigh 0)."""
+        kern = self._kernel(var_u, length)
+        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), _UNSEEN)
+        c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
+        return np.linalg.inv(c)
+
+    def _pass(
+        self, theta: np.ndarray, slots: np.ndarray, cinv: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """GLS cost (with priors), the data's χ², the normal matrix and gradient side:
+        the within-segment part at σ_ν², the segment means' part through C⁻¹."""
+        _, e, jac, a_in, b_in, sq_in = self._sums(slots, theta)
+        var_nu = self.noise_var[0]
+        cj = cinv @ jac
+        a = jac.transpose(0, 2, 1) @ cj + a_in / var_nu
+        b = (cj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] + b_in / var_nu
+        chi = np.einsum("ks,kst,kt->k", e, cinv, e) + sq_in / var_nu
         a += np.diag(self._prior)[None]
         b -= theta * self._prior
         cost = chi + np.einsum("ki,i,ki->k", theta, self._prior, theta)
         return cost, chi, a, b
 
     def _run(
-        self, theta: np.ndarray, lam: np.ndarray, data: tuple[np.ndarray, ...], steps: int
+        self, theta: np.ndarray, lam: np.ndarray, slots: np.ndarray, cinv: np.ndarray, steps: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        ncell = max(len(self._cells), 1)
-        cost, chi, a, b = self._pass(theta, data, ncell)
+        cost, chi, a, b = self._pass(theta, slots, cinv)
         eye = np.eye(4)
         for _ in range(steps):
             damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
             step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
             trial = theta + step
-            t_cost, t_chi, t_a, t_b = self._pass(trial, data, ncell)
+            t_cost, t_chi, t_a, t_b = self._pass(trial, slots, cinv)
             better = np.isfinite(t_cost) & (t_cost <= cost)
             theta = np.where(better[:, None], trial, theta)
             cost = np.where(better, t_cost, cost)
@@ -308,115 +364,124 @@ class StaticFit:
             lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
         return theta, lam, cost, chi, a
 
+    def _weights(self, slots: np.ndarray) -> np.ndarray:
+        """C⁻¹ of ``slots`` under the noise model in use."""
+        n = self._sums(slots, self._theta[slots])[0]
+        var_nu, var_u = self.noise_var
+        return self._inverse(n, var_nu, var_u, self.length_m)
+
     def _store(
         self, slots: np.ndarray, theta: np.ndarray, lam: np.ndarray, cost: np.ndarray,
-        chi: np.ndarray, a: np.ndarray,
+        chi: np.ndarray, a: np.ndarray, cinv: np.ndarray,
     ) -> None:  # fmt: skip
         self._theta[slots] = theta
         self._lam[slots] = lam
         self._cost[slots] = cost
-        dof = np.maximum(self._dof(slots), 1.0)
+        dof = np.maximum(self._n[slots] - 2.0, 1.0)
         scale = np.maximum(chi / dof, 1.0)
         self._cov[slots] = np.linalg.inv(a + _RIDGE * np.eye(4)) * scale[:, None, None]
 
-    def _dof(self, slots: np.ndarray) -> np.ndarray:
-        """The χ² degrees of freedom: entries of the history less the two position
-        parameters (the offsets have priors). E[rᵀC⁻¹r] counts entries whatever their
-        correlation; the correlation is in C, not in the count."""
-        return self._n[slots] - 2.0
-
     def _refine(self, slots: np.ndarray, steps: int) -> None:
-        data = self._window(slots)
-        theta, lam, cost, chi, a = self._run(self._theta[slots], self._lam[slots], data, steps)
-        self._store(slots, theta, lam, cost, chi, a)
+        cinv = self._weights(slots)
+        theta, lam, cost, chi, a = self._run(
+            self._theta[slots], self._lam[slots], slots, cinv, steps
+        )
+        self._store(slots, theta, lam, cost, chi, a, cinv)
 
     def _scan(self, slots: np.ndarray) -> None:
         cfg = self.config
         k, ring = len(slots), cfg.scan_starts
-        stride = max(1, int(self._n[slots].max()) // cfg.scan_points)
-        data = self._window(slots, stride)
         rows = np.arange(k)
         last = self._n[slots] - 1
         recent = np.clip(last[:, None] - np.arange(10)[None, :], 0, None)
-        d3_sq = self.model.median_distance_sq(self._data[3, slots[:, None], recent])
+        d3_sq = self.model.median_distance_sq(
+            np.median(self._data[3, slots[:, None], recent], axis=1)
+        )
         px, py, pz = (self._data[i, slots, last] for i in (0, 1, 2))
-        ground = np.sqrt(np.maximum(np.median(d3_sq, axis=1) - pz**2, 0.25))
+        ground = np.sqrt(np.maximum(d3_sq - pz**2, 0.25))
         angles = 2.0 * math.pi * np.arange(ring) / ring
         starts = np.zeros((k, ring + 1, 4))
         starts[:, :ring, 0] = px[:, None] + ground[:, None] * np.cos(angles)[None, :]
         starts[:, :ring, 1] = py[:, None] + ground[:, None] * np.sin(angles)[None, :]
         fitted = self._fitted[slots]
         starts[:, ring] = self._theta[slots]
-        many = tuple(np.repeat(d, ring + 1, axis=0) for d in data)
-        lam = np.full(k * (ring + 1), 1e-2)
-        theta, lam, cost, _, _ = self._run(starts.reshape(-1, 4), lam, many, cfg.scan_steps)
+        cinv = self._weights(slots)
+        many = np.repeat(slots, ring + 1)
+        theta, lam, cost, _, _ = self._run(
+            starts.reshape(-1, 4),
+            np.full(k * (ring + 1), 1e-2),
+            many,
+            np.repeat(cinv, ring + 1, axis=0),
+            cfg.scan_steps,
+        )
         cost = cost.reshape(k, ring + 1)
         cost[~fitted, ring] = np.inf
         cost = np.where(np.isfinite(cost), cost, np.inf)
         best = np.argmin(cost, axis=1)
         theta3 = theta.reshape(k, ring + 1, 4)
         win = theta3[rows, best]
-        full = self._window(slots)
         lam_win = lam.reshape(k, ring + 1)[rows, best]
-        win, lam_win, cost_win, chi_win, a_win = self._run(win, lam_win, full, 3)
-        self._store(slots, win, lam_win, cost_win, chi_win, a_win)
+        win, lam_win, cost_win, chi_win, a_win = self._run(win, lam_win, slots, cinv, 3)
+        self._store(slots, win, lam_win, cost_win, chi_win, a_win, cinv)
         sd = np.sqrt(np.abs(self._cov[slots, 0, 0] + self._cov[slots, 1, 1]))
         apart = np.hypot(*(theta3[:, :, 0:2] - win[:, None, 0:2]).transpose(2, 0, 1))
         distinct = apart > np.maximum(1.0, 3.0 * sd)[:, None]
         rival = np.where(distinct, cost, np.inf).min(axis=1)
-        # the scan's costs are of a thinned history: scale the margin back to the whole
-        self._margin[slots] = (rival - cost[rows, best]) / stride
+        self._margin[slots] = rival - cost[rows, best]
         self._fitted[slots] = np.isfinite(cost_win)
         self._scanned[slots] = self._t
 
     def _estimate_noise(self, slots: np.ndarray) -> None:
-        """σ_ν² from the spread within cells, σ_u² from the cell means' excess over
-        σ_ν²/n and over the fit's own uncertainty projected on the cell (J̄ Σ J̄ᵀ: a fit
-        a little off leaves a little systematic residual in every cell), pooled over
-        the trusted fits, each shrunk toward the told σ by ``prior_cells``."""
-        good = slots[self._trusted(slots)]
+        """σ_ν² from the spread within segments; σ_u² and L by the likelihood of the
+        trusted fits' segment residuals over a grid (see the module docstring)."""
+        cfg = self.config
+        good = slots[self._trusted(slots)][: cfg.noise_group_max]
         if not len(good):
             return
-        x, y, z, p, w, c = self._window(good)
-        theta = self._theta[good]
-        eps = self.model.path_loss_exponent + theta[:, 3:4]
-        dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
-        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
-        log_rho = np.log10(rho)
-        e = p - (self.model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
-        g = 10.0 * eps / (_LN10 * rho)
-        jac = np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
-        ncell = max(len(self._cells), 1)
-        key = (np.arange(len(good))[:, None] * ncell + c.astype(np.int64)).ravel()
-        size = len(good) * ncell
-        n_c = np.bincount(key, w.ravel(), size)
-        entries = np.bincount(key, (w > 0).ravel().astype(np.float64), size)
-        s_e = np.bincount(key, (w * e).ravel(), size)
-        s_ee = np.bincount(key, (w * e * e).ravel(), size)
-        s_j = np.stack(
-            [np.bincount(key, (w * jac[:, :, i]).ravel(), size) for i in range(4)], axis=1
-        )
-        owner = np.repeat(np.arange(len(good)), ncell)
-        used = n_c > 0
-        n_c, s_e, s_ee, entries = n_c[used], s_e[used], s_ee[used], entries[used]
-        j_mean = s_j[used] / n_c[:, None]
-        leverage = np.einsum("ci,cij,cj->c", j_mean, self._cov[good][owner[used]], j_mean)
-        mean = s_e / n_c
-        # An entry of w merged readings has variance σ_ν²/w: Σ w (e − mean)² has the
-        # expectation (entries − 1) σ_ν² per cell.
-        within = float((s_ee - n_c * mean * mean).sum())
-        within_dof = float((entries - 1.0).clip(min=0.0).sum())
-        cfg = self.config
+        n, e, jac, a_in, _, within = self._sums(good, self._theta[good])
+        w = self._window(good)[4]
+        # An entry of w merged readings has variance σ_ν²/w, so Σ w (e − mean)² has the
+        # expectation (entries − segments seen) σ_ν².
+        entries = (w > 0).sum(axis=1) - (n > 0).sum(axis=1)
         floor = cfg.noise_floor_db**2
-        prior = cfg.prior_cells
-        var_nu = (within + prior * 0.5 * self._told) / (within_dof + prior) + floor
-        # Robustly: the median of a χ²₁ is 0.455, so one wrong fit among the trusted
-        # cannot inflate it.
-        excess = float(np.median(mean * mean - np.nan_to_num(leverage))) / 0.455
-        excess -= var_nu / float(np.median(n_c))
-        cells = len(n_c)
-        var_u = max((cells * excess + prior * 0.5 * self._told) / (cells + prior), 0.0)
-        self.noise_var = (var_nu, var_u)
+        var_nu = float(within.sum()) / max(float(entries.sum()), 1.0) + floor
+        seen = n > 0
+        mean_sq = float((e[seen] ** 2).mean()) if seen.any() else self._told
+        best = (math.inf, 0.0, self.length_m)
+        fixed = a_in / var_nu + np.diag(self._prior)[None]
+        for length in cfg.lengths:
+            for share in (0.0, 0.0625, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5):
+                var_u = share * mean_sq
+                cost = self._reml(n, e, jac, fixed, var_nu, var_u, length)
+                if cost < best[0]:
+                    best = (cost, var_u, length)
+            if best[1] == 0.0:
+                break  # no correlated part: the length does not matter
+        self.noise_var = (var_nu, best[1])
+        self.length_m = best[2]
+
+    def _reml(
+        self,
+        n: np.ndarray,
+        e: np.ndarray,
+        jac: np.ndarray,
+        fixed: np.ndarray,
+        var_nu: float,
+        var_u: float,
+        length: float,
+    ) -> float:
+        """−2 restricted log-likelihood of the segment residuals ``e`` (counts ``n``,
+        mean Jacobians ``jac``; ``fixed``, the information that does not depend on the
+        field): the fits' own parameters absorb some of the field, and the term
+        log det(JᵀC⁻¹J) puts that back, or σ_u² would come out too small."""
+        kern = self._kernel(var_u, length)
+        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), _UNSEEN)
+        c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
+        cinv = np.linalg.inv(c)
+        logdet = np.linalg.slogdet(c)[1] - (n <= 0).sum(axis=1) * math.log(_UNSEEN)
+        quad = np.einsum("ks,kst,kt->k", e, cinv, e)
+        info = jac.transpose(0, 2, 1) @ cinv @ jac + fixed
+        return float((logdet + quad + np.linalg.slogdet(info)[1]).sum())
 
     def _group_prior(self, slots: np.ndarray) -> None:
         """The offsets' prior from the group itself (empirical Bayes): the beacons'
@@ -427,8 +492,11 @@ class StaticFit:
         costing geometry; one whose transmitters differ keeps a wide prior."""
         cfg = self.config
         cov = self._cov[slots]
-        good = slots[self._fitted[slots] & np.isfinite(cov[:, 2, 2]) & np.isfinite(cov[:, 3, 3])]
         wide = np.array([1.0 / cfg.offset_prior_db**2, 1.0 / cfg.exponent_prior**2])
+        # Only fits that have learned their own offset (its spread well inside the wide
+        # prior) tell the population's spread; a poor fit's offset is mostly prior.
+        informed = (cov[:, 2, 2] < 0.25 / wide[0]) & (cov[:, 3, 3] < 0.25 / wide[1])
+        good = slots[self._trusted(slots) & informed]
         if len(good) < cfg.group_min:
             self._prior[2:] = wide
             return
@@ -449,7 +517,5 @@ class StaticFit:
         fitted = self._fitted[slots]
         positions = np.where(fitted[:, None], self._theta[slots, 0:2], np.nan)
         cov = np.where(fitted[:, None, None], self._cov[slots, 0:2, 0:2], np.inf)
-        offsets = np.stack(
-            [self._theta[slots, 2], np.sqrt(np.abs(self._cov[slots, 2, 2]))], axis=1
-        )
+        offsets = np.stack([self._theta[slots, 2], np.sqrt(np.abs(self._cov[slots, 2, 2]))], axis=1)
         return StaticFitResult(positions, cov, offsets, self._trusted(slots))

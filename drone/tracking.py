@@ -33,6 +33,9 @@ from shared.radio import RadioModel
 
 Point = tuple[float, float]
 
+_SMOOTHING = 0.2
+"""Weight of a new reading in a beacon's smoothed RSSI (dB)."""
+
 
 @dataclass(frozen=True)
 class TrackerConfig:
@@ -59,7 +62,7 @@ class Snapshot:
     trusted: np.ndarray
     """(m,) the estimate is backed by enough geometry and data."""
     ranges: np.ndarray
-    """(m,) the latest 2D range of each beacon (m), from its newest reading."""
+    """(m,) the 2D range of each beacon (m), from its readings smoothed in dB."""
     cov: np.ndarray
     """(m, 2, 2) covariance of the position (inf where there is no estimate)."""
     offsets: np.ndarray
@@ -116,6 +119,24 @@ class GroupTracker:
         self._cap = capacity
         self._range = np.full(capacity, np.nan)
         self._range3 = np.full(capacity, np.nan)
+        self._level = np.full(capacity, np.nan)
+        """Per beacon, its readings smoothed in dB (the ranges' robust source)."""
+
+    def range_log_sd(self) -> float:
+        """The standard deviation of ln D̂ for one beacon not yet placed: its readings'
+        noise and the p_t offset the static fit's prior still allows."""
+        told = self.model.shadowing_sigma_db**2
+        if self._static is not None:
+            told = max(told, sum(self._static.noise_var)) + self._static.offset_prior_var
+        return math.sqrt(told) * math.log(10.0) / (10.0 * self.model.path_loss_exponent)
+
+    @property
+    def decorrelation_m(self) -> float:
+        """The shadowing field's correlation length the static fit uses (m); 0 when it
+        finds no correlated part (or the group is mobile)."""
+        if self._static is None or self._static.noise_var[1] <= 0.0:
+            return 0.0
+        return self._static.length_m
 
     @property
     def noise_var(self) -> tuple[float, float] | None:
@@ -140,7 +161,7 @@ class GroupTracker:
     def _grow(self) -> None:
         n = self._cap
         self._cap = 2 * n
-        for name in ("_range", "_range3"):
+        for name in ("_range", "_range3", "_level"):
             old = getattr(self, name)
             new = np.full(self._cap, np.nan)
             new[:n] = old
@@ -154,7 +175,7 @@ class GroupTracker:
         if slot is None:
             return
         self._pending = without_slot(self._pending, 3, slot)
-        self._range[slot] = self._range3[slot] = np.nan
+        self._range[slot] = self._range3[slot] = self._level[slot] = np.nan
         fit = self._moving if self._moving is not None else self._static
         assert fit is not None
         fit.clear(slot)
@@ -226,7 +247,12 @@ class GroupTracker:
     def _fold(self, batch: np.ndarray) -> None:
         slot = batch[:, 0].astype(np.int64)
         t, rssi, x, y, z = batch[:, 1], batch[:, 2], batch[:, 3], batch[:, 4], batch[:, 5]
-        d3_sq = self.model.median_distance_sq(rssi)
+        # Smoothed in dB, where the noise is additive: a deep fade or one lost reading
+        # does not throw the range off as the newest reading alone would.
+        level = self._level[slot]
+        level = np.where(np.isfinite(level), level + _SMOOTHING * (rssi - level), rssi)
+        self._level[slot] = level
+        d3_sq = self.model.median_distance_sq(level)
         self._range3[slot] = np.sqrt(d3_sq)
         self._range[slot] = np.sqrt(np.maximum(d3_sq - z * z, 0.0))
         values = np.column_stack([t, x, y, z, rssi])

@@ -6,8 +6,8 @@ with |u| ≤ ū, 0 ≤ v ≤ v̄, |w| ≤ w̄ and z kept in [z_min, z_max]; the 
 hold at once, so the drone may climb while it flies (the paper's Algorithm 1 only
 commands w once it has stopped, and its strategy still does so). A command is held
 constant over one control period and integrated exactly: a straight segment when
-u ≈ 0, a circular arc of radius v/u otherwise, and z moving at w. A non-finite component of a command counts as 0 (stop), never as a
-crash.
+u ≈ 0, a circular arc of radius v/u otherwise, and z moving at w. A non-finite
+component of a command counts as 0 (stop), never as a crash.
 """
 
 from __future__ import annotations

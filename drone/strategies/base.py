@@ -128,7 +128,9 @@ class Plan:
     converged: bool = False
     """The goal position is reached: the core stops and starts the vertical phase."""
     altitude_m: float | None = None
-    """The altitude the vertical phase should reach (when ``converged``)."""
+    """The altitude the vertical phase should reach (when ``converged``); otherwise,
+    when set, the altitude to hold while flying ``command`` (the core climbs or descends
+    toward it at the same time)."""
     center: Point | None = None
     radius_m: float | None = None
     estimates: Mapping[str, Point | None] = field(default_factory=dict)

@@ -39,13 +39,15 @@ tracker's estimates, the drone's own pose and time — never true positions.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from drone.ranging import RangeTable
-from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
+from drone.strategies.base import Belief, Plan, Point, Strategy, StrategyConfig, View
+from drone.strategies.coverage import K95, confidence, reach
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.geometry import REL_EPS, Circle, smallest_enclosing_circle
@@ -56,7 +58,7 @@ from shared.radio import RadioModel
 class PursuitConfig:
     certainty: float = 0.04
     """Stop only once the deciding fixes' standard deviation is below this share of r."""
-    orbit_share: float = 0.8
+    orbit_share: float = 0.5
     """Radius of the information-gathering orbit, as a share of the circle's radius."""
     min_orbit_m: float = 1.0
     arrive_tol_m: float = 0.005
@@ -76,6 +78,10 @@ class PursuitConfig:
     times the threshold (hysteresis: no dithering between orbit and approach)."""
     explore_budget_s: float = 240.0
     """After this long uncertain, commit to the best estimate anyway (and say so)."""
+    plateau_s: float = 30.0
+    plateau_gain: float = 0.1
+    """The deciding fixes count as settled once their spread has improved by less than
+    this share over the last ``plateau_s`` (more readings would not tell more)."""
     mobile_certainty: float = 0.04
     """A moving group is followed once the deciding fixes' spread is below this share of r."""
     mobile_orbit_m: float = 2.5
@@ -122,8 +128,11 @@ class PursuitStrategy(Strategy):
         self._bearing: float | None = None
         self._start_s: float | None = None
         self._first_s: float | None = None
+        self._uncertainties: deque[tuple[float, float]] = deque()
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
+        self.plateaued = False
+        """The stop was decided by the plateau of the deciding fixes' spread."""
 
     def _t0(self, view: View) -> float:
         if self._start_s is None:
@@ -169,39 +178,121 @@ class PursuitStrategy(Strategy):
             points = points[have]
         circle = self._circle(points)
         center = (circle.x, circle.y)
-        base = Plan(STOP, farthest=farthest, center=center, radius_m=circle.r, estimates=estimates)
+        base = Plan(
+            STOP,
+            farthest=farthest,
+            center=center,
+            radius_m=circle.r,
+            estimates=estimates,
+            beliefs=_beliefs(snap),
+        )
         if self.config.mobile:
             return self._plan_mobile(view, snap, points, circle.r, base, missing)
-        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, circle.r)
-        threshold = self.params.certainty * max(circle.r, 1.0)
+        return self._plan_static(view, snap, points, circle.r, base, missing)
+
+    def _plan_static(
+        self, view: View, snap: Snapshot, points: np.ndarray, r: float, base: Plan, missing: bool
+    ) -> Plan:
+        """Go to the centre at once with every target's 95 % region in the footprint,
+        gather readings on an orbit (and climbs) sized to the decorrelation length
+        until the data stop improving the deciding fixes, then stop over the centre at
+        the altitude that covers every region."""
+        assert base.center is not None
+        center = base.center
+        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r)
+        certain = self._certain(view.t_s, uncertainty, r)
+        if (certain or self._cruising) and self._too_spread(r, uncertainty):
+            return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
+        here = view.pose.xy()
+        distance = math.dist(here, center)
+        orbit = self._orbit_radius(r)
+        # Approach first (the straight leg already adds geometry); orbit only if the
+        # drone reaches the rough centre still uncertain, until it is certain.
+        self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
+        arrive = self.params.arrive_tol_m
+        if math.isfinite(uncertainty):
+            arrive = max(arrive, self.params.arrive_share * uncertainty)
+        if certain and not self._orbiting and distance <= arrive:
+            # The footprint is centred under the drone, not on the estimated centre.
+            z = self._cover_altitude(snap, points, here)
+            plan = replace(base, converged=True, altitude_m=z)
+            return replace(plan, confidence=self._confidence(snap, points, here, z))
+        if self._orbiting:
+            command = self._orbit(view.pose, center, orbit)
+        else:
+            command = self._goto(view.pose, center)
+        if snap.trusted.all():
+            z = self._cover_altitude(snap, points, here)
+            if self._orbiting:
+                z += self._climb(view.t_s, orbit)
+        else:
+            # Before every target is placed, stay low where the readings carry the most
+            # horizontal information (∂D/∂h = h/D shrinks with altitude); the regions
+            # of unplaced targets (their range times its offset factor) are no reason
+            # to climb away from what would place them.
+            z = self.config.drone.altitude_m
+        z = min(z, self.config.drone.z_max_m)
+        plan = replace(base, command=command, altitude_m=z)
+        return replace(plan, confidence=self._confidence(snap, points, here, z))
+
+    def _certain(self, t_s: float, uncertainty: float, r: float) -> bool:
+        """Whether the deciding fixes are settled: below ``certainty``·r, or improving
+        by less than ``plateau_gain`` over ``plateau_s`` (the data, not a clock, say the
+        readings add no more), or after the budget (and then :attr:`budget_spent`)."""
+        threshold = self.params.certainty * max(r, 1.0)
         if self._committed:
             self._committed = uncertainty < self.params.release * threshold
         else:
             self._committed = uncertainty < threshold
-        if not self._committed and view.t_s - self._t0(view) >= self.params.explore_budget_s:
+        history = self._uncertainties
+        if not math.isfinite(uncertainty):
+            history.clear()
+        else:
+            history.append((t_s, uncertainty))
+            while len(history) > 2 and history[1][0] <= t_s - self.params.plateau_s:
+                history.popleft()
+            t0, u0 = history[0]
+            if (
+                t_s - t0 >= self.params.plateau_s - 1e-9
+                and uncertainty > (1.0 - self.params.plateau_gain) * u0
+            ):
+                self._committed = self.plateaued = True
+        if not self._committed and t_s - (self._start_s or t_s) >= self.params.explore_budget_s:
             self._committed = self.budget_spent = True
-        certain = self._committed
-        if (certain or self._cruising) and self._too_spread(circle.r, uncertainty):
-            return self._cruise(view.pose, center, circle.r, uncertainty, (0.0, 0.0), base)
-        distance = math.dist(view.pose.xy(), center)
-        orbit = max(self.params.min_orbit_m, self.params.orbit_share * circle.r)
-        # Approach first (the straight leg already adds geometry); orbit only if the
-        # drone reaches the rough centre still uncertain, until it is certain.
-        self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
-        if self._orbiting:
-            return _with(base, self._orbit(view.pose, center, orbit))
-        # Under noise the centre estimate moves by centimetres from step to step:
-        # arriving closer than a share of its uncertainty means nothing.
-        arrive = self.params.arrive_tol_m
-        if math.isfinite(uncertainty):
-            arrive = max(arrive, self.params.arrive_share * uncertainty)
-        if certain and distance <= arrive:
-            # The footprint is centred under the drone, not on the estimated centre; an
-            # unknown uncertainty (budget spent) asks for z_max.
-            margin = self.params.cover_sigmas * uncertainty + distance + self.params.cover_floor_m
-            need = circle.r + margin
-            return _with(base, STOP, converged=True, altitude_m=self.config.altitude_for(need))
-        return _with(base, self._goto(view.pose, center))
+        return self._committed
+
+    def _orbit_radius(self, r: float) -> float:
+        """A share of the circle, at most one decorrelation length (the readings of a
+        wider orbit would add ground the footprint must then also cover)."""
+        orbit = max(self.params.min_orbit_m, self.params.orbit_share * r)
+        length = self._tracker.decorrelation_m
+        return min(orbit, max(length, self.params.min_orbit_m)) if length > 0 else orbit
+
+    def _climb(self, t_s: float, orbit: float) -> float:
+        """Extra altitude while orbiting: one decorrelation length up and down every
+        second lap, so each lap reads at places the last one did not (none on a radio
+        whose shadowing is not correlated: a place is then as good as another)."""
+        lap = 2.0 * math.pi * orbit / self.config.drone.v_max
+        length = self._tracker.decorrelation_m
+        phase = 2.0 * math.pi * (t_s - (self._start_s or t_s)) / (2.0 * lap)
+        return 0.5 * length * (1.0 - math.cos(phase))
+
+    def _reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
+        factor = math.exp(K95 * self._tracker.range_log_sd())
+        return reach(points, snap.cov, snap.trusted, here, snap.ranges, factor)
+
+    def _cover_altitude(self, snap: Snapshot, points: np.ndarray, here: Point) -> float:
+        """The altitude whose footprint holds every target's 95 % region (and
+        ``cover_floor_m`` more: even a noise-free estimate of the circle is a fraction of
+        a millimetre small)."""
+        need = float(self._reach(snap, points, here).max()) + self.params.cover_floor_m
+        return self.config.altitude_for(need)
+
+    def _confidence(
+        self, snap: Snapshot, points: np.ndarray, here: Point, altitude: float
+    ) -> float | None:
+        radius = altitude * math.tan(0.5 * self.config.drone.camera_fov_rad)
+        return confidence(points, snap.cov, snap.trusted, here, radius)
 
     # -- estimates -----------------------------------------------------------------
 
@@ -470,6 +561,24 @@ class PointMap(Mapping[str, Point | None]):
 
     def __len__(self) -> int:
         return len(self._ids)
+
+
+def _beliefs(snap: Snapshot) -> Mapping[str, Belief]:
+    """Each beacon's covariance and p_t offset, where the tracker has them."""
+    out: dict[str, Belief] = {}
+    cov, offsets = snap.cov, snap.offsets
+    for i, beacon in enumerate(snap.ids):
+        c = cov[i]
+        if not np.isfinite(c).all():
+            continue
+        b, sd = float(offsets[i, 0]), float(offsets[i, 1])
+        known = math.isfinite(b) and math.isfinite(sd)
+        out[beacon] = Belief(
+            covariance=(float(c[0, 0]), float(0.5 * (c[0, 1] + c[1, 0])), float(c[1, 1])),
+            tx_offset_db=b if known else None,
+            tx_offset_sd_db=sd if known else None,
+        )
+    return out
 
 
 def _with(
