@@ -21,6 +21,7 @@ in batches. Each RSSI sample carries a Zenoh timestamp of when it was put (its
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 from dataclasses import dataclass
@@ -36,6 +37,7 @@ from shared.keys import alive, beacon_rssi, truth_beacon, truth_drone
 from shared.messages import RssiSample, Truth, decode, encode
 from shared.radio import RadioModel
 from shared.scenario import Scenario
+from shared.session import undeclared
 
 _log = logging.getLogger("rangecover.beacon")
 
@@ -145,43 +147,18 @@ class BeaconNode:
 
     def run(self, stop: threading.Event) -> None:
         session = self.session
-        block = zenoh.CongestionControl.BLOCK
-        specs = {b.id: (index, b) for index, b in enumerate(self.scenario.beacons)}
-        pose_sub = None
-        drone_pose: DronePose | None = None
-        if self._sources is None:
-            pose_sub = session.declare_subscriber(
-                truth_drone(self.mission, self.scenario.drone.id), zenoh.handlers.RingChannel(2)
-            )
-            drone_pose = DronePose(pose_sub)
-        model = RadioModel.from_config(self.scenario.radio)
-        seed = self.scenario.mission.seed
-        hosted = self._hosted = []
-        tokens: list[zenoh.LivelinessToken] = []
-        try:
-            for ident in self.ids:
-                rssi_pub = session.declare_publisher(
-                    beacon_rssi(self.mission, ident), congestion_control=block, express=EXPRESS
+        with contextlib.ExitStack() as stack:
+            drone_pose: DronePose | None = None
+            if self._sources is None:
+                pose_sub = session.declare_subscriber(
+                    truth_drone(self.mission, self.scenario.drone.id),
+                    zenoh.handlers.RingChannel(2),
                 )
-                if self._sources is None:
-                    assert drone_pose is not None
-                    index, spec = specs[ident]
-                    motion = motion_for(spec)
-                    source: RssiSource = SimulatedRssi(
-                        model, motion, np.random.default_rng([seed, index]), drone_pose
-                    )
-                    truth_pub: zenoh.Publisher | None = session.declare_publisher(
-                        truth_beacon(self.mission, ident), congestion_control=block, express=EXPRESS
-                    )
-                    static = isinstance(motion, Static)
-                    every = max(1, round(self.scenario.radio.rate_hz)) if static else 1
-                    hosted.append(HostedBeacon(ident, source, motion, rssi_pub, truth_pub, every))
-                else:
-                    hosted.append(HostedBeacon(ident, self._sources[ident], None, rssi_pub, None))
+                drone_pose = DronePose(stack.enter_context(undeclared(pose_sub)))
+            self._hosted = [self._host(stack, ident, drone_pose) for ident in self.ids]
             for ident in self.ids:
-                tokens.append(
-                    session.liveliness().declare_token(alive(self.mission, "beacon", ident))
-                )
+                token = session.liveliness().declare_token(alive(self.mission, "beacon", ident))
+                stack.enter_context(undeclared(token))
             period_ns = round(NS_PER_S / self.scenario.radio.rate_hz)
             self.loop = DeadlineLoop(self.clock, period_ns, stop)
             for tick in self.loop:
@@ -189,17 +166,33 @@ class BeaconNode:
                     drone_pose.refresh()
                     drone_pose.t_ns = tick.t_ns
                 t_s = tick.t_ns / NS_PER_S
-                for beacon in hosted:
+                for beacon in self._hosted:
                     self._publish(beacon, tick.t_ns, t_s)
-        finally:
-            for token in tokens:
-                token.undeclare()
-            for beacon in hosted:
-                beacon.rssi.undeclare()
-                if beacon.truth is not None:
-                    beacon.truth.undeclare()
-            if pose_sub is not None:
-                pose_sub.undeclare()
+
+    def _host(
+        self, stack: contextlib.ExitStack, ident: str, drone_pose: DronePose | None
+    ) -> HostedBeacon:
+        """Beacon ``ident``'s publishers (undeclared by ``stack``) and RSSI source."""
+        block = zenoh.CongestionControl.BLOCK
+        rssi_pub = self.session.declare_publisher(
+            beacon_rssi(self.mission, ident), congestion_control=block, express=EXPRESS
+        )
+        stack.enter_context(undeclared(rssi_pub))
+        if self._sources is not None:
+            return HostedBeacon(ident, self._sources[ident], None, rssi_pub, None)
+        assert drone_pose is not None
+        index, spec = next((i, b) for i, b in enumerate(self.scenario.beacons) if b.id == ident)
+        motion = motion_for(spec)
+        model = RadioModel.from_config(self.scenario.radio)
+        rng = np.random.default_rng([self.scenario.mission.seed, index])
+        source: RssiSource = SimulatedRssi(model, motion, rng, drone_pose)
+        truth_pub = self.session.declare_publisher(
+            truth_beacon(self.mission, ident), congestion_control=block, express=EXPRESS
+        )
+        stack.enter_context(undeclared(truth_pub))
+        static = isinstance(motion, Static)
+        every = max(1, round(self.scenario.radio.rate_hz)) if static else 1
+        return HostedBeacon(ident, source, motion, rssi_pub, truth_pub, every)
 
     def _publish(self, beacon: HostedBeacon, t_ns: int, t_s: float) -> None:
         """The reading of tick ``t_ns`` (``t_s`` in seconds; its stamp: the time the

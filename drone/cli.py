@@ -11,7 +11,7 @@ from pathlib import Path
 
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
 from shared.errors import RangecoverError
-from shared.exits import EXIT_BAD_INPUT, EXIT_OK
+from shared.exits import EXIT_BAD_INPUT, EXIT_GOAL_FAILED, EXIT_OK
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.scenario import load_scenario
@@ -96,8 +96,10 @@ def run_drone(
             node.run(stop)
             # Said while the session is still open, so the recording has it too.
             log.info(f"stopped in mode {node.core.mode}; dropped {dict(node.core.dropped)}")
+            if node.failure is not None:
+                log.error(f"stopped because {node.failure}")
     print(f"drone: stats {json.dumps(node.summary())}", file=sys.stderr)
-    return EXIT_OK
+    return EXIT_OK if node.failure is None else EXIT_GOAL_FAILED
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -29,6 +29,7 @@ off by a backhaul outage fetches what it missed when the link returns.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import threading
@@ -57,6 +58,7 @@ from shared.keys import (
     rssi_key_reader,
     truth_drone,
 )
+from shared.lifecycle import Workers
 from shared.messages import (
     Command,
     CommandReply,
@@ -68,6 +70,7 @@ from shared.messages import (
     encode,
 )
 from shared.scenario import Scenario
+from shared.session import undeclared
 
 _log = logging.getLogger("rangecover.drone")
 
@@ -171,6 +174,8 @@ class DroneNode:
         self.limits = limits_of(scenario.drone)
         self.newest_rssi_ns: int | None = None
         """Stamp of the newest sample folded into the core (mission ns)."""
+        self.failure: str | None = None
+        """Set by ``run`` when a worker thread died (the process must exit non-zero)."""
         self._cmd_dropped: Counter[str] = Counter()
         """Commands refused (``cmd/decode``, ``cmd/refused``, ``cmd/reply``); written by the
         command thread under the core lock."""
@@ -193,64 +198,89 @@ class DroneNode:
 
     # -- the main loop -------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
+        """Fly until ``stop`` is set, or until a worker thread dies (``failure`` then
+        says which: the caller exits non-zero)."""
         session = self.session
-        pub_state = self._cached_publisher(drone_state(self.mission, self.ident))
-        pub_estimate = self._cached_publisher(drone_estimate(self.mission, self.ident))
-        pub_truth = self._cached_publisher(truth_drone(self.mission, self.ident))
-        rssi = session.declare_subscriber(
-            all_beacon_rssi(self.mission), zenoh.handlers.FifoChannel(RSSI_CHANNEL_CAPACITY)
-        )
-        live = session.liveliness().declare_subscriber(
-            all_alive_role(self.mission, "beacon"),
-            zenoh.handlers.FifoChannel(4096),
-            history=True,
-        )
-        cmd = session.declare_queryable(
-            drone_cmd(self.mission, self.ident), zenoh.handlers.FifoChannel(256)
-        )
-        threads = [
-            threading.Thread(target=self._take_rssi, args=(rssi.handler,), name="drone-intake"),
-            threading.Thread(target=self._serve_commands, args=(cmd.handler,), name="drone-cmd"),
-        ]
-        for thread in threads:
-            thread.start()
-        token = session.liveliness().declare_token(alive(self.mission, "drone", self.ident))
-        try:
-            # Wake a little after each tick's instant, so that the beacons' readings of
-            # that instant (same grid) are in, as in one process (simulate).
-            wall_period_ns = self.period_ns / self.clock.time_scale
-            wake_after = round(min(wall_period_ns * WAKE_AFTER_SHARE, WAKE_AFTER_MAX_NS))
-            self.loop = DeadlineLoop(self.clock, self.period_ns, stop, wake_after_ns=wake_after)
-            # The geofence and altitude limits (drone.safety) are checked over two
-            # periods: a late tick flies the command for longer than one.
-            horizon_s = 2 * self.period_ns / NS_PER_S
-            coalesce_after_ns = wall_period_ns / 2
-            last: tuple[int, VehicleCommand] | None = None
-            for tick in self.loop:
-                if last is not None:
-                    self.vehicle.apply(last[1], (tick.t_ns - last[0]) / NS_PER_S)
-                pose = self.vehicle.pose
-                if self.publish_truth:
-                    pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
-                self._take_liveliness(live)
-                self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > coalesce_after_ns)
-                with self._core_lock:
-                    decision = self.core.step(tick.t_ns / NS_PER_S, pose)
-                wanted = self._unless_stale(tick.t_ns, decision.command)
-                safe = limit_command(wanted, pose, horizon_s, self.limits, self.fence)
-                flown = self.vehicle.limit(safe)
-                state, estimate = self._messages(tick.t_ns, pose, flown, decision)
-                pub_state.put(encode(state))
-                pub_estimate.put(encode(estimate))
-                last = (tick.t_ns, flown)
-        finally:
-            token.undeclare()
-            for entity in (rssi, live, cmd):
-                entity.undeclare()
-            for thread in threads:
-                thread.join()
-            for pub in (pub_state, pub_estimate, pub_truth):
-                pub.undeclare()
+        with contextlib.ExitStack() as stack:
+            pubs = [
+                stack.enter_context(undeclared(self._cached_publisher(key)))
+                for key in (
+                    drone_state(self.mission, self.ident),
+                    drone_estimate(self.mission, self.ident),
+                    truth_drone(self.mission, self.ident),
+                )
+            ]
+            workers = Workers(stop, _log)
+            stack.callback(workers.join)  # after the channels below close
+            rssi = stack.enter_context(
+                undeclared(
+                    session.declare_subscriber(
+                        all_beacon_rssi(self.mission),
+                        zenoh.handlers.FifoChannel(RSSI_CHANNEL_CAPACITY),
+                    )
+                )
+            )
+            live = stack.enter_context(
+                undeclared(
+                    session.liveliness().declare_subscriber(
+                        all_alive_role(self.mission, "beacon"),
+                        zenoh.handlers.FifoChannel(4096),
+                        history=True,
+                    )
+                )
+            )
+            cmd = stack.enter_context(
+                undeclared(
+                    session.declare_queryable(
+                        drone_cmd(self.mission, self.ident), zenoh.handlers.FifoChannel(256)
+                    )
+                )
+            )
+            workers.start("drone-intake", self._take_rssi, rssi.handler)
+            workers.start("drone-cmd", self._serve_commands, cmd.handler)
+            stack.enter_context(
+                undeclared(
+                    session.liveliness().declare_token(alive(self.mission, "drone", self.ident))
+                )
+            )
+            self._fly(stop, live, *pubs)
+            self.failure = workers.failure
+
+    def _fly(
+        self,
+        stop: threading.Event,
+        live: zenoh.Subscriber[Any],
+        pub_state: zenoh.ext.AdvancedPublisher,
+        pub_estimate: zenoh.ext.AdvancedPublisher,
+        pub_truth: zenoh.ext.AdvancedPublisher,
+    ) -> None:
+        # Wake a little after each tick's instant, so that the beacons' readings of
+        # that instant (same grid) are in, as in one process (simulate).
+        wall_period_ns = self.period_ns / self.clock.time_scale
+        wake_after = round(min(wall_period_ns * WAKE_AFTER_SHARE, WAKE_AFTER_MAX_NS))
+        self.loop = DeadlineLoop(self.clock, self.period_ns, stop, wake_after_ns=wake_after)
+        # The geofence and altitude limits (drone.safety) are checked over two
+        # periods: a late tick flies the command for longer than one.
+        horizon_s = 2 * self.period_ns / NS_PER_S
+        coalesce_after_ns = wall_period_ns / 2
+        last: tuple[int, VehicleCommand] | None = None
+        for tick in self.loop:
+            if last is not None:
+                self.vehicle.apply(last[1], (tick.t_ns - last[0]) / NS_PER_S)
+            pose = self.vehicle.pose
+            if self.publish_truth:
+                pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
+            self._take_liveliness(live)
+            self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > coalesce_after_ns)
+            with self._core_lock:
+                decision = self.core.step(tick.t_ns / NS_PER_S, pose)
+            wanted = self._unless_stale(tick.t_ns, decision.command)
+            safe = limit_command(wanted, pose, horizon_s, self.limits, self.fence)
+            flown = self.vehicle.limit(safe)
+            state, estimate = self._messages(tick.t_ns, pose, flown, decision)
+            pub_state.put(encode(state))
+            pub_estimate.put(encode(estimate))
+            last = (tick.t_ns, flown)
 
     # -- inputs --------------------------------------------------------------------------
     def _take_rssi(self, handler: Any) -> None:
@@ -377,7 +407,10 @@ class DroneNode:
             except zenoh.ZError:
                 return
             with query:
-                name, problem = _command_name(query)
+                try:
+                    name, problem = _command_name(query)
+                except zenoh.ZError as exc:  # a selector Zenoh cannot parse
+                    name, problem = None, f"unreadable query: {exc}"
                 if name is None:
                     with self._core_lock:
                         mode = self.core.mode

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import zenoh
 
+from drone.core import Mode
 from groundstation.command import CommandError, send_command
 from groundstation.processes import Child, stop_all
 from groundstation.recording.readback import Recording, read_mission
@@ -438,6 +439,14 @@ class Launch:
         if self.report:
             self._write_report(json_only)
         if self.failure is not None:
+            return EXIT_GOAL_FAILED
+        if code == EXIT_OK and not (result.converged or info.last_mode == Mode.FOLLOWING):
+            # The drone said goal (or its follow time is up) but the recording does not
+            # hold it: the exit code follows the result printed above.
+            self.say.error(
+                f"the recording says the goal was not reached (ended at"
+                f" {result.final_time_s:g} s in mode {info.last_mode}); see {self.log_dir}"
+            )
             return EXIT_GOAL_FAILED
         return code
 

@@ -4,6 +4,9 @@
 loops end at their next wait and its resources close in order (a Zenoh session that is
 not closed can keep the process from exiting: FIELD-NOTES.md).
 
+``Workers`` runs a process's long-lived threads so that one that dies stops the process
+(non-zero exit) instead of leaving it running without it.
+
 ``die_with_parent(pid)`` asks Linux to send SIGTERM to this process when the launcher
 that started it dies (even by SIGKILL), so a mission never leaves orphans behind.
 """
@@ -15,11 +18,12 @@ import contextlib
 import ctypes
 import faulthandler
 import io
+import logging
 import os
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 
@@ -111,3 +115,39 @@ def add_lifecycle_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="PID",
         help="stop (SIGTERM) when this process, the launcher, exits",
     )
+
+
+class Workers:
+    """The long-lived threads of a process, none allowed to die unnoticed.
+
+    Each worker runs a loop that survives a bad message by itself (decoders are total,
+    and each loop drops and counts what it cannot use). A worker that still raises is
+    logged as dead with its traceback, ``failure`` names it, and ``stop`` is set: the
+    process ends and exits non-zero instead of limping on without it (a drone whose
+    command thread is gone cannot be landed).
+    """
+
+    def __init__(self, stop: threading.Event, logger: logging.Logger) -> None:
+        self.stop = stop
+        self._logger = logger
+        self._threads: list[threading.Thread] = []
+        self.failure: str | None = None
+
+    def start(self, name: str, target: Callable[..., object], *args: object) -> None:
+        def guarded() -> None:
+            try:
+                target(*args)
+            except BaseException as exc:  # reported, then the process ends
+                self.failure = f"thread {name} died: {type(exc).__name__}: {exc}"
+                self._logger.critical(self.failure, exc_info=exc)
+                self.stop.set()
+
+        thread = threading.Thread(target=guarded, name=name)
+        thread.start()
+        self._threads.append(thread)
+
+    def join(self) -> None:
+        """Wait for every worker (their loops end when their channels close)."""
+        for thread in self._threads:
+            thread.join()
+        self._threads = []

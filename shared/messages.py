@@ -11,6 +11,7 @@ name is the type's ``__name__``.
 
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any, Final, TypeVar
 
 import msgspec
@@ -133,6 +134,26 @@ MESSAGE_TYPES: Final[tuple[type[Message], ...]] = (
 
 M = TypeVar("M", bound=msgspec.Struct)
 
+MAX_PAYLOAD_BYTES: Final = 1 << 22
+"""4 MiB: the largest payload decoded. The largest real ones: a DroneEstimate of 1 000
+beacons ≈ 0.1 MB, a LogRecord of two 64 Ki-character texts all escaped ≈ 0.8 MB."""
+MAX_DEPTH: Final = 16
+"""Deepest nesting of arrays and objects decoded; every message type nests at most 4
+(DroneEstimate → beacons → BeaconEstimate → position)."""
+
+_STRING = re.compile(rb'"[^"]*"')
+_NOT_STRUCTURE = bytes(b for b in range(256) if b not in b'[]{}"')
+_DECODE_ERRORS = (
+    msgspec.MsgspecError,
+    RecursionError,
+    MemoryError,
+    UnicodeError,
+    ValueError,
+    OverflowError,
+)
+"""Everything a JSON decode can raise on bad bytes (UnicodeError: a ``str`` payload with
+a lone surrogate; RecursionError, MemoryError: deep or huge documents)."""
+
 _encoder = msgspec.json.Encoder()
 _decoders: dict[type[Any], msgspec.json.Decoder[Any]] = {}
 
@@ -143,17 +164,46 @@ def encode(message: msgspec.Struct) -> bytes:
 
 
 def decode(message_type: type[M], payload: bytes | bytearray | memoryview | str) -> M:
-    """Decode and validate ``payload`` as ``message_type``, or raise MessageError."""
+    """Decode and validate ``payload`` as ``message_type``, or raise MessageError (and
+    nothing else, whatever ``payload`` holds)."""
+    name = message_type.__name__
+    if isinstance(payload, str):  # a lone surrogate passes here and fails as bad UTF-8
+        payload = payload.encode("utf-8", "surrogatepass")
+    size = len(payload)
+    if size > MAX_PAYLOAD_BYTES:
+        raise MessageError(name, f"payload of {size} bytes > {MAX_PAYLOAD_BYTES}")
+    if not within_depth(payload, MAX_DEPTH):
+        raise MessageError(name, f"nested deeper than {MAX_DEPTH} levels")
     decoder = _decoders.get(message_type)
     if decoder is None:
         decoder = _decoders[message_type] = msgspec.json.Decoder(message_type)
     try:
         result: M = decoder.decode(payload)
-    except (msgspec.DecodeError, msgspec.ValidationError) as exc:
-        raise MessageError(message_type.__name__, str(exc)) from None
-    except UnicodeError as exc:  # a str payload with a lone surrogate is not UTF-8
-        raise MessageError(message_type.__name__, f"not UTF-8: {exc}") from None
+    except _DECODE_ERRORS as exc:
+        raise MessageError(name, f"{type(exc).__name__}: {exc}") from None
     return result
+
+
+def within_depth(payload: bytes | bytearray | memoryview, limit: int) -> bool:
+    """True for every JSON text ``payload`` nested at most ``limit`` deep, False for every
+    one nested deeper than ``2 * limit`` (brackets inside strings do not count), and
+    False for brackets or quotes that do not pair up (no JSON anyway).
+
+    C-speed throughout: a payload with at most ``limit`` brackets passes at once;
+    otherwise escaped backslashes and quotes are cut out, then everything but brackets
+    and quotes, then the strings; then the innermost pairs are removed ``limit`` times
+    (a pass removes one level or two: ``[]`` then ``{}``)."""
+    data = bytes(payload)
+    if data.count(b"[") + data.count(b"{") <= limit:
+        return True
+    structure = data.replace(b"\\\\", b"").replace(b'\\"', b"").translate(None, _NOT_STRUCTURE)
+    structure = structure.replace(b'""', b"")  # the strings without brackets
+    brackets = _STRING.sub(b"", structure) if b'"' in structure else structure
+    for _ in range(limit):
+        if not brackets:
+            return True
+        brackets = brackets.replace(b"[]", b"").replace(b"{}", b"")
+    return not brackets
 
 
 def json_schema(message_type: type[msgspec.Struct]) -> dict[str, Any]:

@@ -16,6 +16,7 @@ from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol, TypeVar
 
 import zenoh
 
@@ -180,6 +181,23 @@ def open_session(options: ZenohOptions) -> Iterator[zenoh.Session]:
         yield session
     finally:
         session.close()
+
+
+class _Declared(Protocol):
+    def undeclare(self) -> None: ...
+
+
+D = TypeVar("D", bound=_Declared)
+
+
+@contextmanager
+def undeclared(entity: D) -> Iterator[D]:
+    """``entity`` (a Zenoh publisher, subscriber, queryable or liveliness token) for the
+    block, undeclared when it ends: ``stack.enter_context(undeclared(declare_…(…)))``."""
+    try:
+        yield entity
+    finally:
+        entity.undeclare()
 
 
 def endpoints_argv(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> list[str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import subprocess
@@ -10,14 +11,14 @@ import threading
 
 import pytest
 
-from shared.lifecycle import stop_on_signals
+from shared.lifecycle import Workers, stop_on_signals
 
 pytestmark = pytest.mark.timeout(30)
 
 
 BURST = """
 import os, signal, sys, threading
-from shared.lifecycle import stop_on_signals
+from shared.lifecycle import Workers, stop_on_signals
 stop = threading.Event()
 with stop_on_signals(stop):
     for _ in range(200):  # each signal may land while the main thread is in wait()
@@ -89,3 +90,30 @@ def test_no_parent_pid_is_a_no_op() -> None:
     assert death_signal("none") == 0
     # Control: with our pid as the parent, the child does ask for SIGTERM.
     assert death_signal(str(os.getpid())) == int(signal.SIGTERM)
+
+
+def test_a_worker_that_dies_is_named_and_stops_the_process(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    stop = threading.Event()
+    workers = Workers(stop, logging.getLogger("rangecover.test"))
+    survivor_ran = threading.Event()
+
+    def dies() -> None:
+        raise RecursionError("maximum recursion depth exceeded")
+
+    workers.start("lives", lambda: survivor_ran.set() or stop.wait(10))
+    workers.start("dies", dies)
+    assert stop.wait(5)
+    workers.join()
+    assert survivor_ran.is_set()
+    assert workers.failure == "thread dies died: RecursionError: maximum recursion depth exceeded"
+    assert "thread dies died" in caplog.text
+
+
+def test_workers_that_end_normally_leave_no_failure() -> None:
+    stop = threading.Event()
+    workers = Workers(stop, logging.getLogger("rangecover.test"))
+    workers.start("quick", lambda: None)
+    workers.join()
+    assert workers.failure is None and not stop.is_set()

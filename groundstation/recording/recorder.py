@@ -52,7 +52,7 @@ from shared.keys import (
     check_name,
     mission_all,
 )
-from shared.lifecycle import die_with_parent, stop_on_signals
+from shared.lifecycle import Workers, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.messages import Message, Truth, decode, encode
 from shared.session import ZenohOptions, open_session
@@ -88,11 +88,13 @@ class Recorder:
         self.dropped: Counter[str] = self._drops.counts
         self.error: BaseException | None = None
         self.on_error = on_error
-        """Set when writing fails (the recorder then only empties its channels)."""
+        """Set when writing fails (the recorder then only empties its channels) or a
+        thread of the recorder dies."""
         self._lock = threading.Lock()
         self._types: dict[str, type[Message] | None] = {}
         self._subscribers: list[zenoh.Subscriber[Any] | zenoh.ext.AdvancedSubscriber[Any]] = []
-        self._threads: list[threading.Thread] = []
+        self._workers = Workers(on_error if on_error is not None else threading.Event(), _log)
+        """The data, liveliness and truth threads; one that dies sets ``on_error``."""
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable[Any] | None = None
         self._last_truth: dict[str, tuple[int, bytes]] = {}
@@ -113,23 +115,12 @@ class Recorder:
             all_alive(self.mission), zenoh.handlers.FifoChannel(self.capacity), history=True
         )
         self._subscribers = [data, live]
-        for name, sub, handle in (
-            ("data", data, self._on_sample),
-            ("liveliness", live, self._on_liveliness),
-        ):
-            thread = threading.Thread(
-                target=self._drain, args=(sub.handler, handle), name=f"recorder-{name}"
-            )
-            thread.start()
-            self._threads.append(thread)
+        self._workers.start("recorder-data", self._drain, data.handler, self._on_sample)
+        self._workers.start("recorder-liveliness", self._drain, live.handler, self._on_liveliness)
         self._queryable = self.session.declare_queryable(
             all_truth_drones(self.mission), zenoh.handlers.FifoChannel(256)
         )
-        thread = threading.Thread(
-            target=self._serve_truth, args=(self._queryable.handler,), name="recorder-truth"
-        )
-        thread.start()
-        self._threads.append(thread)
+        self._workers.start("recorder-truth", self._serve_truth, self._queryable.handler)
         # Declared last: whoever sees this token knows the recorder is listening.
         self._token = self.session.liveliness().declare_token(
             alive(self.mission, RECORDER_ROLE, self.ident)
@@ -146,9 +137,7 @@ class Recorder:
         if self._queryable is not None:
             self._queryable.undeclare()
             self._queryable = None
-        for thread in self._threads:
-            thread.join()
-        self._threads = []
+        self._workers.join()
 
     def __enter__(self) -> Recorder:
         self.start()
@@ -164,7 +153,12 @@ class Recorder:
 
     @property
     def failed(self) -> bool:
-        return self.error is not None
+        """Writing failed, or a thread died (``failure`` says which)."""
+        return self.error is not None or self._workers.failure is not None
+
+    @property
+    def failure(self) -> str | None:
+        return self._workers.failure
 
     # -- work (on the recorder's own threads) ------------------------------------------
     def _drain(self, handler: Any, handle: Any) -> None:
@@ -282,6 +276,8 @@ def run_recorder(
                 log.info(f"recording {mission_all(mission)} to {out}")
                 while not stop.wait(0.5):  # a timeout: see stop_on_signals
                     pass
+            if recorder.failure is not None:
+                log.error(f"stopped because {recorder.failure}")
             sink.add_metadata(
                 RECORDER_METADATA, {k: str(v) for k, v in sorted(recorder.dropped.items())}
             )

@@ -1,0 +1,119 @@
+"""A stranger on the mission's port, with a Zenoh session of its own and none of the
+project's code but the key names: a 2 000-deep JSON document on every key every process
+reads (RSSI, truth, state, estimate, logs) and as a ``cmd`` query. The launcher, the
+recorder, the beacons and the drone all live on, the mission reaches its goal, the
+launcher's exit code agrees with its result, and the drone still answers commands."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from shared import keys
+from shared.messages import Command, CommandReply, decode, encode
+from shared.session import ZenohOptions, open_session
+from tests.mission_harness import ROOT, children_of, kill_group, wait_for, write_scenario
+
+pytestmark = pytest.mark.timeout(150)
+
+DEPTH = 2000
+DEEP = b'{"a":' * DEPTH + b"1" + b"}" * DEPTH
+DEEP_ARRAYS = b'{"beacon":"b01","seq":1,"stamp_ns":1,"rssi_dbm":-50,"x":' + b"[" * DEPTH
+DEEP_ARRAYS += b"]" * DEPTH + b"}"
+BEACONS = ("b01", "b02", "b03", "b04")
+
+
+def hostile_keys(mission: str) -> list[str]:
+    drone = "d1"
+    found = [keys.drone_state(mission, drone), keys.drone_estimate(mission, drone)]
+    found.append(keys.truth_drone(mission, drone))
+    for b in BEACONS:
+        found += [keys.beacon_rssi(mission, b), keys.truth_beacon(mission, b)]
+        found.append(keys.log(mission, "beacon", b))
+    found += [keys.log(mission, "drone", drone), keys.log(mission, "recorder", "recorder")]
+    return found
+
+
+def hub_endpoint(launcher_pid: int) -> str:
+    """The ``--connect`` endpoint the launcher gave its children."""
+
+    def found() -> str | None:
+        for pid in children_of(launcher_pid):
+            argv = Path(f"/proc/{pid}/cmdline").read_bytes().decode().split("\0")
+            if "--connect" in argv:
+                return argv[argv.index("--connect") + 1]
+        return None
+
+    endpoint: str = wait_for("the launcher's children", found, timeout_s=30)
+    return endpoint
+
+
+def ask(session: zenoh.Session, key: str, payload: bytes) -> list[CommandReply]:
+    replies = []
+    for reply in session.get(key, payload=payload, timeout=5.0):
+        sample = reply.ok if reply.ok is not None else reply.err
+        assert sample is not None
+        replies.append(decode(CommandReply, sample.payload.to_bytes()))
+    return replies
+
+
+def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
+    tmp_path: Path,
+) -> None:
+    mission = "hostile"
+    scenario = write_scenario(tmp_path / "s.toml", name=mission, count=4, duration=60.0)
+    out = tmp_path / "logs"
+    argv = [sys.executable, "-m", "groundstation", "run", str(scenario), "--json"]
+    argv += ["--time-scale", "4", "--out", str(out), "--no-report"]
+    launcher = subprocess.Popen(
+        argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    done = threading.Event()
+    puts = 0
+    try:
+        endpoint = hub_endpoint(launcher.pid)
+        with open_session(ZenohOptions(connect=(endpoint,))) as session:
+            targets = hostile_keys(mission)
+
+            def flood() -> None:
+                nonlocal puts
+                while not done.wait(0.05):
+                    for key in targets:
+                        session.put(key, DEEP)
+                        session.put(key, DEEP_ARRAYS)
+                        puts += 2
+
+            flooder = threading.Thread(target=flood, name="flood")
+            flooder.start()
+            try:
+                cmd = keys.drone_cmd(mission, "d1")
+                wait_for("the drone's cmd queryable", lambda: ask(session, cmd, DEEP), 30, 0.2)
+                for _ in range(20):
+                    for payload in (DEEP, DEEP_ARRAYS):
+                        (reply,) = ask(session, cmd, payload)
+                        assert not reply.ok and "nested deeper" in (reply.error or "")
+                hold = encode(Command(command="hold"))
+                held = wait_for("hold taken", lambda: ask(session, cmd, hold)[0].ok, 30, 0.1)
+                (resumed,) = ask(session, cmd, encode(Command(command="resume")))
+                assert held and resumed.ok, resumed
+                stdout, stderr = launcher.communicate(timeout=120)
+            finally:
+                done.set()
+                flooder.join()
+    finally:
+        kill_group(launcher)  # type: ignore[arg-type]
+    assert puts > 1000
+    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    assert launcher.returncode == 0, stderr.decode()[-3000:]
+    assert result["converged"] is True
+    (log_dir,) = out.glob("*.logs")
+    recorder_log = (log_dir / "recorder.log").read_text()
+    assert "died" not in recorder_log
+    summary = json.loads(recorder_log.split("recorder: finished ")[1].split(": ", 1)[1])
+    assert summary["dropped"]["decode"] > 1000
