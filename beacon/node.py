@@ -15,7 +15,7 @@ business (:mod:`beacon.rssi_source`):
 
 Publishers use ``CongestionControl.BLOCK`` (the default DROP loses samples under
 load: FIELD-NOTES.md); they are not ``express``, so that the burst of one tick goes out
-in batches. Each RSSI sample carries a Zenoh timestamp of when it was put (its
+in batches. Each RSSI and truth sample carries a Zenoh timestamp of when it was put (its
 ``stamp_ns`` is the time its reading is for: the tick).
 """
 
@@ -200,7 +200,11 @@ class BeaconNode:
         if beacon.motion is not None and beacon.truth is not None:
             if beacon.ticks % beacon.truth_every == 0:
                 x, y = beacon.motion.position(t_s)
-                beacon.truth.put(encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y))))
+                truth = encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y)))
+                # Stamped here: a router would stamp it with its own id, and the
+                # recorder's advanced subscriber drops what arrives older than the last
+                # sample of that id (samples of many beacons interleave there).
+                beacon.truth.put(truth, timestamp=self.session.new_timestamp())
             beacon.ticks += 1
         rssi = beacon.source.read(t_s)
         if rssi is None:

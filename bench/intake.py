@@ -3,9 +3,10 @@
 One :class:`drone.node.DroneNode` on an idle Zenoh session (nothing published to it);
 each tick, one encoded RSSI sample per beacon is queued on the node's intake (the seam
 its intake thread writes to), and the tick's own work is timed as the control loop does
-it: ``_fold_rssi`` (key check, decode, seq checks, ``observe``), ``DroneCore.step`` and
-building the DroneState/DroneEstimate messages. m beacons uniform in a square that grows
-with m (as ``bench zenoh``'s groups), noise-free RSSI from the drone's true pose, 10 Hz.
+it: ``_fold_rssi`` (the intake's key, membership, decode and seq checks, ``observe``),
+``DroneCore.step`` and building the DroneState/DroneEstimate messages. m beacons uniform
+in a square that grows with m (as ``bench zenoh``'s groups), noise-free RSSI from the
+drone's true pose, 10 Hz.
 Reported: the median and the 99th percentile over the ticks after the first ``WARMUP``,
 of the fold alone and of the whole tick, and the fold per sample. What ``bench zenoh``
 adds to this is the transport and the other processes on the same cores.
@@ -18,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from drone.intake import Raw
 from drone.node import DroneNode
 from shared import keys
 from shared.clock import NS_PER_S, MissionClock
@@ -69,6 +71,8 @@ def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
     ticks: list[float] = []
     with open_session(ZenohOptions()) as session:
         node = DroneNode(session, scenario, MissionClock.starting_in(0.0, 1.0), autostart=True)
+        for ident, _, _ in beacons:
+            node.intake.admit(ident)  # as their liveliness tokens do
         for tick in range(1, TICKS + 1):
             t_ns = tick * PERIOD_NS
             pose = node.vehicle.pose
@@ -77,7 +81,7 @@ def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
                 sample = RssiSample(
                     beacon=ident, seq=tick, stamp_ns=t_ns, rssi_dbm=model.rssi_dbm(d)
                 )
-                node._intake.append((key, encode(sample), t_ns, None))
+                node.intake.push(Raw(key, encode(sample), t_ns, None, None))
             start = time.perf_counter()
             node._fold_rssi(t_ns)
             folded = time.perf_counter()

@@ -3,16 +3,16 @@
 Inputs, none of them worked on in a Zenoh callback:
 
 - RSSI on ``beacon/*/rssi``: a bounded FIFO channel, emptied by an *intake* thread that
-  only notes the receipt time and queues the raw sample; each control tick takes the
-  queue, decodes, validates and folds the samples into the core. A payload that does
-  not decode, whose beacon field disagrees with its key, that comes from a beacon whose
-  liveliness was lost, or that repeats a seq, is dropped and counted by reason (logged
-  once per kind). A gap in a beacon's seq numbers is counted as ``rssi/lost``. A new
-  beacon id joins by publishing (the core bounds the group at ``max_beacons``). A tick
-  that wakes more than half a period late folds only the newest sample of each beacon
-  (the others counted as ``rssi/superseded``): an overloaded drone stays on time.
-- Liveliness of the beacons (``alive/beacon/*``, with history): a token that goes away
-  makes the core forget that beacon at the next tick (within one ``dt_s``).
+  only notes the receipt time and the publishing session and queues the raw bytes on a
+  :class:`drone.intake.RssiIntake`; each control tick takes from it the checked samples
+  due and folds them into the core. What is checked, and the membership rule (a beacon
+  belongs to the group exactly while its liveliness token is alive, at most
+  ``max_beacons``), are the intake's (drone/intake.py). A tick that wakes more than half a
+  period late folds only the newest sample of each beacon (``rssi/superseded``): an
+  overloaded drone stays on time.
+- Liveliness of the beacons (``alive/beacon/*``, with history): a token makes its beacon
+  a member; one that goes away makes the core forget that beacon at the next tick
+  (within one ``dt_s``).
 - Commands on ``drone/<id>/cmd``: a queryable whose queries a command thread answers at
   once (also before the mission epoch): ``start``, ``hold``, ``resume``, ``land``,
   ``abort`` as a JSON :class:`~shared.messages.Command` payload, or as the selector
@@ -34,17 +34,17 @@ import logging
 import math
 import threading
 import time
-from collections import Counter, deque
-from dataclasses import dataclass, field
+from collections import Counter
 from typing import Any
 
 import zenoh
 import zenoh.ext
 
 from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
-from drone.safety import fence_of, limit_command, limits_of
+from drone.intake import Raw, RssiIntake
+from drone.safety import fence_of, fly_checked, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
-from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, append_bounded, percentile
+from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, percentile
 from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.keys import (
@@ -64,7 +64,6 @@ from shared.messages import (
     CommandReply,
     DroneEstimate,
     DroneState,
-    RssiSample,
     Truth,
     decode,
     encode,
@@ -75,48 +74,18 @@ from shared.session import undeclared
 _log = logging.getLogger("rangecover.drone")
 
 RSSI_CHANNEL_CAPACITY = 1 << 16
-INTAKE_CAPACITY = 1 << 18
-"""Samples queued between two ticks before new ones are dropped (``rssi/overflow``)."""
-DELAY_KEEP = 200_000
 WAKE_AFTER_SHARE = 0.25
 WAKE_AFTER_MAX_NS = 5_000_000
 """The control tick wakes min(¼ period, 5 ms) of wall time after its instant."""
-FUTURE_LIMIT_NS = 2 * NS_PER_S
-"""A sample stamped more than this (mission time) after the current tick is dropped
-(``rssi/future``): a beacon is at most a tick or two ahead; one stamped years ahead would
-otherwise be held for ever."""
 RESUME_TIMEOUT_S = 1.0
 """How long a restarted drone waits for the recorder's newest truth of its vehicle."""
 RESUME_RETRY_S = 0.05
-SEQ_RATE_MARGIN = 2.0
 CACHE_WALL_S = 60.0
 """How much of its own output (state, estimate, truth) the drone keeps for a recorder
 that was cut off, in wall seconds: a backhaul outage up to this long loses nothing."""
 HEARTBEAT_S = 0.5
 """How often the cached publishers announce their newest sequence number, so that a
 reconnected recorder learns of a gap even while nothing new is published."""
-SEQ_JUMP_SLACK = 20
-"""A beacon's seq may run ahead of its last one by at most ``SEQ_RATE_MARGIN`` × the
-scenario's RSSI rate × the stamps' difference + ``SEQ_JUMP_SLACK``; a bigger jump
-(``rssi/seq_jump``) is dropped without moving the beacon's seq on: one forged sample with
-a huge seq would otherwise make every genuine one after it look ``rssi/repeated``."""
-
-
-@dataclass
-class NodeStats:
-    """What the node saw, printed as one JSON line when it stops."""
-
-    received: int = 0
-    delays_ns: list[int] = field(default_factory=list)
-    """Wall ns from a sample's publication (its Zenoh timestamp, when the publisher set
-    one) to its receipt by the intake thread (bounded)."""
-    age_ns: list[int] = field(default_factory=list)
-    """Wall ns from a sample's stamp (the time its reading is for) to its receipt."""
-
-    def add(self, delay_ns: int | None, age_ns: int) -> None:
-        if delay_ns is not None:
-            append_bounded(self.delays_ns, delay_ns, DELAY_KEEP)
-        append_bounded(self.age_ns, age_ns, DELAY_KEEP)
 
 
 def _percentile_us(values: list[int], q: float) -> float | None:
@@ -143,7 +112,6 @@ class DroneNode:
         self.scenario = scenario
         self.clock = clock
         self.mission = scenario.mission.name
-        self._beacon_of_key = rssi_key_reader(self.mission)
         self.ident = scenario.drone.id
         self.publish_truth = publish_truth
         self.core = DroneCore(scenario, strategy)
@@ -154,19 +122,17 @@ class DroneNode:
         self.period_ns = round(scenario.mission.dt_s * NS_PER_S)
         self._drops = DropLog(_log)
         self.dropped: Counter[str] = self._drops.counts
-        self.stats = NodeStats()
+        self.intake = RssiIntake(
+            rssi_key_reader(self.mission),
+            self._drops,
+            max_beacons=d.max_beacons,
+            rate_hz=scenario.radio.rate_hz,
+            time_scale=clock.time_scale,
+        )
+        self.stats = self.intake.stats
         self.loop: DeadlineLoop | None = None
         self._core_lock = threading.Lock()
-        self._intake: deque[tuple[str, bytes, int, int | None]] = deque()
-        """(key, payload, receipt on the mission clock, publish→receipt wall ns)"""
-        self._last_seq: dict[str, tuple[int, int]] = {}
-        """Per beacon: (seq, stamp_ns) of the newest sample accepted."""
-        self._seq_rate_per_ns = SEQ_RATE_MARGIN * scenario.radio.rate_hz / NS_PER_S
-        self._gone: set[str] = set()
         self._seq = 0
-        self._overflow = 0
-        self._held: list[tuple[str, RssiSample]] = []
-        """Samples of a time after the current tick (their beacon is ahead of us)."""
         if stale_limit_s is None:
             stale_limit_s = scenario.safety.stale_limit_s
         self.stale_limit_ns = round(stale_limit_s * NS_PER_S)
@@ -259,14 +225,18 @@ class DroneNode:
         wall_period_ns = self.period_ns / self.clock.time_scale
         wake_after = round(min(wall_period_ns * WAKE_AFTER_SHARE, WAKE_AFTER_MAX_NS))
         self.loop = DeadlineLoop(self.clock, self.period_ns, stop, wake_after_ns=wake_after)
-        # The geofence and altitude limits (drone.safety) are checked over two
-        # periods: a late tick flies the command for longer than one.
+        # The geofence and altitude limits (drone.safety) are checked over two periods,
+        # and a command is flown for at most that long (fly_checked): a late tick flies
+        # it for up to two periods; after a longer stall the vehicle has held, and the
+        # tick plans afresh from where it is.
         horizon_s = 2 * self.period_ns / NS_PER_S
         coalesce_after_ns = wall_period_ns / 2
         last: tuple[int, VehicleCommand] | None = None
         for tick in self.loop:
             if last is not None:
-                self.vehicle.apply(last[1], (tick.t_ns - last[0]) / NS_PER_S)
+                elapsed_s = (tick.t_ns - last[0]) / NS_PER_S
+                if fly_checked(self.vehicle, last[1], elapsed_s, horizon_s) > 0.0:
+                    self.dropped["tick/stall"] += 1
             pose = self.vehicle.pose
             if self.publish_truth:
                 pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
@@ -284,9 +254,9 @@ class DroneNode:
 
     # -- inputs --------------------------------------------------------------------------
     def _take_rssi(self, handler: Any) -> None:
-        """Intake thread: note the receipt time, queue the raw sample, nothing more."""
+        """Intake thread: note the receipt time and the publisher, queue the raw bytes."""
         clock = self.clock
-        intake = self._intake
+        push = self.intake.push
         while True:
             try:
                 sample = handler.recv()
@@ -294,13 +264,11 @@ class DroneNode:
                 return  # undeclared and empty
             now = clock.now_ns()
             stamp = sample.timestamp
-            delay = None
+            delay = source = None
             if stamp is not None:
                 delay = time.time_ns() - stamp.get_time_as_ntp64().as_nanos()
-            if len(intake) >= INTAKE_CAPACITY:
-                self._overflow += 1  # only this thread writes it
-                continue
-            intake.append((str(sample.key_expr), sample.payload.to_bytes(), now, delay))
+                source = str(stamp.get_id())
+            push(Raw(str(sample.key_expr), sample.payload.to_bytes(), now, delay, source))
 
     def _take_liveliness(self, live: zenoh.Subscriber[Any]) -> None:
         while (sample := live.try_recv()) is not None:
@@ -309,75 +277,18 @@ class DroneNode:
                 continue
             beacon = who[1]
             if sample.kind == zenoh.SampleKind.PUT:
-                self._gone.discard(beacon)
-                self._last_seq.pop(beacon, None)  # a restarted beacon counts from 0 again
-            else:
-                self._gone.add(beacon)
+                self.intake.admit(beacon)
+            elif self.intake.leave(beacon):
                 with self._core_lock:
                     self.core.forget(beacon)
 
     def _fold_rssi(self, t_ns: int, coalesce: bool = False) -> None:
-        """Fold every sample of time <= ``t_ns`` into the core; keep later ones.
-
-        ``coalesce`` (the loop is behind): fold only the newest sample of each beacon and
-        count the others as ``rssi/superseded``, so that an overloaded drone catches up
-        instead of falling further behind.
-        """
-        accepted, self._held = self._held, []
-        intake = self._intake
-        beacon_of = self._beacon_of_key
-        scale = self.clock.time_scale
-        for _ in range(len(intake)):
-            key, payload, received_ns, delay_ns = intake.popleft()
-            beacon = beacon_of(key)
-            if beacon is None:
-                self._drop("rssi/key", key)
-                continue
-            try:
-                sample = decode(RssiSample, payload)
-            except MessageError as exc:
-                self._drop("rssi/decode", key, str(exc))
-                continue
-            if sample.beacon != beacon:
-                self._drop("rssi/mismatch", key, f"beacon field {sample.beacon!r}")
-                continue
-            if beacon in self._gone:
-                self._drop("rssi/gone", key)
-                continue
-            if sample.stamp_ns > t_ns + FUTURE_LIMIT_NS:
-                self._drop("rssi/future", key, f"stamp {sample.stamp_ns} at tick {t_ns}")
-                continue
-            previous = self._last_seq.get(beacon)
-            if previous is not None:
-                last, last_stamp_ns = previous
-                if sample.seq <= last:
-                    self._drop("rssi/repeated", key, f"seq {sample.seq} after {last}")
-                    continue
-                elapsed_ns = max(0, sample.stamp_ns - last_stamp_ns)
-                if sample.seq - last > elapsed_ns * self._seq_rate_per_ns + SEQ_JUMP_SLACK:
-                    self._drop("rssi/seq_jump", key, f"seq {sample.seq} after {last}")
-                    continue
-                if sample.seq > last + 1:
-                    self.dropped["rssi/lost"] += sample.seq - last - 1
-            self._last_seq[beacon] = (sample.seq, sample.stamp_ns)
-            self.stats.received += 1
-            self.stats.add(delay_ns, round((received_ns - sample.stamp_ns) / scale))
-            accepted.append((beacon, sample))
-        if coalesce:
-            newest = {beacon: sample for beacon, sample in accepted if sample.stamp_ns <= t_ns}
-            due = sum(1 for _, sample in accepted if sample.stamp_ns <= t_ns)
-            if due > len(newest):
-                self.dropped["rssi/superseded"] += due - len(newest)
-            later = [(b, sample) for b, sample in accepted if sample.stamp_ns > t_ns]
-            accepted = [*newest.items(), *later]
+        """Fold the intake's samples due at ``t_ns`` into the core."""
+        due = self.intake.take(t_ns, coalesce)
         with self._core_lock:
             observe = self.core.observe
-            for beacon, sample in accepted:
-                if sample.stamp_ns > t_ns:
-                    self._held.append((beacon, sample))
-                elif beacon not in self._gone and observe(
-                    beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S
-                ):
+            for beacon, sample in due:
+                if observe(beacon, sample.rssi_dbm, sample.stamp_ns / NS_PER_S):
                     top = self.newest_rssi_ns
                     if top is None or sample.stamp_ns > top:
                         self.newest_rssi_ns = sample.stamp_ns
@@ -395,9 +306,6 @@ class DroneNode:
             return command
         self.dropped["tick/stale"] += 1
         return VehicleCommand(0.0, 0.0, command.w)
-
-    def _drop(self, reason: str, key: str, detail: str = "") -> None:
-        self._drops.drop(reason, key, detail)
 
     # -- commands ------------------------------------------------------------------------
     def _serve_commands(self, handler: Any) -> None:
@@ -471,7 +379,8 @@ class DroneNode:
         return {
             "mode": str(self.core.mode),
             "received": stats.received,
-            "beacons_seen": len(self._last_seq),
+            "beacons": len(self.intake.members),
+            "beacons_refused": self.intake.refused,
             "delay_p50_us": _percentile_us(stats.delays_ns, 50),
             "delay_p99_us": _percentile_us(stats.delays_ns, 99),
             "age_p50_us": _percentile_us(stats.age_ns, 50),
@@ -483,9 +392,7 @@ class DroneNode:
     def _dropped_counts(self) -> dict[str, int]:
         """Every drop so far by reason: the intake's, the queue's overflow, the command
         handler's and the core's (one count per reason, summed where two count it)."""
-        dropped = Counter(dict(self.dropped))  # dict(): one C-level copy, safe against the intake
-        if self._overflow:
-            dropped["rssi/overflow"] += self._overflow
+        dropped = self.intake.counts()
         with self._core_lock:
             dropped.update(self._cmd_dropped)
             dropped.update(self.core.dropped)

@@ -160,6 +160,22 @@ def limit_command(
     return VehicleCommand(_turn_toward(_bearing_error(fence, pose), limits), 0.0, 0.0)
 
 
+def fly_checked(
+    vehicle: Unicycle, command: VehicleCommand, elapsed_s: float, checked_s: float
+) -> float:
+    """Fly ``command`` — made safe by :func:`limit_command` over ``checked_s`` — for the
+    ``elapsed_s`` since it was given, but never for longer than ``checked_s``: past that
+    the vehicle holds where it is, as an autopilot whose command has timed out. Whatever
+    stalls the control loop (SIGSTOP, a slow tick, a clock jump), the vehicle never flies
+    a command beyond the span that was checked against the fence and the altitude limits.
+    Returns the seconds held (0.0 unless the loop stalled)."""
+    if not (elapsed_s > 0.0 and math.isfinite(elapsed_s)):
+        return 0.0
+    flown = min(elapsed_s, checked_s) if checked_s > 0.0 else 0.0
+    vehicle.apply(command, flown)
+    return elapsed_s - flown
+
+
 def _stays_inside(vehicle: Unicycle, cmd: VehicleCommand, dt: float, fence: Fence) -> bool:
     if not (dt > 0.0 and math.isfinite(dt)):
         return True

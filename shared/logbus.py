@@ -71,6 +71,7 @@ class LogPublisher:
         self.role = role
         self.ident = ident
         self.clock = clock
+        self._session = session
         self._publisher: Any = session.declare_publisher(
             log_key(mission, role, ident), congestion_control=zenoh.CongestionControl.DROP
         )
@@ -79,7 +80,9 @@ class LogPublisher:
         record = log_record(
             self.role, self.ident, self.clock.stamp_ns(), level, message, file, line
         )
-        self._publisher.put(encode(record))
+        # Stamped at the source (not by a router on the way, whose one id for many
+        # sources makes the recorder's advanced subscriber drop reordered samples).
+        self._publisher.put(encode(record), timestamp=self._session.new_timestamp())
 
     def info(self, message: str) -> None:
         self.log(INFO, message)

@@ -1,8 +1,10 @@
 """A stranger on the mission's port, with a Zenoh session of its own and none of the
 project's code but the key names: a 2 000-deep JSON document on every key every process
-reads (RSSI, truth, state, estimate, logs) and as a ``cmd`` query. The launcher, the
-recorder, the beacons and the drone all live on, the mission reaches its goal, the
-launcher's exit code agrees with its result, and the drone still answers commands."""
+reads (RSSI, truth, state, estimate, logs) and as a ``cmd`` query, and well-formed RSSI
+of made-up beacons that hold no liveliness token. The launcher, the recorder, the
+beacons and the drone all live on, no stranger joins the group, the mission reaches its
+goal, the launcher's exit code agrees with its result, and the drone still answers
+commands."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ import pytest
 import zenoh
 
 from shared import keys
-from shared.messages import Command, CommandReply, decode, encode
+from shared.messages import Command, CommandReply, RssiSample, decode, encode
 from shared.session import ZenohOptions, open_session
 from tests.mission_harness import ROOT, children_of, kill_group, wait_for, write_scenario
 
@@ -27,6 +29,7 @@ DEEP = b'{"a":' * DEPTH + b"1" + b"}" * DEPTH
 DEEP_ARRAYS = b'{"beacon":"b01","seq":1,"stamp_ns":1,"rssi_dbm":-50,"x":' + b"[" * DEPTH
 DEEP_ARRAYS += b"]" * DEPTH + b"}"
 BEACONS = ("b01", "b02", "b03", "b04")
+STRANGERS_PER_ROUND = 20
 
 
 def hostile_keys(mission: str) -> list[str]:
@@ -83,11 +86,17 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
 
             def flood() -> None:
                 nonlocal puts
+                seq = 0
                 while not done.wait(0.05):
                     for key in targets:
                         session.put(key, DEEP)
                         session.put(key, DEEP_ARRAYS)
                         puts += 2
+                    for n in range(STRANGERS_PER_ROUND):
+                        ident = f"x{(seq * STRANGERS_PER_ROUND + n) % 10_000:05d}"
+                        stranger = RssiSample(beacon=ident, seq=seq, stamp_ns=1, rssi_dbm=-40.0)
+                        session.put(keys.beacon_rssi(mission, ident), encode(stranger))
+                    seq += 1
 
             flooder = threading.Thread(target=flood, name="flood")
             flooder.start()
@@ -117,3 +126,8 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
     assert "died" not in recorder_log
     summary = json.loads(recorder_log.split("recorder: finished ")[1].split(": ", 1)[1])
     assert summary["dropped"]["decode"] > 1000
+    drone_log = (log_dir / "drone.log").read_text()
+    stats = json.loads(drone_log.split("drone: stats ")[1].splitlines()[0])
+    assert stats["beacons"] == len(BEACONS)
+    assert stats["dropped"]["rssi/not_member"] > 1000
+    assert stats["dropped"]["rssi/decode"] > 100

@@ -1,15 +1,17 @@
-"""The drone node's intake (decode → checks → fold) fed garbage in-process: every
-payload is folded or dropped and counted, nothing raises out of the tick, and the stale
-limit takes the horizontal part of a command away.
+"""The drone's intake (decode → checks → membership → seq) fed garbage: every payload
+is accepted or dropped and counted, nothing raises out of a tick; a stranger never
+joins and no table grows with made-up ids; sequence numbers are per session; and the
+stale limit takes the horizontal part of a command away.
 
-The node is built on a real (idle) Zenoh session; its intake queue is the seam the
-intake thread writes to, so the tests push raw (key, payload) pairs there and run the
-tick's fold, as the control loop does.
+:class:`drone.intake.RssiIntake` is pure: most tests feed it raw samples directly, no
+Zenoh session. The last tests build the node on a real (idle) session to check its
+fold and its summary.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import random
 from collections.abc import Iterator
 from pathlib import Path
@@ -19,10 +21,12 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drone.node import FUTURE_LIMIT_NS, DroneNode
+from drone.intake import FUTURE_LIMIT_NS, SESSIONS_PER_BEACON, Raw, RssiIntake
+from drone.node import DroneNode
 from drone.vehicle import VehicleCommand
 from shared import keys
 from shared.clock import NS_PER_S, MissionClock
+from shared.drops import DropLog
 from shared.messages import RssiSample, encode
 from shared.scenario import load_scenario
 from shared.session import ZenohOptions, open_session
@@ -42,7 +46,27 @@ def session() -> Iterator[zenoh.Session]:
 
 def make_node(session: zenoh.Session, tmp: Path) -> DroneNode:
     scenario = load_scenario(write_scenario(tmp / "s.toml", name=MISSION, count=3))
-    return DroneNode(session, scenario, MissionClock.starting_in(0.0, 1.0), autostart=True)
+    node = DroneNode(session, scenario, MissionClock.starting_in(0.0, 1.0), autostart=True)
+    for beacon in BEACONS:
+        node.intake.admit(beacon)
+    return node
+
+
+def make_intake(max_beacons: int = 2000, members: tuple[str, ...] = BEACONS) -> RssiIntake:
+    intake = RssiIntake(
+        keys.rssi_key_reader(MISSION),
+        DropLog(logging.getLogger("rangecover.test")),
+        max_beacons=max_beacons,
+        rate_hz=10.0,
+        time_scale=1.0,
+    )
+    for beacon in members:
+        assert intake.admit(beacon)
+    return intake
+
+
+def raw(key: str, payload: bytes, t_ns: int, source: str | None = "s1") -> Raw:
+    return Raw(key, payload, t_ns, None, source)
 
 
 def garbage(rng: random.Random, t_ns: int) -> tuple[str, bytes]:
@@ -66,38 +90,29 @@ def garbage(rng: random.Random, t_ns: int) -> tuple[str, bytes]:
     return key, json.dumps(fields, allow_nan=True).encode()
 
 
-def test_ten_thousand_garbage_samples_are_dropped_and_counted(
-    session: zenoh.Session, tmp_path: Path
-) -> None:
-    node = make_node(session, tmp_path)
+def test_ten_thousand_garbage_samples_are_dropped_and_counted() -> None:
+    intake = make_intake()
     rng = random.Random(11)
     pushed = 0
     for tick in range(1, 101):
         t_ns = tick * 100_000_000
         for _ in range(100):
             key, payload = garbage(rng, t_ns)
-            node._intake.append((key, payload, t_ns, None))
+            intake.push(raw(key, payload, t_ns, rng.choice(["s1", "s2", None])))
             pushed += 1
-        node._fold_rssi(t_ns, coalesce=tick % 7 == 0)
-        node.core.step(t_ns / NS_PER_S, node.vehicle.pose)
+        intake.take(t_ns, coalesce=tick % 7 == 0)
     assert pushed == 10_000
-    folded = node.stats.received
+    folded = intake.stats.received
     # Every payload is accounted for: dropped with a reason, or accepted by seq.
-    node_drops = sum(v for k, v in node.dropped.items() if k not in UNCOUNTED)
-    assert node_drops + folded == pushed
-    assert node.dropped["rssi/decode"] > 1000
-    assert node.dropped["rssi/mismatch"] > 0
-    assert node.dropped["rssi/key"] > 0
-    assert not node._held, "a sample stamped far ahead is dropped, not held for ever"
+    drops = sum(v for k, v in intake.dropped.items() if k not in UNCOUNTED)
+    assert drops + folded == pushed
+    assert intake.dropped["rssi/decode"] > 1000
+    assert intake.dropped["rssi/mismatch"] > 0
+    assert intake.dropped["rssi/key"] > 0
+    assert not intake.held, "a sample stamped far ahead is dropped, not held for ever"
 
 
-@settings(
-    max_examples=300,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
-)
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.lists(
         st.tuples(
@@ -110,55 +125,112 @@ def test_ten_thousand_garbage_samples_are_dropped_and_counted(
     )
 )
 def test_valid_looking_samples_with_any_seq_and_stamp(
-    session: zenoh.Session,
-    tmp_path: Path,
     samples: list[tuple[str, int, int, float]],
 ) -> None:
-    node = make_node(session, tmp_path)
+    intake = make_intake()
     t_ns = 2 * NS_PER_S
     for beacon, seq, stamp, rssi in samples:
         payload = encode(RssiSample(beacon=beacon, seq=seq, stamp_ns=stamp, rssi_dbm=rssi))
-        node._intake.append((keys.beacon_rssi(MISSION, beacon), payload, t_ns, None))
-    node._fold_rssi(t_ns)
-    node.core.step(t_ns / NS_PER_S, node.vehicle.pose)
-    node_drops = sum(v for k, v in node.dropped.items() if k not in UNCOUNTED)
-    assert node_drops + node.stats.received == len(samples)
-    assert all(s.stamp_ns <= t_ns + FUTURE_LIMIT_NS for _, s in node._held)
+        intake.push(raw(keys.beacon_rssi(MISSION, beacon), payload, t_ns))
+    intake.take(t_ns)
+    drops = sum(v for k, v in intake.dropped.items() if k not in UNCOUNTED)
+    assert drops + intake.stats.received == len(samples)
+    assert all(s.stamp_ns <= t_ns + FUTURE_LIMIT_NS for _, s in intake.held)
     # Seq numbers accepted per beacon strictly increase (old/repeated ones were dropped).
-    assert node.dropped["rssi/repeated"] == len(samples) - node.stats.received - sum(
-        node.dropped[k] for k in ("rssi/future", "rssi/seq_jump")
+    assert intake.dropped["rssi/repeated"] == len(samples) - intake.stats.received - sum(
+        intake.dropped[k] for k in ("rssi/future", "rssi/seq_jump")
     )
 
 
-def _push(node: DroneNode, seq: int, stamp_ns: int) -> None:
-    sample = RssiSample(beacon="b01", seq=seq, stamp_ns=stamp_ns, rssi_dbm=-50.0)
-    node._intake.append((keys.beacon_rssi(MISSION, "b01"), encode(sample), stamp_ns, None))
+def _push(
+    target: DroneNode | RssiIntake, seq: int, stamp_ns: int, source: str = "s1", b: str = "b01"
+) -> None:
+    intake = target.intake if isinstance(target, DroneNode) else target
+    sample = RssiSample(beacon=b, seq=seq, stamp_ns=stamp_ns, rssi_dbm=-50.0)
+    intake.push(raw(keys.beacon_rssi(MISSION, b), encode(sample), stamp_ns, source))
 
 
-def test_a_forged_huge_seq_does_not_mute_the_beacon(session: zenoh.Session, tmp_path: Path) -> None:
-    node = make_node(session, tmp_path)
+def test_a_forged_huge_seq_does_not_mute_the_beacon() -> None:
+    intake = make_intake()
     period_ns = NS_PER_S // 10  # the scenario's 10 Hz
     for seq in range(10):
-        _push(node, seq, (seq + 1) * period_ns)
-    _push(node, 2**62, 10 * period_ns)  # one forged sample, seq far ahead
+        _push(intake, seq, (seq + 1) * period_ns)
+    _push(intake, 2**62, 10 * period_ns)  # one forged sample, seq far ahead
     for seq in range(10, 20):
-        _push(node, seq, (seq + 1) * period_ns)
-    node._fold_rssi(20 * period_ns)
-    assert node.stats.received == 20, dict(node.dropped)
-    assert node.dropped["rssi/seq_jump"] == 1
-    assert node.dropped["rssi/repeated"] == 0
+        _push(intake, seq, (seq + 1) * period_ns)
+    intake.take(20 * period_ns)
+    assert intake.stats.received == 20, dict(intake.dropped)
+    assert intake.dropped["rssi/seq_jump"] == 1
+    assert intake.dropped["rssi/repeated"] == 0
 
 
-def test_a_gap_the_stamps_explain_is_lost_samples_not_a_jump(
-    session: zenoh.Session, tmp_path: Path
-) -> None:
-    node = make_node(session, tmp_path)
-    _push(node, 0, NS_PER_S)
-    _push(node, 100, 11 * NS_PER_S)  # a 10 s outage at 10 Hz: 99 samples never arrived
-    node._fold_rssi(11 * NS_PER_S)
-    assert node.stats.received == 2
-    assert node.dropped["rssi/lost"] == 99
-    assert node.dropped["rssi/seq_jump"] == 0
+def test_a_forger_on_another_session_never_mutes_the_genuine_beacon() -> None:
+    """Forged samples a little ahead of the genuine seq, every tick, from another session:
+    the genuine session's seq numbers are its own, none of its samples is dropped."""
+    intake = make_intake()
+    period_ns = NS_PER_S // 10
+    for tick in range(1, 101):
+        _push(intake, tick, tick * period_ns, source="genuine")
+        _push(intake, tick + 15, tick * period_ns, source="forger")
+        intake.take(tick * period_ns)
+    assert intake.stats.received == 200, dict(intake.dropped)
+    assert intake.dropped["rssi/repeated"] == 0
+
+
+def test_a_restarted_beacon_counts_from_0_again_and_is_heard() -> None:
+    intake = make_intake()
+    period_ns = NS_PER_S // 10
+    for seq in range(50):
+        _push(intake, seq, (seq + 1) * period_ns, source="first")
+    intake.take(50 * period_ns)
+    # A restart: the same token was not seen to drop (a quick restart), new session.
+    assert intake.admit("b01")
+    for seq in range(10):
+        _push(intake, seq, (51 + seq) * period_ns, source="second")
+    intake.take(60 * period_ns)
+    assert intake.stats.received == 60, dict(intake.dropped)
+
+
+def test_sessions_per_beacon_are_bounded() -> None:
+    intake = make_intake()
+    for n in range(100):
+        _push(intake, 0, NS_PER_S, source=f"made-up-{n}")
+    intake.take(NS_PER_S)
+    assert len(intake.members["b01"]) == SESSIONS_PER_BEACON
+    assert intake.dropped["rssi/session_evicted"] == 100 - SESSIONS_PER_BEACON
+
+
+def test_a_stranger_without_a_token_never_joins_and_allocates_nothing() -> None:
+    intake = make_intake()
+    for n in range(10_000):
+        _push(intake, 0, NS_PER_S, b=f"x{n:05d}")
+    _push(intake, 0, NS_PER_S)
+    due = intake.take(NS_PER_S)
+    assert [b for b, _ in due] == ["b01"]
+    assert set(intake.members) == set(BEACONS)
+    assert intake.dropped["rssi/not_member"] == 10_000
+
+
+def test_max_beacons_is_enforced_on_tokens_and_a_gone_beacon_is_dropped() -> None:
+    intake = make_intake(max_beacons=3)
+    assert not intake.admit("b99")
+    assert intake.refused == 1 and intake.dropped["beacon/refused"] == 1
+    _push(intake, 0, NS_PER_S, b="b99")
+    assert intake.leave("b02")
+    _push(intake, 0, NS_PER_S, b="b02")
+    assert intake.take(NS_PER_S) == []
+    assert intake.dropped["rssi/not_member"] == 2
+    assert intake.admit("b99")  # a place is free again
+
+
+def test_a_gap_the_stamps_explain_is_lost_samples_not_a_jump() -> None:
+    intake = make_intake()
+    _push(intake, 0, NS_PER_S)
+    _push(intake, 100, 11 * NS_PER_S)  # a 10 s outage at 10 Hz: 99 samples never arrived
+    intake.take(11 * NS_PER_S)
+    assert intake.stats.received == 2
+    assert intake.dropped["rssi/lost"] == 99
+    assert intake.dropped["rssi/seq_jump"] == 0
 
 
 def test_stale_rssi_stops_horizontal_motion_only(session: zenoh.Session, tmp_path: Path) -> None:
@@ -183,8 +255,8 @@ def test_the_summary_counts_every_drop_the_states_count(
     node = make_node(session, tmp_path)
     _push(node, 0, NS_PER_S)
     _push(node, 0, NS_PER_S)  # repeated
-    node._intake.append((keys.beacon_rssi(MISSION, "b01"), b"{", NS_PER_S, None))
-    node._overflow = 3  # as the intake thread counts a full queue
+    node.intake.push(raw(keys.beacon_rssi(MISSION, "b01"), b"{", NS_PER_S))
+    node.intake.overflow = 3  # as the intake thread counts a full queue
     node._fold_rssi(NS_PER_S)
     decision = node.core.step(1.0, node.vehicle.pose)
     state, _ = node._messages(NS_PER_S, node.vehicle.pose, decision.command, decision)

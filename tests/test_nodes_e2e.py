@@ -115,6 +115,19 @@ def test_bad_input_on_the_wire_is_dropped_and_counted(harness: Harness) -> None:
     h.wait_alive("drone", ["d1"])
     h.wait_state("a first state", lambda st: True)
     key = keys.beacon_rssi(h.mission, "b1")
+    # b1's token makes it a member: its bad payloads are decoded (and refused).
+    token = h.session.liveliness().declare_token(keys.alive(h.mission, "beacon", "b1"))
+    admitted = 0
+
+    def heard_b1(st: DroneState) -> bool:
+        nonlocal admitted
+        stamp = max(1, h.clock.now_ns())
+        sample = RssiSample(beacon="b1", seq=1000 + admitted, stamp_ns=stamp, rssi_dbm=-50.0)
+        h.session.put(key, encode(sample), timestamp=h.session.new_timestamp())
+        admitted += 1
+        return st.beacons == 1
+
+    h.wait_state("b1 admitted (its token) and heard", heard_b1)
     for payload in BAD_PAYLOADS.values():
         h.session.put(key, payload)
     for _ in range(3):  # the same kind again: counted, not logged again
@@ -136,3 +149,4 @@ def test_bad_input_on_the_wire_is_dropped_and_counted(harness: Harness) -> None:
     log = h.log("drone")
     assert log.count("(rssi/decode)") == 1
     assert "Traceback" not in log
+    token.undeclare()

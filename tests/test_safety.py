@@ -19,6 +19,7 @@ from drone.safety import (
     PolygonFence,
     contains,
     fence_of,
+    fly_checked,
     inside_point,
     limit_command,
     limits_of,
@@ -104,6 +105,53 @@ def test_the_integrated_pose_never_leaves_the_fence_nor_the_altitude_limits(
         pose = vehicle.apply(safe, dt)
         assert contains(fence, pose.x, pose.y), f"left the fence at {pose} after {safe}"
         assert limits.z_min <= pose.z <= limits.z_max
+
+
+STALLS = st.lists(st.floats(0.0, 0.3) | st.floats(0.3, 60.0), min_size=1, max_size=30)
+"""Wall gaps between two ticks, in periods: on time, late, or stalled (up to 60 periods)."""
+
+
+@PROPERTY
+@given(st.data(), fences(), LIMITS, COMMANDS, st.floats(0.01, 1.0), STALLS)
+def test_random_stalls_never_take_the_vehicle_out_of_the_fence(
+    data: st.DataObject,
+    fence: Fence,
+    limits: Limits,
+    commands: list[VehicleCommand],
+    period: float,
+    stalls: list[float],
+) -> None:
+    """As the node's loop: each command is checked over two periods, then flown for the
+    gap to the next tick, which is one period plus a random stall."""
+    if not contains(fence, *inside_point(fence)):
+        return  # a degenerate polygon drawn by chance (collinear vertices)
+    x, y = data.draw(start_inside(fence))
+    z = data.draw(st.floats(limits.z_min, limits.z_max))
+    vehicle = Unicycle(
+        Pose(x, y, z, 0.0), limits.v_max, limits.u_max, limits.w_max, limits.z_min, limits.z_max
+    )
+    horizon = 2 * period
+    for i, command in enumerate(commands * 2):
+        safe = limit_command(command, vehicle.pose, horizon, limits, fence)
+        gap = period * (1.0 + stalls[i % len(stalls)])
+        held = fly_checked(vehicle, safe, gap, horizon)
+        assert held == max(0.0, gap - horizon)
+        pose = vehicle.pose
+        assert contains(fence, pose.x, pose.y), f"left the fence at {pose} after {safe}"
+        assert limits.z_min <= pose.z <= limits.z_max
+
+
+def test_a_3_s_stall_flies_no_further_than_the_checked_horizon() -> None:
+    """The fault seen in the field: 3 s of SIGSTOP at 0.1 s periods and 0.5 m/s would
+    fly the last command for 30 periods, 15 m; it is flown for two periods only."""
+    fence = CircleFence(0.0, 0.0, 5.0)
+    limits = Limits(0.5, 1.0, 1.0, 0.0, 10.0)
+    vehicle = Unicycle(Pose(3.0, 0.0, 5.0, 0.0), 0.5, 1.0, 1.0, 0.0, 10.0)
+    safe = limit_command(VehicleCommand(0.0, 0.5, 0.0), vehicle.pose, 0.2, limits, fence)
+    assert safe.v == 0.5  # 0.1 m over the horizon: safe as asked
+    assert fly_checked(vehicle, safe, 3.0, 0.2) == pytest.approx(2.8)
+    assert vehicle.pose.x == pytest.approx(3.1)
+    assert contains(fence, *vehicle.pose.xy())
 
 
 @PROPERTY
