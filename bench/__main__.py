@@ -15,6 +15,7 @@ BENCHMARKS: dict[str, str] = {
     "strategies": "bench.strategies",
     "step": "bench.step_time",
     "intake": "bench.intake",
+    "strangers": "bench.strangers",
     "localization": "bench.localization",
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",

@@ -1,0 +1,147 @@
+"""The drone's memory under made-up beacon ids (``python -m bench strangers``).
+
+A drone and four beacons (separate processes, loopback Zenoh, time scale 10: the drone's
+60 s output cache holds 6 000 states and estimates) fly a mission while a stranger's
+session on the same port puts well-formed RSSI samples of 10 000 made-up ids, 500 every
+50 ms: first without liveliness tokens (they must never join), then with a token for
+each of 10 000 more made-up ids (at most ``[drone] max_beacons`` = 2 000 of them may join:
+the worst an open network can do). Printed: the drone's resident memory (VmRSS) at the
+start, at its peak and at the end of each phase, and the drone's counts of what it
+refused.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import zenoh
+
+from shared import keys
+from shared.clock import MissionClock
+from shared.messages import RssiSample, encode
+from shared.session import (
+    ZenohOptions,
+    free_loopback_port,
+    loopback_endpoint,
+    open_session,
+    undeclared,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+IDS = 10_000
+PER_ROUND = 500
+ROUND_S = 0.05
+PHASE_S = 30.0
+TIME_SCALE = 10.0
+SCENARIO = """
+[mission]
+name = "strangers"
+duration_s = 100000.0
+seed = 1
+dt_s = 0.1
+[drone]
+start = [0.0, 0.0]
+[radio]
+rate_hz = 10.0
+[targets]
+count = 4
+area = [0.0, 0.0, 6.0, 6.0]
+"""
+
+
+def _rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def _phase(
+    session: zenoh.Session, clock: MissionClock, drone_pid: int, mission: str, prefix: str
+) -> list[float]:
+    """RSS samples (MB), one a second, while the stranger floods ids ``<prefix>NNNNN``
+    for ``PHASE_S`` (holding a liveliness token for each when ``prefix`` is ``y``)."""
+    with contextlib.ExitStack() as stack:
+        if prefix == "y":
+            for n in range(IDS):
+                token = session.liveliness().declare_token(
+                    keys.alive(mission, "beacon", f"{prefix}{n:05d}")
+                )
+                stack.enter_context(undeclared(token))
+        rss = [_rss_mb(drone_pid)]
+        seq = 0
+        next_rss = time.monotonic() + 1.0
+        end = time.monotonic() + PHASE_S
+        while time.monotonic() < end:
+            stamp = max(0, clock.now_ns())
+            for n in range(PER_ROUND):
+                ident = f"{prefix}{(seq * PER_ROUND + n) % IDS:05d}"
+                sample = RssiSample(beacon=ident, seq=seq, stamp_ns=stamp, rssi_dbm=-60.0)
+                session.put(keys.beacon_rssi(mission, ident), encode(sample))
+            seq += 1
+            time.sleep(ROUND_S)
+            if time.monotonic() >= next_rss:
+                rss.append(_rss_mb(drone_pid))
+                next_rss += 1.0
+    return rss
+
+
+def _spawn(folder: Path, clock: MissionClock, endpoint: str, *args: str) -> subprocess.Popen[str]:
+    return subprocess.Popen(
+        [sys.executable, "-m", *args, *clock.to_argv(), "--connect", endpoint],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=open(folder / f"{args[0]}.log", "w"),
+        text=True,
+        start_new_session=True,
+    )
+
+
+def main() -> None:
+    endpoint = loopback_endpoint(free_loopback_port())
+    clock = MissionClock.starting_in(2.0, TIME_SCALE)
+    with tempfile.TemporaryDirectory(prefix="bench-strangers-") as tmp:
+        folder = Path(tmp)
+        scenario = folder / "s.toml"
+        scenario.write_text(SCENARIO, encoding="utf-8")
+        with open_session(ZenohOptions(listen=(endpoint,))) as session:
+            drone = _spawn(
+                folder, clock, endpoint, "drone", "--scenario", str(scenario), "--autostart"
+            )
+            beacons = _spawn(
+                folder, clock, endpoint, "beacon", "--scenario", str(scenario), "--all"
+            )
+            try:
+                time.sleep(4.0)
+                print(f"{'phase':<34} {'RSS start MB':>12} {'peak':>6} {'end':>6}")
+                for name, prefix in (
+                    (f"{IDS} ids, no token", "x"),
+                    (f"{IDS} ids, each with a token", "y"),
+                ):
+                    rss = _phase(session, clock, drone.pid, "strangers", prefix)
+                    print(f"{name:<34} {rss[0]:>12.1f} {max(rss):>6.1f} {rss[-1]:>6.1f}")
+            finally:
+                for process in (drone, beacons):
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(process.pid, signal.SIGINT)
+                    process.wait(20)
+        log = (folder / "drone.log").read_text()
+        stats = json.loads(log.split("drone: stats ")[1].splitlines()[0])
+        dropped = stats["dropped"]
+        print(
+            f"drone: {stats['beacons']} members at the end, {stats['beacons_refused']} tokens"
+            f" refused, rssi/not_member {dropped.get('rssi/not_member', 0)},"
+            f" beacon/overflow {dropped.get('beacon/overflow', 0)}"
+        )
+
+
+if __name__ == "__main__":
+    main()
