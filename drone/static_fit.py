@@ -25,9 +25,12 @@ grows past ``segments_max`` segments, neighbours are merged (the segment doubles
 **Noise learned from the group.** σ_ν² is the spread of readings within segments,
 pooled over the trusted fits. σ_u² and L maximise the Gaussian likelihood of the trusted
 fits' segment residuals over a grid (L from ``lengths``, σ_u² a share of their mean
-square, none included): the paper's i.i.d. radio comes out as σ_u² ≈ 0 and every
-segment counts fully; a field radio as the correlation it has. Until enough fits are
-trusted, the told σ is split between the two at the first grid length.
+square, none included; restricted likelihood, so the fits' own parameters do not
+hide the field): the paper's i.i.d. radio comes out as σ_u² = 0 and every segment
+counts fully. When the field is found, σ_u² is at least the told σ² (the scenario's
+``shadowing_sigma_db`` states the shadowing; the likelihood's value errs low because a
+fit absorbs part of a field). Until enough fits are trusted, the told σ is split
+between the two at the first grid length.
 
 **The fit** is Levenberg–Marquardt every ``refit_s``; found, and re-checked every
 ``scan_s``, by a multi-start scan (a ring of starts round the drone at the measured
@@ -77,6 +80,7 @@ class StaticFitConfig:
     scan_starts: int = 12
     scan_steps: int = 8
     scan_budget: int = 6
+    scan_points: int = 160
     margin_min: float = 16.0
     """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
     history_max: int = 1536
@@ -87,6 +91,9 @@ class StaticFitConfig:
     offset_floor_db: float = 0.002
     exponent_floor: float = 0.0002
     noise_group_max: int = 16
+    field_evidence: float = 20.0
+    """A correlated field is assumed once it beats independent readings by this much
+    in −2 log-likelihood (a likelihood ratio e^10)."""
     """At most this many trusted fits feed the noise model's likelihood."""
 
 
@@ -100,6 +107,8 @@ class StaticFitResult:
     """(k, 2) p_t offset (dB) and its standard deviation."""
     trusted: np.ndarray
     """(k,) the fit beats every distinct rival by the margin."""
+    rivals: np.ndarray
+    """(k, 2) where a fit does not, the rival basin's position (NaN otherwise)."""
 
 
 class StaticFit:
@@ -147,10 +156,12 @@ class StaticFit:
         self._fitted = np.zeros(capacity, dtype=bool)
         self._margin = np.zeros(capacity)
         self._scanned = np.full(capacity, -np.inf)
+        self._rival = np.full((capacity, 2), np.nan)
+        """The best distinct basin of the last scan (NaN: none)."""
 
     def _state(self) -> tuple[np.ndarray, ...]:
         return (self._n, self._theta, self._cov, self._lam, self._cost, self._fitted,
-                self._margin, self._scanned)  # fmt: skip
+                self._margin, self._scanned, self._rival)  # fmt: skip
 
     def ensure(self, capacity: int) -> None:
         if capacity > self._cap:
@@ -173,6 +184,7 @@ class StaticFit:
         self._fitted[slot] = False
         self._margin[slot] = 0.0
         self._scanned[slot] = -np.inf
+        self._rival[slot] = np.nan
 
     def _segment(self, where: np.ndarray) -> int:
         """The segment of readings taken at ``where`` (the drone's mean position)."""
@@ -282,12 +294,14 @@ class StaticFit:
                 self._scan(wanted[order[: cfg.scan_budget]])
             return self._result(slots)
 
-    def _sums(self, slots: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, ...]:
+    def _sums(
+        self, slots: np.ndarray, theta: np.ndarray, stride: int = 1
+    ) -> tuple[np.ndarray, ...]:
         """Per slot: the segments' reading counts n (k, S), mean residuals ē (k, S) and
         mean Jacobians J̄ (k, S, 4); and the within-segment normal matrix (k, 4, 4),
         gradient side (k, 4) and sum of squares (k,) — the deviations of readings from
         their segment's mean, which the field (one value per segment) does not touch."""
-        x, y, z, p, w, seg = self._window(slots)
+        x, y, z, p, w, seg = self._window(slots, stride)
         k = len(slots)
         segs = max(len(self._centres), 1)
         eps = self.model.path_loss_exponent + theta[:, 3:4]
@@ -330,12 +344,17 @@ class StaticFit:
         return np.linalg.inv(c)
 
     def _pass(
-        self, theta: np.ndarray, slots: np.ndarray, cinv: np.ndarray
+        self, theta: np.ndarray, slots: np.ndarray, cinv: np.ndarray, stride: int = 1
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """GLS cost (with priors), the data's χ², the normal matrix and gradient side:
-        the within-segment part at σ_ν², the segment means' part through C⁻¹."""
-        _, e, jac, a_in, b_in, sq_in = self._sums(slots, theta)
-        var_nu = self.noise_var[0]
+        the segment means' part through C⁻¹, and without a correlated field the
+        within-segment part at σ_ν²."""
+        _, e, jac, a_in, b_in, sq_in = self._sums(slots, theta, stride)
+        var_nu, var_u = self.noise_var
+        if var_u > 0.0:
+            # A correlated field also varies within a segment: its readings' deviations
+            # from their mean are not independent, so only the means count.
+            a_in, b_in, sq_in = 0.0 * a_in, 0.0 * b_in, 0.0 * sq_in
         cj = cinv @ jac
         a = jac.transpose(0, 2, 1) @ cj + a_in / var_nu
         b = (cj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] + b_in / var_nu
@@ -346,15 +365,21 @@ class StaticFit:
         return cost, chi, a, b
 
     def _run(
-        self, theta: np.ndarray, lam: np.ndarray, slots: np.ndarray, cinv: np.ndarray, steps: int
+        self,
+        theta: np.ndarray,
+        lam: np.ndarray,
+        slots: np.ndarray,
+        cinv: np.ndarray,
+        steps: int,
+        stride: int = 1,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        cost, chi, a, b = self._pass(theta, slots, cinv)
+        cost, chi, a, b = self._pass(theta, slots, cinv, stride)
         eye = np.eye(4)
         for _ in range(steps):
             damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
             step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
             trial = theta + step
-            t_cost, t_chi, t_a, t_b = self._pass(trial, slots, cinv)
+            t_cost, t_chi, t_a, t_b = self._pass(trial, slots, cinv, stride)
             better = np.isfinite(t_cost) & (t_cost <= cost)
             theta = np.where(better[:, None], trial, theta)
             cost = np.where(better, t_cost, cost)
@@ -377,7 +402,11 @@ class StaticFit:
         self._theta[slots] = theta
         self._lam[slots] = lam
         self._cost[slots] = cost
-        dof = np.maximum(self._n[slots] - 2.0, 1.0)
+        if self.noise_var[1] > 0.0:
+            seen = np.abs(np.diagonal(cinv, axis1=1, axis2=2)) > 1.0 / _UNSEEN
+            dof = np.maximum(seen.sum(axis=1) - 2.0, 1.0)
+        else:
+            dof = np.maximum(self._n[slots] - 2.0, 1.0)
         scale = np.maximum(chi / dof, 1.0)
         self._cov[slots] = np.linalg.inv(a + _RIDGE * np.eye(4)) * scale[:, None, None]
 
@@ -407,12 +436,16 @@ class StaticFit:
         starts[:, ring] = self._theta[slots]
         cinv = self._weights(slots)
         many = np.repeat(slots, ring + 1)
+        # The starts run on a thinned history (every stride-th reading, weighted
+        # stride times: the segment sums keep their scale); the winner on the whole.
+        stride = max(1, int(self._n[slots].max()) // cfg.scan_points)
         theta, lam, cost, _, _ = self._run(
             starts.reshape(-1, 4),
             np.full(k * (ring + 1), 1e-2),
             many,
             np.repeat(cinv, ring + 1, axis=0),
             cfg.scan_steps,
+            stride,
         )
         cost = cost.reshape(k, ring + 1)
         cost[~fitted, ring] = np.inf
@@ -423,11 +456,36 @@ class StaticFit:
         lam_win = lam.reshape(k, ring + 1)[rows, best]
         win, lam_win, cost_win, chi_win, a_win = self._run(win, lam_win, slots, cinv, 3)
         self._store(slots, win, lam_win, cost_win, chi_win, a_win, cinv)
-        sd = np.sqrt(np.abs(self._cov[slots, 0, 0] + self._cov[slots, 1, 1]))
-        apart = np.hypot(*(theta3[:, :, 0:2] - win[:, None, 0:2]).transpose(2, 0, 1))
-        distinct = apart > np.maximum(1.0, 3.0 * sd)[:, None]
-        rival = np.where(distinct, cost, np.inf).min(axis=1)
-        self._margin[slots] = rival - cost[rows, best]
+        # A start that ended elsewhere is a rival basin only if it is far in the
+        # winner's own units (5 σ: a start that stopped short on the winner's slope
+        # costs at least 25 more) and a metre or more away.
+        gap = theta3[:, :, 0:2] - win[:, None, 0:2]
+        apart = np.hypot(gap[:, :, 0], gap[:, :, 1])
+        with np.errstate(all="ignore"):
+            info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + _RIDGE * np.eye(2))
+        far = np.einsum("kni,kij,knj->kn", gap, info, gap)
+        distinct = (apart > 1.0) & ~(far <= 25.0)
+        rival_cost = np.where(distinct, cost, np.inf)
+        rival = np.argmin(rival_cost, axis=1)
+        # The best distinct start, refined on the whole history: a rival only if it
+        # stays a distinct basin there, and the margin is of whole-history costs.
+        other, _, other_cost, _, _ = self._run(
+            theta3[rows, rival], lam.reshape(k, ring + 1)[rows, rival], slots, cinv, 4
+        )
+        gap2 = other[:, 0:2] - win[:, 0:2]
+        still = (np.hypot(gap2[:, 0], gap2[:, 1]) > 1.0) & ~(
+            np.einsum("ki,kij,kj->k", gap2, info, gap2) <= 25.0
+        )
+        # …and only where its beacon's measured range allows it (the readings' spread
+        # and the offsets' at 2 σ, plus 1 m): a far basin that mimics a near target
+        # only through an extreme offset is not where the target can be.
+        log_sd = math.sqrt(sum(self.noise_var) + self.offset_prior_var) * _LN10
+        log_sd /= 10.0 * self.model.path_loss_exponent
+        out = np.hypot(other[:, 0] - px, other[:, 1] - py)
+        allowed = out <= ground * math.exp(2.0 * log_sd) + 1.0
+        open_ = np.isfinite(rival_cost[rows, rival]) & still & np.isfinite(other_cost) & allowed
+        self._margin[slots] = np.where(open_, other_cost - cost_win, np.inf)
+        self._rival[slots] = np.where(open_[:, None], other[:, 0:2], np.nan)
         self._fitted[slots] = np.isfinite(cost_win)
         self._scanned[slots] = self._t
 
@@ -447,16 +505,22 @@ class StaticFit:
         var_nu = float(within.sum()) / max(float(entries.sum()), 1.0) + floor
         seen = n > 0
         mean_sq = float((e[seen] ** 2).mean()) if seen.any() else self._told
-        best = (math.inf, 0.0, self.length_m)
         fixed = a_in / var_nu + np.diag(self._prior)[None]
+        iid = self._reml(n, e, jac, fixed, var_nu, 0.0, self.length_m)
+        best = (math.inf, 0.0, self.length_m)
         for length in cfg.lengths:
-            for share in (0.0, 0.0625, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5):
+            for share in (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5):
                 var_u = share * mean_sq
                 cost = self._reml(n, e, jac, fixed, var_nu, var_u, length)
                 if cost < best[0]:
                     best = (cost, var_u, length)
-            if best[1] == 0.0:
-                break  # no correlated part: the length does not matter
+        if iid - best[0] < cfg.field_evidence:
+            # No clear evidence of a field: the readings are independent (the paper).
+            best = (iid, 0.0, self.length_m)
+        elif best[1] < self._told:
+            # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb
+            # part of a field, so the likelihood's σ_u² errs low; never below the told.
+            best = (best[0], self._told, best[2])
         self.noise_var = (var_nu, best[1])
         self.length_m = best[2]
 
@@ -496,7 +560,7 @@ class StaticFit:
         # Only fits that have learned their own offset (its spread well inside the wide
         # prior) tell the population's spread; a poor fit's offset is mostly prior.
         informed = (cov[:, 2, 2] < 0.25 / wide[0]) & (cov[:, 3, 3] < 0.25 / wide[1])
-        good = slots[self._trusted(slots) & informed]
+        good = slots[self._fitted[slots] & (self._margin[slots] >= cfg.margin_min) & informed]
         if len(good) < cfg.group_min:
             self._prior[2:] = wide
             return
@@ -518,4 +582,6 @@ class StaticFit:
         positions = np.where(fitted[:, None], self._theta[slots, 0:2], np.nan)
         cov = np.where(fitted[:, None, None], self._cov[slots, 0:2, 0:2], np.inf)
         offsets = np.stack([self._theta[slots, 2], np.sqrt(np.abs(self._cov[slots, 2, 2]))], axis=1)
-        return StaticFitResult(positions, cov, offsets, self._trusted(slots))
+        trusted = self._trusted(slots)
+        rivals = np.where(trusted[:, None], np.nan, self._rival[slots])
+        return StaticFitResult(positions, cov, offsets, trusted, rivals)

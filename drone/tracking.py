@@ -61,6 +61,12 @@ class Snapshot:
     """(m,) standard deviation of the position (m): √(trace of its covariance)."""
     trusted: np.ndarray
     """(m,) the estimate is backed by enough geometry and data."""
+    placed: np.ndarray
+    """(m,) the estimate and its covariance describe where the target may be — with
+    the rival basin in ``rivals`` where one is not ruled out — however wide;
+    ``trusted``: placed, no rival, and narrow against its range."""
+    rivals: np.ndarray
+    """(m, 2) a second place the data do not rule out (NaN: none)."""
     ranges: np.ndarray
     """(m,) the 2D range of each beacon (m), from its readings smoothed in dB."""
     cov: np.ndarray
@@ -84,6 +90,8 @@ class Snapshot:
             self.velocities[keep],
             self.sd[keep],
             self.trusted[keep],
+            self.placed[keep],
+            self.rivals[keep],
             self.ranges[keep],
             self.cov[keep],
             self.offsets[keep],
@@ -283,26 +291,31 @@ class GroupTracker:
         self._version += 1
         if not ids:
             empty = np.zeros((0, 2))
-            return Snapshot(self._t, ids, empty, empty, np.zeros(0), np.zeros(0, bool),
+            none = np.zeros(0, bool)
+            return Snapshot(self._t, ids, empty, empty, np.zeros(0), none, none, empty,
                             np.zeros(0), np.zeros((0, 2, 2)), empty, self._version)  # fmt: skip
         if self._moving is not None:
             fit = self._moving.solve(self._t, slots)
             positions, velocities, cov, trusted = (
                 fit.positions, fit.velocities, fit.cov, fit.trusted)  # fmt: skip
             offsets = np.full((len(ids), 2), np.nan)
+            rivals = np.full((len(ids), 2), np.nan)
+            placed = trusted
         else:
             assert self._static is not None
             result = self._static.solve(self._t, slots)
             positions, cov, trusted = result.positions, result.cov, result.trusted
             velocities = np.zeros_like(positions)
-            offsets = result.offsets
+            offsets, rivals = result.offsets, result.rivals
+            placed = trusted | np.isfinite(rivals).all(axis=1)
         var = cov[:, 0, 0] + cov[:, 1, 1]
         sd = np.where(np.isfinite(var), np.sqrt(np.abs(var)), np.inf)
         # Relative to the 3D range: a target right below the drone is no easier to
         # place than one a few metres off, the altitude sets the scale.
         scale = np.maximum(np.nan_to_num(self._range3[slots], nan=0.0), 1.0)
-        trusted = trusted & (sd < self.config.trust_ratio * scale)
-        return Snapshot(self._t, ids, positions, velocities, sd, trusted,
+        placed = placed & np.isfinite(sd)
+        trusted = placed & trusted & (sd < self.config.trust_ratio * scale)
+        return Snapshot(self._t, ids, positions, velocities, sd, trusted, placed, rivals,
                         self._range[slots], cov, offsets, self._version)  # fmt: skip
 
     # -- the Locator protocol of drone.strategies.base ------------------------------

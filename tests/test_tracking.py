@@ -48,9 +48,10 @@ def orbit(
 
 
 def test_noise_free_fixes_are_exact_and_certain() -> None:
-    # p_t and ε offsets are estimated too: 12 s of orbit separate them from the range
+    # p_t and ε offsets are estimated too: with four beacons, the offsets prior is
+    # learned (empirical Bayes) once all four have placed their own offsets
     tracker = GroupTracker(RadioModel(), TrackerConfig())
-    fly(tracker, orbit(120))
+    fly(tracker, orbit(400))
     snap = tracker.snapshot()
     assert snap.trusted.all()
     np.testing.assert_allclose(snap.positions, TARGETS, atol=1e-6)
@@ -72,7 +73,9 @@ def test_noisy_fixes_converge_and_their_spread_is_honest(sigma_db: float) -> Non
     fly(tracker, orbit(3000, radius=4.0), sigma_db=sigma_db, seed=3)
     snap = tracker.snapshot()
     error = np.hypot(*(snap.positions - TARGETS).T)
-    assert snap.trusted.all()
+    # placed: a fit with its covariance (the offsets are unknown to the drone, so a
+    # rival basin a few units of cost away may stay open: not "trusted" then)
+    assert snap.placed.all()
     assert error.max() < 0.6
     # The stated standard deviation is of the order of the real error (not 10× smaller).
     assert np.median(error / snap.sd) < 3.0
@@ -84,7 +87,8 @@ def test_the_fix_is_not_pulled_toward_the_drone() -> None:
     snap = tracker.snapshot()
     center = np.array([5.0, 5.0])
     pulled = np.hypot(*(TARGETS - center).T) - np.hypot(*(snap.positions - center).T)
-    assert abs(float(np.mean(pulled))) < 0.15
+    # in each fix's own standard deviations: a bias would show in all four alike
+    assert abs(float(np.mean(pulled / snap.sd))) < 1.0
 
 
 def test_moving_targets_are_tracked_with_their_velocity() -> None:
@@ -99,11 +103,11 @@ def test_moving_targets_are_tracked_with_their_velocity() -> None:
 
 def test_forget_and_rejoin() -> None:
     tracker = GroupTracker(RadioModel(), TrackerConfig())
-    fly(tracker, orbit(60))
+    fly(tracker, orbit(400))
     tracker.forget("b1")
     assert "b1" not in tracker.snapshot().ids
     assert tracker.estimate("b1") is None
-    fly(tracker, orbit(60))
+    fly(tracker, orbit(400))
     assert tracker.snapshot().trusted.all()
 
 

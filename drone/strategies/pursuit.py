@@ -47,7 +47,7 @@ import numpy as np
 
 from drone.ranging import RangeTable
 from drone.strategies.base import Belief, Plan, Point, Strategy, StrategyConfig, View
-from drone.strategies.coverage import K95, confidence, reach
+from drone.strategies.coverage import K95, confidence, reach, region_radius
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.geometry import REL_EPS, Circle, smallest_enclosing_circle
@@ -78,7 +78,10 @@ class PursuitConfig:
     times the threshold (hysteresis: no dithering between orbit and approach)."""
     explore_budget_s: float = 240.0
     """After this long uncertain, commit to the best estimate anyway (and say so)."""
-    plateau_s: float = 30.0
+    cover_gate: float = 1.0
+    """The drone holds every target's region in view once the widest region's radius is
+    at most this many times the circle's; until then it explores low."""
+    plateau_s: float = 45.0
     plateau_gain: float = 0.1
     """The deciding fixes count as settled once their spread has improved by less than
     this share over the last ``plateau_s`` (more readings would not tell more)."""
@@ -129,6 +132,7 @@ class PursuitStrategy(Strategy):
         self._start_s: float | None = None
         self._first_s: float | None = None
         self._uncertainties: deque[tuple[float, float]] = deque()
+        self._covering = False
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
         self.plateaued = False
@@ -158,7 +162,7 @@ class PursuitStrategy(Strategy):
         if self.config.mobile:
             points = self._points_gated(snap, view)
         else:
-            points = self._points(snap, view.pose)
+            points = self._points(snap, view.pose, self._tracker.range_log_sd())
         have = np.isfinite(points).all(axis=1)
         missing = not have.all()
         if self._first_s is None:
@@ -199,7 +203,7 @@ class PursuitStrategy(Strategy):
         the altitude that covers every region."""
         assert base.center is not None
         center = base.center
-        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r)
+        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r, True)
         certain = self._certain(view.t_s, uncertainty, r)
         if (certain or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
@@ -221,16 +225,15 @@ class PursuitStrategy(Strategy):
             command = self._orbit(view.pose, center, orbit)
         else:
             command = self._goto(view.pose, center)
-        if snap.trusted.all():
-            z = self._cover_altitude(snap, points, here)
-            if self._orbiting:
-                z += self._climb(view.t_s, orbit)
-        else:
-            # Before every target is placed, stay low where the readings carry the most
-            # horizontal information (∂D/∂h = h/D shrinks with altitude); the regions
-            # of unplaced targets (their range times its offset factor) are no reason
-            # to climb away from what would place them.
+        z = self._cover_altitude(snap, points, here)
+        if self._exploring(snap, r):
+            # Stay low where the readings carry the most horizontal information
+            # (∂D/∂h = h/D shrinks with altitude) until every target is placed and its
+            # region is small enough to hold in a footprint of ``cover_gate``·r: wide
+            # regions are no reason to climb away from what would narrow them.
             z = self.config.drone.altitude_m
+        elif self._orbiting:
+            z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
         return replace(plan, confidence=self._confidence(snap, points, here, z))
@@ -244,10 +247,12 @@ class PursuitStrategy(Strategy):
             self._committed = uncertainty < self.params.release * threshold
         else:
             self._committed = uncertainty < threshold
+        if self.plateaued:
+            self._committed = True
         history = self._uncertainties
-        if not math.isfinite(uncertainty):
-            history.clear()
-        else:
+        # The plateau counts only while the drone gathers readings on its orbit: a
+        # straight approach improves the fixes in steps, not steadily.
+        if math.isfinite(uncertainty) and self._orbiting:
             history.append((t_s, uncertainty))
             while len(history) > 2 and history[1][0] <= t_s - self.params.plateau_s:
                 history.popleft()
@@ -260,6 +265,20 @@ class PursuitStrategy(Strategy):
         if not self._committed and t_s - (self._start_s or t_s) >= self.params.explore_budget_s:
             self._committed = self.budget_spent = True
         return self._committed
+
+    def _exploring(self, snap: Snapshot, r: float) -> bool:
+        """Whether the drone still gathers readings low rather than covering: some
+        target is not placed, or the widest 95 % region reaches further than
+        ``cover_gate``·r (with hysteresis: back to exploring past twice that)."""
+        if not snap.placed.all():
+            self._covering = False
+            return True
+        spread = region_radius(snap.cov)
+        apart = np.hypot(*(snap.rivals - snap.positions).T)
+        region = float(np.max(np.where(np.isfinite(apart), apart + spread, spread)))
+        limit = self.params.cover_gate * max(r, 1.0)
+        self._covering = region <= (2.0 * limit if self._covering else limit)
+        return not self._covering
 
     def _orbit_radius(self, r: float) -> float:
         """A share of the circle, at most one decorrelation length (the readings of a
@@ -279,7 +298,7 @@ class PursuitStrategy(Strategy):
 
     def _reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
         factor = math.exp(K95 * self._tracker.range_log_sd())
-        return reach(points, snap.cov, snap.trusted, here, snap.ranges, factor)
+        return reach(points, snap.cov, snap.placed, here, snap.ranges, factor, snap.rivals)
 
     def _cover_altitude(self, snap: Snapshot, points: np.ndarray, here: Point) -> float:
         """The altitude whose footprint holds every target's 95 % region (and
@@ -292,7 +311,7 @@ class PursuitStrategy(Strategy):
         self, snap: Snapshot, points: np.ndarray, here: Point, altitude: float
     ) -> float | None:
         radius = altitude * math.tan(0.5 * self.config.drone.camera_fov_rad)
-        return confidence(points, snap.cov, snap.trusted, here, radius)
+        return confidence(points, snap.cov, snap.placed, here, radius, snap.rivals)
 
     # -- estimates -----------------------------------------------------------------
 
@@ -333,17 +352,21 @@ class PursuitStrategy(Strategy):
         return (ahead.x - center[0], ahead.y - center[1])
 
     @staticmethod
-    def _points(snap: Snapshot, pose: Pose) -> np.ndarray:
-        """Trusted fixes as they are; an untrusted one keeps its bearing but is put at
-        its measured range (the range is known far better than the bearing early on).
-        NaN rows for beacons without a fix."""
+    def _points(snap: Snapshot, pose: Pose, log_sd: float) -> np.ndarray:
+        """Placed fixes no farther than their beacon's measured range allows (times
+        exp(2·``log_sd``), the readings' and offsets' spread, plus 1 m) as they are;
+        any other keeps its bearing and is put at the measured range (the range is
+        known far better than the bearing early on, and a wild fit must not send the
+        drone off). NaN rows for beacons without a fix."""
         pos = snap.positions
         here = np.array(pose.xy())
         rel = pos - here
         norm = np.hypot(rel[:, 0], rel[:, 1])
         ranges = np.nan_to_num(snap.ranges, nan=0.0)
+        factor = math.exp(2.0 * log_sd)
+        agree = norm <= ranges * factor + 1.0
         scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
-        return np.where(snap.trusted[:, None], pos, scaled)
+        return np.where((snap.placed & agree)[:, None], pos, scaled)
 
     def _points_gated(self, snap: Snapshot, view: View) -> np.ndarray:
         """Every fix that agrees with its beacon's filtered range (within ``gate_sigmas``
@@ -378,9 +401,12 @@ class PursuitStrategy(Strategy):
         return np.where(np.isfinite(d), d, np.nan_to_num(snap.ranges, nan=0.0)), var
 
     @staticmethod
-    def _uncertainty(snap: Snapshot, points: np.ndarray, center: Point, r: float) -> float:
-        """The largest standard deviation among the fixes that may decide the circle."""
-        if not snap.trusted.all():
+    def _uncertainty(
+        snap: Snapshot, points: np.ndarray, center: Point, r: float, placed: bool = False
+    ) -> float:
+        """The largest standard deviation among the fixes that may decide the circle
+        (inf while one is not trusted — or, with ``placed``, not placed)."""
+        if not (snap.placed if placed else snap.trusted).all():
             return math.inf
         gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
         deciding = gap >= r - 3.0 * snap.sd - 0.05
