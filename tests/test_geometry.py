@@ -33,7 +33,9 @@ def brute_force(points: list[Pt]) -> Circle:
         circle = circle_from_3(a, b, c)
         if circle is not None:
             candidates.append(circle)
-    valid = [c for c in candidates if all(_inside(p, c, 1e-9) for p in points)]
+    # Containment up to rounding only: at 1e-9 a circle that misses a point by 8e-10 r
+    # (two points 1e-4 apart, 5 m from a third) would beat the true, larger one.
+    valid = [c for c in candidates if all(_inside(p, c, 1e-12) for p in points)]
     return min(valid, key=lambda c: c.r)
 
 
@@ -60,6 +62,7 @@ grid = st.integers(-4, 4).map(float)
 
 
 @settings(max_examples=300, deadline=None)
+@example(points=[(0.0, 0.0), (0.0, 5.0), (0.0001, 0.0)], seed=0)
 @given(st.lists(st.tuples(coords, coords), min_size=1, max_size=12), st.integers(0, 2**32))
 def test_random_points_match_brute_force(points: list[Pt], seed: int) -> None:
     check_against_brute_force(points, seed)
