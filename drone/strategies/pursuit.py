@@ -2,38 +2,46 @@
 
 The paper steers toward the farthest target with a sliding-mode law and stops when
 conditions (7)/(8) certify the centre; measured, that orbits ~1.5 m off the optimum and
-rarely stops (README, "The paper, as written"). Here the drone instead estimates
-*every* target's position from its RSSI history (:mod:`drone.tracking`) and flies
-straight to the centre of the smallest circle around the estimates, which is the
-optimum itself once the estimates are right:
+rarely stops (README). Here the drone estimates *every* target's position from its
+RSSI history (:mod:`drone.tracking`) and flies to the centre of the smallest circle
+around the estimates, which is the optimum itself once the estimates are right.
 
-- **certain** — every fix is trusted and the fixes that decide the circle (those within
-  a few standard deviations of it) have a standard deviation below ``certainty``·r:
-  go straight to the centre; on arrival (within ``arrive_tol_m``) stop and ask for the
-  altitude whose camera footprint covers the circle plus the remaining uncertainty.
-- **uncertain** (shadowing noise): orbit the estimated centre at ``orbit_share``·r.
-  Staying on the centre would add readings from one place only, which narrows the
-  range to each target but not its bearing; the orbit keeps the geometry rich.
-- **moving group** (declared mobile): never stop. Each target is fitted with a
-  constant-velocity model by maximum likelihood (:mod:`drone.motion_fit`). While the
-  fixes are uncertain (or for at most ``mobile_budget_s``) the drone approaches the
-  moving centre and orbits it at ``mobile_orbit_m`` in the centre's moving frame
-  (feed-forward of the centre's velocity), which gives every target the bearings a
-  straight follow would not (a drone moving uniformly with the group leaves each
-  target's track free to rotate about it); then it follows the centre with its
-  velocity as feed-forward. Every fix is gated against its beacon's filtered range
-  (a fix that disagrees is put at that range on its bearing), so the goal is never
-  farther than the largest range: a wild fix cannot send the drone away.
-- **too spread** (r plus margin larger than the footprint at z_max): cruise
-  (Mode CRUISING in the core) — climb to z_max and orbit the (moving) centre on the
-  ring(s) that sweep the footprint over the whole circle (one ring at r − R plus a
-  quarter of the spare width while r ≤ 1.8 R; concentric rings beyond); every target
-  is in view at least once per ``Plan.revisit_s`` = the ring cycle's length over the
-  drone's speed relative to the centre (2π·ρ/v̄ for one ring over a static group).
+**A static group.** Each target's fit comes with a covariance (and, where its data
+leave one open, a rival basin); its 95 % region reaches |μ − p| + 2.448·√λ_max from the
+drone (:mod:`drone.strategies.coverage`).
+
+- *exploring*: until every target is placed and the widest region is within
+  ``cover_gate``·r, the drone stays at its navigation altitude, where readings carry the
+  most horizontal information, and heads for the estimated centre;
+- *covering*: then it holds the altitude whose footprint contains every region and
+  descends as they shrink, on an orbit of ``orbit_share``·r (at most one correlation
+  length of the shadowing the tracker found) with climbs of one correlation length
+  every second lap, so that each lap reads at new places;
+- *certain*: once the deciding fixes' spread is below ``certainty``·r, or has improved by
+  less than ``plateau_gain`` over ``plateau_s`` of orbiting (the data, not a clock,
+  decide), or after ``explore_budget_s``: go to the centre and stop there
+  (``converged``), asking for the altitude that covers every region from where it
+  stopped. ``confidence`` is the probability, under the fits' Gaussians, that every
+  target is in that footprint.
+
+**A moving group** (declared mobile): never stop; the altitude holds every target's
+95 % region in the footprint as the group walks (climbing at once, descending only
+``descend_hold_m`` below). Each target is fitted with a constant-velocity model by
+maximum likelihood (:mod:`drone.motion_fit`). While the fixes are uncertain (or for at
+most ``mobile_budget_s``) the drone approaches the moving centre and orbits it at
+``mobile_orbit_m`` in the centre's moving frame (feed-forward of the centre's
+velocity), which gives every target the bearings a straight follow would not; then it
+follows the centre with its velocity as feed-forward. Every fix is gated against its
+beacon's filtered range, so the goal is never farther than the largest range.
+
+**Too spread** (the circle plus its margin wider than the footprint at z_max): cruise
+(Mode CRUISING in the core) — climb to z_max and orbit the (moving) centre on the
+ring(s) that sweep the footprint over the whole circle; every target is in view at
+least once per ``Plan.revisit_s``.
 
 Before the first fix (the first few tenths of a second) the drone turns at ū while
-moving at v̄: the arc gives the least squares the geometry it needs. Inputs are the
-tracker's estimates, the drone's own pose and time — never true positions.
+moving at v̄: the arc gives the fits their first geometry. Inputs are the tracker's
+estimates, the drone's own pose and time — never true positions.
 """
 
 from __future__ import annotations
@@ -81,6 +89,9 @@ class PursuitConfig:
     cover_gate: float = 1.0
     """The drone holds every target's region in view once the widest region's radius is
     at most this many times the circle's; until then it explores low."""
+    descend_hold_m: float = 0.5
+    """Following, the drone descends only once the altitude it needs is this much lower
+    than the one it holds (it climbs at once)."""
     plateau_s: float = 45.0
     plateau_gain: float = 0.1
     """The deciding fixes count as settled once their spread has improved by less than
@@ -133,6 +144,7 @@ class PursuitStrategy(Strategy):
         self._first_s: float | None = None
         self._uncertainties: deque[tuple[float, float]] = deque()
         self._covering = False
+        self._held_z: float | None = None
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
         self.plateaued = False
@@ -337,14 +349,31 @@ class PursuitStrategy(Strategy):
         velocity = self._center_velocity(snap, points, center)
         if (self._committed or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, velocity, base)
-        if self._committed:
-            return self._follow(view.pose, velocity, center, base)
         orbit = self.params.mobile_orbit_m
         distance = math.dist(view.pose.xy(), center)
-        self._orbiting = self._orbiting or distance < 0.5 * orbit
+        self._orbiting = not self._committed and (self._orbiting or distance < 0.5 * orbit)
         if self._orbiting:
-            return _with(base, self._orbit(view.pose, center, orbit, velocity))
-        return self._follow(view.pose, velocity, center, base)
+            plan = _with(base, self._orbit(view.pose, center, orbit, velocity))
+        else:
+            plan = self._follow(view.pose, velocity, center, base)
+        here = view.pose.xy()
+        z = self._camera_altitude(snap, points, here)
+        return replace(plan, altitude_m=z, confidence=self._confidence(snap, points, here, z))
+
+    def _camera_altitude(self, snap: Snapshot, points: np.ndarray, here: Point) -> float:
+        """While following: the altitude whose footprint holds every target's region
+        (the navigation altitude until every target is placed), climbing at once when
+        more is needed and descending only past ``descend_hold_m`` (no pumping)."""
+        drone = self.config.drone
+        if snap.placed.all():
+            target = min(self._cover_altitude(snap, points, here), drone.z_max_m)
+        else:
+            target = drone.altitude_m
+        held = self._held_z
+        if held is None or target > held or target < held - self.params.descend_hold_m:
+            held = target
+        self._held_z = held
+        return held
 
     def _center_velocity(self, snap: Snapshot, points: np.ndarray, center: Point) -> Point:
         """Velocity of the Welzl centre: the centre of the estimates one second on."""
