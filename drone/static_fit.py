@@ -72,10 +72,10 @@ class StaticFitConfig:
     """The per-reading noise never goes below this (dB): a noise-free radio stays
     well posed."""
     min_readings: int = 8
-    refit_s: float = 0.5
+    refit_s: float = 1.0
     noise_s: float = 5.0
     """How often the noise model is re-estimated (s)."""
-    scan_s: float = 3.0
+    scan_s: float = 6.0
     """A fit is re-checked by a scan this often (s); an untrusted one twice as often."""
     scan_starts: int = 12
     scan_steps: int = 8
@@ -452,14 +452,11 @@ class StaticFit:
         cost = np.where(np.isfinite(cost), cost, np.inf)
         best = np.argmin(cost, axis=1)
         theta3 = theta.reshape(k, ring + 1, 4)
-        win = theta3[rows, best]
-        lam_win = lam.reshape(k, ring + 1)[rows, best]
-        win, lam_win, cost_win, chi_win, a_win = self._run(win, lam_win, slots, cinv, 3)
-        self._store(slots, win, lam_win, cost_win, chi_win, a_win, cinv)
+        win0 = theta3[rows, best]
         # A start that ended elsewhere is a rival basin only if it is far in the
         # winner's own units (5 σ: a start that stopped short on the winner's slope
         # costs at least 25 more) and a metre or more away.
-        gap = theta3[:, :, 0:2] - win[:, None, 0:2]
+        gap = theta3[:, :, 0:2] - win0[:, None, 0:2]
         apart = np.hypot(gap[:, :, 0], gap[:, :, 1])
         with np.errstate(all="ignore"):
             info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + _RIDGE * np.eye(2))
@@ -467,11 +464,21 @@ class StaticFit:
         distinct = (apart > 1.0) & ~(far <= 25.0)
         rival_cost = np.where(distinct, cost, np.inf)
         rival = np.argmin(rival_cost, axis=1)
-        # The best distinct start, refined on the whole history: a rival only if it
-        # stays a distinct basin there, and the margin is of whole-history costs.
-        other, _, other_cost, _, _ = self._run(
-            theta3[rows, rival], lam.reshape(k, ring + 1)[rows, rival], slots, cinv, 4
+        # The winner and the best distinct start, refined together on a history half as
+        # thin (the refits then take the winner on the whole): the winner becomes the
+        # fit; the other is a rival only if it stays a distinct basin there.
+        lam2 = lam.reshape(k, ring + 1)
+        both, lam_both, cost_both, chi_both, a_both = self._run(
+            np.concatenate([win0, theta3[rows, rival]]),
+            np.concatenate([lam2[rows, best], lam2[rows, rival]]),
+            np.concatenate([slots, slots]),
+            np.concatenate([cinv, cinv]),
+            3,
+            max(1, stride // 2),
         )
+        win, other = both[:k], both[k:]
+        cost_win, other_cost = cost_both[:k], cost_both[k:]
+        self._store(slots, win, lam_both[:k], cost_win, chi_both[:k], a_both[:k], cinv)
         gap2 = other[:, 0:2] - win[:, 0:2]
         still = (np.hypot(gap2[:, 0], gap2[:, 1]) > 1.0) & ~(
             np.einsum("ki,kij,kj->k", gap2, info, gap2) <= 25.0
