@@ -35,7 +35,7 @@ def errors(
     """Position errors at the checkpoints and seconds per step, per method."""
     model = RadioModel(-40.0, 2.0, sigma)
     rng = np.random.default_rng([seed, 99])
-    bank = RangeBank(model, RangeFilterConfig(sigma_db=sigma, path_loss_exponent=2.0), 100)
+    bank = RangeBank(model, RangeFilterConfig(), 100)
     methods = {"ls": Localizer(), "ekf": Localizer(LocalizerConfig(refine=True))}
     out: dict[str, dict[float, list[float]]] = {k: {c: [] for c in CHECKPOINTS_S} for k in methods}
     spent = dict.fromkeys(methods, 0.0)

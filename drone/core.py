@@ -121,7 +121,7 @@ class DroneCore:
         self._mobile = self._strategy.config.mobile
         self._bank = RangeBank(
             RadioModel.from_config(scenario.radio),
-            RangeFilterConfig.from_config(scenario.radio, scenario.drone),
+            RangeFilterConfig.for_drone(scenario.drone),
             scenario.drone.max_beacons,
         )
         self._locator = self._strategy.make_tracker()

@@ -41,7 +41,7 @@ from typing import NamedTuple, overload
 import numpy as np
 
 from shared.radio import MAX_DISTANCE_M, RSSI_MAX_DBM, RSSI_MIN_DBM, RadioError, RadioModel
-from shared.scenario import DroneConfig, RadioConfig
+from shared.scenario import DroneConfig
 
 _MIN_GROUND_RANGE_M = 0.5
 """Below this 2D range the D/d stretch of the noise is capped (it diverges at d = 0)."""
@@ -57,8 +57,8 @@ class Range(NamedTuple):
 
 @dataclass(frozen=True)
 class RangeFilterConfig:
-    sigma_db: float = 0.0
-    path_loss_exponent: float = 2.0
+    """The filter's own parameters; the radio's (σ, ε) come from the model it is given."""
+
     floor_m: float = 0.001
     """Standard deviation floor of a 2D range measurement (m)."""
     accel_sigma: float = 0.5
@@ -67,23 +67,14 @@ class RangeFilterConfig:
     """Initial standard deviation of ḋ (m/s)."""
 
     @classmethod
-    def from_config(cls, radio: RadioConfig, drone: DroneConfig) -> RangeFilterConfig:
-        return cls(
-            sigma_db=radio.shadowing_sigma_db,
-            path_loss_exponent=radio.path_loss_exponent,
-            accel_sigma=drone.v_max * drone.u_max,
-            rate_sigma0=2.0 * drone.v_max,
-        )
+    def for_drone(cls, drone: DroneConfig) -> RangeFilterConfig:
+        return cls(accel_sigma=drone.v_max * drone.u_max, rate_sigma0=2.0 * drone.v_max)
 
-    @property
-    def relative(self) -> float:
-        """Relative spread of a 3D range, σ·ln10/(10ε)."""
-        return self.sigma_db * math.log(10.0) / (10.0 * self.path_loss_exponent)
-
-    def variance(self, distance_3d: float, ground: float) -> float:
-        """Variance of the 2D range measured as ``ground`` from a 3D range."""
+    def variance(self, model: RadioModel, distance_3d: float, ground: float) -> float:
+        """Variance of the 2D range measured as ``ground`` from a 3D range under
+        ``model`` (its relative spread σ·ln10/(10ε))."""
         stretch = distance_3d / max(ground, _MIN_GROUND_RANGE_M)
-        sigma = self.relative * distance_3d * stretch
+        sigma = model.log_sigma * distance_3d * stretch
         return sigma * sigma + self.floor_m * self.floor_m
 
 
@@ -232,7 +223,7 @@ class RangeBank:
         self._c = -2.0 * math.log(10.0) / self._eps10
         self._c0 = -self._c * model.tx_power_dbm - 2.0 * math.log(self._bias)
         self._floor2 = config.floor_m**2
-        self._rel = config.relative
+        self._rel = model.log_sigma
         self._ids: tuple[str, ...] | None = None
         self._index: dict[str, int] = {}
         self._rows = np.zeros(0, dtype=np.int64)

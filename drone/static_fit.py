@@ -308,7 +308,7 @@ class StaticFit:
         dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
         rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
         log_rho = np.log10(rho)
-        e = p - (self.model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
+        e = p - self.model.mean_rssi(rho, theta[:, 2:3], theta[:, 3:4])
         g = 10.0 * eps / (_LN10 * rho)
         jac = np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
         key = (np.arange(k)[:, None] * segs + seg.astype(np.int64)).ravel()

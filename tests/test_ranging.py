@@ -15,8 +15,7 @@ MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0)
 
 def bank(sigma_db: float = 0.0, max_beacons: int = 10) -> RangeBank:
     model = RadioModel(-40.0, 2.0, sigma_db)
-    config = RangeFilterConfig(sigma_db=sigma_db, path_loss_exponent=2.0)
-    return RangeBank(model, config, max_beacons)
+    return RangeBank(model, RangeFilterConfig(), max_beacons)
 
 
 def rssi_at(ground: float, z: float) -> float:
@@ -99,11 +98,11 @@ def test_closer_than_the_altitude_gives_zero_range() -> None:
 
 
 def test_measurement_noise_follows_shadowing_with_a_floor() -> None:
-    quiet = RangeFilterConfig(sigma_db=0.0)
-    noisy = RangeFilterConfig(sigma_db=2.0)
-    assert quiet.variance(5.0, 4.0) == pytest.approx(quiet.floor_m**2)
+    config = RangeFilterConfig()
+    quiet, noisy = RadioModel(shadowing_sigma_db=0.0), RadioModel(shadowing_sigma_db=2.0)
+    assert config.variance(quiet, 5.0, 4.0) == pytest.approx(config.floor_m**2)
     s = 2.0 * math.log(10) / 20.0
-    assert noisy.variance(5.0, 4.0) == pytest.approx((s * 5.0 * 5.0 / 4.0) ** 2 + 1e-6)
+    assert config.variance(noisy, 5.0, 4.0) == pytest.approx((s * 5.0 * 5.0 / 4.0) ** 2 + 1e-6)
 
 
 def test_filter_reduces_shadowing_noise_on_a_static_range() -> None:
@@ -129,7 +128,7 @@ def test_the_batch_is_filterpys_kalman_filter_sample_for_sample() -> None:
 
     sigma_db = 2.0
     model = RadioModel(-40.0, 2.0, sigma_db)
-    config = RangeFilterConfig(sigma_db=sigma_db, path_loss_exponent=2.0, accel_sigma=0.5)
+    config = RangeFilterConfig(accel_sigma=0.5)
     b = RangeBank(model, config, 10)
     rng = np.random.default_rng(11)
     ref: dict[str, KalmanFilter] = {}
@@ -146,7 +145,7 @@ def test_the_batch_is_filterpys_kalman_filter_sample_for_sample() -> None:
             assert b.observe(beacon, rssi, t, z) is None
             d3 = model.distance_3d_m(rssi)
             ground = model.ground_range_m(d3, z)
-            var = config.variance(d3, ground)
+            var = config.variance(model, d3, ground)
             kf = ref.get(beacon)
             if kf is None:
                 kf = ref[beacon] = KalmanFilter(dim_x=2, dim_z=1)

@@ -80,7 +80,7 @@ def rerun(
     scenario's (it chooses the tracker)."""
     bank = RangeBank(
         RadioModel.from_config(scenario.radio),
-        RangeFilterConfig.from_config(scenario.radio, scenario.drone),
+        RangeFilterConfig.for_drone(scenario.drone),
         scenario.drone.max_beacons,
     )
     key = "strategy" if strategy is not None else "[drone] strategy"
