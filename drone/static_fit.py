@@ -72,7 +72,7 @@ class StaticFitConfig:
     """The per-reading noise never goes below this (dB): a noise-free radio stays
     well posed."""
     min_readings: int = 8
-    refit_s: float = 1.0
+    refit_s: float = 0.5
     noise_s: float = 5.0
     """How often the noise model is re-estimated (s)."""
     scan_s: float = 6.0
@@ -308,7 +308,7 @@ class StaticFit:
         dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
         rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
         log_rho = np.log10(rho)
-        e = p - self.model.mean_rssi(rho, theta[:, 2:3], theta[:, 3:4])
+        e = p - (self.model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
         g = 10.0 * eps / (_LN10 * rho)
         jac = np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
         key = (np.arange(k)[:, None] * segs + seg.astype(np.int64)).ravel()
@@ -464,9 +464,9 @@ class StaticFit:
         distinct = (apart > 1.0) & ~(far <= 25.0)
         rival_cost = np.where(distinct, cost, np.inf)
         rival = np.argmin(rival_cost, axis=1)
-        # The winner and the best distinct start, refined together on a history half as
-        # thin (the refits then take the winner on the whole): the winner becomes the
-        # fit; the other is a rival only if it stays a distinct basin there.
+        # The winner and the best distinct start, refined together on the whole
+        # history: the winner becomes the fit; the other is a rival only if it stays a
+        # distinct basin there, and the margin is of whole-history costs.
         lam2 = lam.reshape(k, ring + 1)
         both, lam_both, cost_both, chi_both, a_both = self._run(
             np.concatenate([win0, theta3[rows, rival]]),
@@ -474,7 +474,6 @@ class StaticFit:
             np.concatenate([slots, slots]),
             np.concatenate([cinv, cinv]),
             3,
-            max(1, stride // 2),
         )
         win, other = both[:k], both[k:]
         cost_win, other_cost = cost_both[:k], cost_both[k:]

@@ -126,18 +126,11 @@ class RadioModel:
         """D̂² for an array of readings (unchecked; numpy-friendly)."""
         return np.power(10.0, (self.tx_power_dbm - rssi_dbm) / (5.0 * self.path_loss_exponent))
 
-    def mean_rssi(
-        self,
-        distance_sq_3d: np.ndarray,
-        tx_offset_db: np.ndarray | float = 0.0,
-        exponent_offset: np.ndarray | float = 0.0,
-    ) -> np.ndarray:
+    def mean_rssi(self, distance_sq_3d: np.ndarray) -> np.ndarray:
         """Eq. (4) without noise for an array of squared 3D distances (unchecked,
-        floored at MIN_DISTANCE_M²), for a transmitter whose p_t and ε are off the
-        model's by ``tx_offset_db`` and ``exponent_offset`` (broadcast)."""
+        floored at MIN_DISTANCE_M²)."""
         floor = MIN_DISTANCE_M * MIN_DISTANCE_M
-        eps = self.path_loss_exponent + exponent_offset
-        return self.tx_power_dbm + tx_offset_db - 5.0 * eps * np.log10(
+        return self.tx_power_dbm - 5.0 * self.path_loss_exponent * np.log10(
             np.maximum(distance_sq_3d, floor)
         )
 
