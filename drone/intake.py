@@ -108,6 +108,8 @@ class RssiIntake:
         """Per member beacon, per session: (seq, stamp_ns) of its newest sample."""
         self.refused = 0
         """Tokens refused because ``max_beacons`` were members."""
+        self.admitted = 0
+        """Tokens admitted (a beacon that leaves and comes back counts twice)."""
         self._held: list[tuple[str, RssiSample]] = []
         self.stats = IntakeStats()
 
@@ -127,6 +129,8 @@ class RssiIntake:
             self.refused += 1
             self.dropped["beacon/refused"] += 1
             return False
+        if beacon not in self.members:
+            self.admitted += 1
         self.members[beacon] = {}
         return True
 

@@ -382,6 +382,7 @@ class DroneNode:
             "mode": str(self.core.mode),
             "received": stats.received,
             "beacons": len(self.intake.members),
+            "beacons_admitted": self.intake.admitted,
             "beacons_refused": self.intake.refused,
             "delay_p50_us": _percentile_us(stats.delays_ns, 50),
             "delay_p99_us": _percentile_us(stats.delays_ns, 99),

@@ -75,7 +75,7 @@ class StaticFitConfig:
     refit_s: float = 0.5
     noise_s: float = 5.0
     """How often the noise model is re-estimated (s)."""
-    scan_s: float = 6.0
+    scan_s: float = 3.0
     """A fit is re-checked by a scan this often (s); an untrusted one twice as often."""
     scan_starts: int = 12
     scan_steps: int = 8

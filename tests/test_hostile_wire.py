@@ -128,6 +128,7 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
     assert summary["dropped"]["decode"] > 1000
     drone_log = (log_dir / "drone.log").read_text()
     stats = json.loads(drone_log.split("drone: stats ")[1].splitlines()[0])
-    assert stats["beacons"] == len(BEACONS)
+    # every beacon was a member (by the end some may have stopped before the drone)
+    assert stats["beacons_admitted"] == len(BEACONS)
     assert stats["dropped"]["rssi/not_member"] > 1000
     assert stats["dropped"]["rssi/decode"] > 100

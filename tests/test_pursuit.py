@@ -170,9 +170,7 @@ def test_a_group_too_spread_for_z_max_is_cruised_and_every_target_revisited(
 ) -> None:
     decisions, seen = fly(spread(velocity), 420.0, velocity)
     cruising = [i for i, d in enumerate(decisions) if d.mode == Mode.CRUISING]
-    # decided within seconds, noise-free (13.5 s measured: the fits also estimate each
-    # beacon's p_t and ε offsets)
-    assert cruising and cruising[0] < 150
+    assert cruising and cruising[0] < 100  # decided within seconds, noise-free
     assert all(d.mode == Mode.CRUISING for d in decisions[cruising[0] :])
     # it climbs to z_max first (vertical alone), then flies the orbit
     climb = [d.command for d in decisions[cruising[0] : cruising[0] + 20]]

@@ -217,7 +217,10 @@ class PursuitStrategy(Strategy):
         center = base.center
         uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r, True)
         certain = self._certain(view.t_s, uncertainty, r)
-        if (certain or self._cruising) and self._too_spread(r, uncertainty):
+        # Too spread is known before the fixes are certain once even the circle less
+        # the deciding fixes' 95 % spread is wider than the footprint at z_max.
+        surely = r - K95 * uncertainty > self.config.max_footprint_m
+        if (certain or surely or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
         here = view.pose.xy()
         distance = math.dist(here, center)
