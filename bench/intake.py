@@ -71,7 +71,7 @@ def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
         node = DroneNode(session, scenario, MissionClock.starting_in(0.0, 1.0), autostart=True)
         for tick in range(1, TICKS + 1):
             t_ns = tick * PERIOD_NS
-            pose = node.vehicle.pose
+            pose = node.vehicle.pose_at(t_ns)
             for ident, (bx, by), key in beacons:
                 d = max(0.1, ((pose.x - bx) ** 2 + (pose.y - by) ** 2 + pose.z**2) ** 0.5)
                 sample = RssiSample(
@@ -84,7 +84,7 @@ def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
             decision = node.core.step(t_ns / NS_PER_S, pose)
             node._messages(t_ns, pose, decision.command, decision)
             done = time.perf_counter()
-            node.vehicle.apply(decision.command, PERIOD_NS / NS_PER_S)
+            node.vehicle.fly(t_ns, decision.command, decision.mode)
             if tick > WARMUP:
                 folds.append(folded - start)
                 ticks.append(done - start)

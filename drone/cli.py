@@ -7,11 +7,14 @@ import json
 import sys
 import threading
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
+from drone.vehicle_choice import flown_vehicle
+from drone.vehicles import AutopilotError
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
 from shared.errors import RangecoverError
-from shared.exits import EXIT_BAD_INPUT, EXIT_OK
+from shared.exits import EXIT_BAD_INPUT, EXIT_GOAL_FAILED, EXIT_OK
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.scenario import load_scenario
@@ -21,6 +24,7 @@ from shared.session import (
     open_session,
     zenoh_options_from_args,
 )
+from shared.vehicle_config import vehicle_from_flag
 
 SWITCH_INTERVAL_S = 0.0005
 
@@ -44,6 +48,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="after a restart: start from the vehicle's last pose, asked of the recorder"
         " (get on truth/drone/<id>, 1 s), else from the scenario's start",
     )
+    parser.add_argument(
+        "--vehicle",
+        default=None,
+        metavar="unicycle|mavlink:CONNECTION",
+        help="override [vehicle]: the simulated unicycle, or a flight controller over MAVLink"
+        " (mavlink:tcp:127.0.0.1:5760, mavlink:udp:HOST:PORT, mavlink:/dev/ttyACM0:57600)",
+    )
     add_clock_arguments(parser)
     add_lifecycle_arguments(parser)
     add_zenoh_arguments(parser)
@@ -61,11 +72,13 @@ def run_drone(
     autostart: bool = False,
     parent_pid: int | None = None,
     resume: bool = False,
+    vehicle: str | None = None,
 ) -> int:
     """Run the drone until SIGINT/SIGTERM; prints its statistics as JSON on stderr."""
     from drone.node import DroneNode, resume_pose
 
     scenario = load_scenario(scenario_path, seed)
+    scenario = replace(scenario, vehicle=vehicle_from_flag(scenario.vehicle, vehicle))
     # The intake thread must get the GIL soon after a sample arrives, even while the
     # control loop computes: hand the GIL over after 0.5 ms instead of 5 ms.
     sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -81,19 +94,22 @@ def run_drone(
             if resume:
                 where = "the scenario's start" if initial is None else f"{initial}"
                 log.info(f"{scenario.drone.id} resuming from {where}")
-            node = DroneNode(
-                session,
-                scenario,
-                clock,
-                strategy=strategy,
-                publish_truth=publish_truth,
-                autostart=autostart,
-                initial_pose=initial,
-            )
-            log.info(
-                f"{scenario.drone.id} of mission {mission} up (strategy {node.core.strategy_name})"
-            )
-            node.run(stop)
+            with flown_vehicle(session, scenario, clock) as flown:
+                node = DroneNode(
+                    session,
+                    scenario,
+                    clock,
+                    strategy=strategy,
+                    publish_truth=publish_truth,
+                    autostart=autostart,
+                    initial_pose=initial,
+                    vehicle=flown,
+                )
+                log.info(
+                    f"{scenario.drone.id} of mission {mission} up"
+                    f" (strategy {node.core.strategy_name}, vehicle {scenario.vehicle.kind})"
+                )
+                node.run(stop)
             # Said while the session is still open, so the recording has it too.
             log.info(f"stopped in mode {node.core.mode}; dropped {dict(node.core.dropped)}")
     print(f"drone: stats {json.dumps(node.summary())}", file=sys.stderr)
@@ -113,7 +129,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             autostart=args.autostart,
             parent_pid=args.parent_pid,
             resume=args.resume,
+            vehicle=args.vehicle,
         )
+    except AutopilotError as exc:
+        print(f"drone: error: {exc}", file=sys.stderr)
+        return EXIT_GOAL_FAILED
     except RangecoverError as exc:
         print(f"drone: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

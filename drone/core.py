@@ -111,7 +111,17 @@ class Decision:
 class DroneCore:
     """Range filter, localisation, strategy and mode machine of one drone."""
 
-    def __init__(self, scenario: Scenario, strategy: str | None = None) -> None:
+    def __init__(
+        self,
+        scenario: Scenario,
+        strategy: str | None = None,
+        altitude_tol_m: float = ALTITUDE_TOL_M,
+        cover_margin_m: float = 0.0,
+    ) -> None:
+        """``altitude_tol_m``: how close to a goal altitude counts as there (a real
+        vehicle's altitude never settles to the micrometre of the unicycle's);
+        ``cover_margin_m``: climbed above the strategy's final altitude (a real vehicle's
+        position error, which the footprint must absorb)."""
         key = "strategy" if strategy is not None else "[drone] strategy"
         self._strategy = make_strategy(strategy or scenario.drone.strategy, scenario, key)
         self.strategy_name = self._strategy.name
@@ -124,6 +134,8 @@ class DroneCore:
             scenario.drone.max_beacons,
         )
         self._locator = self._strategy.make_tracker()
+        self._altitude_tol_m = altitude_tol_m
+        self._cover_margin_m = cover_margin_m
         self._altitude = scenario.drone.altitude_m
         self._nav_altitude = scenario.drone.altitude_m
         self._restore_altitude = False
@@ -244,7 +256,8 @@ class DroneCore:
             mode = self._mode
             if plan.converged and not self._mobile and mode != Mode.CRUISING:
                 self._stopped = True
-                self._goal_altitude = plan.altitude_m if plan.altitude_m is not None else pose.z
+                goal = plan.altitude_m if plan.altitude_m is not None else pose.z
+                self._goal_altitude = min(goal + self._cover_margin_m, self._drone.z_max_m)
                 self._mode = Mode.ASCENDING
                 mode = self._mode
         if mode == Mode.ASCENDING:
@@ -279,7 +292,7 @@ class DroneCore:
     def _vertical(self, z: float, goal: float) -> VehicleCommand:
         """w that reaches ``goal`` at w̄ without overshooting within one period."""
         gap = goal - z
-        if abs(gap) <= ALTITUDE_TOL_M:
+        if abs(gap) <= self._altitude_tol_m:
             return STOP
         w = max(-self._drone.w_max, min(self._drone.w_max, gap / self._dt))
         return VehicleCommand(0.0, 0.0, w)

@@ -43,6 +43,7 @@ import zenoh.ext
 from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
+from drone.vehicles import LinkWatch, SimulatedVehicle, Vehicle
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, append_bounded, percentile
 from shared.drops import DropLog
 from shared.errors import MessageError
@@ -135,6 +136,7 @@ class DroneNode:
         autostart: bool = False,
         stale_limit_s: float | None = None,
         initial_pose: Pose | None = None,
+        vehicle: Vehicle | None = None,
     ) -> None:
         self.session = session
         self.scenario = scenario
@@ -143,11 +145,14 @@ class DroneNode:
         self._beacon_of_key = rssi_key_reader(self.mission)
         self.ident = scenario.drone.id
         self.publish_truth = publish_truth
-        self.core = DroneCore(scenario, strategy)
+        d = scenario.drone
+        self.vehicle = vehicle or SimulatedVehicle(Unicycle.for_drone(d, initial_pose))
+        self.core = DroneCore(
+            scenario, strategy, self.vehicle.altitude_tol_m, self.vehicle.cover_margin_m
+        )
         if autostart:
             self.core.command("start")
-        d = scenario.drone
-        self.vehicle = Unicycle.for_drone(d, initial_pose)
+        self.link_watch = LinkWatch()
         self.period_ns = round(scenario.mission.dt_s * NS_PER_S)
         self._drops = DropLog(_log)
         self.dropped: Counter[str] = self._drops.counts
@@ -225,13 +230,13 @@ class DroneNode:
             # periods: a late tick flies the command for longer than one.
             horizon_s = 2 * self.period_ns / NS_PER_S
             coalesce_after_ns = wall_period_ns / 2
-            last: tuple[int, VehicleCommand] | None = None
             for tick in self.loop:
-                if last is not None:
-                    self.vehicle.apply(last[1], (tick.t_ns - last[0]) / NS_PER_S)
-                pose = self.vehicle.pose
-                if self.publish_truth:
-                    pub_truth.put(encode(_truth(self.ident, tick.t_ns, pose)))
+                pose = self.vehicle.pose_at(tick.t_ns)
+                truth = self.vehicle.truth_at(tick.t_ns) if self.publish_truth else None
+                if truth is not None:
+                    pub_truth.put(encode(_truth(self.ident, tick.t_ns, truth)))
+                with self._core_lock:
+                    self.link_watch.update(self.vehicle.link_ok(tick.t_ns), tick.t_ns, self.core)
                 self._take_liveliness(live)
                 self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > coalesce_after_ns)
                 with self._core_lock:
@@ -242,7 +247,7 @@ class DroneNode:
                 state, estimate = self._messages(tick.t_ns, pose, flown, decision)
                 pub_state.put(encode(state))
                 pub_estimate.put(encode(estimate))
-                last = (tick.t_ns, flown)
+                self.vehicle.fly(tick.t_ns, flown, decision.mode)
         finally:
             token.undeclare()
             for entity in (rssi, live, cmd):

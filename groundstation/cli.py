@@ -38,6 +38,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--beacons-per-process", type=int, default=1, metavar="K", help="host K beacons per process"
     )
     run.add_argument(
+        "--vehicle",
+        choices=("unicycle", "sitl"),
+        default=None,
+        help="sitl: the drone flies ArduCopter SITL (RANGECOVER_SITL), started with the mission",
+    )
+    run.add_argument(
         "--no-report",
         dest="report",
         action="store_false",
@@ -145,6 +151,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 seed=args.seed,
                 beacons_per_process=args.beacons_per_process,
                 report=args.report,
+                vehicle=args.vehicle,
             )
         if args.command == "record":
             from groundstation.recording.recorder import run_recorder

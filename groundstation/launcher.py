@@ -40,6 +40,7 @@ import zenoh
 from groundstation.command import CommandError, send_command
 from groundstation.processes import Child, stop_all
 from groundstation.recording.readback import Recording, read_mission
+from groundstation.sitl import SitlPaths, running_sitl, sitl_of_flag
 from shared.clock import MissionClock
 from shared.errors import MessageError, RangecoverError
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
@@ -97,6 +98,7 @@ def run_mission(
     *,
     timings: LaunchTimings | None = None,
     report: bool = False,
+    vehicle: str | None = None,
 ) -> int:
     """Run the mission of ``scenario_path``; 0 if it reached its goal, 1 if not.
 
@@ -121,6 +123,8 @@ def run_mission(
         say=_Say(json_only),
         report=report,
     )
+    if vehicle is not None:
+        launch.sitl = sitl_of_flag(vehicle)
     return launch.run(json_only)
 
 
@@ -199,6 +203,9 @@ class Launch:
         self.children: list[Child] = []
         self.stop = threading.Event()
         self.failure: str | None = None
+        self.sitl: SitlPaths | None = None
+        """``--vehicle sitl``: the drone flies ArduCopter SITL started here."""
+        self.drone_extra: list[str] = []
 
     def _write_report(self, json_only: bool) -> None:
         """Analyse the recording beside it; a failed analysis is said, not fatal."""
@@ -228,6 +235,8 @@ class Launch:
             # Children stop while the hub is still up (the stack unwinds in reverse).
             stack.callback(self._stop_children)
             child_zenoh = ZenohOptions(connect=(hub,)).to_argv()
+            if self.sitl is not None:
+                self.drone_extra = self._start_sitl(stack)
             code = self._supervise(session, clock, child_zenoh)
         if self.failure is not None:
             self.say.error(self.failure)
@@ -274,6 +283,7 @@ class Launch:
         drone_args = [*scenario_args, *common]
         if self.strategy is not None:
             drone_args += ["--strategy", self.strategy]
+        drone_args += self.drone_extra
         self._spawn("drone", "drone", drone_args)
         if not self._wait_tokens(live, alive_now, expected):
             return EXIT_GOAL_FAILED
@@ -294,10 +304,11 @@ class Launch:
         late = clock.now_s()
         if late > 0:
             self.say.line(f"start reached the drone {late:.2f} s after mission time 0")
-        return self._follow(clock, live, alive_now, states)
+        return self._follow(session, clock, live, alive_now, states)
 
     def _follow(
         self,
+        session: zenoh.Session,
         clock: MissionClock,
         live: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
         alive_now: set[str],
@@ -335,10 +346,51 @@ class Launch:
                 last_mode = newest.mode
             self.say.status(_status_text(newest, half_fov_tan))
             if newest.goal_reached:
-                return EXIT_OK
+                return self._land_sitl(session) if self.sitl is not None else EXIT_OK
             if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
                 return EXIT_OK if newest.mode == "FOLLOWING" else EXIT_GOAL_FAILED
         self.failure = "interrupted"
+        return EXIT_GOAL_FAILED
+
+    # -- SITL ----------------------------------------------------------------------------
+    def _start_sitl(self, stack: contextlib.ExitStack) -> list[str]:
+        """ArduCopter SITL for this launch; the drone's ``--vehicle`` flag for it."""
+        assert self.sitl is not None
+        heading = self.scenario.drone.heading_rad
+        sitl = stack.enter_context(
+            running_sitl(self.sitl, self.time_scale, heading, keep_dir=self.log_dir)
+        )
+        self.say.line(
+            f"ArduCopter SITL (instance {sitl.instance}, speed-up {self.time_scale:g}) on"
+            f" {sitl.connection}; a ground station may attach alongside on"
+            f" tcp:127.0.0.1:{sitl.gcs_port} (mavproxy.py --master tcp:127.0.0.1:{sitl.gcs_port})"
+        )
+        return ["--vehicle", f"mavlink:{sitl.connection}"]
+
+    def _land_sitl(self, session: zenoh.Session) -> int:
+        """Over the optimum: land, and wait (bounded) for the drone to say LANDED."""
+        try:
+            reply = send_command(session, self.mission, self.drone, "land")
+        except CommandError as exc:
+            self.failure = f"land: {exc}"
+            return EXIT_GOAL_FAILED
+        self.say.line(f"  goal reached: land (drone in {reply.mode})")
+        deadline = time.monotonic() + self.timings.stall_timeout_s
+        states = session.declare_subscriber(
+            drone_state(self.mission, self.drone), zenoh.handlers.RingChannel(4)
+        )
+        try:
+            while time.monotonic() < deadline and not self.stop.wait(0.05):
+                sample = states.try_recv()
+                if sample is None:
+                    continue
+                with contextlib.suppress(MessageError):
+                    if decode(DroneState, sample.payload.to_bytes()).mode == "LANDED":
+                        self.say.line("  landed")
+                        return EXIT_OK
+        finally:
+            states.undeclare()
+        self.failure = "the drone did not report LANDED after land"
         return EXIT_GOAL_FAILED
 
     # -- children ------------------------------------------------------------------------

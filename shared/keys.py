@@ -145,3 +145,10 @@ def log_of_key(mission: str, key: str) -> tuple[str, str] | None:
     if chunks is None or len(chunks) != 3 or chunks[0] != "log":
         return None
     return chunks[1], chunks[2]
+
+
+def drone_autopilot(mission: str, drone: str, name: str) -> str:
+    """Where the drone republishes its autopilot's own telemetry (``name`` is one of
+    :data:`shared.messages.AUTOPILOT_MESSAGE_TYPES`: heartbeat, local_position_ned, …)."""
+    head = f"{mission_prefix(mission)}/drone/{check_name('drone', drone)}"
+    return f"{head}/autopilot/{check_name('autopilot message', name)}"

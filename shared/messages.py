@@ -160,3 +160,85 @@ def json_schema(message_type: type[msgspec.Struct]) -> dict[str, Any]:
     """The JSON Schema of ``message_type`` (self-contained, with ``$defs``)."""
     schema: dict[str, Any] = msgspec.json.schema(message_type)
     return schema
+
+
+# -- the autopilot's own telemetry (a MAVLink vehicle), published beside ours -----------
+Real = Annotated[float, msgspec.Meta(ge=-1e9, le=1e9)]
+Word = Annotated[int, msgspec.Meta(ge=-(2**63), le=2**63 - 1)]
+Text = Annotated[str, msgspec.Meta(max_length=256)]
+
+
+class AutopilotHeartbeat(Message, frozen=True):
+    """The autopilot's MAVLink HEARTBEAT; ``mode`` is its flight mode by name."""
+
+    drone: Ident
+    stamp_ns: Stamp
+    autopilot: Text
+    type: Word
+    base_mode: Word
+    custom_mode: Word
+    system_status: Word
+    mode: Text
+    armed: bool
+
+
+class AutopilotLocalPosition(Message, frozen=True):
+    """LOCAL_POSITION_NED (m, m/s; x north, y east, z down from the autopilot's origin)."""
+
+    drone: Ident
+    stamp_ns: Stamp
+    time_boot_ms: Word
+    x: Real
+    y: Real
+    z: Real
+    vx: Real
+    vy: Real
+    vz: Real
+
+
+class AutopilotAttitude(Message, frozen=True):
+    """ATTITUDE (rad, rad/s; yaw clockwise from north)."""
+
+    drone: Ident
+    stamp_ns: Stamp
+    time_boot_ms: Word
+    roll: Real
+    pitch: Real
+    yaw: Real
+    rollspeed: Real
+    pitchspeed: Real
+    yawspeed: Real
+
+
+class AutopilotSysStatus(Message, frozen=True):
+    """SYS_STATUS: sensor bit fields, load (‰), battery (mV, %), link errors."""
+
+    drone: Ident
+    stamp_ns: Stamp
+    sensors_present: Word
+    sensors_enabled: Word
+    sensors_health: Word
+    load: Word
+    voltage_battery_mv: Word
+    battery_remaining: Word
+    drop_rate_comm: Word
+    errors_comm: Word
+
+
+class AutopilotStatusText(Message, frozen=True):
+    """STATUSTEXT: severity 0 emergency … 7 debug (MAV_SEVERITY)."""
+
+    drone: Ident
+    stamp_ns: Stamp
+    severity: Word
+    text: Text
+
+
+AUTOPILOT_MESSAGE_TYPES: Final[dict[str, type[Message]]] = {
+    "heartbeat": AutopilotHeartbeat,
+    "local_position_ned": AutopilotLocalPosition,
+    "attitude": AutopilotAttitude,
+    "sys_status": AutopilotSysStatus,
+    "statustext": AutopilotStatusText,
+}
+"""Each type by the last chunk of its key (shared.keys.drone_autopilot)."""

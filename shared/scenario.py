@@ -19,6 +19,7 @@ import numpy as np
 
 from shared.errors import MISSING, KeyNameError, ScenarioError
 from shared.keys import check_name
+from shared.vehicle_config import VehicleConfig, parse_vehicle
 
 Vec2 = tuple[float, float]
 
@@ -111,6 +112,7 @@ class Scenario:
     """Every target of the mission: the explicit ones, then the drawn ones."""
     geofence: GeofenceConfig | None = None
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig)
 
     def with_seed(self, seed: int) -> Scenario:
         """The same scenario with another seed (random targets drawn anew)."""
@@ -150,7 +152,17 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
     r.known_keys(
         "",
         data,
-        {"mission", "drone", "radio", "navigation", "beacon", "targets", "geofence", "safety"},
+        {
+            "mission",
+            "drone",
+            "radio",
+            "navigation",
+            "beacon",
+            "targets",
+            "geofence",
+            "safety",
+            "vehicle",
+        },
     )
 
     m = r.table(data, "mission")
@@ -288,6 +300,7 @@ def parse_scenario(data: Mapping[str, Any], source: str = "<memory>") -> Scenari
         beacons=_resolve_beacons(explicit, targets, mission.seed),
         geofence=geofence,
         safety=safety,
+        vehicle=parse_vehicle(data.get("vehicle"), source),
     )
 
 

@@ -9,7 +9,15 @@ from __future__ import annotations
 import msgspec
 
 from shared.keys import chunks_after_prefix
-from shared.messages import DroneEstimate, DroneState, LogRecord, Message, RssiSample, Truth
+from shared.messages import (
+    AUTOPILOT_MESSAGE_TYPES,
+    DroneEstimate,
+    DroneState,
+    LogRecord,
+    Message,
+    RssiSample,
+    Truth,
+)
 
 
 class LivelinessChange(msgspec.Struct, frozen=True):
@@ -24,6 +32,13 @@ class LivelinessChange(msgspec.Struct, frozen=True):
 def message_type_of_key(mission: str, key: str) -> type[Message] | None:
     """The message type published on ``key``, or None for a key outside the schema."""
     chunks = chunks_after_prefix(mission, key)
+    if (
+        chunks is not None
+        and len(chunks) == 4
+        and chunks[0] == "drone"
+        and chunks[2] == "autopilot"
+    ):
+        return AUTOPILOT_MESSAGE_TYPES.get(chunks[3])  # drone/<id>/autopilot/<name>
     if chunks is None or len(chunks) != 3:
         return None
     head, _ident, tail = chunks

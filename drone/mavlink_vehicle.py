@@ -1,0 +1,271 @@
+"""A flight controller over MAVLink as the drone's vehicle (ArduPilot GUIDED, PX4 OFFBOARD).
+
+:meth:`MavlinkVehicle.prepare` runs before the mission: the first heartbeat (which
+autopilot: ArduPilot or PX4, said in the log), the telemetry streams, the parameters
+and the fence (ArduPilot, drone.autopilot_setup, read back and checked), then GUIDED
+(OFFBOARD), arm, and take-off to ``altitude_m``. Prearm failures (STATUSTEXT) are logged
+as warnings as they come, so the operator sees why arming waits.
+
+Then every tick: the pose from the newest LOCAL_POSITION_NED and ATTITUDE, the truth
+from SIMSTATE (a simulator only), and the core's command streamed as a velocity + yaw-
+rate setpoint (drone.frames maps it). The core's mode picks the autopilot's: LANDING →
+LAND, ABORTED → RTL (LAND when no home is known), HOLDING → zero velocity (the core
+commands STOP). ``link_ok`` is false when nothing was heard for ``LINK_TIMEOUT_S``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from typing import Any
+
+from drone.autopilot_setup import (
+    ANSWER_TIMEOUT_S,
+    ardupilot_params,
+    fence_items,
+    mission_points,
+    read_fence,
+    set_params,
+    upload_fence,
+)
+from drone.core import Mode
+from drone.frames import Geodetic, MissionFrame, ned_of_geodetic, setpoint_of_command
+from drone.mavlink_link import AutopilotError, MavlinkLink, mavlink, mavutil
+from drone.vehicle import Pose, Unicycle, VehicleCommand
+from shared.clock import NS_PER_S, MissionClock
+from shared.scenario import Scenario
+from shared.vehicle_config import endpoint_of
+
+LINK_TIMEOUT_S = 1.0
+ALTITUDE_TOL_M = 0.05
+"""A goal altitude counts as reached within this (the EKF's altitude settles to a few
+millimetres in SITL, never to the unicycle's micrometre)."""
+COVER_MARGIN_M = 0.1
+"""Climbed above the coverage altitude: with a 90° camera it widens the footprint by
+0.1 m, beyond the EKF's horizontal error against SITL's truth (at most 0.042 m over a
+fig5 mission, 0.01-0.03 m typically)."""
+TAKEOFF_TOLERANCE_M = 0.1
+STREAMS_HZ = {
+    "HEARTBEAT": 10.0,
+    "LOCAL_POSITION_NED": 20.0,
+    "ATTITUDE": 20.0,
+    "SIMSTATE": 20.0,
+    "SYS_STATUS": 2.0,
+}
+"""Message rates asked for (Hz of the autopilot's time). The heartbeat at 10 Hz gives
+mode changes to 0.1 s."""
+MESSAGE_IDS = {
+    "HEARTBEAT": mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+    "LOCAL_POSITION_NED": mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    "ATTITUDE": mavlink.MAVLINK_MSG_ID_ATTITUDE,
+    "SIMSTATE": mavlink.MAVLINK_MSG_ID_SIMSTATE,
+    "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
+}
+GUIDED = {"ArduPilot": "GUIDED", "PX4": "OFFBOARD"}
+_log = logging.getLogger("rangecover.drone.autopilot")
+
+
+class MavlinkVehicle:
+    altitude_tol_m = ALTITUDE_TOL_M
+    cover_margin_m = COVER_MARGIN_M
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        clock: MissionClock,
+        on_message: Callable[[Any, int], None] | None = None,
+    ) -> None:
+        self.scenario = scenario
+        self.clock = clock
+        d = scenario.drone
+        origin = scenario.vehicle.origin or d.start
+        self.frame = MissionFrame(origin[0], origin[1])
+        self._limits = Unicycle.for_drone(d)
+        self._forward = on_message
+        self.link = MavlinkLink(endpoint_of(scenario.vehicle.connection), clock, self._on_message)
+        self.home: Geodetic | None = None
+        self.mode_name = ""
+        self.armed = False
+        self._core_mode: Mode | None = None
+        self._hold: tuple[float, float] | None = None
+        """The position kept while the core's command does not translate."""
+        self._z = scenario.drone.altitude_m
+        """The altitude kept while the core's command does not climb."""
+        self.mode_changes: list[tuple[str, int, int]] = []
+        """(autopilot mode asked for, mission ns asked, mission ns acknowledged)"""
+
+    # -- before the mission --------------------------------------------------------------
+    def prepare(self, timeout_s: float = 120.0) -> None:
+        """Heartbeat, streams, parameters, fence, GUIDED, arm, take-off (``timeout_s``
+        of wall time for all of it)."""
+        deadline = time.monotonic() + timeout_s
+        name = self.link.wait_heartbeat(timeout_s)
+        _log.info(f"autopilot: {name} (system {self.link.target[0]}), flying in {GUIDED[name]}")
+        self.link.start()
+        for kind, hz in STREAMS_HZ.items():
+            self.link.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, MESSAGE_IDS[kind], 1e6 / hz)
+        self.home = self._wait_home(deadline)
+        if name == "ArduPilot":
+            fence = self.scenario.geofence
+            set_params(self.link, ardupilot_params(self.scenario.drone, fence is not None))
+            if fence is not None:
+                self._fence(fence)
+        self._arm(deadline)
+        self._take_off(deadline)
+
+    def _wait_home(self, deadline: float) -> Geodetic:
+        while time.monotonic() < deadline:
+            self.link.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            time.sleep(0.1)
+            entry = self.link.newest.get("HOME_POSITION")
+            if entry is not None:
+                msg = entry[0]
+                home = Geodetic(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1e3)
+                _log.info(f"autopilot home {home.lat_deg:.7f}, {home.lon_deg:.7f}")
+                return home
+        raise AutopilotError("home", "no HOME_POSITION (no position estimate)")
+
+    def _fence(self, fence: Any) -> None:
+        assert self.home is not None
+        items = fence_items(fence, self.frame, self.home)
+        upload_fence(self.link, items)
+        back = read_fence(self.link)
+        sent = mission_points(items, self.frame, self.home)
+        got = mission_points(back, self.frame, self.home)
+        if len(sent) != len(got) or any(
+            abs(a - b) > 0.05
+            for s, g in zip(sent, got, strict=True)
+            for a, b in zip(s, g, strict=True)
+        ):
+            raise AutopilotError("fence read-back", f"sent {sent}, the autopilot holds {got}")
+        self.fence_read_back = got
+        set_params(self.link, {"FENCE_ENABLE": 1.0})
+        _log.info(f"autopilot fence: {len(back)} item(s) uploaded, read back, enabled")
+
+    def _arm(self, deadline: float) -> None:
+        """GUIDED, then arm, retried until both hold (the EKF needs its position first;
+        SITL's simulated RC may put the mode back once)."""
+        wanted = GUIDED[self.link.autopilot]
+        while time.monotonic() < deadline:
+            if self.mode_name != wanted:
+                self.set_mode(wanted)
+            elif not self.armed:
+                self.link.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            else:
+                _log.info(f"armed in {wanted} at t = {self.clock.now_s():.2f} s")
+                return
+            time.sleep(self.clock.wall_s(0.5))
+        raise AutopilotError("arming", "not armed in time (see the PreArm messages)")
+
+    def _take_off(self, deadline: float) -> None:
+        goal = self.scenario.drone.altitude_m
+        self.takeoff_ns = self.clock.now_ns()
+        self.link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, goal)
+        while time.monotonic() < deadline:
+            entry = self.link.newest.get("LOCAL_POSITION_NED")
+            if entry is not None and -entry[0].z >= goal - TAKEOFF_TOLERANCE_M:
+                self.airborne_ns = self.clock.now_ns()
+                took = (self.airborne_ns - self.takeoff_ns) / NS_PER_S
+                _log.info(f"took off to {-entry[0].z:.2f} m in {took:.1f} s")
+                return
+            time.sleep(self.clock.wall_s(0.1))
+        raise AutopilotError("take-off", f"not at {goal} m in time")
+
+    def set_mode(self, name: str) -> bool:
+        """Ask for flight mode ``name``; True once acknowledged as accepted."""
+        mapping = self.link.conn.mode_mapping() or {}
+        if name not in mapping:
+            raise AutopilotError("mode", f"{name} unknown to {self.link.autopilot}")
+        asked = self.clock.now_ns()
+        if self.link.autopilot == "PX4":
+            self.link.send(lambda _mav: self.link.conn.set_mode(name))
+            return True
+        ack = self.link.request(
+            lambda: self.link.conn.mav.command_long_send(
+                *self.link.target,
+                mavlink.MAV_CMD_DO_SET_MODE,
+                0,
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                mapping[name],
+                0,
+                0,
+                0,
+                0,
+                0,
+            ),
+            lambda m: m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_DO_SET_MODE,
+            ANSWER_TIMEOUT_S,
+            tries=1,
+        )
+        ok = ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        if ok:
+            self.mode_name = name
+            self.mode_changes.append((name, asked, self.clock.now_ns()))
+        return ok
+
+    # -- telemetry -----------------------------------------------------------------------
+    def _on_message(self, msg: Any, t_ns: int) -> None:
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.type != mavlink.MAV_TYPE_GCS:
+            self.mode_name = mavutil.mode_string_v10(msg)
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "STATUSTEXT":
+            level = (
+                logging.WARNING if msg.severity <= mavlink.MAV_SEVERITY_WARNING else logging.INFO
+            )
+            _log.log(level, f"autopilot says: {msg.text}")
+        if self._forward is not None:
+            self._forward(msg, t_ns)
+
+    # -- the vehicle interface -----------------------------------------------------------
+    def pose_at(self, t_ns: int) -> Pose:
+        position = self.link.newest.get("LOCAL_POSITION_NED")
+        attitude = self.link.newest.get("ATTITUDE")
+        if position is None or attitude is None:
+            d = self.scenario.drone
+            return Pose(d.start[0], d.start[1], 0.0, d.heading_rad)
+        p = position[0]
+        return self.frame.pose_of_ned(p.x, p.y, p.z, attitude[0].yaw)
+
+    def truth_at(self, t_ns: int) -> Pose | None:
+        sim = self.link.newest.get("SIMSTATE")
+        position = self.link.newest.get("LOCAL_POSITION_NED")
+        if sim is None or position is None or self.home is None:
+            return None
+        s = sim[0]
+        north, east, _ = ned_of_geodetic(self.home, Geodetic(s.lat / 1e7, s.lng / 1e7))
+        return self.frame.pose_of_ned(north, east, position[0].z, s.yaw)
+
+    def limit(self, cmd: VehicleCommand) -> VehicleCommand:
+        return self._limits.limit(cmd)
+
+    def fly(self, t_ns: int, cmd: VehicleCommand, mode: Mode) -> None:
+        if mode != self._core_mode:
+            self._core_mode = mode
+            if mode in (Mode.LANDING, Mode.ABORTED):
+                self.link.stream(None)
+                wanted = "LAND" if mode == Mode.LANDING or self.home is None else "RTL"
+                ok = self.set_mode(wanted)
+                _log.warning(f"{mode}: autopilot to {wanted}" + ("" if ok else " refused"))
+        if mode in (Mode.LANDING, Mode.LANDED, Mode.ABORTED):
+            return
+        now = self.pose_at(t_ns)
+        dt = self.scenario.mission.dt_s
+        d = self.scenario.drone
+        then = Unicycle(now, d.v_max, d.u_max, d.w_max, d.z_min_m, d.z_max_m).predict(cmd, dt)
+        if cmd.v == 0.0 and cmd.w == 0.0:
+            self._hold = self._hold or now.xy()
+        else:
+            self._hold = None
+        if cmd.w != 0.0:
+            self._z = then.z
+        self.link.stream(setpoint_of_command(self.frame, now, cmd, then, self._hold, self._z))
+
+    def link_ok(self, t_ns: int) -> bool:
+        heard = self.link.heard_ns
+        return heard is not None and self.clock.now_ns() - heard <= LINK_TIMEOUT_S * NS_PER_S
+
+    def close(self) -> None:
+        self.link.stream(None)
+        self.link.close()

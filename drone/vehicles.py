@@ -1,0 +1,124 @@
+"""What the drone node flies: one interface, two vehicles.
+
+    Vehicle ── SimulatedVehicle   the unicycle of eq. (1) (drone.vehicle), integrated
+            │                     between ticks: the default, and what ``simulate`` uses
+            └─ MavlinkVehicle     a flight controller over MAVLink (drone.mavlink_vehicle)
+
+Each control tick the node asks ``pose_at(t)`` (and ``truth_at(t)`` for the truth
+topic), steps the core on that pose, and hands the command it flies to ``fly(t, cmd,
+mode)``. ``link_ok(t)`` says whether the vehicle is heard; :class:`LinkWatch` turns a
+lost link into a hold of the core (and a log line), and its return into a resume.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Protocol
+
+from drone.core import ALTITUDE_TOL_M, DroneCore, Mode
+from drone.vehicle import Pose, Unicycle, VehicleCommand
+from shared.clock import NS_PER_S
+from shared.errors import RangecoverError
+
+_log = logging.getLogger("rangecover.drone.vehicle")
+
+
+class AutopilotError(RangecoverError):
+    """The flight controller cannot be reached, is not one we fly, or refused a step."""
+
+    def __init__(self, what: str, reason: str) -> None:
+        super().__init__(f"autopilot: {what}: {reason}")
+
+
+class Vehicle(Protocol):
+    altitude_tol_m: float
+    """How close to a goal altitude counts as reached (drone.core)."""
+    cover_margin_m: float
+    """Climbed above the strategy's final altitude: the vehicle's position error."""
+
+    def pose_at(self, t_ns: int) -> Pose:
+        """The vehicle's pose at mission time ``t_ns`` (its newest, for a real one)."""
+        ...
+
+    def truth_at(self, t_ns: int) -> Pose | None:
+        """The simulator's true pose, or None where there is no simulator."""
+        ...
+
+    def limit(self, cmd: VehicleCommand) -> VehicleCommand:
+        """The command the vehicle can fly (clamped to its limits)."""
+        ...
+
+    def fly(self, t_ns: int, cmd: VehicleCommand, mode: Mode) -> None:
+        """Fly ``cmd`` from ``t_ns`` on; ``mode`` is the core's mode for it."""
+        ...
+
+    def link_ok(self, t_ns: int) -> bool:
+        """Whether the vehicle was heard recently enough to be flown."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class SimulatedVehicle:
+    """The unicycle: the command of one tick is flown exactly until the next."""
+
+    altitude_tol_m = ALTITUDE_TOL_M
+    cover_margin_m = 0.0
+
+    def __init__(self, unicycle: Unicycle) -> None:
+        self.unicycle = unicycle
+        self._last: tuple[int, VehicleCommand] | None = None
+
+    def pose_at(self, t_ns: int) -> Pose:
+        if self._last is not None:
+            since, cmd = self._last
+            self.unicycle.apply(cmd, (t_ns - since) / NS_PER_S)
+            self._last = None
+        return self.unicycle.pose
+
+    def truth_at(self, t_ns: int) -> Pose | None:
+        return self.pose_at(t_ns)
+
+    def limit(self, cmd: VehicleCommand) -> VehicleCommand:
+        return self.unicycle.limit(cmd)
+
+    def fly(self, t_ns: int, cmd: VehicleCommand, mode: Mode) -> None:
+        self._last = (t_ns, cmd)
+
+    def link_ok(self, t_ns: int) -> bool:
+        return True
+
+    def close(self) -> None:
+        return None
+
+
+class LinkWatch:
+    """Holds the core while the vehicle is not heard; resumes it when it is back, unless
+    the operator changed the mode meanwhile (a hold we did not make is left alone)."""
+
+    def __init__(self) -> None:
+        self.lost_at_ns: int | None = None
+        self.held_by_us = False
+        self.losses = 0
+
+    def update(self, ok: bool, t_ns: int, core: DroneCore) -> None:
+        if not ok and self.lost_at_ns is None:
+            self.lost_at_ns = t_ns
+            self.losses += 1
+            core.dropped["vehicle/link_lost"] += 1
+            flying = core.mode not in (Mode.HOLDING, Mode.IDLE, Mode.LANDED, Mode.ABORTED)
+            accepted = flying and core.command("hold")[0]
+            self.held_by_us = accepted
+            _log.warning(
+                f"autopilot link lost at t = {t_ns / NS_PER_S:.2f} s: "
+                + ("holding" if accepted else f"staying in {core.mode}")
+            )
+        elif ok and self.lost_at_ns is not None:
+            gone_s = (t_ns - self.lost_at_ns) / NS_PER_S
+            self.lost_at_ns = None
+            resumed = self.held_by_us and core.mode == Mode.HOLDING and core.command("resume")[0]
+            self.held_by_us = False
+            _log.warning(
+                f"autopilot link back at t = {t_ns / NS_PER_S:.2f} s after {gone_s:.2f} s: "
+                + (f"resumed {core.mode}" if resumed else f"staying in {core.mode}")
+            )
