@@ -3,8 +3,8 @@ two exchanges that set it: parameters and the fence (MAVLink's mission protocol 
 ``mission_type`` FENCE).
 
 The unicycle's limits become the autopilot's: v̄ → ``WPNAV_SPEED`` (GUIDED velocity
-control is limited by it), w̄ → ``WPNAV_SPEED_UP`` / ``WPNAV_SPEED_DN`` and
-``PILOT_SPEED_UP`` (take-off), ū → ``ATC_RATE_Y_MAX``. The failsafes: our heartbeat
+control is limited by it), w̄ → ``WPNAV_SPEED_UP`` / ``WPNAV_SPEED_DN`` (once
+airborne), ū → ``ATC_RATE_Y_MAX``. The failsafes: our heartbeat
 lost for ``FS_GCS_TIMEOUT`` → RTL (``FS_GCS_ENABLE`` 1); no setpoint for
 ``GUID_TIMEOUT`` → the autopilot stops by itself. ``[geofence]`` becomes an inclusion
 circle or polygon, with the altitude fence at ``z_max_m`` + 1 m; a breach → RTL or LAND
@@ -31,13 +31,16 @@ FENCE_VERTEX = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 FENCE_MISSION = mavlink.MAV_MISSION_TYPE_FENCE
 
 
+def vertical_params(drone: DroneConfig) -> dict[str, float]:
+    """w̄ as the autopilot's climb and descent limits (set once airborne: the take-off
+    climbs at the autopilot's own speed, the unicycle starts at altitude)."""
+    return {"WPNAV_SPEED_UP": drone.w_max * 100.0, "WPNAV_SPEED_DN": drone.w_max * 100.0}
+
+
 def ardupilot_params(drone: DroneConfig, fenced: bool) -> dict[str, float]:
-    """The parameters we set, by name."""
+    """The parameters we set before arming, by name."""
     params = {
         "WPNAV_SPEED": drone.v_max * 100.0,
-        "WPNAV_SPEED_UP": drone.w_max * 100.0,
-        "WPNAV_SPEED_DN": drone.w_max * 100.0,
-        "PILOT_SPEED_UP": drone.w_max * 100.0,
         "ATC_RATE_Y_MAX": math.degrees(drone.u_max),
         "FS_GCS_ENABLE": 1.0,
         "FS_GCS_TIMEOUT": FS_GCS_TIMEOUT_S,

@@ -21,6 +21,7 @@ from drone.vehicle import Pose, VehicleCommand, wrap_angle
 
 WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3
+_AT_LIMIT = 0.999
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,8 @@ class Setpoint:
     v_east: float
     v_down: float
     yaw: float
+    yaw_rate: float
+    """Clockwise (rad/s): the autopilot turns its yaw target on at this rate."""
 
 
 def _radii(lat_deg: float) -> tuple[float, float]:
@@ -81,24 +84,32 @@ def setpoint_of_command(
     then: Pose,
     hold: tuple[float, float] | None,
     z: float,
+    limits: tuple[float, float],
 ) -> Setpoint:
     """The autopilot's setpoint for a unicycle command flown from ``now``: the position
     ``then`` the unicycle reaches one period later (or ``hold``, the mission-frame point
     kept while the command does not translate), altitude ``z``, the heading of ``then``
-    as the yaw, and the command's velocity as feed-forward. The autopilot's position
-    controller closes the loop: a command meant for a vehicle without lag (climb at
-    gap/dt, turn at error/dt) neither overshoots nor rings on a real one."""
+    as the yaw, and the speed v as feed-forward. ``limits`` = (ū, w̄): a turn or climb
+    at its limit goes with its rate as feed-forward; one below it is sized to arrive
+    within the period (the core's climb at gap/dt, a strategy's turn at error/dt), so its
+    end point is the goal and goes without: the autopilot's controllers close the loop
+    there, with no overshoot and no ringing on a vehicle with lag."""
+    u_max, w_max = limits
     x, y = hold or then.xy()
     north, east = frame.ned_of_xy(x, y)
     yaw = yaw_of_heading(now.heading)
+    v = cmd.v
+    w = cmd.w if abs(cmd.w) >= w_max * _AT_LIMIT else 0.0
+    u = cmd.u if abs(cmd.u) >= u_max * _AT_LIMIT else 0.0
     return Setpoint(
         north,
         east,
         -z,
-        cmd.v * math.cos(yaw),
-        cmd.v * math.sin(yaw),
-        -cmd.w,
+        v * math.cos(yaw),
+        v * math.sin(yaw),
+        -w,
         yaw_of_heading(then.heading),
+        -u,
     )
 
 

@@ -33,9 +33,9 @@ SYSTEM_ID = 255
 COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 SETPOINT_PERIOD_S = 0.05
 HEARTBEAT_PERIOD_S = 1.0
-POSITION_VELOCITY_YAW_MASK = 2496
-"""SET_POSITION_TARGET_LOCAL_NED type mask: position, velocity and yaw (acceleration and
-yaw rate ignored: bits 6-8 and 11)."""
+POSITION_VELOCITY_YAW_MASK = 448
+"""SET_POSITION_TARGET_LOCAL_NED type mask: position, velocity, yaw and yaw rate
+(acceleration ignored: bits 6-8)."""
 AUTOPILOTS = {
     mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot",
     mavlink.MAV_AUTOPILOT_PX4: "PX4",
@@ -237,5 +237,5 @@ def _velocity(mav: Any, target: tuple[int, int], s: Setpoint) -> None:
         0.0,
         0.0,
         s.yaw,
-        0.0,
+        s.yaw_rate,
     )

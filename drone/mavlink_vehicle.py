@@ -28,6 +28,7 @@ from drone.autopilot_setup import (
     read_fence,
     set_params,
     upload_fence,
+    vertical_params,
 )
 from drone.core import Mode
 from drone.frames import Geodetic, MissionFrame, ned_of_geodetic, setpoint_of_command
@@ -63,6 +64,7 @@ MESSAGE_IDS = {
     "SYS_STATUS": mavlink.MAVLINK_MSG_ID_SYS_STATUS,
 }
 GUIDED = {"ArduPilot": "GUIDED", "PX4": "OFFBOARD"}
+SAY_AGAIN_NS = 10 * NS_PER_S
 _log = logging.getLogger("rangecover.drone.autopilot")
 
 
@@ -91,6 +93,9 @@ class MavlinkVehicle:
         self._hold: tuple[float, float] | None = None
         """The position kept while the core's command does not translate."""
         self._z = scenario.drone.altitude_m
+        self._said: dict[str, int] = {}
+        """Each STATUSTEXT's last logging (mission ns): a repeated one is logged again
+        only ``SAY_AGAIN_NS`` later (the arming retries repeat theirs twice a second)."""
         """The altitude kept while the core's command does not climb."""
         self.mode_changes: list[tuple[str, int, int]] = []
         """(autopilot mode asked for, mission ns asked, mission ns acknowledged)"""
@@ -113,6 +118,8 @@ class MavlinkVehicle:
                 self._fence(fence)
         self._arm(deadline)
         self._take_off(deadline)
+        if name == "ArduPilot":
+            set_params(self.link, vertical_params(self.scenario.drone))
 
     def _wait_home(self, deadline: float) -> Geodetic:
         while time.monotonic() < deadline:
@@ -260,7 +267,9 @@ class MavlinkVehicle:
             self._hold = None
         if cmd.w != 0.0:
             self._z = then.z
-        self.link.stream(setpoint_of_command(self.frame, now, cmd, then, self._hold, self._z))
+        limits = (d.u_max, d.w_max)
+        setpoint = setpoint_of_command(self.frame, now, cmd, then, self._hold, self._z, limits)
+        self.link.stream(setpoint)
 
     def link_ok(self, t_ns: int) -> bool:
         heard = self.link.heard_ns

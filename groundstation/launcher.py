@@ -232,11 +232,11 @@ class Launch:
             stack.callback(self.say.done)
             stack.callback(self._stop_children)  # also if the hub cannot be opened
             session, hub = _open_hub(stack)
+            if self.sitl is not None:  # stopped after the drone
+                self.drone_extra = self._start_sitl(stack)
             # Children stop while the hub is still up (the stack unwinds in reverse).
             stack.callback(self._stop_children)
             child_zenoh = ZenohOptions(connect=(hub,)).to_argv()
-            if self.sitl is not None:
-                self.drone_extra = self._start_sitl(stack)
             code = self._supervise(session, clock, child_zenoh)
         if self.failure is not None:
             self.say.error(self.failure)
