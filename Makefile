@@ -9,7 +9,7 @@ SCENARIO ?= scenarios/fig5.toml
 # Mission time runs this many times faster than wall time (the mission is ~20 s).
 TIME_SCALE ?= 10
 
-.PHONY: run test lint unit bench simulate clean
+.PHONY: run run-sitl test lint unit bench simulate clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,11 @@ endif
 
 run: $(STAMP)
 	$(PY) -m groundstation run $(SCENARIO) --time-scale $(TIME_SCALE)
+
+# The mission flown by ArduCopter SITL (RANGECOVER_SITL: an ArduCopter SITL binary).
+SITL_SCENARIO ?= scenarios/fig5_sitl.toml
+run-sitl: $(STAMP)
+	$(PY) -m groundstation run $(SITL_SCENARIO) --vehicle sitl --time-scale $(TIME_SCALE)
 
 simulate: $(STAMP)
 	$(PY) -m groundstation simulate $(SCENARIO)
