@@ -24,6 +24,10 @@ from shared.scenario import DroneConfig, GeofenceConfig
 FS_GCS_TIMEOUT_S = 5.0
 """Longer than the longest link cut we ride out (3 s) plus the 1 s we wait to call it lost."""
 GUID_TIMEOUT_S = 1.0
+ACCEL_CMSS = 500.0
+JERK_MSSS = 20.0
+"""Horizontal acceleration (cm/s²) and jerk (m/s³) limits: the unicycle stops at once;
+with ArduCopter's defaults (250, 5) it overshoots a stop from v̄ = 0.5 m/s by 0.2 m."""
 ANSWER_TIMEOUT_S = 2.0
 """Mission seconds to wait for one answer of the autopilot (resent up to 3 times)."""
 FENCE_CIRCLE = mavlink.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
@@ -42,6 +46,8 @@ def ardupilot_params(drone: DroneConfig, fenced: bool) -> dict[str, float]:
     params = {
         "WPNAV_SPEED": drone.v_max * 100.0,
         "ATC_RATE_Y_MAX": math.degrees(drone.u_max),
+        "WPNAV_ACCEL": ACCEL_CMSS,
+        "PSC_JERK_XY": JERK_MSSS,
         "FS_GCS_ENABLE": 1.0,
         "FS_GCS_TIMEOUT": FS_GCS_TIMEOUT_S,
         "GUID_TIMEOUT": GUID_TIMEOUT_S,

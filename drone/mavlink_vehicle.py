@@ -6,7 +6,8 @@ and the fence (ArduPilot, drone.autopilot_setup, read back and checked), then GU
 (OFFBOARD), arm, and take-off to ``altitude_m``. Prearm failures (STATUSTEXT) are logged
 as warnings as they come, so the operator sees why arming waits.
 
-Then every tick: the pose from the newest LOCAL_POSITION_NED and ATTITUDE, the truth
+Then every tick: the pose from the newest LOCAL_POSITION_NED (the heading: the
+unicycle's, integrated from the commands, which the autopilot's yaw follows), the truth
 from SIMSTATE (a simulator only), and the core's command streamed as a velocity + yaw-
 rate setpoint (drone.frames maps it). The core's mode picks the autopilot's: LANDING →
 LAND, ABORTED → RTL (LAND when no home is known), HOLDING → zero velocity (the core
@@ -15,6 +16,7 @@ commands STOP). ``link_ok`` is false when nothing was heard for ``LINK_TIMEOUT_S
 
 from __future__ import annotations
 
+import itertools
 import logging
 import time
 from collections.abc import Callable
@@ -93,6 +95,11 @@ class MavlinkVehicle:
         self._hold: tuple[float, float] | None = None
         """The position kept while the core's command does not translate."""
         self._z = scenario.drone.altitude_m
+        self._heading: float | None = None
+        """The unicycle's heading: the direction the vehicle flies, turned exactly as
+        the core commands (a multicopter changes its direction of travel at once; its
+        nose, ATTITUDE's yaw, follows as the setpoint's yaw). None until the first
+        command: the measured yaw."""
         self._said: dict[str, int] = {}
         """Each STATUSTEXT's last logging (mission ns): a repeated one is logged again
         only ``SAY_AGAIN_NS`` later (the arming retries repeat theirs twice a second)."""
@@ -233,7 +240,10 @@ class MavlinkVehicle:
             d = self.scenario.drone
             return Pose(d.start[0], d.start[1], 0.0, d.heading_rad)
         p = position[0]
-        return self.frame.pose_of_ned(p.x, p.y, p.z, attitude[0].yaw)
+        pose = self.frame.pose_of_ned(p.x, p.y, p.z, attitude[0].yaw)
+        if self._heading is None:
+            return pose
+        return Pose(pose.x, pose.y, pose.z, self._heading)
 
     def truth_at(self, t_ns: int) -> Pose | None:
         sim = self.link.newest.get("SIMSTATE")
@@ -269,6 +279,7 @@ class MavlinkVehicle:
             self._z = then.z
         limits = (d.u_max, d.w_max)
         setpoint = setpoint_of_command(self.frame, now, cmd, then, self._hold, self._z, limits)
+        self._heading = then.heading
         self.link.stream(setpoint)
 
     def link_ok(self, t_ns: int) -> bool:
@@ -277,4 +288,28 @@ class MavlinkVehicle:
 
     def close(self) -> None:
         self.link.stream(None)
+        stamps = self.link.setpoints_ns
+        rate = setpoint_rate(stamps)
+        if rate is not None:
+            hz, largest_ms, gaps = rate
+            at = max(range(1, len(stamps)), key=lambda i: stamps[i] - stamps[i - 1])
+            _log.info(
+                f"setpoints: {len(stamps)} at {hz:.1f} Hz, largest gap {largest_ms:.0f} ms"
+                f" (ending t = {stamps[at] / NS_PER_S:.1f} s), {gaps} gaps > {GAP_MS:g} ms"
+                " (mission time)"
+            )
+        for wanted, asked, acked in self.mode_changes:
+            _log.info(f"mode {wanted}: acknowledged {(acked - asked) / 1e6:.0f} ms after asked")
         self.link.close()
+
+
+GAP_MS = 200.0
+
+
+def setpoint_rate(stamps_ns: list[int]) -> tuple[float, float, int] | None:
+    """(rate in Hz, largest gap in ms, gaps over ``GAP_MS``) of a setpoint stream."""
+    if len(stamps_ns) < 2:
+        return None
+    gaps = [(b - a) / 1e6 for a, b in itertools.pairwise(stamps_ns)]
+    span_s = (stamps_ns[-1] - stamps_ns[0]) / NS_PER_S
+    return (len(gaps) / span_s, max(gaps), sum(1 for g in gaps if g > GAP_MS))

@@ -1,0 +1,178 @@
+"""The MAVLink vehicle on ArduCopter SITL (``python -m bench sitl``; RANGECOVER_SITL).
+
+1. fig5 as ``run --vehicle sitl`` (speed-up = time scale 10): the ratio at the end, the
+   time from take-off (first LOCAL_POSITION_NED 0.1 m up) and from ``start`` to the goal
+   against the unicycle's time to converge in ``simulate``, the setpoint stream's rate and
+   gaps (the drone's log), the approach: overshoot past the centre and the time spent
+   within 0.5 m of it before the strategy declares arrival.
+2. A flight with the test harness: ``land`` and ``abort`` → the autopilot's mode (its
+   heartbeat, 10 Hz of its time, as the drone republishes it; and the COMMAND_ACK in the
+   drone's log), and a 3 s link cut (a TCP proxy dropping both ways) → HOLDING, and
+   link-up → NAVIGATING, on the drone's DroneState stamps. Times are mission seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from mcap.reader import make_reader
+
+from groundstation.simulate import simulate
+from groundstation.sitl import HOW_TO_BUILD, sitl_paths
+from shared import keys
+from shared.messages import AutopilotHeartbeat, AutopilotLocalPosition, DroneState, decode
+from shared.scenario import load_scenario
+
+ROOT = Path(__file__).resolve().parent.parent
+SCENARIO = ROOT / "scenarios" / "fig5_sitl.toml"
+UNICYCLE = ROOT / "scenarios" / "fig5.toml"
+MISSION = "fig5sitl"
+SCALE = 10.0
+
+
+def _mission(out: Path) -> None:
+    done = subprocess.run(
+        [
+            *(sys.executable, "-m", "groundstation", "run", str(SCENARIO), "--vehicle", "sitl"),
+            *("--time-scale", f"{SCALE:g}", "--out", str(out), "--json", "--no-report"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    if done.returncode != 0:
+        print(f"mission failed ({done.returncode}):\n{done.stderr[-2000:]}")
+        return
+    result = json.loads(done.stdout)
+    (mcap,) = out.glob("*.mcap")
+    states: list[DroneState] = []
+    lifted_ns: int | None = None
+    with open(mcap, "rb") as stream:
+        for _s, channel, message in make_reader(stream).iter_messages():
+            if channel.topic == keys.drone_state(MISSION, "d1"):
+                states.append(decode(DroneState, message.data))
+            elif lifted_ns is None and channel.topic == keys.drone_autopilot(
+                MISSION, "d1", "local_position_ned"
+            ):
+                p = decode(AutopilotLocalPosition, message.data)
+                lifted_ns = p.stamp_ns if p.z < -0.1 else None
+    start = next(s.stamp_ns for s in states if s.mode != "IDLE")
+    goal = next(s.stamp_ns for s in states if s.goal_reached)
+    unicycle = simulate(load_scenario(UNICYCLE)).result.time_to_converge_s or math.nan
+    centre = result["optimal_center"]
+    flying = [s for s in states if start <= s.stamp_ns <= goal]
+    dist = [math.dist(s.position[:2], centre) for s in flying]
+    near = next(i for i, d in enumerate(dist) if d <= 0.5)
+    first_in = next(i for i, d in enumerate(dist) if d <= 0.05)
+    overshoot = max(dist[first_in:]) if first_in < len(dist) else math.nan
+    near_s = (goal - flying[near].stamp_ns) / 1e9
+    (logs,) = out.glob("*.logs")
+    text = (logs / "drone.log").read_text()
+    rate = re.search(r"setpoints: .*", text)
+    takeoff = re.search(r"took off to .*", text)
+    print(f"ratio at the end                         {result['ratio']:.4f} (target <= 1.01)")
+    print(f"all targets in view                      {result['covered']}")
+    if lifted_ns is not None:
+        total = (goal - lifted_ns) / 1e9
+        print(
+            f"take-off -> over the optimum             {total:.1f} s / unicycle {unicycle:.1f} s"
+            f" = {total / unicycle:.2f} (target <= 1.5)"
+        )
+    nav = (goal - start) / 1e9
+    print(f"start -> over the optimum                {nav:.1f} s = {nav / unicycle:.2f}x unicycle")
+    print(f"take-off                                 {takeoff.group(0) if takeoff else '-'}")
+    print(f"setpoint stream                          {rate.group(0) if rate else '-'}")
+    print(f"within 0.5 m of the centre until arrival {near_s:.1f} s")
+    print(f"largest distance after first within 5 cm {overshoot:.3f} m (overshoot)")
+
+
+def _first(stamps: list[tuple[int, str]], after_ns: int, mode: str) -> float | None:
+    for stamp, seen in stamps:
+        if stamp >= after_ns and seen == mode:
+            return (stamp - after_ns) / 1e9
+    return None
+
+
+def _latencies(tmp: Path) -> None:
+    paths = sitl_paths()
+    assert paths is not None
+    from tests.sitl_harness import flight
+
+    with flight(tmp, paths) as f:
+        states: list[tuple[int, str]] = []
+        beats: list[tuple[int, str]] = []
+        lock = threading.Lock()
+
+        def on_state(sample: object) -> None:
+            s = decode(DroneState, sample.payload.to_bytes())  # type: ignore[attr-defined]
+            with lock:
+                states.append((s.stamp_ns, s.mode))
+
+        def on_beat(sample: object) -> None:
+            b = decode(AutopilotHeartbeat, sample.payload.to_bytes())  # type: ignore[attr-defined]
+            with lock:
+                beats.append((b.stamp_ns, b.mode))
+
+        subs = [
+            f.session.declare_subscriber(keys.drone_state(MISSION, "d1"), on_state),
+            f.session.declare_subscriber(keys.drone_autopilot(MISSION, "d1", "heartbeat"), on_beat),
+        ]
+        try:
+            clock = f.harness.clock
+            f.wait_autopilot_mode("GUIDED")
+            f.command("start")
+            f.harness.wait_state("moving", lambda s: s.speed_mps > 0.3)
+            cut = clock.now_ns()
+            f.proxy.cut_event.set()
+            time.sleep(3.0 / SCALE)
+            up = clock.now_ns()
+            f.proxy.cut_event.clear()
+            f.harness.wait_state("resumed", lambda s: s.mode == "NAVIGATING")
+            time.sleep(1.0 / SCALE)
+            land = clock.now_ns()
+            f.command("land")
+            f.wait_autopilot_mode("LAND")
+            abort = clock.now_ns()
+            f.command("abort")
+            f.wait_autopilot_mode("RTL")
+            time.sleep(0.2)
+        finally:
+            for sub in subs:
+                sub.undeclare()
+        with lock:
+            held = _first(states, cut, "HOLDING")
+            resumed = _first(states, up, "NAVIGATING")
+            to_land = _first(beats, land, "LAND")
+            to_rtl = _first(beats, abort, "RTL")
+    acks = re.findall(r"mode (\w+): acknowledged (\d+) ms", f.harness.log("drone"))
+
+    def fmt(x: float | None) -> str:
+        return "-" if x is None else f"{x:.2f} s"
+
+    print(f"land  -> autopilot LAND (its heartbeat)  {fmt(to_land)} (target <= 0.5 s)")
+    print(f"abort -> autopilot RTL (its heartbeat)   {fmt(to_rtl)} (target <= 0.5 s)")
+    print(f"set-mode acknowledged after (ms)         {acks}")
+    print(f"link cut -> HOLDING                      {fmt(held)} (1 s to call it lost)")
+    if held is not None:
+        print(f"  beyond the 1 s detection               {held - 1.0:.2f} s (target <= 0.5 s)")
+    print(f"link up  -> NAVIGATING                   {fmt(resumed)} (target <= 1 s)")
+
+
+def main() -> None:
+    if sitl_paths() is None:
+        print(f"skipped: {HOW_TO_BUILD}")
+        return
+    with tempfile.TemporaryDirectory() as out:
+        _mission(Path(out))
+    with tempfile.TemporaryDirectory() as tmp:
+        _latencies(Path(tmp))
