@@ -69,6 +69,11 @@ class SimulatedVehicle:
         self.unicycle = unicycle
         self._last: tuple[int, VehicleCommand] | None = None
 
+    @property
+    def pose(self) -> Pose:
+        """The pose after the commands flown so far (none since the last ``pose_at``)."""
+        return self.unicycle.pose
+
     def pose_at(self, t_ns: int) -> Pose:
         if self._last is not None:
             since, cmd = self._last

@@ -40,7 +40,8 @@ import zenoh
 from groundstation.command import CommandError, send_command
 from groundstation.processes import Child, stop_all
 from groundstation.recording.readback import Recording, read_mission
-from groundstation.sitl import SitlPaths, running_sitl, sitl_of_flag
+from groundstation.sitl import SitlPaths, sitl_of_flag
+from groundstation.sitl_launch import land_and_wait, start_sitl_for
 from shared.clock import MissionClock
 from shared.errors import MessageError, RangecoverError
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
@@ -354,44 +355,21 @@ class Launch:
 
     # -- SITL ----------------------------------------------------------------------------
     def _start_sitl(self, stack: contextlib.ExitStack) -> list[str]:
-        """ArduCopter SITL for this launch; the drone's ``--vehicle`` flag for it."""
         assert self.sitl is not None
-        heading = self.scenario.drone.heading_rad
-        sitl = stack.enter_context(
-            running_sitl(self.sitl, self.time_scale, heading, keep_dir=self.log_dir)
+        return start_sitl_for(
+            self.sitl, stack, self.scenario, self.time_scale, self.log_dir, self.say.line
         )
-        self.say.line(
-            f"ArduCopter SITL (instance {sitl.instance}, speed-up {self.time_scale:g}) on"
-            f" {sitl.connection}; a ground station may attach alongside on"
-            f" tcp:127.0.0.1:{sitl.gcs_port} (mavproxy.py --master tcp:127.0.0.1:{sitl.gcs_port})"
-        )
-        return ["--vehicle", f"mavlink:{sitl.connection}"]
 
     def _land_sitl(self, session: zenoh.Session) -> int:
-        """Over the optimum: land, and wait (bounded) for the drone to say LANDED."""
-        try:
-            reply = send_command(session, self.mission, self.drone, "land")
-        except CommandError as exc:
-            self.failure = f"land: {exc}"
-            return EXIT_GOAL_FAILED
-        self.say.line(f"  goal reached: land (drone in {reply.mode})")
-        deadline = time.monotonic() + self.timings.stall_timeout_s
-        states = session.declare_subscriber(
-            drone_state(self.mission, self.drone), zenoh.handlers.RingChannel(4)
+        self.failure = land_and_wait(
+            session,
+            self.mission,
+            self.drone,
+            self.timings.stall_timeout_s,
+            self.stop,
+            self.say.line,
         )
-        try:
-            while time.monotonic() < deadline and not self.stop.wait(0.05):
-                sample = states.try_recv()
-                if sample is None:
-                    continue
-                with contextlib.suppress(MessageError):
-                    if decode(DroneState, sample.payload.to_bytes()).mode == "LANDED":
-                        self.say.line("  landed")
-                        return EXIT_OK
-        finally:
-            states.undeclare()
-        self.failure = "the drone did not report LANDED after land"
-        return EXIT_GOAL_FAILED
+        return EXIT_OK if self.failure is None else EXIT_GOAL_FAILED
 
     # -- children ------------------------------------------------------------------------
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:
