@@ -271,7 +271,7 @@ class MavlinkVehicle:
         dt = self.scenario.mission.dt_s
         d = self.scenario.drone
         then = Unicycle(now, d.v_max, d.u_max, d.w_max, d.z_min_m, d.z_max_m).predict(cmd, dt)
-        if cmd.v == 0.0 and cmd.w == 0.0:
+        if cmd.v == 0.0:  # turning on the spot, climbing or stopped: stay over the point
             self._hold = self._hold or now.xy()
         else:
             self._hold = None
