@@ -112,8 +112,10 @@ def run_drone(
                 node.run(stop)
             # Said while the session is still open, so the recording has it too.
             log.info(f"stopped in mode {node.core.mode}; dropped {dict(node.core.dropped)}")
+            if node.failure is not None:
+                log.error(f"stopped because {node.failure}")
     print(f"drone: stats {json.dumps(node.summary())}", file=sys.stderr)
-    return EXIT_OK
+    return EXIT_OK if node.failure is None else EXIT_GOAL_FAILED
 
 
 def main(argv: Sequence[str] | None = None) -> int:

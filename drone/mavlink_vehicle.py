@@ -73,6 +73,8 @@ _log = logging.getLogger("rangecover.drone.autopilot")
 class MavlinkVehicle:
     altitude_tol_m = ALTITUDE_TOL_M
     cover_margin_m = COVER_MARGIN_M
+    stalls = 0
+    """The autopilot holds by itself after ``GUID_TIMEOUT`` without a setpoint."""
 
     def __init__(
         self,

@@ -146,18 +146,33 @@ def limit_command(
     v = command.v if math.isfinite(command.v) else 0.0
     u = max(-limits.u_max, min(limits.u_max, u))
     v = max(0.0, min(limits.v_max, v))
-    if w != 0.0:
-        return VehicleCommand(0.0, 0.0, w)  # the vehicle climbs xor moves (drone.vehicle)
     if fence is None or v == 0.0:
-        return VehicleCommand(u, v, 0.0)
+        return VehicleCommand(u, v, w)
     if not contains(fence, pose.x, pose.y):
-        return _come_back(fence, pose, v, limits)
+        back = _come_back(fence, pose, v, limits)
+        return VehicleCommand(back.u, back.v, w)
     vehicle = Unicycle(pose, limits.v_max, limits.u_max, limits.w_max, limits.z_min, limits.z_max)
     for scale in (1.0, *SLOWER):
-        candidate = VehicleCommand(u, v * scale, 0.0)
+        candidate = VehicleCommand(u, v * scale, w)
         if _stays_inside(vehicle, candidate, dt, fence):
             return candidate
-    return VehicleCommand(_turn_toward(_bearing_error(fence, pose), limits), 0.0, 0.0)
+    return VehicleCommand(_turn_toward(_bearing_error(fence, pose), limits), 0.0, w)
+
+
+def fly_checked(
+    vehicle: Unicycle, command: VehicleCommand, elapsed_s: float, checked_s: float
+) -> float:
+    """Fly ``command`` — made safe by :func:`limit_command` over ``checked_s`` — for the
+    ``elapsed_s`` since it was given, but never for longer than ``checked_s``: past that
+    the vehicle holds where it is, as an autopilot whose command has timed out. Whatever
+    stalls the control loop (SIGSTOP, a slow tick, a clock jump), the vehicle never flies
+    a command beyond the span that was checked against the fence and the altitude limits.
+    Returns the seconds held (0.0 unless the loop stalled)."""
+    if not (elapsed_s > 0.0 and math.isfinite(elapsed_s)):
+        return 0.0
+    flown = min(elapsed_s, checked_s) if checked_s > 0.0 else 0.0
+    vehicle.apply(command, flown)
+    return elapsed_s - flown
 
 
 def _stays_inside(vehicle: Unicycle, cmd: VehicleCommand, dt: float, fence: Fence) -> bool:

@@ -13,9 +13,11 @@ lost link into a hold of the core (and a log line), and its return into a resume
 from __future__ import annotations
 
 import logging
+import math
 from typing import Protocol
 
 from drone.core import ALTITUDE_TOL_M, DroneCore, Mode
+from drone.safety import fly_checked
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.clock import NS_PER_S
 from shared.errors import RangecoverError
@@ -35,6 +37,8 @@ class Vehicle(Protocol):
     """How close to a goal altitude counts as reached (drone.core)."""
     cover_margin_m: float
     """Climbed above the strategy's final altitude: the vehicle's position error."""
+    stalls: int
+    """Ticks after which the vehicle had held because the control loop stalled."""
 
     def pose_at(self, t_ns: int) -> Pose:
         """The vehicle's pose at mission time ``t_ns`` (its newest, for a real one)."""
@@ -65,8 +69,12 @@ class SimulatedVehicle:
     altitude_tol_m = ALTITUDE_TOL_M
     cover_margin_m = 0.0
 
-    def __init__(self, unicycle: Unicycle) -> None:
+    def __init__(self, unicycle: Unicycle, checked_s: float = math.inf) -> None:
+        """``checked_s``: a command is flown for at most this long (the span the safety
+        limiter checked it over, drone.safety.fly_checked); past it the vehicle holds."""
         self.unicycle = unicycle
+        self.checked_s = checked_s
+        self.stalls = 0
         self._last: tuple[int, VehicleCommand] | None = None
 
     @property
@@ -77,7 +85,8 @@ class SimulatedVehicle:
     def pose_at(self, t_ns: int) -> Pose:
         if self._last is not None:
             since, cmd = self._last
-            self.unicycle.apply(cmd, (t_ns - since) / NS_PER_S)
+            if fly_checked(self.unicycle, cmd, (t_ns - since) / NS_PER_S, self.checked_s) > 0.0:
+                self.stalls += 1
             self._last = None
         return self.unicycle.pose
 

@@ -1,0 +1,587 @@
+"""Static targets on a field radio: position, p_t offset and ε offset per beacon.
+
+Each reading i of a beacon, taken with the drone at Pᵢ = (xᵢ, yᵢ, zᵢ), is modelled in
+dB, where the noise is additive:
+
+    rssiᵢ = p_t + b − 5 (ε + e) log10(|Pᵢ,xy − s|² + zᵢ²) + u(Pᵢ) + νᵢ
+
+with θ = (sₓ, s_y, b, e): the target's position, its p_t offset and its path-loss-exponent
+offset from the nominal model the drone is told (priors b ~ N(0, σ_b²), e ~ N(0, σ_e²),
+learned from the group). Two noises: u, shadowing that belongs to the *place* — a
+Gaussian field with exponential correlation σ_u² exp(−|ΔP| / L), the same value where
+the drone comes back — and ν, noise of the *reading* (fast fading, quantisation),
+independent, variance σ_ν². Readings a metre apart under a 5 m correlation are nearly
+one reading; counting them as independent is what made a tracker certain of wrong fixes.
+
+**Segments.** The drone's path is cut into segments of ``segment_m`` of travel (3D);
+each beacon's readings are summed per segment (residual and Jacobian means, counts), so
+a segment's mean carries σ_ν²/n of reading noise and the field's value there. Between
+segments the field's covariance is the kernel at their centres' distance — Euclidean,
+so an orbit that comes back over the same ground gains little, as it should. The fit is
+generalised least squares on the segment means with C = K + diag(σ_ν²/n), one small
+matrix per beacon, inverted once per refit (it does not depend on θ). When the path
+grows past ``segments_max`` segments, neighbours are merged (the segment doubles).
+
+**Noise learned from the group.** σ_ν² is the spread of readings within segments,
+pooled over the trusted fits. σ_u² and L maximise the Gaussian likelihood of the trusted
+fits' segment residuals over a grid (L from ``lengths``, σ_u² a share of their mean
+square, none included; restricted likelihood, so the fits' own parameters do not
+hide the field): the paper's i.i.d. radio comes out as σ_u² = 0 and every segment
+counts fully. When the field is found, σ_u² is at least the told σ² (the scenario's
+``shadowing_sigma_db`` states the shadowing; the likelihood's value errs low because a
+fit absorbs part of a field). Until enough fits are trusted, the told σ is split
+between the two at the first grid length.
+
+**The fit** is Levenberg–Marquardt every ``refit_s``; found, and re-checked every
+``scan_s``, by a multi-start scan (a ring of starts round the drone at the measured
+range, and the incumbent): the lowest cost wins, and the *margin* to the best start that
+ended at a distinct place says how much less likely the rival basin (a mirror image
+across a straight leg) is. The covariance is the inverse of the GLS normal matrix
+(with the priors), times the beacon's χ²/dof when that exceeds 1 (a model that fits
+worse than its noise says is less sure, never more).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.radio import RadioModel
+
+_LN10 = math.log(10.0)
+_RIDGE = 1e-9
+_UNSEEN = 1e12
+"""Variance given to a segment in which a beacon has no reading (it then weighs 0)."""
+
+
+@dataclass(frozen=True)
+class StaticFitConfig:
+    offset_prior_db: float = 3.0
+    """Standard deviation of the prior on each beacon's p_t offset (dB), before the
+    group's own spread is learned."""
+    exponent_prior: float = 0.2
+    """Standard deviation of the prior on each beacon's ε offset, likewise."""
+    segment_m: float = 2.0
+    """Travel (m) per segment of the path, before merging."""
+    segments_max: int = 48
+    lengths: tuple[float, ...] = (5.0, 2.5, 10.0, 20.0)
+    """Correlation lengths (m) tried for the shadowing field; the first is the default."""
+    noise_floor_db: float = 0.01
+    """The per-reading noise never goes below this (dB): a noise-free radio stays
+    well posed."""
+    min_readings: int = 8
+    refit_s: float = 0.5
+    noise_s: float = 5.0
+    """How often the noise model is re-estimated (s)."""
+    scan_s: float = 3.0
+    """A fit is re-checked by a scan this often (s); an untrusted one twice as often."""
+    scan_starts: int = 12
+    scan_steps: int = 8
+    scan_budget: int = 6
+    scan_points: int = 160
+    margin_min: float = 16.0
+    """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
+    history_max: int = 1536
+    merge_max: int = 8
+    group_min: int = 4
+    """The offsets' prior is learned from the group once this many fits are informed."""
+    group_inflation: float = 2.0
+    offset_floor_db: float = 0.002
+    exponent_floor: float = 0.0002
+    noise_group_max: int = 16
+    field_evidence: float = 20.0
+    """A correlated field is assumed once it beats independent readings by this much
+    in −2 log-likelihood (a likelihood ratio e^10)."""
+    """At most this many trusted fits feed the noise model's likelihood."""
+
+
+@dataclass(frozen=True)
+class StaticFitResult:
+    positions: np.ndarray
+    """(k, 2); NaN before a first fit."""
+    cov: np.ndarray
+    """(k, 2, 2) position covariance (inf before a first fit)."""
+    offsets: np.ndarray
+    """(k, 2) p_t offset (dB) and its standard deviation."""
+    trusted: np.ndarray
+    """(k,) the fit beats every distinct rival by the margin."""
+    rivals: np.ndarray
+    """(k, 2) where a fit does not, the rival basin's position (NaN otherwise)."""
+
+
+class StaticFit:
+    """Per-slot reading histories and fits; slots are small integers of the caller."""
+
+    def __init__(self, model: RadioModel, config: StaticFitConfig, capacity: int = 16) -> None:
+        self.model = model
+        self.config = config
+        told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
+        self._told = told
+        self.noise_var = (0.5 * told + config.noise_floor_db**2, 0.5 * told)
+        """(σ_ν², σ_u²): the per-reading and per-place noise variances (dB²) in use."""
+        self.length_m = config.lengths[0]
+        """The shadowing field's correlation length in use (m)."""
+        self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
+                                1.0 / config.exponent_prior**2])  # fmt: skip
+        self._segment_m = config.segment_m
+        self._travel = 0.0
+        self._last: np.ndarray | None = None
+        self._centres = np.zeros((0, 4))
+        """Per segment: Σx, Σy, Σz, count of the readings' drone positions."""
+        self._refit_t = -math.inf
+        self._noise_t = -math.inf
+        self._t = 0.0
+        self._cinv: np.ndarray | None = None
+        self._cinv_slots = np.zeros(0, dtype=np.int64)
+        self._alloc(capacity, 128)
+
+    @property
+    def offset_prior_var(self) -> float:
+        """The prior variance of a beacon's p_t offset in use (dB²)."""
+        return float(1.0 / self._prior[2])
+
+    # -- storage -------------------------------------------------------------------
+
+    def _alloc(self, capacity: int, history: int) -> None:
+        self._cap, self._hist = capacity, history
+        self._data = np.zeros((6, capacity, history))
+        """Rows x, y, z, rssi, weight, segment."""
+        self._n = np.zeros(capacity, dtype=np.int64)
+        self._theta = np.zeros((capacity, 4))
+        self._cov = np.full((capacity, 4, 4), np.inf)
+        self._lam = np.full(capacity, 1e-2)
+        self._cost = np.full(capacity, np.inf)
+        self._fitted = np.zeros(capacity, dtype=bool)
+        self._margin = np.zeros(capacity)
+        self._scanned = np.full(capacity, -np.inf)
+        self._rival = np.full((capacity, 2), np.nan)
+        """The best distinct basin of the last scan (NaN: none)."""
+
+    def _state(self) -> tuple[np.ndarray, ...]:
+        return (self._n, self._theta, self._cov, self._lam, self._cost, self._fitted,
+                self._margin, self._scanned, self._rival)  # fmt: skip
+
+    def ensure(self, capacity: int) -> None:
+        if capacity > self._cap:
+            self._resize(max(capacity, 2 * self._cap), self._hist)
+
+    def _resize(self, capacity: int, history: int) -> None:
+        data, old = self._data, self._state()
+        c, h = self._cap, self._hist
+        self._alloc(capacity, history)
+        self._data[:, :c, :h] = data
+        for a, b in zip(old, self._state(), strict=True):
+            b[:c] = a
+
+    def clear(self, slot: int) -> None:
+        self._n[slot] = 0
+        self._theta[slot] = 0.0
+        self._cov[slot] = np.inf
+        self._lam[slot] = 1e-2
+        self._cost[slot] = np.inf
+        self._fitted[slot] = False
+        self._margin[slot] = 0.0
+        self._scanned[slot] = -np.inf
+        self._rival[slot] = np.nan
+
+    def _segment(self, where: np.ndarray) -> int:
+        """The segment of readings taken at ``where`` (the drone's mean position)."""
+        if self._last is not None:
+            self._travel += float(np.linalg.norm(where - self._last))
+        self._last = where
+        seg = int(self._travel // self._segment_m)
+        if seg >= len(self._centres):
+            grow = np.zeros((seg + 1 - len(self._centres), 4))
+            self._centres = np.vstack([self._centres, grow])
+        if len(self._centres) > self.config.segments_max:
+            self._coarsen()
+            seg = int(self._travel // self._segment_m)
+        self._centres[seg, 0:3] += where
+        self._centres[seg, 3] += 1.0
+        return seg
+
+    def _coarsen(self) -> None:
+        """Merge neighbouring segments: the segment length doubles."""
+        self._segment_m *= 2.0
+        n = len(self._centres)
+        merged = np.zeros(((n + 1) // 2, 4))
+        np.add.at(merged, np.arange(n) // 2, self._centres)
+        self._centres = merged
+        self._data[5] = np.floor(self._data[5] / 2.0)
+        self._cinv = None
+
+    def append(self, slots: np.ndarray, values: np.ndarray) -> None:
+        """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
+        full = slots[self._n[slots] >= self._hist]
+        if len(full):
+            if self._hist < self.config.history_max:
+                self._resize(self._cap, min(2 * self._hist, self.config.history_max))
+            else:
+                for s in full:
+                    self._thin(int(s))
+        seg = self._segment(values[:, 1:4].mean(axis=0))
+        at = self._n[slots]
+        self._data[0:4, slots, at] = values[:, 1:5].T
+        self._data[4, slots, at] = 1.0
+        self._data[5, slots, at] = float(seg)
+        self._n[slots] += 1
+
+    def _thin(self, slot: int) -> None:
+        """Make room: merge consecutive pairs of the older half taken in one segment
+        (weighted means of position and RSSI; weights summed, up to ``merge_max``);
+        if too few can merge, forget the oldest quarter."""
+        n = int(self._n[slot])
+        rows = self._data[:, slot]
+        pairs = (n // 2) // 2
+        w, cell = rows[4, : 2 * pairs], rows[5, : 2 * pairs]
+        can = ((w[0::2] + w[1::2]) <= self.config.merge_max) & (cell[0::2] == cell[1::2])
+        if can.sum() < max(n // 16, 1):
+            drop = n // 4
+            rows[:, : n - drop] = rows[:, drop:n].copy()
+            self._n[slot] = n - drop
+            return
+        old = rows[:, : 2 * pairs].reshape(6, pairs, 2)
+        total = old[4].sum(axis=1)
+        merged = np.empty((6, pairs))
+        merged[:4] = (old[:4] * old[4]).sum(axis=2) / total
+        merged[4] = total
+        merged[5] = old[5, :, 0]
+        keep = np.empty((6, pairs, 2))
+        keep[:, :, 0] = np.where(can, merged, old[:, :, 0])
+        keep[:, :, 1] = old[:, :, 1]
+        alive = np.stack([np.ones(pairs, dtype=bool), ~can], axis=1).reshape(-1)
+        head = keep.reshape(6, -1)[:, alive]
+        rest = rows[:, 2 * pairs : n].copy()
+        m = head.shape[1]
+        rows[:, :m] = head
+        rows[:, m : m + rest.shape[1]] = rest
+        self._n[slot] = m + rest.shape[1]
+
+    def _window(self, slots: np.ndarray, stride: int = 1) -> tuple[np.ndarray, ...]:
+        n = self._n[slots]
+        h = int(n.max()) if len(slots) else 0
+        if stride <= 1:
+            x, y, z, p, w, c = self._data[:, slots, :h]
+            return x, y, z, p, np.where(np.arange(h)[None, :] < n[:, None], w, 0.0), c
+        cols = (n[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
+        ok = cols >= 0
+        x, y, z, p, w, c = self._data[:, slots[:, None], np.maximum(cols, 0)]
+        return x, y, z, p, np.where(ok, w * stride, 0.0), c
+
+    # -- the fit -------------------------------------------------------------------
+
+    def solve(self, t_s: float, slots: np.ndarray) -> StaticFitResult:
+        with np.errstate(all="ignore"):
+            self._t = t_s
+            cfg = self.config
+            if t_s - self._refit_t >= cfg.refit_s - 1e-9:
+                self._refit_t = t_s
+                live = slots[self._fitted[slots]]
+                if len(live):
+                    if t_s - self._noise_t >= cfg.noise_s - 1e-9:
+                        self._noise_t = t_s
+                        self._estimate_noise(live)
+                    self._group_prior(live)
+                    self._refine(live, 1)
+            trusted = self._trusted(slots)
+            every = np.where(trusted, cfg.scan_s, 0.5 * cfg.scan_s)
+            due = (self._n[slots] >= cfg.min_readings) & (t_s - self._scanned[slots] >= every)
+            if due.any():
+                wanted = slots[due]
+                order = np.argsort(self._scanned[wanted], kind="stable")
+                self._scan(wanted[order[: cfg.scan_budget]])
+            return self._result(slots)
+
+    def _sums(
+        self, slots: np.ndarray, theta: np.ndarray, stride: int = 1
+    ) -> tuple[np.ndarray, ...]:
+        """Per slot: the segments' reading counts n (k, S), mean residuals ē (k, S) and
+        mean Jacobians J̄ (k, S, 4); and the within-segment normal matrix (k, 4, 4),
+        gradient side (k, 4) and sum of squares (k,) — the deviations of readings from
+        their segment's mean, which the field (one value per segment) does not touch."""
+        x, y, z, p, w, seg = self._window(slots, stride)
+        k = len(slots)
+        segs = max(len(self._centres), 1)
+        eps = self.model.path_loss_exponent + theta[:, 3:4]
+        dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
+        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
+        log_rho = np.log10(rho)
+        e = p - (self.model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
+        g = 10.0 * eps / (_LN10 * rho)
+        jac = np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
+        key = (np.arange(k)[:, None] * segs + seg.astype(np.int64)).ravel()
+        size = k * segs
+        n = np.bincount(key, w.ravel(), size).reshape(k, segs)
+        safe = np.maximum(n, 1e-300)
+        mean_e = np.bincount(key, (w * e).ravel(), size).reshape(k, segs) / safe
+        mean_j = np.stack(
+            [np.bincount(key, (w * jac[:, :, i]).ravel(), size).reshape(k, segs) / safe
+             for i in range(4)],
+            axis=2,
+        )  # fmt: skip
+        wj = w[:, :, None] * jac
+        nj = n[:, :, None] * mean_j
+        a_in = wj.transpose(0, 2, 1) @ jac - nj.transpose(0, 2, 1) @ mean_j
+        b_in = (wj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] - (
+            nj.transpose(0, 2, 1) @ mean_e[:, :, None]
+        )[:, :, 0]
+        sq_in = (w * e * e).sum(axis=1) - (n * mean_e * mean_e).sum(axis=1)
+        return n, mean_e, mean_j, a_in, b_in, sq_in
+
+    def _kernel(self, var_u: float, length: float) -> np.ndarray:
+        c = self._centres
+        centre = c[:, 0:3] / np.maximum(c[:, 3:4], 1.0)
+        d = np.sqrt(((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2))
+        return var_u * np.exp(-d / max(length, 1e-9))
+
+    def _inverse(self, n: np.ndarray, var_nu: float, var_u: float, length: float) -> np.ndarray:
+        """(k, S, S): C⁻¹ of each slot's segment means (unseen segments weigh 0)."""
+        kern = self._kernel(var_u, length)
+        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), _UNSEEN)
+        c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
+        return np.linalg.inv(c)
+
+    def _pass(
+        self, theta: np.ndarray, slots: np.ndarray, cinv: np.ndarray, stride: int = 1
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """GLS cost (with priors), the data's χ², the normal matrix and gradient side:
+        the segment means' part through C⁻¹, and without a correlated field the
+        within-segment part at σ_ν²."""
+        _, e, jac, a_in, b_in, sq_in = self._sums(slots, theta, stride)
+        var_nu, var_u = self.noise_var
+        if var_u > 0.0:
+            # A correlated field also varies within a segment: its readings' deviations
+            # from their mean are not independent, so only the means count.
+            a_in, b_in, sq_in = 0.0 * a_in, 0.0 * b_in, 0.0 * sq_in
+        cj = cinv @ jac
+        a = jac.transpose(0, 2, 1) @ cj + a_in / var_nu
+        b = (cj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] + b_in / var_nu
+        chi = np.einsum("ks,kst,kt->k", e, cinv, e) + sq_in / var_nu
+        a += np.diag(self._prior)[None]
+        b -= theta * self._prior
+        cost = chi + np.einsum("ki,i,ki->k", theta, self._prior, theta)
+        return cost, chi, a, b
+
+    def _run(
+        self,
+        theta: np.ndarray,
+        lam: np.ndarray,
+        slots: np.ndarray,
+        cinv: np.ndarray,
+        steps: int,
+        stride: int = 1,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        cost, chi, a, b = self._pass(theta, slots, cinv, stride)
+        eye = np.eye(4)
+        for _ in range(steps):
+            damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
+            step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
+            trial = theta + step
+            t_cost, t_chi, t_a, t_b = self._pass(trial, slots, cinv, stride)
+            better = np.isfinite(t_cost) & (t_cost <= cost)
+            theta = np.where(better[:, None], trial, theta)
+            cost = np.where(better, t_cost, cost)
+            chi = np.where(better, t_chi, chi)
+            a = np.where(better[:, None, None], t_a, a)
+            b = np.where(better[:, None], t_b, b)
+            lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
+        return theta, lam, cost, chi, a
+
+    def _weights(self, slots: np.ndarray) -> np.ndarray:
+        """C⁻¹ of ``slots`` under the noise model in use."""
+        n = self._sums(slots, self._theta[slots])[0]
+        var_nu, var_u = self.noise_var
+        return self._inverse(n, var_nu, var_u, self.length_m)
+
+    def _store(
+        self, slots: np.ndarray, theta: np.ndarray, lam: np.ndarray, cost: np.ndarray,
+        chi: np.ndarray, a: np.ndarray, cinv: np.ndarray,
+    ) -> None:  # fmt: skip
+        self._theta[slots] = theta
+        self._lam[slots] = lam
+        self._cost[slots] = cost
+        if self.noise_var[1] > 0.0:
+            seen = np.abs(np.diagonal(cinv, axis1=1, axis2=2)) > 1.0 / _UNSEEN
+            dof = np.maximum(seen.sum(axis=1) - 2.0, 1.0)
+        else:
+            dof = np.maximum(self._n[slots] - 2.0, 1.0)
+        scale = np.maximum(chi / dof, 1.0)
+        self._cov[slots] = np.linalg.inv(a + _RIDGE * np.eye(4)) * scale[:, None, None]
+
+    def _refine(self, slots: np.ndarray, steps: int) -> None:
+        cinv = self._weights(slots)
+        theta, lam, cost, chi, a = self._run(
+            self._theta[slots], self._lam[slots], slots, cinv, steps
+        )
+        self._store(slots, theta, lam, cost, chi, a, cinv)
+
+    def _scan(self, slots: np.ndarray) -> None:
+        cfg = self.config
+        k, ring = len(slots), cfg.scan_starts
+        rows = np.arange(k)
+        last = self._n[slots] - 1
+        recent = np.clip(last[:, None] - np.arange(10)[None, :], 0, None)
+        d3_sq = self.model.median_distance_sq(
+            np.median(self._data[3, slots[:, None], recent], axis=1)
+        )
+        px, py, pz = (self._data[i, slots, last] for i in (0, 1, 2))
+        ground = np.sqrt(np.maximum(d3_sq - pz**2, 0.25))
+        angles = 2.0 * math.pi * np.arange(ring) / ring
+        starts = np.zeros((k, ring + 1, 4))
+        starts[:, :ring, 0] = px[:, None] + ground[:, None] * np.cos(angles)[None, :]
+        starts[:, :ring, 1] = py[:, None] + ground[:, None] * np.sin(angles)[None, :]
+        fitted = self._fitted[slots]
+        starts[:, ring] = self._theta[slots]
+        cinv = self._weights(slots)
+        many = np.repeat(slots, ring + 1)
+        # The starts run on a thinned history (every stride-th reading, weighted
+        # stride times: the segment sums keep their scale); the winner on the whole.
+        stride = max(1, int(self._n[slots].max()) // cfg.scan_points)
+        theta, lam, cost, _, _ = self._run(
+            starts.reshape(-1, 4),
+            np.full(k * (ring + 1), 1e-2),
+            many,
+            np.repeat(cinv, ring + 1, axis=0),
+            cfg.scan_steps,
+            stride,
+        )
+        cost = cost.reshape(k, ring + 1)
+        cost[~fitted, ring] = np.inf
+        cost = np.where(np.isfinite(cost), cost, np.inf)
+        best = np.argmin(cost, axis=1)
+        theta3 = theta.reshape(k, ring + 1, 4)
+        win = theta3[rows, best]
+        lam_win = lam.reshape(k, ring + 1)[rows, best]
+        win, lam_win, cost_win, chi_win, a_win = self._run(win, lam_win, slots, cinv, 3)
+        self._store(slots, win, lam_win, cost_win, chi_win, a_win, cinv)
+        # A start that ended elsewhere is a rival basin only if it is far in the
+        # winner's own units (5 σ: a start that stopped short on the winner's slope
+        # costs at least 25 more) and a metre or more away.
+        gap = theta3[:, :, 0:2] - win[:, None, 0:2]
+        apart = np.hypot(gap[:, :, 0], gap[:, :, 1])
+        with np.errstate(all="ignore"):
+            info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + _RIDGE * np.eye(2))
+        far = np.einsum("kni,kij,knj->kn", gap, info, gap)
+        distinct = (apart > 1.0) & ~(far <= 25.0)
+        rival_cost = np.where(distinct, cost, np.inf)
+        rival = np.argmin(rival_cost, axis=1)
+        # The best distinct start, refined on the whole history: a rival only if it
+        # stays a distinct basin there, and the margin is of whole-history costs.
+        other, _, other_cost, _, _ = self._run(
+            theta3[rows, rival], lam.reshape(k, ring + 1)[rows, rival], slots, cinv, 4
+        )
+        gap2 = other[:, 0:2] - win[:, 0:2]
+        still = (np.hypot(gap2[:, 0], gap2[:, 1]) > 1.0) & ~(
+            np.einsum("ki,kij,kj->k", gap2, info, gap2) <= 25.0
+        )
+        # …and only where its beacon's measured range allows it (the readings' spread
+        # and the offsets' at 2 σ, plus 1 m): a far basin that mimics a near target
+        # only through an extreme offset is not where the target can be.
+        log_sd = math.sqrt(sum(self.noise_var) + self.offset_prior_var) * _LN10
+        log_sd /= 10.0 * self.model.path_loss_exponent
+        out = np.hypot(other[:, 0] - px, other[:, 1] - py)
+        allowed = out <= ground * math.exp(2.0 * log_sd) + 1.0
+        open_ = np.isfinite(rival_cost[rows, rival]) & still & np.isfinite(other_cost) & allowed
+        self._margin[slots] = np.where(open_, other_cost - cost_win, np.inf)
+        self._rival[slots] = np.where(open_[:, None], other[:, 0:2], np.nan)
+        self._fitted[slots] = np.isfinite(cost_win)
+        self._scanned[slots] = self._t
+
+    def _estimate_noise(self, slots: np.ndarray) -> None:
+        """σ_ν² from the spread within segments; σ_u² and L by the likelihood of the
+        trusted fits' segment residuals over a grid (see the module docstring)."""
+        cfg = self.config
+        good = slots[self._trusted(slots)][: cfg.noise_group_max]
+        if not len(good):
+            return
+        n, e, jac, a_in, _, within = self._sums(good, self._theta[good])
+        w = self._window(good)[4]
+        # An entry of w merged readings has variance σ_ν²/w, so Σ w (e − mean)² has the
+        # expectation (entries − segments seen) σ_ν².
+        entries = (w > 0).sum(axis=1) - (n > 0).sum(axis=1)
+        floor = cfg.noise_floor_db**2
+        var_nu = float(within.sum()) / max(float(entries.sum()), 1.0) + floor
+        seen = n > 0
+        mean_sq = float((e[seen] ** 2).mean()) if seen.any() else self._told
+        fixed = a_in / var_nu + np.diag(self._prior)[None]
+        iid = self._reml(n, e, jac, fixed, var_nu, 0.0, self.length_m)
+        best = (math.inf, 0.0, self.length_m)
+        for length in cfg.lengths:
+            for share in (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5):
+                var_u = share * mean_sq
+                cost = self._reml(n, e, jac, fixed, var_nu, var_u, length)
+                if cost < best[0]:
+                    best = (cost, var_u, length)
+        if iid - best[0] < cfg.field_evidence:
+            # No clear evidence of a field: the readings are independent (the paper).
+            best = (iid, 0.0, self.length_m)
+        elif best[1] < self._told:
+            # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb
+            # part of a field, so the likelihood's σ_u² errs low; never below the told.
+            best = (best[0], self._told, best[2])
+        self.noise_var = (var_nu, best[1])
+        self.length_m = best[2]
+
+    def _reml(
+        self,
+        n: np.ndarray,
+        e: np.ndarray,
+        jac: np.ndarray,
+        fixed: np.ndarray,
+        var_nu: float,
+        var_u: float,
+        length: float,
+    ) -> float:
+        """−2 restricted log-likelihood of the segment residuals ``e`` (counts ``n``,
+        mean Jacobians ``jac``; ``fixed``, the information that does not depend on the
+        field): the fits' own parameters absorb some of the field, and the term
+        log det(JᵀC⁻¹J) puts that back, or σ_u² would come out too small."""
+        kern = self._kernel(var_u, length)
+        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), _UNSEEN)
+        c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
+        cinv = np.linalg.inv(c)
+        logdet = np.linalg.slogdet(c)[1] - (n <= 0).sum(axis=1) * math.log(_UNSEEN)
+        quad = np.einsum("ks,kst,kt->k", e, cinv, e)
+        info = jac.transpose(0, 2, 1) @ cinv @ jac + fixed
+        return float((logdet + quad + np.linalg.slogdet(info)[1]).sum())
+
+    def _group_prior(self, slots: np.ndarray) -> None:
+        """The offsets' prior from the group itself (empirical Bayes): the beacons'
+        offsets are draws of one population, so the spread of the trusted fits'
+        offsets less their own variance (times ``group_inflation``, plus a floor) is
+        the prior of each, never wider than the configured one. A radio whose
+        transmitters agree (the paper's) learns that they do, and the offsets stop
+        costing geometry; one whose transmitters differ keeps a wide prior."""
+        cfg = self.config
+        cov = self._cov[slots]
+        wide = np.array([1.0 / cfg.offset_prior_db**2, 1.0 / cfg.exponent_prior**2])
+        # Only fits that have learned their own offset (its spread well inside the wide
+        # prior) tell the population's spread; a poor fit's offset is mostly prior.
+        informed = (cov[:, 2, 2] < 0.25 / wide[0]) & (cov[:, 3, 3] < 0.25 / wide[1])
+        good = slots[self._fitted[slots] & (self._margin[slots] >= cfg.margin_min) & informed]
+        if len(good) < cfg.group_min:
+            self._prior[2:] = wide
+            return
+        theta, cov = self._theta[good], self._cov[good]
+        for i, floor in ((2, cfg.offset_floor_db), (3, cfg.exponent_floor)):
+            values, own = theta[:, i], float(np.median(cov[:, i, i]))
+            # A robust spread (1.4826 MAD): a fit in a wrong basin does not widen it.
+            mad = 1.4826 * float(np.median(np.abs(values - np.median(values))))
+            var = cfg.group_inflation * max(mad * mad - own, 0.0) + floor**2
+            self._prior[i] = max(1.0 / var, wide[i - 2])
+
+    def _trusted(self, slots: np.ndarray) -> np.ndarray:
+        cov = self._cov[slots]
+        ok = np.isfinite(cov[:, 0, 0]) & np.isfinite(cov[:, 1, 1])
+        return self._fitted[slots] & ok & (self._margin[slots] >= self.config.margin_min)
+
+    def _result(self, slots: np.ndarray) -> StaticFitResult:
+        fitted = self._fitted[slots]
+        positions = np.where(fitted[:, None], self._theta[slots, 0:2], np.nan)
+        cov = np.where(fitted[:, None, None], self._cov[slots, 0:2, 0:2], np.inf)
+        offsets = np.stack([self._theta[slots, 2], np.sqrt(np.abs(self._cov[slots, 2, 2]))], axis=1)
+        trusted = self._trusted(slots)
+        rivals = np.where(trusted[:, None], np.nan, self._rival[slots])
+        return StaticFitResult(positions, cov, offsets, trusted, rivals)
