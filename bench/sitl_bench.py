@@ -79,7 +79,7 @@ def _mission(out: Path) -> None:
     (logs,) = out.glob("*.logs")
     text = (logs / "drone.log").read_text()
     rate = re.search(r"setpoints: .*", text)
-    takeoff = re.search(r"took off to .*", text)
+    takeoff = re.search(r"took off: .*", text)
     print(f"ratio at the end                         {result['ratio']:.4f} (target <= 1.01)")
     print(f"all targets in view                      {result['covered']}")
     if lifted_ns is not None:

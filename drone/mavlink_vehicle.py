@@ -49,6 +49,7 @@ COVER_MARGIN_M = 0.1
 0.1 m, beyond the EKF's horizontal error against SITL's truth (at most 0.042 m over a
 fig5 mission, 0.01-0.03 m typically)."""
 TAKEOFF_TOLERANCE_M = 0.1
+HANDOVER_ABOVE_MIN_M = 0.5
 STREAMS_HZ = {
     "HEARTBEAT": 10.0,
     "LOCAL_POSITION_NED": 20.0,
@@ -175,15 +176,20 @@ class MavlinkVehicle:
         raise AutopilotError("arming", "not armed in time (see the PreArm messages)")
 
     def _take_off(self, deadline: float) -> None:
-        goal = self.scenario.drone.altitude_m
+        """Take off to ``altitude_m``; return (the mission may start) once above
+        ``z_min_m`` + ``HANDOVER_ABOVE_MIN_M``: the setpoints then hold ``altitude_m`` as
+        the target, so the climb goes on while the drone navigates."""
+        d = self.scenario.drone
+        goal = d.altitude_m
+        handover = min(goal - TAKEOFF_TOLERANCE_M, d.z_min_m + HANDOVER_ABOVE_MIN_M)
         self.takeoff_ns = self.clock.now_ns()
         self.link.command(mavlink.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, goal)
         while time.monotonic() < deadline:
             entry = self.link.newest.get("LOCAL_POSITION_NED")
-            if entry is not None and -entry[0].z >= goal - TAKEOFF_TOLERANCE_M:
+            if entry is not None and -entry[0].z >= handover:
                 self.airborne_ns = self.clock.now_ns()
                 took = (self.airborne_ns - self.takeoff_ns) / NS_PER_S
-                _log.info(f"took off to {-entry[0].z:.2f} m in {took:.1f} s")
+                _log.info(f"took off: {-entry[0].z:.2f} m after {took:.1f} s, climbing to {goal} m")
                 return
             time.sleep(self.clock.wall_s(0.1))
         raise AutopilotError("take-off", f"not at {goal} m in time")
