@@ -5,10 +5,11 @@
    against the unicycle's time to converge in ``simulate``, the setpoint stream's rate and
    gaps (the drone's log), the approach: overshoot past the centre and the time spent
    within 0.5 m of it before the strategy declares arrival.
-2. A flight with the test harness: ``land`` and ``abort`` → the autopilot's mode (its
-   heartbeat, 10 Hz of its time, as the drone republishes it; and the COMMAND_ACK in the
-   drone's log), and a 3 s link cut (a TCP proxy dropping both ways) → HOLDING, and
-   link-up → NAVIGATING, on the drone's DroneState stamps. Times are mission seconds.
+2. Two flights with the test harness: a 3 s link cut (a TCP proxy dropping both ways) →
+   HOLDING, and link-up → NAVIGATING (the drone's DroneState stamps), then ``abort`` while
+   navigating; and ``land`` while navigating, then ``abort`` while landing. Each → the
+   autopilot's mode (its heartbeat, 10 Hz of its time, as the drone republishes it; and
+   the COMMAND_ACK in the drone's log). Times are mission seconds.
 """
 
 from __future__ import annotations
@@ -35,14 +36,18 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "fig5_sitl.toml"
 UNICYCLE = ROOT / "scenarios" / "fig5.toml"
 MISSION = "fig5sitl"
-SCALE = 10.0
+MISSION_SCALES = (10.0, 5.0)
+LATENCY_SCALE = 5.0
+"""The command and link flights run at speed-up 5: at 10, a 10 ms stall of a process on
+a loaded 2-core machine is already 0.1 s of mission time."""
 
 
-def _mission(out: Path) -> None:
+def _mission(out: Path, scale: float) -> None:
+    print(f"(fig5 at speed-up {scale:g})")
     done = subprocess.run(
         [
             *(sys.executable, "-m", "groundstation", "run", str(SCENARIO), "--vehicle", "sitl"),
-            *("--time-scale", f"{SCALE:g}", "--out", str(out), "--json", "--no-report"),
+            *("--time-scale", f"{scale:g}", "--out", str(out), "--json", "--no-report"),
         ],
         cwd=ROOT,
         capture_output=True,
@@ -103,12 +108,16 @@ def _first(stamps: list[tuple[int, str]], after_ns: int, mode: str) -> float | N
     return None
 
 
-def _latencies(tmp: Path) -> None:
+def _flight(tmp: Path, cut_link: bool, commands: tuple[str, ...]) -> dict[str, float | None]:
+    """One flight: ``start``, (a 3 s link cut,) then ``commands`` in turn, each once the
+    autopilot is in the mode the one before asked for. Mission seconds to each change."""
     paths = sitl_paths()
     assert paths is not None
     from tests.sitl_harness import flight
 
-    with flight(tmp, paths) as f:
+    modes = {"land": "LAND", "abort": "RTL"}
+    out: dict[str, float | None] = {}
+    with flight(tmp, paths, LATENCY_SCALE) as f:
         states: list[tuple[int, str]] = []
         beats: list[tuple[int, str]] = []
         lock = threading.Lock()
@@ -127,52 +136,67 @@ def _latencies(tmp: Path) -> None:
             f.session.declare_subscriber(keys.drone_state(MISSION, "d1"), on_state),
             f.session.declare_subscriber(keys.drone_autopilot(MISSION, "d1", "heartbeat"), on_beat),
         ]
+        asked: list[tuple[str, str, int]] = []
         try:
             clock = f.harness.clock
             f.wait_autopilot_mode("GUIDED")
             f.command("start")
             f.harness.wait_state("moving", lambda s: s.speed_mps > 0.3)
-            cut = clock.now_ns()
-            f.proxy.cut_event.set()
-            time.sleep(3.0 / SCALE)
-            up = clock.now_ns()
-            f.proxy.cut_event.clear()
-            f.harness.wait_state("resumed", lambda s: s.mode == "NAVIGATING")
-            time.sleep(1.0 / SCALE)
-            land = clock.now_ns()
-            f.command("land")
-            f.wait_autopilot_mode("LAND")
-            abort = clock.now_ns()
-            f.command("abort")
-            f.wait_autopilot_mode("RTL")
+            if cut_link:
+                cut = clock.now_ns()
+                f.proxy.cut_event.set()
+                time.sleep(3.0 / LATENCY_SCALE)
+                up = clock.now_ns()
+                f.proxy.cut_event.clear()
+                f.harness.wait_state("resumed", lambda s: s.mode == "NAVIGATING")
+                time.sleep(1.0 / LATENCY_SCALE)
+            previous = "GUIDED"
+            for name in commands:
+                asked.append((name, previous, clock.now_ns()))
+                f.command(name)
+                previous = modes[name]
+                f.wait_autopilot_mode(previous)
             time.sleep(0.2)
         finally:
             for sub in subs:
                 sub.undeclare()
         with lock:
-            held = _first(states, cut, "HOLDING")
-            resumed = _first(states, up, "NAVIGATING")
-            to_land = _first(beats, land, "LAND")
-            to_rtl = _first(beats, abort, "RTL")
+            if cut_link:
+                out["held"] = _first(states, cut, "HOLDING")
+                out["resumed"] = _first(states, up, "NAVIGATING")
+            for name, before, at in asked:
+                out[f"{name} from {before}"] = _first(beats, at, modes[name])
     acks = re.findall(r"mode (\w+): acknowledged (\d+) ms", f.harness.log("drone"))
+    print(f"set-mode acknowledged after (ms)         {acks}")
+    return out
+
+
+def _latencies(tmp: Path) -> None:
+    print(f"(command and link flights at speed-up {LATENCY_SCALE:g})")
+    figures = _flight(tmp / "a", True, ("abort",))
+    figures |= _flight(tmp / "b", False, ("land", "abort"))
 
     def fmt(x: float | None) -> str:
         return "-" if x is None else f"{x:.2f} s"
 
-    print(f"land  -> autopilot LAND (its heartbeat)  {fmt(to_land)} (target <= 0.5 s)")
-    print(f"abort -> autopilot RTL (its heartbeat)   {fmt(to_rtl)} (target <= 0.5 s)")
-    print(f"set-mode acknowledged after (ms)         {acks}")
+    for key in ("land from GUIDED", "abort from GUIDED", "abort from LAND"):
+        mode = "LAND" if key.startswith("land") else "RTL"
+        print(f"{key:<17} -> autopilot {mode:<4} (heartbeat) {fmt(figures.get(key))} (<= 0.5 s)")
+    held = figures.get("held")
     print(f"link cut -> HOLDING                      {fmt(held)} (1 s to call it lost)")
     if held is not None:
         print(f"  beyond the 1 s detection               {held - 1.0:.2f} s (target <= 0.5 s)")
-    print(f"link up  -> NAVIGATING                   {fmt(resumed)} (target <= 1 s)")
+    print(f"link up  -> NAVIGATING                   {fmt(figures.get('resumed'))} (target <= 1 s)")
 
 
 def main() -> None:
     if sitl_paths() is None:
         print(f"skipped: {HOW_TO_BUILD}")
         return
-    with tempfile.TemporaryDirectory() as out:
-        _mission(Path(out))
+    for scale in MISSION_SCALES:
+        with tempfile.TemporaryDirectory() as out:
+            _mission(Path(out), scale)
     with tempfile.TemporaryDirectory() as tmp:
+        for name in ("a", "b"):
+            (Path(tmp) / name).mkdir()
         _latencies(Path(tmp))

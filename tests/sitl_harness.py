@@ -99,11 +99,11 @@ class Flight:
 
 
 @contextlib.contextmanager
-def flight(tmp_path: Path, paths: SitlPaths) -> Iterator[Flight]:
+def flight(tmp_path: Path, paths: SitlPaths, time_scale: float = TIME_SCALE) -> Iterator[Flight]:
     scenario = load_scenario(SCENARIO)
-    harness = Harness(tmp_path, MISSION, time_scale=TIME_SCALE)
+    harness = Harness(tmp_path, MISSION, time_scale=time_scale)
     try:
-        with running_sitl(paths, TIME_SCALE, scenario.drone.heading_rad) as sitl:
+        with running_sitl(paths, time_scale, scenario.drone.heading_rad) as sitl:
             proxy = LinkProxy(sitl.port)
             try:
                 ids = ",".join(scenario.beacon_ids())
