@@ -24,6 +24,7 @@ import threading
 import time
 from pathlib import Path
 
+import zenoh
 from mcap.reader import make_reader
 
 from groundstation.simulate import simulate
@@ -108,6 +109,39 @@ def _first(stamps: list[tuple[int, str]], after_ns: int, mode: str) -> float | N
     return None
 
 
+class _Seen:
+    """Every DroneState mode and autopilot heartbeat mode, with their stamps."""
+
+    def __init__(self, session: zenoh.Session) -> None:
+        self.session = session
+        self.states: list[tuple[int, str]] = []
+        self.beats: list[tuple[int, str]] = []
+        self.lock = threading.Lock()
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        s = decode(DroneState, sample.payload.to_bytes())
+        with self.lock:
+            self.states.append((s.stamp_ns, s.mode))
+
+    def _on_beat(self, sample: zenoh.Sample) -> None:
+        b = decode(AutopilotHeartbeat, sample.payload.to_bytes())
+        with self.lock:
+            self.beats.append((b.stamp_ns, b.mode))
+
+    def __enter__(self) -> _Seen:
+        self.subs = [
+            self.session.declare_subscriber(keys.drone_state(MISSION, "d1"), self._on_state),
+            self.session.declare_subscriber(
+                keys.drone_autopilot(MISSION, "d1", "heartbeat"), self._on_beat
+            ),
+        ]
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sub in self.subs:
+            sub.undeclare()
+
+
 def _flight(tmp: Path, cut_link: bool, commands: tuple[str, ...]) -> dict[str, float | None]:
     """One flight: ``start``, (a 3 s link cut,) then ``commands`` in turn, each once the
     autopilot is in the mode the one before asked for. Mission seconds to each change."""
@@ -117,55 +151,34 @@ def _flight(tmp: Path, cut_link: bool, commands: tuple[str, ...]) -> dict[str, f
 
     modes = {"land": "LAND", "abort": "RTL"}
     out: dict[str, float | None] = {}
-    with flight(tmp, paths, LATENCY_SCALE) as f:
-        states: list[tuple[int, str]] = []
-        beats: list[tuple[int, str]] = []
-        lock = threading.Lock()
-
-        def on_state(sample: object) -> None:
-            s = decode(DroneState, sample.payload.to_bytes())  # type: ignore[attr-defined]
-            with lock:
-                states.append((s.stamp_ns, s.mode))
-
-        def on_beat(sample: object) -> None:
-            b = decode(AutopilotHeartbeat, sample.payload.to_bytes())  # type: ignore[attr-defined]
-            with lock:
-                beats.append((b.stamp_ns, b.mode))
-
-        subs = [
-            f.session.declare_subscriber(keys.drone_state(MISSION, "d1"), on_state),
-            f.session.declare_subscriber(keys.drone_autopilot(MISSION, "d1", "heartbeat"), on_beat),
-        ]
+    cut = up = 0
+    with flight(tmp, paths, LATENCY_SCALE) as f, _Seen(f.session) as seen:
         asked: list[tuple[str, str, int]] = []
-        try:
-            clock = f.harness.clock
-            f.wait_autopilot_mode("GUIDED")
-            f.command("start")
-            f.harness.wait_state("moving", lambda s: s.speed_mps > 0.3)
+        clock = f.harness.clock
+        f.wait_autopilot_mode("GUIDED")
+        f.command("start")
+        f.harness.wait_state("moving", lambda s: s.speed_mps > 0.3)
+        if cut_link:
+            cut = clock.now_ns()
+            f.proxy.cut_event.set()
+            time.sleep(3.0 / LATENCY_SCALE)
+            up = clock.now_ns()
+            f.proxy.cut_event.clear()
+            f.harness.wait_state("resumed", lambda s: s.mode == "NAVIGATING")
+            time.sleep(1.0 / LATENCY_SCALE)
+        previous = "GUIDED"
+        for name in commands:
+            asked.append((name, previous, clock.now_ns()))
+            f.command(name)
+            previous = modes[name]
+            f.wait_autopilot_mode(previous)
+        time.sleep(0.2)
+        with seen.lock:
             if cut_link:
-                cut = clock.now_ns()
-                f.proxy.cut_event.set()
-                time.sleep(3.0 / LATENCY_SCALE)
-                up = clock.now_ns()
-                f.proxy.cut_event.clear()
-                f.harness.wait_state("resumed", lambda s: s.mode == "NAVIGATING")
-                time.sleep(1.0 / LATENCY_SCALE)
-            previous = "GUIDED"
-            for name in commands:
-                asked.append((name, previous, clock.now_ns()))
-                f.command(name)
-                previous = modes[name]
-                f.wait_autopilot_mode(previous)
-            time.sleep(0.2)
-        finally:
-            for sub in subs:
-                sub.undeclare()
-        with lock:
-            if cut_link:
-                out["held"] = _first(states, cut, "HOLDING")
-                out["resumed"] = _first(states, up, "NAVIGATING")
+                out["held"] = _first(seen.states, cut, "HOLDING")
+                out["resumed"] = _first(seen.states, up, "NAVIGATING")
             for name, before, at in asked:
-                out[f"{name} from {before}"] = _first(beats, at, modes[name])
+                out[f"{name} from {before}"] = _first(seen.beats, at, modes[name])
     acks = re.findall(r"mode (\w+): acknowledged (\d+) ms", f.harness.log("drone"))
     print(f"set-mode acknowledged after (ms)         {acks}")
     return out
