@@ -235,7 +235,10 @@ def test_invariants_on_random_scenarios(sc: Scenario) -> None:
     for decision in core.decisions:
         c = decision.command
         assert abs(c.u) <= d.u_max and 0.0 <= c.v <= d.v_max and abs(c.w) <= d.w_max
-        assert c.w == 0.0 or (c.u == 0.0 and c.v == 0.0)
+        # the paper strategy climbs only once stopped (Algorithm 1); pursuit may climb
+        # while it flies (eq. 1 as a whole)
+        if core.strategy_name == "paper":
+            assert c.w == 0.0 or (c.u == 0.0 and c.v == 0.0)
     assert (abs(run.commands[:, 0]) <= d.u_max).all() and (run.commands[:, 1] <= d.v_max).all()
     assert not math.isnan(run.result.radius_m)
 

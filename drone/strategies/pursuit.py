@@ -14,9 +14,10 @@ drone (:mod:`drone.strategies.coverage`).
   ``cover_gate``·r, the drone stays at its navigation altitude, where readings carry the
   most horizontal information, and heads for the estimated centre;
 - *covering*: then it holds the altitude whose footprint contains every region and
-  descends as they shrink, on an orbit of ``orbit_share``·r (at most one correlation
-  length of the shadowing the tracker found) with climbs of one correlation length
-  every second lap, so that each lap reads at new places;
+  descends as they shrink;
+- both orbit the centre at ``orbit_share``·r; where the tracker finds the shadowing
+  correlated, the radius breathes (0.3–0.9 of that every three laps) and the drone
+  climbs one correlation length every second lap, so each lap reads at new places;
 - *certain*: once the deciding fixes' spread is below ``certainty``·r, or has improved by
   less than ``plateau_gain`` over ``plateau_s`` of orbiting (the data, not a clock,
   decide), or after ``explore_budget_s``: go to the centre and stop there
@@ -92,7 +93,7 @@ class PursuitConfig:
     descend_hold_m: float = 0.5
     """Following, the drone descends only once the altitude it needs is this much lower
     than the one it holds (it climbs at once)."""
-    plateau_s: float = 45.0
+    plateau_s: float = 60.0
     plateau_gain: float = 0.1
     """The deciding fixes count as settled once their spread has improved by less than
     this share over the last ``plateau_s`` (more readings would not tell more)."""
@@ -224,7 +225,7 @@ class PursuitStrategy(Strategy):
             return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
         here = view.pose.xy()
         distance = math.dist(here, center)
-        orbit = self._orbit_radius(r)
+        orbit = self._orbit_radius(r, view.t_s)
         # Approach first (the straight leg already adds geometry); orbit only if the
         # drone reaches the rough centre still uncertain, until it is certain.
         self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
@@ -247,7 +248,7 @@ class PursuitStrategy(Strategy):
             # region is small enough to hold in a footprint of ``cover_gate``·r: wide
             # regions are no reason to climb away from what would narrow them.
             z = self.config.drone.altitude_m
-        elif self._orbiting:
+        if self._orbiting:
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
@@ -295,12 +296,17 @@ class PursuitStrategy(Strategy):
         self._covering = region <= (2.0 * limit if self._covering else limit)
         return not self._covering
 
-    def _orbit_radius(self, r: float) -> float:
-        """A share of the circle, at most one decorrelation length (the readings of a
-        wider orbit would add ground the footprint must then also cover)."""
+    def _orbit_radius(self, r: float, t_s: float) -> float:
+        """A share of the circle; on a radio whose shadowing is correlated, the radius
+        breathes between 0.3 and 0.9 of that share every three laps, so that the orbit
+        keeps reading over new ground (a fixed orbit revisits places whose field it has
+        read, and adds little)."""
         orbit = max(self.params.min_orbit_m, self.params.orbit_share * r)
-        length = self._tracker.decorrelation_m
-        return min(orbit, max(length, self.params.min_orbit_m)) if length > 0 else orbit
+        if self._tracker.decorrelation_m <= 0.0:
+            return orbit
+        lap = 2.0 * math.pi * orbit / self.config.drone.v_max
+        phase = 2.0 * math.pi * (t_s - (self._start_s or t_s)) / (3.0 * lap)
+        return max(self.params.min_orbit_m, orbit * (0.6 - 0.3 * math.cos(phase)))
 
     def _climb(self, t_s: float, orbit: float) -> float:
         """Extra altitude while orbiting: one decorrelation length up and down every
