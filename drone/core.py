@@ -251,7 +251,7 @@ class DroneCore:
         command = STOP
         mode = self._mode
         if mode in _PLANNING:
-            plan = self._strategy.plan(View(t_s, pose, ranges.sorted(), self._locator))
+            plan = self._strategy.plan(View(t_s, pose, ranges.sorted(), self._locator, ranges))
             self._last_plan = plan
             command = self._planned(plan, pose)
             mode = self._mode

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar, Protocol
 
 from drone.localization import Localizer
-from drone.ranging import Range
+from drone.ranging import Range, RangeTable
 from drone.vehicle import Pose, VehicleCommand
 from shared.scenario import DroneConfig, NavigationConfig, RadioConfig, Scenario
 
@@ -106,6 +106,9 @@ class View:
     (:class:`drone.ranging.SortedRanges`), so a strategy that reads the first pays for
     one."""
     locator: Locator
+    table: RangeTable | None = None
+    """The same ranges as arrays (the core's :class:`drone.ranging.RangeTable`), for a
+    strategy that works on every beacon at once; None when built by hand."""
 
 
 @dataclass(frozen=True)

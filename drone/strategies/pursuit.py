@@ -54,7 +54,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from drone.ranging import RangeTable
 from drone.strategies.base import Belief, Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
@@ -167,8 +166,8 @@ class PursuitStrategy(Strategy):
         snap = self._tracker.snapshot()
         if not snap.ids:
             return Plan(command=STOP)
-        table = getattr(view.ranges, "table", None)
-        if isinstance(table, RangeTable):
+        table = view.table
+        if table is not None:
             farthest = table.farthest()
         else:
             farthest = view.ranges[0][0] if view.ranges else None
@@ -362,7 +361,7 @@ class PursuitStrategy(Strategy):
         distance = math.dist(view.pose.xy(), center)
         self._orbiting = not self._committed and (self._orbiting or distance < 0.5 * orbit)
         if self._orbiting:
-            plan = _with(base, self._orbit(view.pose, center, orbit, velocity))
+            plan = replace(base, command=self._orbit(view.pose, center, orbit, velocity))
         else:
             plan = self._follow(view.pose, velocity, center, base)
         here = view.pose.xy()
@@ -427,8 +426,8 @@ class PursuitStrategy(Strategy):
     def _filtered(snap: Snapshot, view: View) -> tuple[np.ndarray, np.ndarray]:
         """Each beacon's filtered range and its variance, in the snapshot's order (the
         newest raw range where the filter has none)."""
-        table = getattr(view.ranges, "table", None)
-        if isinstance(table, RangeTable):
+        table = view.table
+        if table is not None:
             rows = [table.position(b) for b in snap.ids]
             if all(r is not None for r in rows):
                 idx = np.array(rows, dtype=np.int64)
@@ -506,9 +505,9 @@ class PursuitStrategy(Strategy):
                 self._ring, self._swept = (self._ring + 1) % len(rings), 0.0
         self._bearing = bearing if on_ring else None
         command = self._orbit(pose, center, rho, drift)
-        return _with(
+        return replace(
             base,
-            command,
+            command=command,
             cruising=True,
             altitude_m=self.config.drone.z_max_m,
             revisit_s=self.revisit_s(need, math.hypot(*drift)),
@@ -561,11 +560,11 @@ class PursuitStrategy(Strategy):
         vy = velocity[1] + (center[1] - pose.y) / tau
         speed = math.hypot(vx, vy)
         if speed < 1e-9:
-            return _with(base, STOP)
+            return replace(base, command=STOP)
         error = _wrap(math.atan2(vy, vx) - pose.heading)
         u = max(-drone.u_max, min(drone.u_max, error / dt))
         v = min(drone.v_max, speed) * max(0.0, math.cos(error))
-        return _with(base, VehicleCommand(u, v, 0.0))
+        return replace(base, command=VehicleCommand(u, v, 0.0))
 
 
 class WarmCircle:
@@ -643,25 +642,3 @@ def _beliefs(snap: Snapshot) -> Mapping[str, Belief]:
             tx_offset_sd_db=sd if known else None,
         )
     return out
-
-
-def _with(
-    plan: Plan,
-    command: VehicleCommand,
-    *,
-    converged: bool = False,
-    altitude_m: float | None = None,
-    cruising: bool = False,
-    revisit_s: float | None = None,
-) -> Plan:
-    return Plan(
-        command=command,
-        farthest=plan.farthest,
-        converged=converged,
-        altitude_m=altitude_m,
-        center=plan.center,
-        radius_m=plan.radius_m,
-        estimates=plan.estimates,
-        cruising=cruising,
-        revisit_s=revisit_s,
-    )
