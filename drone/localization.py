@@ -31,8 +31,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from drone.ranging import Range
 from drone.vehicle import Pose
-
-Point = tuple[float, float]
+from shared.geometry import Point
 
 
 @dataclass(frozen=True)

@@ -29,9 +29,8 @@ from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.ranging import Range, rounds, without_slot
 from drone.static_fit import StaticFit, StaticFitConfig
 from drone.vehicle import Pose
+from shared.geometry import Point
 from shared.radio import RadioModel
-
-Point = tuple[float, float]
 
 _SMOOTHING = 0.2
 """Weight of a new reading in a beacon's smoothed RSSI (dB)."""

@@ -102,10 +102,6 @@ def log(mission: str, role: str, ident: str) -> str:
     return f"{mission_prefix(mission)}/log/{check_name('role', role)}/{check_name('id', ident)}"
 
 
-def all_logs(mission: str) -> str:
-    return f"{mission_prefix(mission)}/log/*/*"
-
-
 def chunks_after_prefix(mission: str, key: str) -> list[str] | None:
     """Split ``key`` into its chunks after the mission prefix, or None if outside it."""
     prefix = mission_prefix(mission) + "/"

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import socket
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -198,11 +198,6 @@ def undeclared(entity: D) -> Iterator[D]:
         yield entity
     finally:
         entity.undeclare()
-
-
-def endpoints_argv(connect: Sequence[str] = (), listen: Sequence[str] = ()) -> list[str]:
-    """Flags for a child process that should connect to / listen on these endpoints."""
-    return ZenohOptions(connect=tuple(connect), listen=tuple(listen)).to_argv()
 
 
 def loopback_endpoint(port: int) -> str:

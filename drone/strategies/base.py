@@ -25,9 +25,8 @@ from typing import ClassVar, Protocol
 from drone.localization import Localizer
 from drone.ranging import Range, RangeTable
 from drone.vehicle import Pose, VehicleCommand
+from shared.geometry import Point
 from shared.scenario import DroneConfig, NavigationConfig, RadioConfig, Scenario
-
-Point = tuple[float, float]
 
 
 @dataclass(frozen=True)

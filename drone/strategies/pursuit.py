@@ -93,7 +93,7 @@ class PursuitConfig:
     """Following, the drone descends only once the altitude it needs is this much lower
     than the one it holds (it climbs at once)."""
     plateau_s: float = 60.0
-    plateau_gain: float = 0.1
+    plateau_gain: float = 0.05
     """The deciding fixes count as settled once their spread has improved by less than
     this share over the last ``plateau_s`` (more readings would not tell more)."""
     mobile_certainty: float = 0.04
