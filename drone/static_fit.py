@@ -123,6 +123,8 @@ class StaticFit:
         """(σ_ν², σ_u²): the per-reading and per-place noise variances (dB²) in use."""
         self.length_m = config.lengths[0]
         """The shadowing field's correlation length in use (m)."""
+        self.model_changes = 0
+        """How often the noise model changed kind (a field found or lost, its length)."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
         self._segment_m = config.segment_m
@@ -527,6 +529,9 @@ class StaticFit:
             # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb
             # part of a field, so the likelihood's σ_u² errs low; never below the told.
             best = (best[0], self._told, best[2])
+        correlated = (best[1] > 0.0, best[2] if best[1] > 0.0 else 0.0)
+        if correlated != (self.noise_var[1] > 0.0, self.length_m if self.noise_var[1] > 0 else 0.0):
+            self.model_changes += 1
         self.noise_var = (var_nu, best[1])
         self.length_m = best[2]
 

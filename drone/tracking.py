@@ -138,6 +138,12 @@ class GroupTracker:
         return math.sqrt(told) * math.log(10.0) / (10.0 * self.model.path_loss_exponent)
 
     @property
+    def noise_model_changes(self) -> int:
+        """Changes whenever the static fit's noise model changes kind: the spreads
+        before and after are not comparable."""
+        return 0 if self._static is None else self._static.model_changes
+
+    @property
     def decorrelation_m(self) -> float:
         """The shadowing field's correlation length the static fit uses (m); 0 when it
         finds no correlated part (or the group is mobile)."""

@@ -145,6 +145,7 @@ class PursuitStrategy(Strategy):
         self._uncertainties: deque[tuple[float, float]] = deque()
         self._covering = False
         self._held_z: float | None = None
+        self._noise_changes = 0
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
         self.plateaued = False
@@ -265,6 +266,11 @@ class PursuitStrategy(Strategy):
         if self.plateaued:
             self._committed = True
         history = self._uncertainties
+        changes = self._tracker.noise_model_changes
+        if changes != self._noise_changes:
+            # a new noise model restates every spread: the plateau starts again
+            self._noise_changes = changes
+            history.clear()
         # The plateau counts only while the drone gathers readings on its orbit: a
         # straight approach improves the fixes in steps, not steadily.
         if math.isfinite(uncertainty) and self._orbiting:
