@@ -15,9 +15,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import IO
 
+from shared.cli import run_main
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
 from shared.errors import RangecoverError
-from shared.exits import EXIT_BAD_INPUT, EXIT_OK
+from shared.exits import EXIT_OK
 from shared.keys import check_name
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
@@ -58,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_clock_arguments(parser)
     add_lifecycle_arguments(parser)
     add_zenoh_arguments(parser)
+    parser.set_defaults(func=_run)
     return parser
 
 
@@ -144,8 +146,7 @@ def _open_stream(rssi_from: str) -> IO[bytes]:
         ) from None
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _run(args: argparse.Namespace) -> int:
     ids: list[str] | None
     if args.all:
         ids = None
@@ -153,16 +154,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         ids = [i.strip() for i in args.id_list.split(",") if i.strip()]
     else:
         ids = args.ids
-    try:
-        return run_beacons(
-            args.scenario,
-            ids,
-            clock=clock_from_args(args),
-            zenoh=zenoh_options_from_args(args),
-            seed=args.seed,
-            rssi_from=args.rssi_from,
-            parent_pid=args.parent_pid,
-        )
-    except RangecoverError as exc:
-        print(f"beacon: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    return run_beacons(
+        args.scenario,
+        ids,
+        clock=clock_from_args(args),
+        zenoh=zenoh_options_from_args(args),
+        seed=args.seed,
+        rssi_from=args.rssi_from,
+        parent_pid=args.parent_pid,
+    )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main("beacon", build_parser(), argv)

@@ -9,9 +9,9 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
+from shared.cli import run_main
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
-from shared.errors import RangecoverError
-from shared.exits import EXIT_BAD_INPUT, EXIT_OK
+from shared.exits import EXIT_OK
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.scenario import load_scenario
@@ -26,7 +26,12 @@ SWITCH_INTERVAL_S = 0.0005
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m drone", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m drone",
+        description="The drone: hears the beacons' RSSI, estimates the targets and flies"
+        " over them. It waits IDLE for 'start' (python -m groundstation command start)"
+        " unless --autostart is given; Ctrl-C or SIGTERM stops it.",
+    )
     parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
     parser.add_argument("--strategy", default=None, help="override [drone] strategy")
     parser.add_argument("--seed", type=int, default=None, help="override [mission] seed")
@@ -47,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_clock_arguments(parser)
     add_lifecycle_arguments(parser)
     add_zenoh_arguments(parser)
+    parser.set_defaults(func=_run)
     return parser
 
 
@@ -100,20 +106,19 @@ def run_drone(
     return EXIT_OK
 
 
+def _run(args: argparse.Namespace) -> int:
+    return run_drone(
+        args.scenario,
+        clock=clock_from_args(args),
+        zenoh=zenoh_options_from_args(args),
+        strategy=args.strategy,
+        seed=args.seed,
+        publish_truth=not args.no_truth,
+        autostart=args.autostart,
+        parent_pid=args.parent_pid,
+        resume=args.resume,
+    )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    try:
-        return run_drone(
-            args.scenario,
-            clock=clock_from_args(args),
-            zenoh=zenoh_options_from_args(args),
-            strategy=args.strategy,
-            seed=args.seed,
-            publish_truth=not args.no_truth,
-            autostart=args.autostart,
-            parent_pid=args.parent_pid,
-            resume=args.resume,
-        )
-    except RangecoverError as exc:
-        print(f"drone: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+    return run_main("drone", build_parser(), argv)

@@ -39,7 +39,11 @@ _log = logging.getLogger("rangecover.relay")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m drone.relay", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m drone.relay",
+        description="The Zenoh router on the drone device: beacons, the drone program and"
+        " the ground station connect to it. Ctrl-C or SIGTERM stops it.",
+    )
     add_lifecycle_arguments(parser)
     add_zenoh_arguments(parser)
     return parser

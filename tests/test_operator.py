@@ -1,0 +1,149 @@
+"""``groundstation command`` and ``groundstation status`` as real processes against a real
+mission (drone and beacon processes on loopback Zenoh, started by the test's hub)."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from groundstation.status import StatusBoard
+from shared.messages import BeaconEstimate, DroneEstimate, DroneState, RssiSample, encode
+from tests.mission_harness import ROOT, Harness, run_module, write_scenario
+
+pytestmark = pytest.mark.timeout(180)
+
+
+@pytest.fixture
+def mission(tmp_path: Path) -> Iterator[tuple[Harness, Path]]:
+    h = Harness(tmp_path, "op", time_scale=5.0)
+    try:
+        s = write_scenario(tmp_path / "op.toml", name="op", count=3, duration=600.0)
+        h.spawn("drone", "--scenario", str(s), name="drone")
+        h.spawn("beacon", "--scenario", str(s), "--ids", "b01,b02,b03", name="beacons")
+        h.wait_alive("drone", ["d1"])
+        h.wait_alive("beacon", ["b01", "b02", "b03"])
+        yield h, s
+    finally:
+        h.close()
+
+
+def command(h: Harness, scenario: Path, name: str) -> subprocess.CompletedProcess[str]:
+    return run_module(
+        "groundstation", "command", name, "--scenario", str(scenario), "--connect", h.endpoint
+    )
+
+
+def status_once(h: Harness, *extra: str) -> dict[str, object]:
+    done = run_module(
+        "groundstation", "status", "--mission", "op", "--once", "--json",
+        "--connect", h.endpoint, *extra,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    snap: dict[str, object] = json.loads(done.stdout)
+    return snap
+
+
+def test_command_flies_the_mission_and_status_shows_it(mission: tuple[Harness, Path]) -> None:
+    h, s = mission
+    idle = status_once(h)
+    assert idle["mode"] == "IDLE"
+    refused = command(h, s, "hold")
+    assert (refused.returncode, refused.stdout.strip()) == (1, "IDLE")
+    assert "cannot hold in mode IDLE" in refused.stderr
+
+    started = command(h, s, "start")
+    assert (started.returncode, started.stdout.strip()) == (0, "NAVIGATING"), started.stderr
+    h.wait_state("the drone navigating", lambda st: st.mode == "NAVIGATING")
+    held = command(h, s, "hold")
+    assert (held.returncode, held.stdout.strip()) == (0, "HOLDING")
+    snap = status_once(h)
+    assert snap["mode"] == "HOLDING"
+    beacons = snap["beacons"]
+    assert isinstance(beacons, dict) and sorted(beacons) == ["b01", "b02", "b03"]
+    for b in beacons.values():
+        assert b["alive"] is True
+        assert b["samples"] > 0 and 0 <= b["rssi_age_s"] < 1.0
+    assert isinstance(snap["position"], list) and len(snap["position"]) == 3
+
+    assert command(h, s, "resume").stdout.strip() == "NAVIGATING"
+    assert command(h, s, "land").stdout.strip() == "LANDING"
+    after_land = command(h, s, "resume")
+    assert after_land.returncode == 1 and after_land.stdout.strip() in ("LANDING", "LANDED")
+
+
+def test_status_live_view_renders_until_interrupted(mission: tuple[Harness, Path]) -> None:
+    h, s = mission
+    view = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "status", "--scenario", str(s),
+         "--connect", h.endpoint, "--rate", "4"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        h.wait_state("a few states", lambda st: st.seq > 30)
+        assert command(h, s, "start").returncode == 0
+        h.wait_state("the drone navigating", lambda st: st.mode == "NAVIGATING")
+        h.wait_state("a few more states", lambda st: st.seq > 60)
+    finally:
+        view.send_signal(signal.SIGINT)
+        out, err = view.communicate(timeout=20)
+    assert view.returncode == 0, err
+    assert "mission op" in out and "NAVIGATING" in out
+    for b in ("b01", "b02", "b03"):
+        assert b in out
+
+
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
+    no_target = run_module("groundstation", "command", "start")
+    assert no_target.returncode == 2 and "--mission" in no_target.stderr
+    bad_name = run_module("groundstation", "command", "start", "--mission", "a/b")
+    assert bad_name.returncode == 2 and len(bad_name.stderr.strip().splitlines()) == 1
+    unknown = run_module("groundstation", "command", "fly", "--mission", "m")
+    assert unknown.returncode == 2 and "invalid choice" in unknown.stderr
+    nobody = run_module(
+        "groundstation", "command", "start", "--mission", "nobody", "--timeout", "0.5"
+    )
+    assert nobody.returncode == 1 and "not heard" in nobody.stderr
+
+
+def state(mode: str, x: float = 0.0, y: float = 0.0) -> bytes:
+    return encode(
+        DroneState(
+            drone="d1", seq=1, stamp_ns=2_000_000_000, position=(x, y, 5.0),
+            heading_rad=0.0, speed_mps=0.5, mode=mode, dropped={"rssi/decode": 2},
+        )
+    )  # fmt: skip
+
+
+def test_status_board_ratio_ages_and_bad_payloads() -> None:
+    board = StatusBoard("m", "d1")
+    board.on_state(state("NAVIGATING", x=1.0, y=0.0), now=10.0)
+    estimate = DroneEstimate(
+        drone="d1",
+        seq=1,
+        stamp_ns=2_000_000_000,
+        beacons=(
+            BeaconEstimate(beacon="b01", range_m=1.0, range_rate_mps=0.0, position=(-1.0, 0.0)),
+            BeaconEstimate(beacon="b02", range_m=1.0, range_rate_mps=0.0, position=(1.0, 0.0)),
+        ),
+    )
+    board.on_estimate(encode(estimate), now=10.0)
+    sample = RssiSample(beacon="b01", seq=0, stamp_ns=1, rssi_dbm=-55.0)
+    board.on_rssi("b01", encode(sample), now=10.5)
+    board.on_alive("beacon", "b01", True)
+    board.on_alive("beacon", "b02", False)
+    board.on_rssi("b02", b"{oops", now=10.6)
+    snap = board.snapshot(now=11.0)
+    # Drone at (1, 0); estimates at (-1, 0) and (1, 0): circle r = 1, farthest 2 m away.
+    assert snap["ratio"] == pytest.approx(2.0)
+    assert snap["estimate"] == {"center": [0.0, 0.0], "radius_m": 1.0}
+    beacons = snap["beacons"]
+    assert beacons["b01"]["rssi_age_s"] == pytest.approx(0.5)
+    assert beacons["b01"]["alive"] is True and beacons["b02"]["alive"] is False
+    assert beacons["b02"]["rssi_age_s"] is None
+    assert snap["bad_payloads"] == 1 and snap["dropped"] == {"rssi/decode": 2}
