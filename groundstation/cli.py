@@ -23,28 +23,49 @@ refused); 2 bad input (one line names the file, the key and what is wrong)."""
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    from groundstation.simulate import run_simulate
+    from groundstation.recording.reproduce import is_mcap, recorded_mission
+    from groundstation.simulate import run_simulate, run_simulate_scenario
 
-    return run_simulate(args.scenario, strategy=args.strategy, seed=args.seed, json_only=args.json)
+    if not is_mcap(args.scenario):
+        return run_simulate(
+            args.scenario, strategy=args.strategy, seed=args.seed, json_only=args.json
+        )
+    recorded = recorded_mission(args.scenario)
+    return run_simulate_scenario(
+        recorded.scenario(args.seed),
+        strategy=args.strategy or recorded.str_override("strategy"),
+        json_only=args.json,
+    )
 
 
 def _run(args: argparse.Namespace) -> int:
     from groundstation.launcher import run_mission
+    from groundstation.recording.reproduce import is_mcap, recorded_mission
 
+    scenario, strategy, seed = args.scenario, args.strategy, args.seed
+    time_scale, per_process = args.time_scale, args.beacons_per_process
+    if is_mcap(args.scenario):
+        recorded = recorded_mission(args.scenario)
+        scenario = recorded.write_scenario(args.out / f"{args.scenario.stem}-scenario")
+        strategy = strategy or recorded.str_override("strategy")
+        seed = seed if seed is not None else recorded.int_override("seed")
+        time_scale = time_scale or recorded.float_override("time_scale")
+        per_process = per_process or recorded.int_override("beacons_per_process")
     return run_mission(
-        args.scenario,
-        time_scale=args.time_scale,
+        scenario,
+        time_scale=time_scale or 1.0,
         out_dir=args.out,
         json_only=args.json,
-        strategy=args.strategy,
-        seed=args.seed,
-        beacons_per_process=args.beacons_per_process,
+        strategy=strategy,
+        seed=seed,
+        beacons_per_process=per_process or 1,
         report=args.report,
     )
 
 
 def _record(args: argparse.Namespace) -> int:
     from groundstation.recording.recorder import run_recorder
+    from groundstation.recording.reproduce import parse_override
     from groundstation.recording.sinks import sink_options_from_args
     from shared.clock import clock_from_args
     from shared.session import zenoh_options_from_args
@@ -57,6 +78,7 @@ def _record(args: argparse.Namespace) -> int:
         clock=clock_from_args(args),
         parent_pid=args.parent_pid,
         sink_options=sink_options_from_args(args),
+        overrides=dict(parse_override(item) for item in args.override),
     )
 
 
@@ -185,23 +207,35 @@ def _operator_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) 
 
 def _mission_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     sim = sub.add_parser("simulate", help="the whole mission in one process, deterministic")
-    sim.add_argument("scenario", type=Path, help="scenario TOML file")
+    sim.add_argument(
+        "scenario", type=Path, help="scenario TOML file, or a recording (.mcap) to fly again"
+    )
     sim.add_argument("--strategy", default=None, help="strategy instead of the scenario's")
     sim.add_argument("--seed", type=int, default=None, help="seed instead of the scenario's")
     sim.add_argument("--json", action="store_true", help="print only the JSON result")
     sim.set_defaults(func=_simulate)
 
     run = sub.add_parser("run", help="the mission as separate processes over Zenoh")
-    run.add_argument("scenario", type=Path, help="scenario TOML file")
     run.add_argument(
-        "--time-scale", type=float, default=1.0, help="mission time runs S times wall time"
+        "scenario", type=Path, help="scenario TOML file, or a recording (.mcap) to fly again"
+    )
+    run.add_argument(
+        "--time-scale",
+        type=float,
+        default=None,
+        metavar="S",
+        help="mission time runs S times wall time (default 1, or the recording's)",
     )
     run.add_argument("--out", type=Path, default=Path("logs"), help="folder for the MCAP file")
     run.add_argument("--json", action="store_true", help="print only the JSON result")
     run.add_argument("--strategy", default=None, help="strategy instead of the scenario's")
     run.add_argument("--seed", type=int, default=None, help="seed instead of the scenario's")
     run.add_argument(
-        "--beacons-per-process", type=int, default=1, metavar="K", help="host K beacons per process"
+        "--beacons-per-process",
+        type=int,
+        default=None,
+        metavar="K",
+        help="host K beacons per process (default 1)",
     )
     run.add_argument(
         "--no-report",
@@ -222,6 +256,13 @@ def _recording_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     record.add_argument("--mission", required=True, help="mission name")
     record.add_argument("--out", type=Path, required=True, help="MCAP file to write")
     record.add_argument("--scenario", type=Path, default=None, help="scenario (attached)")
+    record.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a flag that changed the mission (e.g. strategy=paper), kept in the metadata",
+    )
     add_zenoh_arguments(record)
     add_clock_arguments(record)
     add_lifecycle_arguments(record)

@@ -37,9 +37,10 @@ from pathlib import Path
 
 import zenoh
 
+from drone.core import Mode
 from groundstation.command import CommandError, send_command
 from groundstation.processes import Child, stop_all
-from groundstation.recording.readback import Recording, read_mission
+from groundstation.recording.readback import RecordingFacts, read_mission
 from shared.clock import MissionClock
 from shared.errors import MessageError, RangecoverError
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
@@ -263,6 +264,8 @@ class Launch:
         t0 = time.monotonic()
 
         record = ["record", "--mission", self.mission, "--out", str(self.mcap_path)]
+        for key, value in self._overrides().items():
+            record += ["--override", f"{key}={value}"]
         self._spawn("recorder", "groundstation", [*record, *scenario_args[:2], *common])
         if not self._wait_tokens(live, alive_now, {alive(self.mission, "recorder", RECORDER_ID)}):
             return EXIT_GOAL_FAILED
@@ -328,7 +331,7 @@ class Launch:
                     return EXIT_GOAL_FAILED
                 continue
             last_heard = now
-            if start_ns is None and newest.mode != "IDLE":
+            if start_ns is None and newest.mode != Mode.IDLE:
                 start_ns = newest.stamp_ns
             if newest.mode != last_mode:
                 self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
@@ -337,9 +340,19 @@ class Launch:
             if newest.goal_reached:
                 return EXIT_OK
             if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
-                return EXIT_OK if newest.mode == "FOLLOWING" else EXIT_GOAL_FAILED
+                return EXIT_OK if newest.mode == Mode.FOLLOWING else EXIT_GOAL_FAILED
         self.failure = "interrupted"
         return EXIT_GOAL_FAILED
+
+    def _overrides(self) -> dict[str, str]:
+        """The flags that change the mission, for the recording's metadata."""
+        given = {
+            "strategy": self.strategy,
+            "seed": self.seed,
+            "time_scale": self.time_scale,
+            "beacons_per_process": max(len(g) for g in self.groups) if self.groups else None,
+        }
+        return {k: str(v) for k, v in given.items() if v is not None}
 
     # -- children ------------------------------------------------------------------------
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:
@@ -463,7 +476,7 @@ def _status_text(state: DroneState, half_fov_tan: float) -> str:
     )
 
 
-def _summary(mission: str, r: MissionResult, info: Recording, mcap: Path, logs: Path) -> str:
+def _summary(mission: str, r: MissionResult, info: RecordingFacts, mcap: Path, logs: Path) -> str:
     x, y, z = r.final_position
     cx, cy = r.optimal_center
     lost = sum(info.seq_gaps.values())

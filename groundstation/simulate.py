@@ -217,6 +217,13 @@ def run_simulate(
 ) -> int:
     """The ``simulate`` subcommand; RangecoverError (bad input) propagates to the CLI."""
     scenario = load_scenario(scenario_path, seed)
+    return run_simulate_scenario(scenario, strategy, json_only)
+
+
+def run_simulate_scenario(
+    scenario: Scenario, strategy: str | None = None, json_only: bool = False
+) -> int:
+    """``simulate`` of a scenario already loaded (e.g. from a recording's attachment)."""
     bar = None
     progress: Progress | None = None
     if not json_only and sys.stderr.isatty():

@@ -15,9 +15,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from groundstation.recording.foxglove import FoxgloveSink, FoxgloveViews
 from groundstation.recording.metadata import write_header
+from groundstation.recording.split import SplittingSink
 from groundstation.recording.topics import LivelinessChange
 from groundstation.recording.writer import McapSink
 from shared import keys
@@ -137,9 +139,20 @@ def write_mission(
     scenario_file: Path | None = None,
     extra: Callable[[McapSink], None] | None = None,
     chunk_size: int = 1 << 20,
+    idle_s: float = 0.0,
+    split_s: float | None = None,
 ) -> Path:
-    """Write the synthetic mission to ``path`` (see the module doc)."""
-    inner = McapSink(path, chunk_size=chunk_size, flush_interval_s=None, fsync=False)
+    """Write the synthetic mission to ``path`` (see the module doc; ``split_s``: as parts
+    ``<stem>_000.mcap``, … of that much log time each). ``idle_s``: the drone
+    is brought up that long (mission time) before it is started: IDLE at its start pose,
+    the beacons publishing, no estimate yet; then the same mission, ``idle_s`` later."""
+    idle_ns = round(idle_s * NS)
+    options: dict[str, Any] = {"chunk_size": chunk_size, "flush_interval_s": None, "fsync": False}
+    inner: McapSink | SplittingSink = (
+        McapSink(path, **options)
+        if split_s is None
+        else SplittingSink(path, split_duration_s=split_s, **options)
+    )
     sink = FoxgloveSink(inner, FoxgloveViews(MISSION, math.pi / 2)) if foxglove else inner
     if scenario_file is None:
         scenario_file = path.with_suffix(".toml")
@@ -153,23 +166,25 @@ def write_mission(
         log = LogRecord(role="drone", id="d1", stamp_ns=0, level=2, message="take-off")
         sink.write(keys.log(MISSION, "drone", "d1"), LogRecord, encode(log), 0, 0)
         seqs = {ident: 0 for ident in TARGETS}
-        for k in range(DURATION_NS // STEP_NS + 1):
+        for k in range((DURATION_NS + idle_ns) // STEP_NS + 1):
             t = k * STEP_NS
-            pos = flight(t)
+            flown = t - idle_ns
+            pos = flight(max(flown, 0))
             for ident, xy in TARGETS.items():
                 seq = seqs[ident]
                 seqs[ident] += 1
-                if ident == "b2" and seq in (50, 51):
+                rel = seq - idle_ns // STEP_NS  # losses and repeats: in mission time
+                if ident == "b2" and rel in (50, 51):
                     continue
                 sample = RssiSample(beacon=ident, seq=seq, stamp_ns=t, rssi_dbm=rssi_at(pos, xy))
                 payload = encode(sample)
                 topic = keys.beacon_rssi(MISSION, ident)
                 sink.write(topic, RssiSample, payload, t + DELAY_NS, t)
-                if ident == "b3" and seq == 10:
+                if ident == "b3" and rel == 10:
                     sink.write(topic, RssiSample, payload, t + DELAY_NS, t)
                 truth = Truth(id=ident, stamp_ns=t, position=xy)
                 sink.write(keys.truth_beacon(MISSION, ident), Truth, encode(truth), t, t)
-            mode = mode_at(t)
+            mode = "IDLE" if flown < 0 else mode_at(flown)
             state = DroneState(
                 drone="d1",
                 seq=k,
@@ -195,15 +210,16 @@ def write_mission(
                         beacon=ident,
                         range_m=math.hypot(pos[0] - x, pos[1] - y),
                         range_rate_mps=0.0,
-                        position=(x + 0.1, y) if t >= 5 * NS else None,
+                        position=(x + 0.1, y) if flown >= 5 * NS else None,
                     )
                     for ident, (x, y) in TARGETS.items()
                 ),
-                center=(0.1, 0.0) if t >= 5 * NS else None,
-                radius_m=2.0 if t >= 5 * NS else None,
+                center=(0.1, 0.0) if flown >= 5 * NS else None,
+                radius_m=2.0 if flown >= 5 * NS else None,
             )
             sink.write(keys.drone_estimate(MISSION, "d1"), DroneEstimate, encode(estimate), t, t)
         if extra is not None:
+            assert isinstance(inner, McapSink)
             extra(inner)
         sink.add_metadata("recorder", {"decode": "0"})
     return path

@@ -15,8 +15,9 @@ from groundstation.analysis.analyze import PLOT_FILES, analyze_file, run_analyze
 from groundstation.cli import main as cli_main
 from groundstation.recording.writer import McapSink, RawSchema
 from shared.messages import RssiSample, encode
+from shared.result import result_json
 from tests.mission_harness import run_module
-from tests.synthetic import l_shaped, rssi_counts, write_mission
+from tests.synthetic import l_shaped, write_mission
 from tests.test_plots import assert_png_with_content
 
 STEP_S = 0.1
@@ -62,7 +63,8 @@ def test_coverage_and_tracking(analysed: tuple[dict[str, Any], Path]) -> None:
 def test_beacon_rates_losses_and_delays(analysed: tuple[dict[str, Any], Path]) -> None:
     m, _ = analysed
     per = m["beacons"]["per_beacon"]
-    assert {b: p["received"] for b, p in per.items()} == rssi_counts()
+    # RSSI stamped within the mission (0-13 s, the goal) only; the file goes on to 20 s
+    assert {b: p["received"] for b, p in per.items()} == {"b1": 131, "b2": 129, "b3": 132}
     assert {b: p["lost"] for b, p in per.items()} == {"b1": 0, "b2": 2, "b3": 0}
     assert {b: p["duplicates"] for b, p in per.items()} == {"b1": 0, "b2": 0, "b3": 1}
     assert per["b1"]["rate_hz"] == pytest.approx(10.0)
@@ -138,7 +140,7 @@ def test_the_span_starts_out_of_idle_and_ends_at_the_goal_or_the_duration(tmp_pa
     doc = {"mission": {"duration_s": 5.0}, "targets": {"count": 2}}
     data = MissionData(tmp_path, "m", {}, parse_scenario(doc), "", 0)
     for k in range(100):
-        data.state_t.append(k * 0.1)
+        data.state_ns.append(k * 100_000_000)
         data.state_mode.append("IDLE" if k < 20 else "NAVIGATING")
         data.state_goal.append(0)
     span = mission_span(data)
@@ -182,3 +184,74 @@ def test_bad_input_from_the_command_line_has_no_traceback(tmp_path: Path) -> Non
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
     assert "recover" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+RECORDING_FACTS = ("file", "messages", "start_s")
+"""Facts of the file, not of the mission: its name, its size, and where in it the mission
+starts (mission time as recorded)."""
+
+
+def assert_same_numbers(a: Any, b: Any, where: str = "metrics") -> None:
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and sorted(a) == sorted(b), where
+        for key in a:
+            assert_same_numbers(a[key], b[key], f"{where}.{key}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_numbers(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and not isinstance(b, bool):
+        assert b == pytest.approx(a, abs=1e-6), where
+    else:
+        assert a == b, where
+
+
+def test_a_mission_started_30_s_after_bring_up_has_the_same_metrics(tmp_path: Path) -> None:
+    at_once = analyze_file(write_mission(tmp_path / "now" / "syn.mcap"), tmp_path / "a")
+    late = analyze_file(write_mission(tmp_path / "late" / "syn.mcap", idle_s=30.0), tmp_path / "b")
+    assert (at_once["start_s"], late["start_s"]) == (0.0, pytest.approx(30.0))
+    assert late["messages"] > at_once["messages"]
+    for fact in RECORDING_FACTS:
+        at_once.pop(fact), late.pop(fact)
+    assert late["time_to_converge_s"] == pytest.approx(12.0)
+    assert late["final"]["time_s"] == pytest.approx(13.0)
+    assert late["beacons"]["lost"] == 2 and late["beacons"]["duplicates"] == 1
+    assert_same_numbers(at_once, late)
+
+
+def test_the_launcher_reads_the_same_result_from_a_late_start(tmp_path: Path) -> None:
+    from groundstation.recording.readback import read_mission
+
+    results = []
+    for idle in (0.0, 30.0):
+        path = write_mission(tmp_path / f"idle{idle:g}" / "syn.mcap", idle_s=idle)
+        result, facts = read_mission(
+            path, "syn", "d1", duration_s=20.0, camera_fov_rad=math.pi / 2, strategy="x"
+        )
+        assert result is not None and facts.span is not None
+        assert facts.span.start_ns == round(idle * 1e9)
+        results.append(result)
+    assert results[1].time_to_converge_s == pytest.approx(12.0)
+    assert_same_numbers(json.loads(result_json(results[0])), json.loads(result_json(results[1])))
+
+
+def test_the_parts_of_a_split_recording_are_one_mission(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    whole = analyze_file(write_mission(tmp_path / "one" / "syn.mcap"), tmp_path / "a")
+    write_mission(tmp_path / "split" / "syn.mcap", split_s=6.0)
+    parts = sorted((tmp_path / "split").glob("syn_*.mcap"))
+    assert len(parts) == 4
+    by_folder, by_files = tmp_path / "by-folder", tmp_path / "by-files"
+    assert cli_main(["analyze", str(tmp_path / "split"), "--out", str(by_folder)]) == 0
+    assert "(4 parts)" in capsys.readouterr().out
+    shuffled = [str(p) for p in reversed(parts)]
+    assert cli_main(["analyze", *shuffled, "--out", str(by_files)]) == 0
+    assert not (by_files / "comparison.md").exists()
+    for out in (by_folder, by_files):
+        split = json.loads((out / "metrics.json").read_text())
+        assert split.pop("parts") == [str(p) for p in parts]
+        assert split.pop("file") == str(parts[0])
+        expected = json.loads(json.dumps(whole))  # as written: tuples become lists
+        expected.pop("file")
+        assert_same_numbers(expected, split)

@@ -60,12 +60,18 @@ def _steps_bar(total: int) -> Progress | None:
     return update
 
 
-def analyze_file(path: Path, out_dir: Path, *, rerun: bool = False) -> dict[str, Any]:
-    """Analyse one recording into ``out_dir``; returns its metrics."""
-    data = load_mission(path, _bar(f"read {path.name}"))
+def analyze_file(
+    path: Path | Sequence[Path], out_dir: Path, *, rerun: bool = False
+) -> dict[str, Any]:
+    """Analyse one recording (one file, or the parts of a split one in order) into
+    ``out_dir``; returns its metrics."""
+    first = path if isinstance(path, Path) else path[0]
+    data = load_mission(path, _bar(f"read {first.name}"))
     span = mission_span(data)
     tl = build_timeline(data, span)
     metrics = compute_metrics(data, span, tl)
+    if len(data.parts) > 1:
+        metrics["parts"] = [str(p) for p in data.parts]
     if tl is not None:
         metrics["series"] = series_for_json(tl)
     try:
@@ -270,25 +276,37 @@ def _unique_dirs(files: Sequence[Path], out: Path) -> list[Path]:
 
 
 def run_analyze(files: Sequence[Path], out_dir: Path | None = None, rerun: bool = False) -> int:
-    """The ``analyze`` subcommand (bad input raises RangecoverError: exit 2)."""
-    files = [Path(f) for f in files]
-    if len(files) == 1:
-        out = out_dir or files[0].with_name(files[0].stem + "-analysis")
-        metrics = analyze_file(files[0], out, rerun=rerun)
+    """The ``analyze`` subcommand (bad input raises RangecoverError: exit 2). The parts of
+    a split recording (given one by one, or as their folder) are one mission."""
+    from groundstation.recording.parts import group_parts
+
+    missions = group_parts([Path(f) for f in files])
+    firsts = [parts[0] for parts in missions]
+    if len(missions) == 1:
+        out = out_dir or _default_out(missions[0])
+        metrics = analyze_file(missions[0], out, rerun=rerun)
         _announce(metrics, out)
         return 0
-    out = out_dir or files[0].with_name("comparison")
+    out = out_dir or firsts[0].with_name("comparison")
     all_metrics = []
-    for f, sub in zip(files, _unique_dirs(files, out), strict=True):
-        metrics = analyze_file(f, sub, rerun=rerun)
+    for parts, sub in zip(missions, _unique_dirs(firsts, out), strict=True):
+        metrics = analyze_file(parts, sub, rerun=rerun)
         _announce(metrics, sub)
         all_metrics.append(metrics)
     _write(out / "comparison.md", comparison_table(all_metrics))
     _write(
         out / "comparison.json", json.dumps(_clean(comparison_rows(all_metrics)), indent=2) + "\n"
     )
-    print(f"analyze: comparison of {len(files)} recordings in {out / 'comparison.md'}")
+    print(f"analyze: comparison of {len(missions)} recordings in {out / 'comparison.md'}")
     return 0
+
+
+def _default_out(parts: Sequence[Path]) -> Path:
+    first = parts[0]
+    if len(parts) == 1:
+        return first.with_name(first.stem + "-analysis")
+    base = first.stem.rsplit("_", 1)[0]
+    return first.with_name(base + "-analysis")
 
 
 def _announce(metrics: dict[str, Any], out: Path) -> None:
@@ -299,5 +317,6 @@ def _announce(metrics: dict[str, Any], out: Path) -> None:
         f"analyze: {metrics['file']}: mission {metrics['mission']},"
         f" converged {'yes' if metrics['converged'] else 'no'}"
         + (f", final ratio {ratio:.4f}" if ratio is not None else "")
+        + (f" ({len(metrics['parts'])} parts)" if metrics.get("parts") else "")
         + f"; report {out / REPORT_FILE}"
     )

@@ -10,21 +10,23 @@ beacons fits in memory.
 
 from __future__ import annotations
 
+import json
 import tomllib
 from array import array
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from groundstation.recording.metadata import OVERRIDES_KEY
 from groundstation.recording.reading import (
     MISSION,
     MISSION_METADATA,
     RECORDER_METADATA,
-    Recording,
+    IndexedRecording,
     classify_all,
     foreign_note,
     open_recording,
@@ -80,7 +82,7 @@ class MissionData:
     scenario_note: str
     messages: int
     drone_id: str | None = None
-    state_t: array[float] = field(default_factory=lambda: array("d"))
+    state_ns: array[int] = field(default_factory=lambda: array("q"))
     state_x: array[float] = field(default_factory=lambda: array("d"))
     state_y: array[float] = field(default_factory=lambda: array("d"))
     state_z: array[float] = field(default_factory=lambda: array("d"))
@@ -88,6 +90,10 @@ class MissionData:
     state_max_range: array[float] = field(default_factory=lambda: array("d"))
     state_goal: array[int] = field(default_factory=lambda: array("b"))
     state_mode: list[str] = field(default_factory=list)
+    state_dropped: array[int] = field(default_factory=lambda: array("q"))
+    """Inputs the drone had dropped so far (all reasons), per state."""
+    state_stale: array[int] = field(default_factory=lambda: array("q"))
+    """Control ticks held for stale RSSI so far, per state."""
     truth_drone_t: array[float] = field(default_factory=lambda: array("d"))
     truth_drone_x: array[float] = field(default_factory=lambda: array("d"))
     truth_drone_y: array[float] = field(default_factory=lambda: array("d"))
@@ -100,6 +106,8 @@ class MissionData:
     bad_payloads: Counter[str] = field(default_factory=Counter)
     skipped: str | None = None
     """One line naming the foreign topics skipped, if any."""
+    parts: tuple[Path, ...] = ()
+    """The files read, in order (several: the parts of a split recording)."""
 
     @property
     def camera_fov_rad(self) -> float:
@@ -110,6 +118,46 @@ class MissionData:
         if series is None:
             series = self.beacons[ident] = BeaconSeries()
         return series
+
+    @property
+    def state_t(self) -> np.ndarray:
+        """Stamps of the drone's states in seconds of mission time (as recorded)."""
+        return np.asarray(self.state_ns, dtype=float) / _NS
+
+    def add_state(self, s: DroneState) -> None:
+        self.drone_id = s.drone
+        self.state_ns.append(s.stamp_ns)
+        x, y, z = s.position
+        self.state_x.append(x)
+        self.state_y.append(y)
+        self.state_z.append(z)
+        self.state_heading.append(s.heading_rad)
+        self.state_max_range.append(np.nan if s.max_range_m is None else s.max_range_m)
+        self.state_goal.append(1 if s.goal_reached else 0)
+        self.state_mode.append(s.mode)
+        self.state_dropped.append(sum(s.dropped.values()))
+        self.state_stale.append(s.dropped.get("tick/stale", 0))
+
+    def add_estimate(self, e: DroneEstimate) -> None:
+        t = e.stamp_ns / _NS
+        self.est_t.append(t)
+        self.est_radius.append(np.nan if e.radius_m is None else e.radius_m)
+        for b in e.beacons:
+            series = self.beacon(b.beacon)
+            series.est_t.append(t)
+            series.est_range.append(b.range_m)
+            x, y = (np.nan, np.nan) if b.position is None else b.position
+            series.est_x.append(x)
+            series.est_y.append(y)
+
+    def add_drone_truth(self, tr: Truth) -> bool:
+        if len(tr.position) != 3:
+            return False
+        self.truth_drone_t.append(tr.stamp_ns / _NS)
+        self.truth_drone_x.append(tr.position[0])
+        self.truth_drone_y.append(tr.position[1])
+        self.truth_drone_z.append(tr.position[2])
+        return True
 
     def has_truth(self) -> bool:
         return any(len(b.truth_t) for b in self.beacons.values())
@@ -141,14 +189,31 @@ class AnalysisError(RangecoverError):
         super().__init__(f"{path}: {reason}")
 
 
-def scenario_of(recording: Recording) -> tuple[Scenario | None, str]:
-    """The scenario attached to the recording, parsed; else None and why."""
+def recorded_overrides(metadata: dict[str, dict[str, str]]) -> dict[str, str]:
+    """The flags that changed the mission (``--strategy``, ``--seed``, …) as recorded."""
+    text = metadata.get(MISSION_METADATA, {}).get(OVERRIDES_KEY)
+    if not text:
+        return {}
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError:
+        return {}
+    return {str(k): str(v) for k, v in value.items()} if isinstance(value, dict) else {}
+
+
+def scenario_of(recording: IndexedRecording) -> tuple[Scenario | None, str]:
+    """The scenario attached to the recording, parsed, with the recorded seed override;
+    else None and why."""
+    seed = recorded_overrides(recording.metadata).get("seed")
     for attached in recording.attachments:
         if attached.media_type == "application/toml" or attached.name.endswith(".toml"):
             source = f"{recording.path}:{attached.name}"
             try:
                 doc = tomllib.loads(attached.data.decode("utf-8"))
-                return parse_scenario(doc, source), f"attached {attached.name}"
+                scenario = parse_scenario(doc, source)
+                if seed is not None and seed.lstrip("-").isdigit():
+                    scenario = scenario.with_seed(int(seed))
+                return scenario, f"attached {attached.name}"
             except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
                 return None, f"attached scenario {attached.name} unreadable: {exc}"
             except RangecoverError as exc:
@@ -156,166 +221,127 @@ def scenario_of(recording: Recording) -> tuple[Scenario | None, str]:
     return None, "no scenario attached (camera φ = π/2 assumed)"
 
 
-def load_mission(path: Path | str, progress_factory: ProgressFactory | None = None) -> MissionData:
-    """Read ``path`` (see the module doc); RecordingReadError if it cannot be read."""
-    recording = open_recording(path)
-    progress = None if progress_factory is None else progress_factory(recording.message_count)
-    if recording.mission is None:
-        raise AnalysisError(path, "no rangecover mission in this file (no metadata, no topics)")
-    scenario, note = scenario_of(recording)
+def load_mission(
+    path: Path | str | Sequence[Path], progress_factory: ProgressFactory | None = None
+) -> MissionData:
+    """Read ``path`` (see the module doc), or the parts of one split recording in order
+    (one mission: metadata merged, later parts' records win); RecordingReadError if a
+    file cannot be read."""
+    paths = [Path(path)] if isinstance(path, str | Path) else [Path(p) for p in path]
+    parts = [open_recording(p) for p in paths]
+    first = parts[0]
+    total = sum(r.message_count for r in parts)
+    progress = None if progress_factory is None else progress_factory(total)
+    if first.mission is None:
+        raise AnalysisError(paths[0], "no rangecover mission in this file (no metadata, no topics)")
+    scenario, note = scenario_of(first)
+    metadata: dict[str, dict[str, str]] = {}
+    for r in parts:
+        for name, record in r.metadata.items():
+            metadata.setdefault(name, {}).update(record)
     data = MissionData(
-        path=recording.path,
-        mission=recording.mission,
-        metadata=recording.metadata,
+        path=first.path,
+        mission=first.mission,
+        metadata=metadata,
         scenario=scenario,
         scenario_note=note,
-        messages=recording.message_count,
+        messages=total,
+        parts=tuple(r.path for r in parts),
     )
-    kinds = classify_all(recording)
-    data.skipped = foreign_note(recording, kinds)
-    handlers: dict[int, Callable[[Any], None]] = {}
-    for cid, kind in kinds.items():
-        if kind.kind == MISSION and kind.message_type is not None:
-            handler = _handler(data, recording.channels[cid].topic, kind.message_type)
-            if handler is not None:
-                handlers[cid] = handler
+    notes = []
     done = 0
-    for message in stream_messages(recording):
-        done += 1
-        if progress is not None and done % 4096 == 0:
-            progress(4096)
-        handle = handlers.get(message.channel_id)
-        if handle is not None:
-            handle(message)
+    for recording in parts:
+        kinds = classify_all(recording)
+        if (foreign := foreign_note(recording, kinds)) is not None:
+            notes.append(foreign)
+        handlers: dict[int, Callable[[Any], None]] = {}
+        for cid, kind in kinds.items():
+            if kind.kind == MISSION and kind.message_type is not None:
+                handler = _handler(data, recording.channels[cid].topic, kind.message_type)
+                if handler is not None:
+                    handlers[cid] = handler
+        for message in stream_messages(recording):
+            done += 1
+            if progress is not None and done % 4096 == 0:
+                progress(4096)
+            handle = handlers.get(message.channel_id)
+            if handle is not None:
+                handle(message)
+    data.skipped = "; ".join(dict.fromkeys(notes)) or None
     if progress is not None:
         progress(done % 4096)
     return data
 
 
+Fold = Callable[[Any, Any], bool | None]
+"""Takes a decoded message and its MCAP record; returns False if it is unusable."""
+
+
+def _counted(
+    bad: Counter[str], topic: str, message_type: type, fold: Fold
+) -> Callable[[Any], None]:
+    """Decode each record's payload as ``message_type`` and fold it in; a payload that does
+    not decode, or that ``fold`` rejects, is counted in ``bad[topic]``."""
+
+    def handle(m: Any) -> None:
+        try:
+            value: Any = decode(message_type, m.data)
+        except MessageError:
+            bad[topic] += 1
+            return
+        if fold(value, m) is False:
+            bad[topic] += 1
+
+    return handle
+
+
 def _handler(data: MissionData, topic: str, message_type: type) -> Callable[[Any], None] | None:
     chunks = chunks_after_prefix(data.mission, topic) or []
-    bad = data.bad_payloads
+    fold = _fold_for(data, chunks, message_type)
+    return None if fold is None else _counted(data.bad_payloads, topic, message_type, fold)
 
+
+def _fold_for(data: MissionData, chunks: list[str], message_type: type) -> Fold | None:
     if message_type is RssiSample:
-        series = data.beacon(chunks[1])
-        append_t, append_dbm = series.rssi_t.append, series.rssi_dbm.append
-        append_seq, append_delay = series.seq.append, series.delay_ns.append
-
-        def on_rssi(m: Any) -> None:
-            try:
-                s = decode(RssiSample, m.data)
-            except MessageError:
-                bad[topic] += 1
-                return
-            append_t(s.stamp_ns / _NS)
-            append_dbm(s.rssi_dbm)
-            append_seq(s.seq)
-            append_delay(m.log_time - m.publish_time)
-
-        return on_rssi
-
+        return _rssi_fold(data.beacon(chunks[1]))
     if message_type is DroneState:
-
-        def on_state(m: Any) -> None:
-            try:
-                s = decode(DroneState, m.data)
-            except MessageError:
-                bad[topic] += 1
-                return
-            data.drone_id = s.drone
-            data.state_t.append(s.stamp_ns / _NS)
-            x, y, z = s.position
-            data.state_x.append(x)
-            data.state_y.append(y)
-            data.state_z.append(z)
-            data.state_heading.append(s.heading_rad)
-            data.state_max_range.append(np.nan if s.max_range_m is None else s.max_range_m)
-            data.state_goal.append(1 if s.goal_reached else 0)
-            data.state_mode.append(s.mode)
-
-        return on_state
-
+        return lambda s, _m: data.add_state(s)
     if message_type is DroneEstimate:
-
-        def on_estimate(m: Any) -> None:
-            try:
-                e = decode(DroneEstimate, m.data)
-            except MessageError:
-                bad[topic] += 1
-                return
-            t = e.stamp_ns / _NS
-            data.est_t.append(t)
-            data.est_radius.append(np.nan if e.radius_m is None else e.radius_m)
-            for b in e.beacons:
-                series = data.beacon(b.beacon)
-                series.est_t.append(t)
-                series.est_range.append(b.range_m)
-                if b.position is None:
-                    series.est_x.append(np.nan)
-                    series.est_y.append(np.nan)
-                else:
-                    series.est_x.append(b.position[0])
-                    series.est_y.append(b.position[1])
-
-        return on_estimate
-
-    if message_type is Truth:
-        if len(chunks) != 3:
-            return None
+        return lambda e, _m: data.add_estimate(e)
+    if message_type is Truth and len(chunks) == 3:
         if chunks[1] == "beacon":
-            series = data.beacon(chunks[2])
-
-            def on_beacon_truth(m: Any) -> None:
-                try:
-                    tr = decode(Truth, m.data)
-                except MessageError:
-                    bad[topic] += 1
-                    return
-                if len(tr.position) < 2:
-                    bad[topic] += 1
-                    return
-                series.truth_t.append(tr.stamp_ns / _NS)
-                series.truth_x.append(tr.position[0])
-                series.truth_y.append(tr.position[1])
-
-            return on_beacon_truth
-
-        def on_drone_truth(m: Any) -> None:
-            try:
-                tr = decode(Truth, m.data)
-            except MessageError:
-                bad[topic] += 1
-                return
-            if len(tr.position) != 3:
-                bad[topic] += 1
-                return
-            data.truth_drone_t.append(tr.stamp_ns / _NS)
-            data.truth_drone_x.append(tr.position[0])
-            data.truth_drone_y.append(tr.position[1])
-            data.truth_drone_z.append(tr.position[2])
-
-        return on_drone_truth
-
+            return _beacon_truth_fold(data.beacon(chunks[2]))
+        return lambda tr, _m: data.add_drone_truth(tr)
     if message_type is LogRecord:
-
-        def on_log(m: Any) -> None:
-            try:
-                data.logs.append(decode(LogRecord, m.data))
-            except MessageError:
-                bad[topic] += 1
-
-        return on_log
-
+        return lambda r, _m: data.logs.append(r)
     if message_type is LivelinessChange:
-
-        def on_alive(m: Any) -> None:
-            try:
-                data.liveliness.append(decode(LivelinessChange, m.data))
-            except MessageError:
-                bad[topic] += 1
-
-        return on_alive
+        return lambda c, _m: data.liveliness.append(c)
     return None
+
+
+def _rssi_fold(series: BeaconSeries) -> Fold:
+    append_t, append_dbm = series.rssi_t.append, series.rssi_dbm.append
+    append_seq, append_delay = series.seq.append, series.delay_ns.append
+
+    def fold(s: RssiSample, m: Any) -> None:
+        append_t(s.stamp_ns / _NS)
+        append_dbm(s.rssi_dbm)
+        append_seq(s.seq)
+        append_delay(m.log_time - m.publish_time)
+
+    return fold
+
+
+def _beacon_truth_fold(series: BeaconSeries) -> Fold:
+    def fold(tr: Truth, _m: Any) -> bool:
+        if len(tr.position) < 2:
+            return False
+        series.truth_t.append(tr.stamp_ns / _NS)
+        series.truth_x.append(tr.position[0])
+        series.truth_y.append(tr.position[1])
+        return True
+
+    return fold
 
 
 def recorder_drops(data: MissionData) -> dict[str, str]:

@@ -9,10 +9,12 @@ sample put them, the optimum is Welzl's smallest enclosing circle of them, and
 - ``ratio``: ``max_distance / optimal radius`` (1 is the best any position can do);
 - ``covered``: every target inside the camera footprint of radius ``z·tan(φ/2)``.
 
-The mission spans from its *start* (the drone's first state out of IDLE) to its *end*
-(the first state with the goal reached; else the last state within ``duration_s`` of
-the start; else the last state), as ``simulate`` and ``run`` count it: every time
-reported is seconds from the start, and only the span is judged (a recording goes on a
+The mission spans from its *start* (the drone's first state out of IDLE, wherever it
+comes in the recording) to its *end* (the first state with the goal reached; else the
+last state within ``duration_s`` of the start; else the last state), as
+:mod:`groundstation.recording.span` defines it for ``run`` too: every time reported,
+and every plot's time axis, is seconds from the start; only the span is judged (RSSI
+counts and delays included: a recording may begin long before the start and goes on a
 little after the end while the launcher stops its processes).
 
 Shares of time weight each instant by the time to the next one. "After convergence"
@@ -30,22 +32,29 @@ from typing import Any
 
 import numpy as np
 
-from groundstation.analysis.load import MissionData, mission_metadata, recorder_drops
+from groundstation.analysis.load import (
+    MissionData,
+    mission_metadata,
+    recorded_overrides,
+    recorder_drops,
+)
+from groundstation.recording.span import mission_span as recorded_span
 from shared.geometry import smallest_enclosing_circle
 
-CONVERGED_MODES = ("ASCENDING", "HOVERING")
-IDLE = "IDLE"
 WITHIN = 1.1
 """``time_within_10pct_s``: the ratio stays at or below this from then on."""
 
 
 @dataclass(frozen=True)
 class Span:
-    """The mission within the recording, in mission time (s) as recorded."""
+    """The mission within the recording (:mod:`groundstation.recording.span`), in seconds
+    of mission time as recorded."""
 
     start: float
     end: float
     goal: bool
+    stop: float | None = None
+    """When the drone stopped over its centre (ASCENDING or HOVERING), if it did."""
 
     def mask(self, t: np.ndarray) -> np.ndarray:
         eps = 1e-9
@@ -55,26 +64,17 @@ class Span:
 
 def mission_span(data: MissionData) -> Span | None:
     """Start and end of the mission (see the module doc); None without drone data."""
-    t = np.asarray(data.state_t)
-    if len(t) == 0:
+    if len(data.state_ns) == 0:
         track_t, _ = data.drone_track()
         if len(track_t) == 0:
             return None
         return Span(float(track_t[0]), float(track_t[-1]), False)
-    order = np.argsort(t, kind="stable")
-    t = t[order]
-    modes = [data.state_mode[i] for i in order]
-    goals = np.asarray(data.state_goal)[order]
-    moving = [i for i, m in enumerate(modes) if m != IDLE]
-    start = float(t[moving[0]]) if moving else float(t[0])
-    reached = np.nonzero((goals == 1) & (t >= start))[0]
-    if len(reached):
-        return Span(start, float(t[reached[0]]), True)
-    end = float(t[-1])
-    if data.scenario is not None:
-        within = t[t <= start + data.scenario.mission.duration_s + 1e-6]
-        end = float(within[-1]) if len(within) else end
-    return Span(start, end, False)
+    duration = data.scenario.mission.duration_s if data.scenario is not None else None
+    goals = [g == 1 for g in data.state_goal]
+    span = recorded_span(data.state_ns, data.state_mode, goals, duration)
+    assert span is not None
+    stop = None if span.stop_ns is None else span.stop_ns / 1e9
+    return Span(span.start_ns / 1e9, span.end_ns / 1e9, span.goal, stop)
 
 
 @dataclass(frozen=True)
@@ -122,11 +122,12 @@ def build_timeline(data: MissionData, span: Span | None, max_points: int = 1000)
         return None
     t_all, xyz_all = t_all[inside], xyz_all[inside]
     keep = evenly_spaced(len(t_all), max_points)
-    t, drone = t_all[keep], xyz_all[keep]
+    t_rec, drone = t_all[keep], xyz_all[keep]
+    t = t_rec - span.start
     ids = tuple(sorted(b for b, s in data.beacons.items() if len(s.truth_t)))
     targets = np.full((len(t), len(ids), 2), np.nan)
     for j, ident in enumerate(ids):
-        targets[:, j, :] = sample_at(*data.beacons[ident].sorted_truth(), t)
+        targets[:, j, :] = sample_at(*data.beacons[ident].sorted_truth(), t_rec)
     optimal = np.full((len(t), 3), np.nan)
     last_key: bytes | None = None
     last_circle = (np.nan, np.nan, np.nan)
@@ -169,16 +170,11 @@ def _stats(values: Sequence[float] | np.ndarray) -> dict[str, float | None] | No
     }
 
 
-def convergence(data: MissionData, span: Span | None) -> tuple[bool, float | None]:
+def convergence(span: Span | None) -> tuple[bool, float | None]:
     """(goal reached, seconds from the start until the drone stopped over its centre)."""
     if span is None or not span.goal:
         return False, None
-    t = np.asarray(data.state_t)
-    order = np.argsort(t, kind="stable")
-    for i in order:
-        if t[i] >= span.start - 1e-9 and data.state_mode[i] in CONVERGED_MODES:
-            return True, float(t[i] - span.start)
-    return True, None
+    return True, None if span.stop is None else span.stop - span.start
 
 
 def time_within(tl: Timeline, bound: float = WITHIN) -> float | None:
@@ -191,25 +187,27 @@ def time_within(tl: Timeline, bound: float = WITHIN) -> float | None:
     return float(tl.t[first])
 
 
-def beacon_stats(data: MissionData) -> dict[str, Any]:
-    """Per-beacon rate and loss (from seq gaps), and the totals."""
+def beacon_stats(data: MissionData, span: Span | None = None) -> dict[str, Any]:
+    """Per-beacon rate and loss (from seq gaps) of the samples stamped within the span,
+    and the totals."""
     per: dict[str, dict[str, Any]] = {}
     for ident in sorted(data.beacons):
         s = data.beacons[ident]
-        if not len(s.seq):
+        t = np.asarray(s.rssi_t)
+        inside = span.mask(t) if span is not None else np.ones(len(t), dtype=bool)
+        if not inside.any():
             continue
-        seq = np.asarray(s.seq)
+        seq = np.asarray(s.seq)[inside]
+        t = t[inside]
         unique = np.unique(seq)
         expected = int(unique[-1] - unique[0] + 1)
-        t = np.asarray(s.rssi_t)
-        span = float(t.max() - t.min()) if len(t) > 1 else 0.0
+        heard_s = float(t.max() - t.min()) if len(t) > 1 else 0.0
         per[ident] = {
             "received": len(seq),
             "expected": expected,
             "lost": expected - len(unique),
             "duplicates": len(seq) - len(unique),
-            "first_seq": int(unique[0]),
-            "rate_hz": (len(unique) - 1) / span if span > 0 else None,
+            "rate_hz": (len(unique) - 1) / heard_s if heard_s > 0 else None,
         }
     received = sum(p["received"] for p in per.values())
     expected = sum(p["expected"] for p in per.values())
@@ -227,8 +225,17 @@ def beacon_stats(data: MissionData) -> dict[str, Any]:
     }
 
 
-def delivery_delay_ms(data: MissionData) -> dict[str, Any] | None:
-    delays = [np.asarray(s.delay_ns) for s in data.beacons.values() if len(s.delay_ns)]
+def delivery_delay_ms(data: MissionData, span: Span | None = None) -> dict[str, Any] | None:
+    """Delivery delay (recorder's log time − publish time) of the RSSI samples stamped
+    within the span."""
+    delays = [
+        np.asarray(s.delay_ns)[span.mask(np.asarray(s.rssi_t))]
+        if span is not None
+        else np.asarray(s.delay_ns)
+        for s in data.beacons.values()
+        if len(s.delay_ns)
+    ]
+    delays = [d for d in delays if len(d)]
     if not delays:
         return None
     d = np.concatenate(delays) / 1e6
@@ -280,14 +287,17 @@ def after(t: np.ndarray, values: np.ndarray, start: float | None) -> np.ndarray:
 
 def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -> dict[str, Any]:
     """Every metric of the mission as plain JSON values (see the module doc)."""
-    converged, t_conv = convergence(data, span)
+    converged, t_conv = convergence(span)
     meta = mission_metadata(data)
+    overrides = recorded_overrides(data.metadata)
     result: dict[str, Any] = {
         "file": str(data.path),
         "mission": data.mission,
         "scenario": meta.get("scenario_name") or meta.get("scenario") or None,
         "scenario_source": data.scenario_note,
-        "strategy": data.scenario.drone.strategy if data.scenario else None,
+        "strategy": overrides.get("strategy")
+        or (data.scenario.drone.strategy if data.scenario else None),
+        "overrides": overrides,
         "software_version": meta.get("software_version"),
         "messages": data.messages,
         "start_s": None if span is None else span.start,
@@ -300,8 +310,8 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
         "coverage_share": None,
         "tracking_error_m": None,
         "estimate_error_m": None,
-        "beacons": beacon_stats(data),
-        "delivery_delay_ms": delivery_delay_ms(data),
+        "beacons": beacon_stats(data, span),
+        "delivery_delay_ms": delivery_delay_ms(data, span),
         "recorder_dropped": recorder_drops(data),
         "bad_payloads": dict(data.bad_payloads),
         "skipped_topics": data.skipped,

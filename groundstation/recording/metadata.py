@@ -2,9 +2,10 @@
 scenario file as an attachment.
 
 The metadata names the mission, the scenario (file name and SHA-256), the software
-(rangecover, Python, mcap and Zenoh versions), the mission clock, and the Zenoh mode and
-endpoints the recorder was given. It never holds a secret: no configuration file
-content, no ``--zenoh-set`` value (only the keys set), and an endpoint keeps only its
+(rangecover, Python, mcap and Zenoh versions), the mission clock, the flags that changed
+the mission (``overrides``: a JSON object of strings), and the Zenoh mode and endpoints
+the recorder was given. It never holds a secret: no configuration file content, no
+``--zenoh-set`` value (only the keys set), and an endpoint keeps only its
 ``proto/address`` (anything after ``#`` or ``?`` — link options, certificate paths — is
 cut).
 """
@@ -14,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import platform
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from importlib import metadata as importlib_metadata
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from shared.errors import RangecoverError
 from shared.session import ZenohOptions, make_config
 
 METADATA_NAME = MISSION_METADATA
+OVERRIDES_KEY = "overrides"
+"""The flags that changed the mission (``--strategy``, ``--seed``, …), one JSON object."""
 SCENARIO_MEDIA_TYPE = "application/toml"
 
 
@@ -91,6 +94,7 @@ def recording_metadata(
     epoch_ns: int | None = None,
     time_scale: float | None = None,
     scenario_bytes: bytes | None = None,
+    overrides: Mapping[str, str] | None = None,
 ) -> dict[str, str]:
     """The ``rangecover`` metadata record (a superset of the recorder's first one)."""
     import mcap
@@ -114,6 +118,8 @@ def recording_metadata(
         data["time_scale"] = repr(time_scale)
     if zenoh is not None:
         data.update(zenoh_metadata(zenoh))
+    if overrides:
+        data[OVERRIDES_KEY] = json.dumps(dict(overrides), sort_keys=True)
     return data
 
 
@@ -133,6 +139,7 @@ def write_header(
     epoch_ns: int | None = None,
     time_scale: float | None = None,
     log_time: int = 0,
+    overrides: Mapping[str, str] | None = None,
 ) -> None:
     """Write the ``rangecover`` metadata and attach the scenario file (if any) to ``sink``.
 
@@ -148,6 +155,7 @@ def write_header(
             epoch_ns=epoch_ns,
             time_scale=time_scale,
             scenario_bytes=scenario_bytes,
+            overrides=overrides,
         ),
     )
     if scenario is not None and scenario_bytes is not None:

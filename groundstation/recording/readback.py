@@ -1,11 +1,9 @@
 """A mission's result read back from its MCAP file (the official ``mcap`` reader).
 
-The recorded ``DroneState`` stream gives the times: the *start* (its first state in a
-mode other than IDLE), the *stop* (first state in ASCENDING or HOVERING: the strategy
-stopped over the centre) and the *end* (first state with ``goal_reached``, or the last
-state within ``duration_s`` of the start). Times in the result count from the start,
-as in ``simulate`` (which starts at 0). Positions come from the recorded truth: the
-drone's true pose and every beacon's newest true position at the end.
+The recorded ``DroneState`` stream gives the span (:mod:`.span`: start, stop, end);
+times in the result count from the start, as in ``simulate`` (which starts at 0).
+Positions come from the recorded truth: the drone's true pose and every beacon's newest
+true position at the end.
 """
 
 from __future__ import annotations
@@ -16,25 +14,19 @@ from pathlib import Path
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
+from groundstation.recording.span import MissionSpan, mission_span
 from groundstation.recording.writer import RecordingError
-from shared.clock import NS_PER_S
 from shared.errors import MessageError
 from shared.keys import chunks_after_prefix, drone_state, truth_drone
 from shared.messages import DroneState, RssiSample, Truth, decode
 from shared.result import MissionResult, mission_result
 
-STOPPED_MODES = ("ASCENDING", "HOVERING")
-IDLE = "IDLE"
-
 
 @dataclass
-class Recording:
-    """What the launcher needs from a recording."""
+class RecordingFacts:
+    """What the launcher tells of a recording beside the result."""
 
-    start_ns: int | None = None
-    stop_ns: int | None = None
-    goal_ns: int | None = None
-    end_ns: int | None = None
+    span: MissionSpan | None = None
     last_mode: str | None = None
     messages: int = 0
     topics: dict[str, int] = field(default_factory=dict)
@@ -50,11 +42,11 @@ def read_mission(
     duration_s: float,
     camera_fov_rad: float,
     strategy: str,
-) -> tuple[MissionResult | None, Recording]:
+) -> tuple[MissionResult | None, RecordingFacts]:
     """The mission result (None if the drone never started) and the recording's facts."""
     state_topic = drone_state(mission, drone)
     drone_truth_topic = truth_drone(mission, drone)
-    info = Recording()
+    info = RecordingFacts()
     states: list[DroneState] = []
     drone_truth: list[Truth] = []
     beacon_truth: dict[str, list[Truth]] = {}
@@ -84,37 +76,29 @@ def read_mission(
     except (OSError, McapError) as exc:
         raise RecordingError(path, f"cannot be read back: {exc}") from None
     info.seq_gaps = {b: (last - first + 1) - n for b, (first, last, n) in last_seq.items()}
-    states.sort(key=lambda s: s.stamp_ns)
-    for state in states:
-        if info.start_ns is None and state.mode != IDLE:
-            info.start_ns = state.stamp_ns
-        if info.start_ns is None:
-            continue
-        if info.stop_ns is None and state.mode in STOPPED_MODES:
-            info.stop_ns = state.stamp_ns
-        if state.stamp_ns - info.start_ns > round(duration_s * NS_PER_S):
-            break
-        info.end_ns = state.stamp_ns
-        info.last_mode = state.mode
-        if state.goal_reached:
-            info.goal_ns = state.stamp_ns
-            break
-    if info.start_ns is None or info.end_ns is None:
+    span = mission_span(
+        [st.stamp_ns for st in states],
+        [st.mode for st in states],
+        [st.goal_reached for st in states],
+        duration_s,
+    )
+    info.span = span
+    if span is None or not span.started:
         return None, info
-    end = info.end_ns
+    info.last_mode = span.last_mode
+    end = span.end_ns
     pose = _newest(drone_truth, end)
     targets = [_newest(series, end) for series in beacon_truth.values()]
     if pose is None or len(pose.position) != 3 or any(t is None for t in targets):
         return None, info
-    converged = info.goal_ns is not None
-    start = info.start_ns
     x, y, z = pose.position
+    stop = span.stop_ns
     result = mission_result(
-        converged=converged,
-        time_to_converge_s=(
-            (info.stop_ns - start) / NS_PER_S if converged and info.stop_ns is not None else None
-        ),
-        final_time_s=(end - start) / NS_PER_S,
+        converged=span.goal,
+        time_to_converge_s=span.seconds_from_start(stop)
+        if span.goal and stop is not None
+        else None,
+        final_time_s=span.seconds_from_start(end),
         final_position=(x, y, z),
         final_targets=[(t.position[0], t.position[1]) for t in targets if t is not None],
         camera_fov_rad=camera_fov_rad,

@@ -1,7 +1,7 @@
 """Reading a recording back: checks first, then messages, for replay, analysis, recover.
 
 :func:`open_recording` checks that a file is a complete MCAP file and reads its
-summary, metadata and attachments into a :class:`Recording`; an empty file, a file that
+summary, metadata and attachments into a :class:`IndexedRecording`; an empty file, a file that
 is not MCAP, or a truncated one (writer killed: no footer or summary) raises
 :class:`RecordingReadError` with one line that says which and what to do.
 
@@ -76,7 +76,7 @@ class Attached:
 
 
 @dataclass
-class Recording:
+class IndexedRecording:
     """A complete MCAP file's summary, metadata and attachments."""
 
     path: Path
@@ -119,7 +119,7 @@ READ_ERRORS: tuple[type[BaseException], ...] = (
 """What a damaged file can make the mcap reader raise."""
 
 
-def open_recording(path: Path | str) -> Recording:
+def open_recording(path: Path | str) -> IndexedRecording:
     """Check ``path`` and read its summary (see the module doc)."""
     path = Path(path)
     size = check_magic(path)
@@ -147,7 +147,7 @@ def open_recording(path: Path | str) -> Recording:
     stats = summary.statistics
     counts = dict(stats.channel_message_counts) if stats is not None else {}
     total = stats.message_count if stats is not None else 0
-    return Recording(
+    return IndexedRecording(
         path=path,
         size=size,
         summary=summary,
@@ -203,7 +203,7 @@ class ChannelKind:
     reason: str = ""
 
 
-def classify(recording: Recording, channel: Channel) -> ChannelKind:
+def classify(recording: IndexedRecording, channel: Channel) -> ChannelKind:
     """Which kind ``channel`` is (see the module doc), with the reason if foreign."""
     schema = recording.schema_of(channel)
     if is_view_topic(channel.topic):
@@ -221,7 +221,9 @@ def classify(recording: Recording, channel: Channel) -> ChannelKind:
     return ChannelKind(MISSION, wanted)
 
 
-def foreign_note(recording: Recording, kinds: dict[int, ChannelKind], limit: int = 5) -> str | None:
+def foreign_note(
+    recording: IndexedRecording, kinds: dict[int, ChannelKind], limit: int = 5
+) -> str | None:
     """One line naming the foreign topics that are skipped, or None if there are none."""
     foreign = sorted(
         f"{recording.channels[cid].topic} ({k.reason})"
@@ -235,11 +237,11 @@ def foreign_note(recording: Recording, kinds: dict[int, ChannelKind], limit: int
     return f"{recording.path}: skipping {len(foreign)} foreign topic(s): {shown}{more}"
 
 
-def classify_all(recording: Recording) -> dict[int, ChannelKind]:
+def classify_all(recording: IndexedRecording) -> dict[int, ChannelKind]:
     return {cid: classify(recording, ch) for cid, ch in recording.channels.items()}
 
 
-def stream_messages(recording: Recording) -> Iterator[Message]:
+def stream_messages(recording: IndexedRecording) -> Iterator[Message]:
     """Every message in file order (a plain stream read: the fastest)."""
     path = recording.path
     try:
@@ -255,7 +257,7 @@ def stream_messages(recording: Recording) -> Iterator[Message]:
 
 
 def messages_in_time_order(
-    recording: Recording, channel_ids: Iterable[int]
+    recording: IndexedRecording, channel_ids: Iterable[int]
 ) -> Iterator[tuple[Channel, Message]]:
     """The messages of ``channel_ids`` in log-time order (the index of the file)."""
     wanted = set(channel_ids)

@@ -28,6 +28,7 @@ import sys
 import threading
 import time
 from collections import Counter
+from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -254,8 +255,10 @@ def run_recorder(
     parent_pid: int | None = None,
     ident: str = RECORDER_ROLE,
     sink_options: SinkOptions | None = None,
+    overrides: Mapping[str, str] | None = None,
 ) -> int:
-    """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop."""
+    """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop.
+    ``overrides``: the flags that changed the mission, kept in the metadata."""
     check_name("mission", mission)
     clock = clock or MissionClock(time.time_ns())
     camera_fov = _camera_fov(scenario)
@@ -276,6 +279,7 @@ def run_recorder(
                 epoch_ns=clock.epoch_ns,
                 time_scale=clock.time_scale,
                 log_time=clock.stamp_ns(),
+                overrides=overrides,
             )
             recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
             with recorder:

@@ -31,7 +31,7 @@ import zenoh
 from groundstation.recording.reading import (
     MISSION,
     VIEW,
-    Recording,
+    IndexedRecording,
     classify_all,
     foreign_note,
     messages_in_time_order,
@@ -139,7 +139,7 @@ class Replayer:
 
 
 def select_channels(
-    recording: Recording, patterns: Sequence[str] | None
+    recording: IndexedRecording, patterns: Sequence[str] | None
 ) -> tuple[dict[int, bool], str | None]:
     """The channel ids to replay (-> is liveliness) and the note on skipped topics."""
     kinds = classify_all(recording)
@@ -172,7 +172,7 @@ def select_channels(
     return chosen, foreign_note(recording, kinds)
 
 
-def items_of(recording: Recording, channels: dict[int, bool]) -> Iterator[Item]:
+def items_of(recording: IndexedRecording, channels: dict[int, bool]) -> Iterator[Item]:
     for channel, message in messages_in_time_order(recording, channels):
         yield Item(channel.topic, message.data, message.log_time, channels[channel.id])
 
