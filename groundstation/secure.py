@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -360,9 +361,13 @@ def run_certs(
     endpoint: str,
     relay: bool = False,
 ) -> int:
-    """``groundstation certs``: certificates in ``out`` and the configs in ``out/zenoh``."""
+    """``groundstation certs``: certificates in ``out`` and the configs in ``out/zenoh``.
+
+    ``out`` gets a ``.gitignore`` of ``*`` (git never adds the private keys), and a
+    warning is printed when ``out`` is inside a git work tree."""
     names = devices(drone, beacons)
     make_certs(out, names, host=_host_of(endpoint))
+    keep_out_of_git(out)
     for path in write_secure_profile(
         out / "zenoh",
         out.resolve(),
@@ -374,6 +379,32 @@ def run_certs(
     ):
         print(path)
     return 0
+
+
+GITIGNORE = "# private keys: never commit (written by groundstation certs)\n*\n"
+
+
+def keep_out_of_git(out: Path) -> Path | None:
+    """Write ``out/.gitignore`` (``*``); the git work tree ``out`` is in, if any (warned
+    on stderr)."""
+    (out / ".gitignore").write_text(GITIGNORE, encoding="utf-8")
+    tree = git_work_tree(out)
+    if tree is not None:
+        print(
+            f"certs: warning: {out} is inside the git work tree {tree}; its private keys"
+            f" (*.key) are ignored by {out / '.gitignore'}, but keep them off shared disks"
+            " and out of backups of the repository",
+            file=sys.stderr,
+        )
+    return tree
+
+
+def git_work_tree(path: Path) -> Path | None:
+    """The nearest folder at or above ``path`` that holds ``.git`` (a work tree)."""
+    for folder in (path.resolve(), *path.resolve().parents):
+        if (folder / ".git").exists():
+            return folder
+    return None
 
 
 def _host_of(endpoint: str) -> str:

@@ -134,6 +134,10 @@ def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(source, "(file)", MISSING, f"cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            source, "(file)", MISSING, f"is not a text (UTF-8) file: byte {exc.start} is not text"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

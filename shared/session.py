@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import socket
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -42,6 +43,15 @@ RECONNECT_RETRY: dict[str, float] = {
     "period_increase_factor": 1.5,
 }
 """``connect/retry`` of a client on a lossy link (default backoff grows to 4 s)."""
+
+
+_RUST_LOCATION = re.compile(r"\s+at \S+\.rs:\d+\.?\s*$")
+
+
+def zenoh_reason(exc: BaseException) -> str:
+    """A Zenoh error's text without the location in Zenoh's Rust sources it ends with
+    (``… at /root/.cargo/…/borrowed.rs:777.``): that says nothing to a user."""
+    return _RUST_LOCATION.sub("", str(exc)).rstrip()
 
 
 class SessionConfigError(RangecoverError):
@@ -139,7 +149,7 @@ def make_config(options: ZenohOptions) -> zenoh.Config:
             config = zenoh.Config.from_file(str(options.config_file))
         except (OSError, zenoh.ZError, ValueError) as exc:
             raise SessionConfigError(
-                str(options.config_file), f"not a usable Zenoh config: {exc}"
+                str(options.config_file), f"not a usable Zenoh config: {zenoh_reason(exc)}"
             ) from None
     else:
         config = zenoh.Config()
@@ -164,7 +174,7 @@ def _insert(config: zenoh.Config, key: str, value: object) -> None:
     try:
         config.insert_json5(key, json.dumps(value))
     except (zenoh.ZError, ValueError) as exc:
-        raise SessionConfigError(f"zenoh config {key}", str(exc)) from None
+        raise SessionConfigError(f"zenoh config {key}", zenoh_reason(exc)) from None
 
 
 @contextmanager
@@ -175,7 +185,7 @@ def open_session(options: ZenohOptions) -> Iterator[zenoh.Session]:
     try:
         session = zenoh.open(config)
     except zenoh.ZError as exc:
-        raise SessionConfigError("zenoh", f"cannot open session: {exc}") from None
+        raise SessionConfigError("zenoh", f"cannot open session: {zenoh_reason(exc)}") from None
     try:
         yield session
     finally:

@@ -147,3 +147,33 @@ def test_status_board_ratio_ages_and_bad_payloads() -> None:
     assert beacons["b01"]["alive"] is True and beacons["b02"]["alive"] is False
     assert beacons["b02"]["rssi_age_s"] is None
     assert snap["bad_payloads"] == 1 and snap["dropped"] == {"rssi/decode": 2}
+
+
+def test_a_recording_or_binary_as_scenario_and_a_bad_key_expression_are_one_line(
+    tmp_path: Path,
+) -> None:
+    binary = tmp_path / "photo.jpg"
+    binary.write_bytes(b"\xff\xd8\xff\xe0" + bytes(range(256)))
+    for argv in (
+        ["groundstation", "simulate", str(binary)],
+        ["beacon", "--scenario", str(binary), "--all"],
+        ["drone", "--scenario", str(binary)],
+        ["groundstation", "command", "start", "--scenario", str(binary)],
+    ):
+        done = run_module(*argv)
+        assert done.returncode == 2, argv
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and "not a text (UTF-8) file" in lines[0], done.stderr
+    recording = tmp_path / "empty.mcap"
+    from groundstation.recording.writer import McapSink
+
+    with McapSink(recording, flush_interval_s=None):
+        pass
+    bad_key = run_module("groundstation", "replay", str(recording), "--topics", "a//b")
+    lines = bad_key.stderr.strip().splitlines()
+    assert bad_key.returncode == 2 and len(lines) == 1, bad_key.stderr
+    assert "empty chunks" in lines[0] and ".rs:" not in lines[0] and "cargo" not in lines[0]
+    bad_mode = run_module("drone", "--scenario", str(ROOT / "scenarios/fig5.toml"),
+                          "--zenoh-set", 'mode="bogus"')  # fmt: skip
+    lines = bad_mode.stderr.strip().splitlines()
+    assert bad_mode.returncode == 2 and len(lines) == 1 and ".rs:" not in lines[0], lines

@@ -226,3 +226,48 @@ def test_a_restarted_drone_may_ask_for_its_own_truth_only(net: Net) -> None:
     finally:
         drone_session.close()
         gs.close()
+
+
+def test_groundstation_command_with_the_secure_profile(
+    net: Net, drone: dict[str, Any], tmp_path: Path
+) -> None:
+    from tests.mission_harness import run_module
+
+    token_session = net.client(Device("drone", "d1"))
+    token = token_session.liveliness().declare_token(keys.alive(MISSION, "drone", "d1"))
+    try:
+        for device in (Device("groundstation", "gs"), Device("beacon", "b01")):
+            config = tmp_path / f"{device.role}.json5"
+            config.write_text(json.dumps(client_config(net.certs, device, net.endpoint)))
+            done = run_module(
+                "groundstation", "command", "hold", "--mission", MISSION,
+                "--zenoh-config", str(config), "--timeout", "3",
+            )  # fmt: skip
+            if device.role == "groundstation":
+                assert (done.returncode, done.stdout.strip()) == (0, "IDLE"), done.stderr
+            else:  # the access rules let only the ground station command the drone
+                assert done.returncode == 1 and "IDLE" not in done.stdout, done.stderr
+    finally:
+        token.undeclare()
+        token_session.close()
+
+
+def test_certs_output_is_ignored_by_git_and_a_work_tree_is_warned_of(tmp_path: Path) -> None:
+    import subprocess
+
+    from tests.mission_harness import run_module
+
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    inside = run_module("groundstation", "certs", str(repo / "keys"), "--beacon", "b01")
+    assert inside.returncode == 0, inside.stderr
+    assert "inside the git work tree" in inside.stderr and str(repo) in inside.stderr
+    assert (repo / "keys" / "beacon-b01.key").is_file()
+    status = subprocess.run(
+        ["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=all"],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    assert status.stdout == "", "git would add the private keys"
+    outside = run_module("groundstation", "certs", str(tmp_path / "alone"), "--beacon", "b01")
+    assert outside.returncode == 0 and "warning" not in outside.stderr

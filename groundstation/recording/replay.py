@@ -41,7 +41,7 @@ from groundstation.recording.topics import LivelinessChange
 from shared.errors import MessageError, RangecoverError
 from shared.lifecycle import stop_on_signals
 from shared.messages import decode
-from shared.session import ZenohOptions, open_session
+from shared.session import ZenohOptions, open_session, zenoh_reason
 
 _NS = 1_000_000_000
 DEFAULT_DELAY_S = 0.5
@@ -154,7 +154,9 @@ def select_channels(
             try:
                 exprs.append(zenoh.KeyExpr(pattern))
             except zenoh.ZError as exc:
-                raise ReplayError(f"--topics {pattern!r}", f"not a key expression: {exc}") from None
+                raise ReplayError(
+                    f"--topics {pattern!r}", f"not a key expression: {zenoh_reason(exc)}"
+                ) from None
         chosen = {
             cid: live
             for cid, live in chosen.items()
