@@ -2,7 +2,9 @@
 
 argparse only; :func:`run_beacons` does the work. RSSI is simulated (``sim``, the
 default) or read from ``--rssi-from FILE`` / ``--rssi-from -`` (standard input): lines
-``<beacon-id> <rssi_dbm>`` from a real radio's driver.
+``<beacon-id> <rssi_dbm> [<stamp_s>]`` from a real radio's driver (:mod:`beacon.line_source`).
+At the end of the lines the beacons stop once every reading is published, unless
+``--follow``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import sys
 import threading
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 from shared.cli import run_main
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
@@ -30,7 +32,19 @@ from shared.session import (
     zenoh_options_from_args,
 )
 
+if TYPE_CHECKING:
+    from beacon.line_source import LineRssiFeed
+
 SIM = "sim"
+
+DESCRIPTION = """One or more beacons of a mission: each publishes its RSSI readings over Zenoh.
+
+RSSI is simulated from the scenario (the default), or read from a file or standard
+input (--rssi-from FILE or -): one reading a line, "<beacon-id> <rssi_dbm>" or
+"<beacon-id> <rssi_dbm> <stamp_s>" (stamp: mission time in seconds; the reading is
+published when that time comes, a line without a stamp at once). At the end of the
+input the beacons stop once every reading is published, unless --follow is given.
+Ctrl-C or SIGTERM stops them."""
 
 
 class BeaconArgumentError(RangecoverError):
@@ -41,7 +55,11 @@ class BeaconArgumentError(RangecoverError):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m beacon", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m beacon",
+        description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument("--id", dest="ids", action="append", help="a beacon id (repeatable)")
@@ -55,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=SIM,
         metavar="sim|FILE|-",
         help="where RSSI comes from: the radio model (sim, default) or lines of a file/stdin",
+    )
+    parser.add_argument(
+        "--follow",
+        action="store_true",
+        help="at the end of the lines keep running (a file: wait for more lines, as tail -f)",
     )
     add_clock_arguments(parser)
     add_lifecycle_arguments(parser)
@@ -72,10 +95,13 @@ def run_beacons(
     seed: int | None = None,
     rssi_from: str = SIM,
     parent_pid: int | None = None,
+    follow: bool = False,
 ) -> int:
-    """Host the beacons ``ids`` (None: all of the scenario's) until SIGINT/SIGTERM."""
+    """Host the beacons ``ids`` (None: all of the scenario's) until SIGINT/SIGTERM, or,
+    for line-fed RSSI without ``follow``, until every line's reading is published."""
+    from beacon.line_source import LineRssiFeed
     from beacon.node import BeaconNode
-    from beacon.rssi_source import LineRssiFeed, RssiSource
+    from beacon.rssi_source import RssiSource
 
     scenario = load_scenario(scenario_path, seed)
     known = scenario.beacon_ids()
@@ -105,7 +131,9 @@ def run_beacons(
         with stop_on_signals(stop):
             die_with_parent(parent_pid)
             if feed is not None and stream is not None:
-                feed.start(stream)
+                feed.start(stream, follow=follow)
+                if not follow:
+                    _stop_when_drained(feed, stop)
             mission = scenario.mission.name
             with (
                 open_session(zenoh) as session,
@@ -131,8 +159,23 @@ def run_beacons(
     }
     if feed is not None:
         stats["lines_dropped"] = feed.dropped
+        stats["lines_accepted"] = feed.accepted
     print(f"beacon: stats {json.dumps(stats)}", file=sys.stderr)
     return EXIT_OK
+
+
+def _stop_when_drained(feed: LineRssiFeed, stop: threading.Event) -> None:
+    """Set ``stop`` once the feed's stream has ended and every reading is handed out."""
+
+    def watch() -> None:
+        while not stop.wait(DRAIN_POLL_S):
+            if feed.drained:
+                stop.set()
+
+    threading.Thread(target=watch, name="rssi-drained", daemon=True).start()
+
+
+DRAIN_POLL_S = 0.05
 
 
 def _open_stream(rssi_from: str) -> IO[bytes]:
@@ -162,6 +205,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed,
         rssi_from=args.rssi_from,
         parent_pid=args.parent_pid,
+        follow=args.follow,
     )
 
 

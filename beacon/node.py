@@ -11,7 +11,8 @@ business (:mod:`beacon.rssi_source`):
   (a ring channel of one: only the newest pose matters). Each beacon also publishes its
   own truth on ``truth/beacon/<id>``: every tick when it moves, once a second when it
   is static. No sample is sent before the first drone pose.
-- a line source (``--rssi-from FILE|-``): readings from a real radio driver.
+- a line source (``--rssi-from FILE|-``): readings from a real radio driver, every
+  reading due at a tick published (stamped with the line's stamp, or the tick's).
 
 Publishers use ``CongestionControl.BLOCK`` (the default DROP loses samples under
 load: FIELD-NOTES.md); they are not ``express``, so that the burst of one tick goes out
@@ -28,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
+from beacon.line_source import LineRssiSource
 from beacon.motion import Motion, Static, motion_for
 from beacon.rssi_source import RssiSource, SimulatedRssi
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
@@ -209,10 +211,17 @@ class BeaconNode:
                 x, y = beacon.motion.position(t_s)
                 beacon.truth.put(encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y))))
             beacon.ticks += 1
-        rssi = beacon.source.read(t_s)
-        if rssi is None:
+        if isinstance(beacon.source, LineRssiSource):
+            for reading in beacon.source.due(t_s):
+                stamp = t_ns if reading.stamp_ns is None else reading.stamp_ns
+                self._put(beacon, stamp, reading.rssi_dbm)
             return
-        sample = RssiSample(beacon=beacon.ident, seq=beacon.seq, stamp_ns=t_ns, rssi_dbm=rssi)
+        rssi = beacon.source.read(t_s)
+        if rssi is not None:
+            self._put(beacon, t_ns, rssi)
+
+    def _put(self, beacon: HostedBeacon, stamp_ns: int, rssi: float) -> None:
+        sample = RssiSample(beacon=beacon.ident, seq=beacon.seq, stamp_ns=stamp_ns, rssi_dbm=rssi)
         # The Zenoh timestamp says when the sample left (its stamp: what time it is for).
         beacon.rssi.put(encode(sample), timestamp=self.session.new_timestamp())
         beacon.seq += 1
