@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",
     "mcap": "bench.mcap_bench",
+    "live": "bench.live",
 }
 
 

@@ -60,6 +60,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=seed,
         beacons_per_process=per_process or 1,
         report=args.report,
+        live_port=args.live,
     )
 
 
@@ -242,6 +243,13 @@ def _mission_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
         dest="report",
         action="store_false",
         help="skip the analysis report (metrics, plots) written beside the recording",
+    )
+    run.add_argument(
+        "--live",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="serve the mission live to Foxglove on ws://127.0.0.1:PORT",
     )
     run.set_defaults(func=_run)
 

@@ -98,6 +98,7 @@ def run_mission(
     *,
     timings: LaunchTimings | None = None,
     report: bool = False,
+    live_port: int | None = None,
 ) -> int:
     """Run the mission of ``scenario_path``; 0 if it reached its goal, 1 if not.
 
@@ -122,6 +123,7 @@ def run_mission(
         say=_Say(json_only),
         report=report,
     )
+    launch.live_port = live_port
     return launch.run(json_only)
 
 
@@ -198,6 +200,8 @@ class Launch:
         self.groups = [ids[i : i + k] for i in range(0, len(ids), k)]
         self.mcap_path, self.log_dir = _reserve_paths(out_dir, self.mission)
         self.children: list[Child] = []
+        self.live_port: int | None = None
+        """Serve the recording live to Foxglove on this loopback port (``run --live``)."""
         self.stop = threading.Event()
         self.failure: str | None = None
 
@@ -266,6 +270,9 @@ class Launch:
         record = ["record", "--mission", self.mission, "--out", str(self.mcap_path)]
         for key, value in self._overrides().items():
             record += ["--override", f"{key}={value}"]
+        if self.live_port is not None:
+            record += ["--live", str(self.live_port)]
+            self.say.line(f"Foxglove live: ws://127.0.0.1:{self.live_port}")
         self._spawn("recorder", "groundstation", [*record, *scenario_args[:2], *common])
         if not self._wait_tokens(live, alive_now, {alive(self.mission, "recorder", RECORDER_ID)}):
             return EXIT_GOAL_FAILED

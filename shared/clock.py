@@ -72,6 +72,10 @@ class MissionClock:
         """The ``time.monotonic_ns()`` reading at which mission time is ``mission_ns``."""
         return self._mono_epoch_ns + round(mission_ns / self.time_scale)
 
+    def wall_ns_at(self, mission_ns: int) -> int:
+        """The wall-clock instant (Unix ns) at which mission time is ``mission_ns``."""
+        return self.epoch_ns + round(mission_ns / self.time_scale)
+
     def wall_s(self, mission_s: float) -> float:
         """How many wall seconds ``mission_s`` seconds of mission time take."""
         return mission_s / self.time_scale

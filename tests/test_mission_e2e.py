@@ -22,6 +22,7 @@ from groundstation.launcher import LaunchArgumentError, LaunchTimings, run_missi
 from groundstation.recording import foxglove as fox
 from groundstation.simulate import simulate
 from shared import keys
+from shared.clock import MissionClock
 from shared.messages import DroneState, RssiSample, Truth, decode
 from shared.result import parse_result
 from shared.scenario import load_scenario
@@ -85,6 +86,9 @@ def test_a_clean_run_records_every_sample(
 
     mcap, logs = one_run(out)
     schemas, messages = read_mcap(mcap)
+    with open(mcap, "rb") as f:
+        meta = {r.name: dict(r.metadata) for r in make_reader(f).iter_metadata()}["rangecover"]
+    clock = MissionClock(int(meta["epoch_ns"]), float(meta["time_scale"]))
     ids = load_scenario(scenario).beacon_ids()
     m = "e2e"
     expected = {
@@ -128,8 +132,8 @@ def test_a_clean_run_records_every_sample(
         seqs = [s.seq for s in samples]
         assert seqs == list(range(len(seqs))), f"{b}: seq gaps or reordering"
         assert len(seqs) == published[b], f"{b}: published {published[b]}, recorded {len(seqs)}"
-        assert all(
-            pub == s.stamp_ns
+        assert all(  # the publish time: the wall-clock instant of the sample's stamp
+            pub == clock.wall_ns_at(s.stamp_ns)
             for (_, pub, _), s in zip(messages[keys.beacon_rssi(m, b)], samples, strict=True)
         )
     states = [decode(DroneState, data) for _, _, data in messages[keys.drone_state(m, "d1")]]

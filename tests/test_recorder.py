@@ -77,8 +77,9 @@ def test_the_recorder_writes_every_valid_sample_with_its_stamp(tmp_path: Path) -
     rssi = [m for name, topic, m in rows if topic == key]
     assert all(name == "RssiSample" for name, topic, _ in rows if topic == key)
     assert [decode(RssiSample, m.data).seq for m in rssi] == list(range(500))
-    assert [m.publish_time for m in rssi] == [1000 + i for i in range(500)]
-    assert all(m.log_time >= 0 for m in rssi)
+    # publish time: the wall-clock instant of the stamp; log time: the wall clock on receipt
+    assert [m.publish_time for m in rssi] == [clock.wall_ns_at(1000 + i) for i in range(500)]
+    assert all(clock.epoch_ns < m.log_time <= time.time_ns() for m in rssi)
     changes = [
         decode(LivelinessChange, m.data)
         for name, topic, m in rows

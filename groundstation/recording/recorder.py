@@ -10,8 +10,12 @@ out, check them, and write them to an
 :class:`~groundstation.recording.writer.McapSink`:
 
 - topic = the key expression; schema = the key's message type (topics.py);
-- ``log_time`` = when the recorder took the sample (mission clock, ns);
-- ``publish_time`` = the sample's own ``stamp_ns``.
+- ``log_time`` = when the recorder took the sample (wall clock, Unix ns: Foxglove shows
+  the real date and time);
+- ``publish_time`` = the wall-clock instant of the sample's own ``stamp_ns`` (the mission
+  clock's epoch plus the stamp over the time scale), so ``log_time − publish_time`` is
+  the delivery delay in wall time. Mission time stays in the messages (``stamp_ns``)
+  and in the metadata (``epoch_ns``, ``time_scale``).
 
 A payload that does not decode as its key's type, or a key outside the mission's
 schema, is not written: it is counted per reason and logged once per kind. Stopping
@@ -39,7 +43,7 @@ import zenoh.ext
 
 from groundstation.recording.metadata import write_header
 from groundstation.recording.reading import RECORDER_METADATA
-from groundstation.recording.sinks import SinkOptions, open_sink
+from groundstation.recording.sinks import SinkOptions, live_server_of, open_sink
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import RecordingError, Sink
 from shared.clock import MissionClock
@@ -210,7 +214,9 @@ class Recorder:
             if newest is None or stamp >= newest[0]:
                 self._last_truth[key] = (stamp, payload)
         with self._lock:
-            self.sink.write(key, message_type, payload, self.clock.stamp_ns(), stamp)
+            self.sink.write(
+                key, message_type, payload, time.time_ns(), self.clock.wall_ns_at(stamp)
+            )
 
     def _serve_truth(self, handler: Any) -> None:
         """Answer a ``get`` on ``truth/drone/…`` with the newest truth recorded there."""
@@ -238,8 +244,9 @@ class Recorder:
         change = LivelinessChange(
             role=who[0], id=who[1], alive=sample.kind == zenoh.SampleKind.PUT, stamp_ns=now
         )
+        wall = time.time_ns()
         with self._lock:
-            self.sink.write(key, LivelinessChange, encode(change), now, now)
+            self.sink.write(key, LivelinessChange, encode(change), wall, wall)
 
     def _drop(self, key: str, reason: str, detail: str = "") -> None:
         self._drops.drop(reason, key, detail)
@@ -278,12 +285,14 @@ def run_recorder(
                 zenoh,
                 epoch_ns=clock.epoch_ns,
                 time_scale=clock.time_scale,
-                log_time=clock.stamp_ns(),
+                log_time=time.time_ns(),
                 overrides=overrides,
             )
             recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
             with recorder:
                 log.info(f"recording {mission_all(mission)} to {out}")
+                if (live := live_server_of(sink)) is not None:
+                    log.info(f"serving it live to Foxglove on ws://{live[0]}:{live[1]}")
                 while not stop.wait(0.5):  # a timeout: see stop_on_signals
                     pass
             sink.add_metadata(

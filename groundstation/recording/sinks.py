@@ -4,8 +4,9 @@
               flush_interval_s=0.5, foxglove=True, camera_fov_rad=...)
 
 gives a :class:`~.writer.McapSink` (one file), or a :class:`~.split.SplittingSink`
-(parts ``<stem>_000.mcap`` …) when a split limit is set, wrapped in a
-:class:`~.foxglove.FoxgloveSink` when ``foxglove`` is true. Every result has the
+(parts ``<stem>_000.mcap`` …) when a split limit is set, behind a
+:class:`~.live.LiveSink` (a Foxglove WebSocket server) when ``live_port`` is set, wrapped
+in a :class:`~.foxglove.FoxgloveSink` when ``foxglove`` is true. Every result has the
 sink API (write, add_metadata, add_attachment, topics, finish, context manager).
 """
 
@@ -63,10 +64,14 @@ class SinkOptions:
     split_duration_s: float | None = None
     flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S
     foxglove: bool = True
+    live_port: int | None = None
+    """Serve the recording live on a Foxglove WebSocket server on this port (0: any)."""
+    live_host: str = "127.0.0.1"
 
 
 def add_sink_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--split-size``, ``--split-duration``, ``--flush-interval``, ``--no-foxglove``."""
+    """``--split-size``, ``--split-duration``, ``--flush-interval``, ``--no-foxglove``,
+    ``--live``, ``--live-host``."""
     group = parser.add_argument_group("recording file")
     group.add_argument(
         "--split-size", default=None, metavar="SIZE", help="start a new file past SIZE (100M, 2G)"
@@ -87,6 +92,19 @@ def add_sink_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--no-foxglove", action="store_true", help="do not write the Foxglove view channels"
     )
+    group.add_argument(
+        "--live",
+        type=int,
+        default=None,
+        metavar="PORT",
+        help="also serve everything recorded live to Foxglove (WebSocket, ws://HOST:PORT)",
+    )
+    group.add_argument(
+        "--live-host",
+        default="127.0.0.1",
+        metavar="HOST",
+        help="the address the live server listens on (default 127.0.0.1; 0.0.0.0: all)",
+    )
 
 
 def sink_options_from_args(args: argparse.Namespace) -> SinkOptions:
@@ -99,7 +117,15 @@ def sink_options_from_args(args: argparse.Namespace) -> SinkOptions:
         split_duration_s=None if duration is None else parse_duration(duration),
         flush_interval_s=interval,
         foxglove=not args.no_foxglove,
+        live_port=_live_port(args.live),
+        live_host=args.live_host,
     )
+
+
+def _live_port(port: int | None) -> int | None:
+    if port is not None and not 0 <= port <= 65535:
+        raise SinkOptionError("--live", port, "must be a TCP port, 0-65535")
+    return port
 
 
 def open_sink(
@@ -121,6 +147,21 @@ def open_sink(
         )
     else:
         sink = McapSink(out, flush_interval_s=options.flush_interval_s)
+    if options.live_port is not None:
+        from groundstation.recording.live import LiveSink
+
+        sink = LiveSink(sink, options.live_port, options.live_host)
     if options.foxglove:
         sink = FoxgloveSink(sink, FoxgloveViews(mission, camera_fov_rad))
     return sink
+
+
+def live_server_of(sink: Sink) -> tuple[str, int] | None:
+    """(host, port) of the live Foxglove server behind ``sink``, if it has one."""
+    from groundstation.recording.live import LiveSink
+
+    while sink is not None:
+        if isinstance(sink, LiveSink):
+            return sink.host, sink.port
+        sink = getattr(sink, "inner", None)  # type: ignore[assignment]
+    return None

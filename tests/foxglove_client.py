@@ -1,0 +1,107 @@
+"""A minimal client of the Foxglove WebSocket protocol (``foxglove.sdk.v1``), for tests and
+the bench: it connects, reads the server's ``advertise`` messages, subscribes to the
+channels whose schema or topic it is asked for, and collects the message frames (binary
+opcode 1: subscription id u32, log time u64, payload; little-endian)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import struct
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import websockets
+from websockets.typing import Subprotocol
+
+SUBPROTOCOLS = [Subprotocol("foxglove.sdk.v1"), Subprotocol("foxglove.websocket.v1")]
+MESSAGE_DATA = 0x01
+ALL = "*"
+"""In ``schemas``: subscribe to every channel."""
+
+
+@dataclass
+class Received:
+    topic: str
+    schema_name: str
+    log_time: int
+    payload: dict[str, Any]
+
+
+@dataclass
+class Collected:
+    server_info: dict[str, Any] = field(default_factory=dict)
+    channels: dict[int, dict[str, Any]] = field(default_factory=dict)
+    messages: list[Received] = field(default_factory=list)
+
+    def count(self, schema_name: str) -> int:
+        return sum(1 for m in self.messages if m.schema_name == schema_name)
+
+
+async def _collect(
+    url: str, schemas: set[str], wanted: dict[str, int], timeout_s: float
+) -> Collected:
+    out = Collected()
+    subs: dict[int, dict[str, Any]] = {}
+    deadline = time.monotonic() + timeout_s
+    async with websockets.connect(url, subprotocols=SUBPROTOCOLS, max_size=None) as ws:
+        assert ws.subprotocol in SUBPROTOCOLS
+        while time.monotonic() < deadline:
+            if all(out.count(name) >= n for name, n in wanted.items()):
+                break
+            try:
+                frame = await asyncio.wait_for(ws.recv(), max(0.05, deadline - time.monotonic()))
+            except (TimeoutError, websockets.ConnectionClosed):
+                break
+            if isinstance(frame, str):
+                op = json.loads(frame)
+                if op.get("op") == "serverInfo":
+                    out.server_info = op
+                elif op.get("op") == "advertise":
+                    new = []
+                    for channel in op["channels"]:
+                        out.channels[channel["id"]] = channel
+                        names = {channel["schemaName"], channel["topic"], ALL}
+                        if names & schemas:
+                            sub_id = len(subs) + 1
+                            subs[sub_id] = channel
+                            new.append({"id": sub_id, "channelId": channel["id"]})
+                    if new:
+                        await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                continue
+            if frame[0] != MESSAGE_DATA:
+                continue
+            _op, sub_id, log_time = struct.unpack_from("<BIQ", frame)
+            channel = subs[sub_id]
+            payload = json.loads(frame[13:])
+            received = Received(channel["topic"], channel["schemaName"], log_time, payload)
+            out.messages.append(received)
+    return out
+
+
+def collect(
+    url: str, schemas: set[str], wanted: dict[str, int], timeout_s: float = 30.0
+) -> Collected:
+    """Subscribe to every channel whose schema name or topic is in ``schemas`` (``ALL``:
+    every channel); return once ``wanted[schema]`` messages of each schema are in, at
+    ``timeout_s``, or when the server closes the connection."""
+    return asyncio.run(_collect(url, schemas, wanted, timeout_s))
+
+
+def connect_when_up(url: str, timeout_s: float = 30.0) -> None:
+    """Wait until a WebSocket handshake with ``url`` succeeds."""
+
+    async def once() -> None:
+        async with websockets.connect(url, subprotocols=SUBPROTOCOLS):
+            return
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            asyncio.run(once())
+            return
+        except OSError:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
