@@ -14,10 +14,10 @@ business (:mod:`beacon.rssi_source`):
 - a line source (``--rssi-from FILE|-``): readings from a real radio driver, every
   reading due at a tick published (stamped with the line's stamp, or the tick's).
 
-Publishers use ``CongestionControl.BLOCK`` (the default DROP loses samples under
-load: FIELD-NOTES.md); they are not ``express``, so that the burst of one tick goes out
-in batches. Each RSSI sample carries a Zenoh timestamp of when it was put (its
-``stamp_ns`` is the time its reading is for: the tick).
+Publishers use ``CongestionControl.BLOCK`` (the default DROP delivered 15 % of a
+flat-out stream, measured on loopback); they are not ``express``, so that the burst of
+one tick goes out in batches. Each RSSI sample carries a Zenoh timestamp of when it was
+put (its ``stamp_ns`` is the time its reading is for: the tick).
 """
 
 from __future__ import annotations

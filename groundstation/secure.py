@@ -26,7 +26,7 @@ connects to it like every other device: a router's access control binds its remo
 sessions, not its own, so the flight program must not be the router for the rules above
 to bind it.
 
-Zenoh drops a denied message silently (FIELD-NOTES.md), so nothing denied reaches the
+Zenoh drops a denied message silently (no error, no log), so nothing denied reaches the
 drone; a connection without a certificate of the CA fails at the TLS handshake.
 """
 

@@ -1,4 +1,4 @@
-"""The exit codes of every program (INTERFACES.md): one meaning each, everywhere."""
+"""The exit codes of every program (docs/interfaces.md): one meaning each, everywhere."""
 
 from __future__ import annotations
 

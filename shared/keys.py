@@ -1,6 +1,6 @@
 """Every Zenoh key expression of a mission, built in one place.
 
-The key space of a mission is ``rangecover/<mission>/…`` (INTERFACES.md). No other
+The key space of a mission is ``rangecover/<mission>/…`` (docs/interfaces.md). No other
 module writes a key as a string literal: they call these functions, so a rename is one
 edit and two missions on one machine can never share a key.
 """

@@ -2,7 +2,7 @@
 
 ``stop_on_signals(stop)`` turns SIGINT and SIGTERM into ``stop.set()`` so the program's
 loops end at their next wait and its resources close in order (a Zenoh session that is
-not closed can keep the process from exiting: FIELD-NOTES.md).
+not closed can keep the process from exiting, and Ctrl-C then hangs too).
 
 ``die_with_parent(pid)`` asks Linux to send SIGTERM to this process when the launcher
 that started it dies (even by SIGKILL), so a mission never leaves orphans behind.

@@ -31,7 +31,7 @@ Count = Annotated[int, msgspec.Meta(ge=0)]
 
 class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     """Base of every message: unknown fields are ignored so that newer senders that
-    add fields keep working with older receivers (INTERFACES.md: extend, don't break)."""
+    add fields keep working with older receivers (docs/interfaces.md: extend, don't break)."""
 
 
 class RssiSample(Message, frozen=True):

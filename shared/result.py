@@ -1,7 +1,7 @@
 """The result of a mission, as printed by ``simulate --json`` and ``run --json``.
 
-:func:`mission_result` computes the derived fields of INTERFACES.md's JSON result from
-the final true state: ``radius_m`` (largest 2D distance from the drone to a target),
+:func:`mission_result` computes the derived fields of the JSON result (docs/interfaces.md)
+from the final true state: ``radius_m`` (largest 2D distance from the drone to a target),
 the optimum (Welzl's smallest enclosing circle of the final targets), ``ratio`` and
 ``covered`` (the camera footprint of radius ``z·tan(φ/2)`` at the final altitude contains
 every final target). :func:`result_json` turns it into one line of JSON with a fixed key
@@ -42,7 +42,7 @@ class ResultError(RangecoverError, ValueError):
 
 
 class MissionResult(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
-    """INTERFACES.md's JSON result; the field order is the key order of the JSON."""
+    """The JSON result (docs/interfaces.md); the field order is the key order of the JSON."""
 
     converged: bool
     time_to_converge_s: float | None

@@ -1,4 +1,4 @@
-"""The scenario file (TOML, INTERFACES.md) loaded into typed, frozen configuration.
+"""The scenario file (TOML, docs/interfaces.md) loaded into typed, frozen configuration.
 
 ``load_scenario(path)`` reads the file, checks every value against its rule and returns a
 :class:`Scenario`; anything wrong raises :class:`ScenarioError` naming the file, the key,

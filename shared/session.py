@@ -180,7 +180,7 @@ def _insert(config: zenoh.Config, key: str, value: object) -> None:
 @contextmanager
 def open_session(options: ZenohOptions) -> Iterator[zenoh.Session]:
     """Open a Zenoh session and always close it (an unclosed session with callback
-    subscribers keeps the process from exiting: FIELD-NOTES.md)."""
+    subscribers keeps the process from exiting, Ctrl-C included)."""
     config = make_config(options)
     try:
         session = zenoh.open(config)

@@ -26,7 +26,12 @@ class Received:
     topic: str
     schema_name: str
     log_time: int
-    payload: dict[str, Any]
+    data: bytes
+
+    @property
+    def payload(self) -> dict[str, Any]:
+        value: dict[str, Any] = json.loads(self.data)
+        return value
 
 
 @dataclass
@@ -74,8 +79,7 @@ async def _collect(
                 continue
             _op, sub_id, log_time = struct.unpack_from("<BIQ", frame)
             channel = subs[sub_id]
-            payload = json.loads(frame[13:])
-            received = Received(channel["topic"], channel["schemaName"], log_time, payload)
+            received = Received(channel["topic"], channel["schemaName"], log_time, frame[13:])
             out.messages.append(received)
     return out
 
@@ -105,3 +109,19 @@ def connect_when_up(url: str, timeout_s: float = 30.0) -> None:
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.1)
+
+
+def main(argv: list[str]) -> int:
+    """``python -m tests.foxglove_client URL SECONDS [SCHEMA_OR_TOPIC …]``: subscribe (to
+    everything without a name) until the server closes or SECONDS pass; print the count."""
+    url, seconds, names = argv[0], float(argv[1]), set(argv[2:]) or {ALL}
+    connect_when_up(url, timeout_s=60)
+    got = collect(url, names, {"never": 1}, timeout_s=seconds)
+    print(len(got.messages), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    raise SystemExit(main(sys.argv[1:]))

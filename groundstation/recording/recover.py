@@ -2,7 +2,7 @@
 
 A recorder killed mid-chunk leaves a file with no footer and no summary; the indexed
 readers (ours, Foxglove's) refuse it. A stream read of it still yields every record of
-every *complete* chunk (FIELD-NOTES.md), then fails on the cut one. :func:`recover`
+every *complete* chunk (mcap's ``StreamReader``), then fails on the cut one. :func:`recover`
 copies those records — schemas, channels, messages (log and publish times, sequence
 numbers kept), metadata, attachments — into a new, finished and indexed file, and says
 how many messages it saved and where the input stopped being readable. A complete

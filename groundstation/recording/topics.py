@@ -1,6 +1,6 @@
 """Which message type each key of a mission carries (the schema of its MCAP topic).
 
-One message type per key (INTERFACES.md). Liveliness changes have no payload on the
+One message type per key (docs/interfaces.md). Liveliness changes have no payload on the
 wire; the recorder writes them as :class:`LivelinessChange` on the token's own key.
 """
 
