@@ -99,3 +99,57 @@ def test_drawing_on_given_axes(tmp_path: Path) -> None:
     assert plots.plot_max_distance(ax, T, T, T) is ax
     assert len(ax.get_lines()) == 2
     assert_png_with_content(plots.save(fig, tmp_path / "ax.png"))
+
+
+def axes() -> plots.Axes:
+    fig = Figure(figsize=(6.4, 4.8))
+    FigureCanvasAgg(fig)
+    return fig.add_subplot(1, 1, 1)
+
+
+def test_trajectory_shows_estimates_and_a_zoom_inset() -> None:
+    ax = axes()
+    truth = np.array([[0.0, 0.0], [4.0, 0.0], [2.0, 3.0]])
+    guesses = truth + 0.05
+    plots.plot_trajectory(
+        ax, np.array([[2.0, -3.0], [2.0, 1.0]]), truth, estimated=guesses, zoom=(4.0, 0.0, 0.2)
+    )
+    labels = [c.get_label() for c in ax.collections]
+    assert "targets estimated by the drone (end)" in labels
+    (inset,) = ax.child_axes
+    assert inset.get_xlim() == pytest.approx((3.8, 4.2))
+    assert inset.get_ylim() == pytest.approx((-0.2, 0.2))
+    inset_points = np.concatenate([c.get_offsets() for c in inset.collections])
+    assert any(np.allclose(p, [4.05, 0.05]) for p in inset_points)  # the estimate is there
+
+
+def test_altitude_axis_fits_the_flight() -> None:
+    ax = axes()
+    t = np.linspace(0.0, 20.0, 50)
+    z = np.where(t < 10, 5.0, 5.0 - 0.07 * (t - 10))  # 5 -> 4.3 m
+    plots.plot_altitude(ax, t, z, z_goal=4.3, z_min=2.0, z_max=30.0)
+    lo, hi = ax.get_ylim()
+    assert 4.0 < lo < 4.3 and 5.0 < hi < 5.3
+    assert {line.get_label() for line in ax.lines} == {"altitude", "goal"}  # limits off-range
+
+
+def test_estimate_error_axis_spans_the_errors() -> None:
+    ax = axes()
+    t = np.linspace(0.0, 10.0, 11)
+    plots.plot_estimate_error(ax, {"a": (t, np.linspace(1.0, 0.01, 11)), "b": (t, np.zeros(11))})
+    assert ax.get_yscale() == "log"
+    lo, hi = ax.get_ylim()
+    assert lo == pytest.approx(0.01 / 1.5) and hi == pytest.approx(1.5)
+    assert np.allclose(ax.lines[1].get_ydata(), lo)  # exact estimates on the floor
+
+
+def test_timeline_of_modes_drops_and_stale_ticks(tmp_path: Path) -> None:
+    t = np.arange(0.0, 10.0, 0.5)
+    modes = ["NAVIGATING"] * 10 + ["HOLDING"] * 4 + ["NAVIGATING"] * 2 + ["HOVERING"] * 4
+    dropped = np.cumsum(np.arange(20) % 3 == 0).astype(float)
+    stale = np.cumsum(np.arange(20) > 15).astype(float)
+    path = plots.plot_timeline(
+        tmp_path / "timeline.png", t, modes, dropped, stale,
+        mode_order=["IDLE", "NAVIGATING", "HOVERING", "HOLDING"],
+    )  # fmt: skip
+    assert_png_with_content(path)

@@ -33,7 +33,14 @@ from groundstation.analysis.report import comparison_rows, comparison_table, mis
 
 METRICS_FILE = "metrics.json"
 REPORT_FILE = "report.md"
-PLOT_FILES = ("trajectory.png", "max_distance.png", "ratio.png", "altitude.png", "rssi_range.png")
+PLOT_FILES = (
+    "trajectory.png",
+    "max_distance.png",
+    "ratio.png",
+    "altitude.png",
+    "rssi_range.png",
+    "timeline.png",
+)
 PROGRESS_MIN = 100_000
 """Files with fewer messages read too fast to need a bar."""
 
@@ -96,10 +103,9 @@ def _rerun(
 
     result = rerun(data, data.scenario, progress=_steps_bar(len(data.state_t)))
     metrics["rerun"] = result.summary()
-    t0 = span.start if span is not None else 0.0
-    errors = {"rerun (current estimator)": (result.t - t0, result.mean_error)}
+    errors = {"rerun (current estimator)": _clip(span, result.t, result.mean_error)}
     if len(result.recorded_t):
-        errors["recorded (in the file)"] = (result.recorded_t - t0, result.recorded_error)
+        errors["recorded (in the file)"] = _clip(span, result.recorded_t, result.recorded_error)
     return [
         plots.plot_estimate_error(
             out_dir / "rerun_error.png",
@@ -131,7 +137,7 @@ def make_plots(
     converge = metrics.get("time_to_converge_s")
     try:
         if tl is not None:
-            written.append(_trajectory(data, tl, xyz, out_dir / PLOT_FILES[0]))
+            written.append(_trajectory(data, tl, xyz, out_dir / PLOT_FILES[0], span))
             written.append(
                 plots.plot_max_distance(
                     out_dir / PLOT_FILES[1],
@@ -150,7 +156,7 @@ def make_plots(
                 plots.plot_ratio(out_dir / PLOT_FILES[2], tl.t, tl.ratio, converge_time=converge)
             )
         elif len(xyz):
-            written.append(_trajectory(data, None, xyz, out_dir / PLOT_FILES[0]))
+            written.append(_trajectory(data, None, xyz, out_dir / PLOT_FILES[0], span))
         if len(t):
             sc = data.scenario
             final_r = (metrics.get("final") or {}).get("optimal_radius_m")
@@ -169,15 +175,81 @@ def make_plots(
             )
         if data.beacons:
             written.append(_rssi_ranges(data, span, t, xyz, out_dir / PLOT_FILES[4]))
+        if len(data.state_ns):
+            written.append(_timeline(data, span, out_dir / PLOT_FILES[5]))
     except OSError as exc:
         raise AnalysisError(out_dir, f"cannot write a plot: {exc.strerror}") from None
     return written
 
 
-def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: Path) -> Path:
+def _timeline(data: MissionData, span: Span | None, path: Path) -> Path:
+    from drone.core import Mode
+
+    t = data.state_t
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    keep = span.mask(t) if span is not None else np.ones(len(t), dtype=bool)
+    t0 = span.start if span is not None else 0.0
+    modes = [data.state_mode[i] for i, k in zip(order, keep, strict=True) if k]
+    return plots.plot_timeline(
+        path,
+        t[keep] - t0,
+        modes,
+        np.asarray(data.state_dropped, dtype=float)[order][keep],
+        np.asarray(data.state_stale, dtype=float)[order][keep],
+        mode_order=[str(m) for m in Mode],
+        title=f"{data.mission}: mode, drops and stale ticks",
+    )
+
+
+def final_estimates(data: MissionData, span: Span | None) -> np.ndarray:
+    """(k, 2) each beacon's last position estimate within the span (placed ones only)."""
+    out = []
+    for s in data.beacons.values():
+        if not len(s.est_t):
+            continue
+        et = np.asarray(s.est_t)
+        inside = np.nonzero(span.mask(et))[0] if span is not None else np.arange(len(et))
+        if len(inside) == 0:
+            continue
+        last = inside[np.argmax(et[inside])]
+        x, y = s.est_x[last], s.est_y[last]
+        if np.isfinite(x) and np.isfinite(y):
+            out.append((x, y))
+    return np.array(out).reshape(-1, 2)
+
+
+def _zoom(tl: Timeline, estimates: np.ndarray) -> tuple[float, float, float] | None:
+    """The square around the true target that decides coverage at the end (the farthest
+    from the drone): its true and estimated place, the optimal circle and the footprint."""
+    last = tl.targets[-1]
+    known = ~np.isnan(last[:, 0])
+    if not known.any():
+        return None
+    pts = last[known]
+    dx, dy = tl.drone[-1, :2]
+    far = pts[int(np.argmax(np.hypot(pts[:, 0] - dx, pts[:, 1] - dy)))]
+    half = 0.25
+    if len(estimates):
+        near = float(np.min(np.hypot(estimates[:, 0] - far[0], estimates[:, 1] - far[1])))
+        half = max(half, 1.5 * near)
+    gap = abs(float(tl.footprint[-1]) - float(tl.optimal[-1, 2]))
+    if np.isfinite(gap):
+        half = max(half, 1.5 * gap)
+    r = float(tl.optimal[-1, 2])
+    if np.isfinite(r) and half >= 0.5 * r:
+        return None  # as large as the map: no zoom
+    return float(far[0]), float(far[1]), half
+
+
+def _trajectory(
+    data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: Path, span: Span | None
+) -> Path:
     circles: list[plots.CircleSpec] = []
     tracks: list[np.ndarray] = []
     final = None
+    estimates = final_estimates(data, span)
+    zoom = None
     if tl is not None:
         first_known = [~np.isnan(tl.targets[:, j, 0]) for j in range(len(tl.ids))]
         initial = np.array([tl.targets[int(np.argmax(k)), j] for j, k in enumerate(first_known)])
@@ -199,9 +271,10 @@ def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: P
             plots.CircleSpec(dx, dy, float(tl.footprint[-1]), "camera footprint", "tab:blue", "--")
         )
         labels: list[str] | None = list(tl.ids)
+        zoom = _zoom(tl, estimates)
     else:
-        estimates = [(s.est_x[-1], s.est_y[-1]) for s in data.beacons.values() if len(s.est_x)]
-        initial = np.array([e for e in estimates if np.isfinite(e[0])]).reshape(-1, 2)
+        initial = estimates
+        estimates = np.empty((0, 2))
         labels = None
     step = max(1, len(xyz) // 5000)
     return plots.plot_trajectory(
@@ -214,6 +287,8 @@ def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: P
         labels=labels,
         title=f"{data.mission}: trajectory"
         + ("" if tl is not None else " (targets: the drone's final estimates)"),
+        estimated=estimates if len(estimates) else None,
+        zoom=zoom,
     )
 
 

@@ -11,7 +11,8 @@ touched and the functions are safe in any process.
 - :func:`plot_max_distance`: largest distance to a target against the optimal radius
   over time (Figs. 6 and 8), with the footprint radius and the drone's own max range.
 - :func:`plot_ratio`, :func:`plot_altitude`, :func:`plot_rssi_ranges` (RSSI and range
-  per beacon), :func:`plot_estimate_error`.
+  per beacon), :func:`plot_estimate_error`, :func:`plot_timeline` (modes, drops, stale
+  ticks).
 """
 
 from __future__ import annotations
@@ -84,12 +85,17 @@ def plot_trajectory(
     target_tracks: Sequence[np.ndarray] = (),
     labels: Sequence[str] | None = None,
     title: str | None = None,
+    estimated: np.ndarray | None = None,
+    zoom: tuple[float, float, float] | None = None,
 ) -> Any:
-    """The map: path flown (``drone_xy`` (n, 2)), targets (m, 2), circles."""
+    """The map: path flown (``drone_xy`` (n, 2)), targets (m, 2), circles; ``estimated``:
+    the drone's estimates of the targets (k, 2); ``zoom`` (x, y, half width): an inset of
+    that square (e.g. around the target that decides coverage)."""
     drone_xy = np.asarray(drone_xy, dtype=float).reshape(-1, 2)
     initial = np.asarray(targets_initial, dtype=float).reshape(-1, 2)
+    guesses = None if estimated is None else np.asarray(estimated, dtype=float).reshape(-1, 2)
 
-    def draw(ax: Axes) -> None:
+    def draw(ax: Axes, inset: bool = False) -> None:
         for track in target_tracks:
             tr = np.asarray(track, dtype=float).reshape(-1, 2)
             ax.plot(tr[:, 0], tr[:, 1], color="tab:green", lw=0.6, alpha=0.5)
@@ -114,7 +120,17 @@ def plot_trajectory(
                 label="targets (end)",
                 zorder=3,
             )
-        if labels is not None and len(labels) == len(initial) and len(initial) <= 40:
+        if guesses is not None and len(guesses):
+            ax.scatter(
+                guesses[:, 0],
+                guesses[:, 1],
+                marker="x",
+                s=30,
+                color="tab:orange",
+                label="targets estimated by the drone (end)",
+                zorder=4,
+            )
+        if not inset and labels is not None and len(labels) == len(initial) <= 40:
             for (x, y), text in zip(initial, labels, strict=True):
                 ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
         if len(drone_xy):
@@ -132,10 +148,28 @@ def plot_trajectory(
                 label=f"{c.label} (r = {c.r:.2f} m)",
             )
             ax.plot(c.x, c.y, marker="+", color=c.color, ms=8, ls="")
+        if inset:
+            return
         ax.set_aspect("equal", adjustable="datalim")
         _finish(ax, "x (m)", "y (m)", title or "trajectory")
+        if zoom is not None:
+            _zoom_inset(ax, zoom, lambda a: draw(a, inset=True))
 
     return _draw(target, draw, (6.4, 6.0))
+
+
+def _zoom_inset(ax: Axes, zoom: tuple[float, float, float], draw: Any) -> None:
+    """An inset of ``ax`` (lower right) showing the square ``zoom`` = (x, y, half width)."""
+    x, y, half = zoom
+    inset = ax.inset_axes((0.62, 0.02, 0.36, 0.36))
+    draw(inset)
+    inset.set_xlim(x - half, x + half)
+    inset.set_ylim(y - half, y + half)
+    inset.set_aspect("equal", adjustable="box")
+    inset.tick_params(labelsize=6)
+    inset.grid(True, alpha=0.3)
+    inset.set_title(f"zoom: ±{half:.2g} m", fontsize=7)
+    ax.indicate_inset_zoom(inset, edgecolor="0.4")
 
 
 def plot_max_distance(
@@ -201,6 +235,10 @@ def plot_altitude(
     z_min: float | None = None,
     z_max: float | None = None,
 ) -> Any:
+    """Altitude over time; the axis fitted to the flight and the goal (a limit is drawn
+    only when it falls within that range)."""
+    lo, hi = fitted_range([*np.asarray(z, dtype=float), *([] if z_goal is None else [z_goal])])
+
     def draw(ax: Axes) -> None:
         ax.plot(times, z, color="tab:blue", lw=1.5, label="altitude")
         for value, label, style in (
@@ -208,11 +246,26 @@ def plot_altitude(
             (z_min, "z min", ":"),
             (z_max, "z max", ":"),
         ):
-            if value is not None:
+            if value is not None and lo <= value <= hi:
                 ax.axhline(value, color="tab:gray", ls=style, lw=1.0, label=label)
+        ax.set_ylim(lo, hi)
         _finish(ax, "time (s)", "z (m)", "altitude")
 
     return _draw(target, draw)
+
+
+def fitted_range(
+    values: Sequence[float], pad: float = 0.15, least: float = 0.2
+) -> tuple[float, float]:
+    """(low, high) around the finite ``values``: their span plus ``pad`` of it on each
+    side, at least ``least`` wide; (0, 1) without a finite value."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    if len(v) == 0:
+        return 0.0, 1.0
+    lo, hi = float(v.min()), float(v.max())
+    margin = max((hi - lo) * pad, (least - (hi - lo)) / 2, 0.0)
+    return lo - margin, hi + margin
 
 
 def plot_rssi_ranges(
@@ -269,12 +322,53 @@ def plot_estimate_error(
 ) -> Any:
     """Mean target-position estimate error over time, one line per estimator."""
 
+    """A log axis from the smallest positive error to the largest; an error of 0 (an exact
+    estimate) is drawn on the axis' floor."""
+    arrays = [np.asarray(e, dtype=float) for _t, e in errors.values()]
+    values = np.concatenate(arrays) if arrays else np.empty(0)
+    positive = values[np.isfinite(values) & (values > 0)]
+    floor = float(positive.min()) / 1.5 if len(positive) else 1e-3
+    ceiling = max(float(positive.max()) * 1.5 if len(positive) else 1.0, floor * 10)
+
     def draw(ax: Axes) -> None:
         for i, (label, (t, e)) in enumerate(errors.items()):
-            ax.plot(t, e, color=f"C{i}", lw=1.2, label=label)
+            shown = np.maximum(np.asarray(e, dtype=float), floor)
+            ax.plot(t, shown, color=f"C{i}", lw=1.2, label=label)
         if converge_time is not None:
             ax.axvline(converge_time, color="k", lw=0.8, ls="-.", label="converged")
-        ax.set_yscale("symlog", linthresh=0.01)
+        ax.set_yscale("log")
+        ax.set_ylim(floor, ceiling)
         _finish(ax, "time (s)", "mean position error (m)", title or "target estimate error")
 
     return _draw(target, draw)
+
+
+def plot_timeline(
+    target: str | Path,
+    times: np.ndarray,
+    modes: Sequence[str],
+    dropped: np.ndarray,
+    stale: np.ndarray,
+    *,
+    mode_order: Sequence[str],
+    title: str | None = None,
+) -> Path:
+    """The drone's mode over time (top) and, below, its dropped inputs and the control
+    ticks held for stale RSSI, each as the count since the start."""
+    order = list(mode_order) + sorted(set(modes) - set(mode_order))
+    used = [m for m in order if m in set(modes)]
+    level = np.array([used.index(m) for m in modes], dtype=float)
+    fig, (top, bottom) = new_figure(7.0, 5.0, rows=2)
+    top.step(times, level, where="post", color="tab:blue", lw=1.5)
+    top.set_yticks(range(len(used)), used, fontsize=7)
+    top.set_ylim(-0.5, len(used) - 0.5)
+    top.set_title(title or "mode, drops and stale ticks")
+    top.grid(True, alpha=0.3)
+    bottom.step(times, dropped, where="post", color="tab:red", lw=1.2, label="inputs dropped")
+    bottom.step(
+        times, stale, where="post", color="tab:orange", lw=1.2, label="ticks held: stale RSSI"
+    )
+    most = max(float(np.nanmax(dropped, initial=0)), float(np.nanmax(stale, initial=0)))
+    bottom.set_ylim(bottom=0, top=max(1.0, most * 1.1))
+    _finish(bottom, "time (s)", "count since start", "")
+    return save(fig, target)
