@@ -177,3 +177,41 @@ def test_a_recording_or_binary_as_scenario_and_a_bad_key_expression_are_one_line
                           "--zenoh-set", 'mode="bogus"')  # fmt: skip
     lines = bad_mode.stderr.strip().splitlines()
     assert bad_mode.returncode == 2 and len(lines) == 1 and ".rs:" not in lines[0], lines
+
+
+HELP_PAGES = [
+    ["groundstation"],
+    *[["groundstation", c] for c in ("simulate", "run", "command", "status", "record",
+                                     "replay", "analyze", "recover", "experiment", "certs")],
+    ["beacon"],
+    ["beacon.scanners"],
+    ["drone"],
+    ["drone.relay"],
+]  # fmt: skip
+
+
+def test_help_pages_are_plain_words() -> None:
+    from drone.cli import build_parser as drone_parser
+    from groundstation.cli import build_parser as gs_parser
+
+    parsers = {"groundstation": gs_parser(), "drone": drone_parser()}
+    for argv in HELP_PAGES:
+        if argv[0] in parsers:
+            parser = parsers[argv[0]]
+            text = parser.format_help() if len(argv) == 1 else _sub_help(parser, argv[1])
+        else:
+            done = run_module(*argv, "--help")
+            assert done.returncode == 0, done.stderr
+            text = done.stdout
+        for markup in ("``", ":func:", ":class:", ":mod:", ":meth:", "argparse", ".md"):
+            assert markup not in text, f"{' '.join(argv)} --help shows {markup!r}"
+
+
+def _sub_help(parser: object, name: str) -> str:
+    import argparse
+
+    assert isinstance(parser, argparse.ArgumentParser)
+    for action in parser._subparsers._group_actions:  # type: ignore[union-attr]
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[name].format_help()
+    raise AssertionError(name)

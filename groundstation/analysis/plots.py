@@ -152,23 +152,40 @@ def plot_trajectory(
             return
         ax.set_aspect("equal", adjustable="datalim")
         _finish(ax, "x (m)", "y (m)", title or "trajectory")
+
+    if isinstance(target, Axes):
+        draw(target)
         if zoom is not None:
-            _zoom_inset(ax, zoom, lambda a: draw(a, inset=True))
+            _zoom(target, target.inset_axes((0.62, 0.02, 0.36, 0.36)), zoom, draw)
+        return target
+    fig = Figure(figsize=(9.6, 6.0), dpi=DPI, layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.add_gridspec(2, 2, width_ratios=(2.3, 1.0))
+    ax = fig.add_subplot(grid[:, 0])
+    draw(ax)
+    # The legend beside the map, where it hides nothing.
+    legend = ax.get_legend()
+    if legend is not None:
+        legend.remove()
+    side = fig.add_subplot(grid[0, 1])
+    side.axis("off")
+    side.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="upper left")
+    if zoom is not None:
+        _zoom(ax, fig.add_subplot(grid[1, 1]), zoom, draw)
+    return save(fig, target)
 
-    return _draw(target, draw, (6.4, 6.0))
 
-
-def _zoom_inset(ax: Axes, zoom: tuple[float, float, float], draw: Any) -> None:
-    """An inset of ``ax`` (lower right) showing the square ``zoom`` = (x, y, half width)."""
+def _zoom(ax: Axes, inset: Axes, zoom: tuple[float, float, float], draw: Any) -> None:
+    """Draw the map again on ``inset``, limited to the square ``zoom`` = (x, y, half
+    width), and mark that square on ``ax``."""
     x, y, half = zoom
-    inset = ax.inset_axes((0.62, 0.02, 0.36, 0.36))
-    draw(inset)
+    draw(inset, inset=True)
     inset.set_xlim(x - half, x + half)
     inset.set_ylim(y - half, y + half)
     inset.set_aspect("equal", adjustable="box")
     inset.tick_params(labelsize=6)
     inset.grid(True, alpha=0.3)
-    inset.set_title(f"zoom: ±{half:.2g} m", fontsize=7)
+    inset.set_title(f"zoom ±{half:.2g} m: the farthest target", fontsize=8)
     ax.indicate_inset_zoom(inset, edgecolor="0.4")
 
 
