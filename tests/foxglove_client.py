@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import struct
 import time
 from dataclasses import dataclass, field
@@ -39,6 +40,10 @@ class Collected:
     server_info: dict[str, Any] = field(default_factory=dict)
     channels: dict[int, dict[str, Any]] = field(default_factory=dict)
     messages: list[Received] = field(default_factory=list)
+    other_ops: list[dict[str, Any]] = field(default_factory=list)
+    """Further server messages (status, unadvertise, …), as sent."""
+    subscribed: dict[int, int] = field(default_factory=dict)
+    """Subscription id -> channel id."""
 
     def count(self, schema_name: str) -> int:
         return sum(1 for m in self.messages if m.schema_name == schema_name)
@@ -73,7 +78,11 @@ async def _collect(
                             subs[sub_id] = channel
                             new.append({"id": sub_id, "channelId": channel["id"]})
                     if new:
+                        out.subscribed.update({n["id"]: n["channelId"] for n in new})
                         await ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                else:
+                    out.other_ops.append(op)
+                    await _subscribe_again(ws, op, out.subscribed)
                 continue
             if frame[0] != MESSAGE_DATA:
                 continue
@@ -82,6 +91,26 @@ async def _collect(
             received = Received(channel["topic"], channel["schemaName"], log_time, frame[13:])
             out.messages.append(received)
     return out
+
+
+_UNKNOWN_CHANNEL = re.compile(r"Unknown channel ID: (\d+)")
+
+
+async def _subscribe_again(ws: Any, op: dict[str, Any], subscribed: dict[int, int]) -> None:
+    """foxglove-sdk 0.30.3 answered "Unknown channel ID: N" to a subscription sent at once
+    after the channel's advertise in about 1 test run in 10 (a channel that was being
+    added while the client connected): subscribe to it again, a little later."""
+    match = _UNKNOWN_CHANNEL.search(str(op.get("message", "")))
+    if op.get("op") != "status" or match is None:
+        return
+    channel = int(match.group(1))
+    again = [{"id": sid, "channelId": cid} for sid, cid in subscribed.items() if cid == channel]
+    if again:
+        await asyncio.sleep(0.05)
+        await ws.send(
+            json.dumps({"op": "unsubscribe", "subscriptionIds": [a["id"] for a in again]})
+        )
+        await ws.send(json.dumps({"op": "subscribe", "subscriptions": again}))
 
 
 def collect(

@@ -50,6 +50,11 @@ def test_run_live_serves_the_views_and_raw_topics_while_the_mission_flies(
     assert got.server_info.get("name") == "rangecover"
     assert got.count(fox.SCENE_UPDATE) >= 3 and got.count(fox.POSE_IN_FRAME) >= 20
     states = [m.payload for m in got.messages if m.schema_name == "DroneState"]
+    seen = {(c["topic"], c["schemaName"]) for c in got.channels.values()}
+    assert len(states) >= 20, (
+        f"{len(got.messages)} messages; channels {sorted(seen)}; subscribed {got.subscribed};"
+        f" other ops {got.other_ops[:5]}"
+    )
     assert len(states) >= 20 and {s["mode"] for s in states} & {"NAVIGATING", "HOVERING"}
     topics = {c["topic"] for c in got.channels.values()}
     assert {fox.TOPIC_POSE, fox.TOPIC_CIRCLES, state_topic} <= topics
