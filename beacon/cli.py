@@ -34,6 +34,7 @@ from shared.session import (
 
 if TYPE_CHECKING:
     from beacon.line_source import LineRssiFeed
+    from beacon.node import BeaconNode
 
 SIM = "sim"
 
@@ -104,25 +105,11 @@ def run_beacons(
     from beacon.rssi_source import RssiSource
 
     scenario = load_scenario(scenario_path, seed)
-    known = scenario.beacon_ids()
-    chosen = tuple(known if ids is None else ids)
-    if not chosen:
-        raise BeaconArgumentError("--ids", "no beacon id given")
-    for ident in chosen:
-        check_name("beacon", ident)
-    if len(set(chosen)) != len(chosen):
-        raise BeaconArgumentError("--ids", "a beacon id is given twice")
+    chosen = _chosen_ids(scenario_path, scenario.beacon_ids(), ids, rssi_from == SIM)
     feed: LineRssiFeed | None = None
     sources: dict[str, RssiSource] | None = None
     stream: IO[bytes] | None = None
-    if rssi_from == SIM:
-        missing = [i for i in chosen if i not in known]
-        if missing:
-            raise BeaconArgumentError(
-                f"{scenario_path}: beacon(s) {', '.join(missing)}",
-                f"not in the scenario (known: {', '.join(known)})",
-            )
-    else:
+    if rssi_from != SIM:
         stream = _open_stream(rssi_from)
         feed = LineRssiFeed(chosen)
         sources = {ident: feed.source(ident) for ident in chosen}
@@ -152,6 +139,11 @@ def run_beacons(
             feed.close(0.1)
         if stream is not None and stream is not sys.stdin.buffer:
             stream.close()
+    print(f"beacon: stats {json.dumps(_stats(node, feed))}", file=sys.stderr)
+    return EXIT_OK
+
+
+def _stats(node: BeaconNode, feed: LineRssiFeed | None) -> dict[str, object]:
     stats: dict[str, object] = {
         "published": node.published,
         "per_beacon": node.per_beacon,
@@ -160,8 +152,27 @@ def run_beacons(
     if feed is not None:
         stats["lines_dropped"] = feed.dropped
         stats["lines_accepted"] = feed.accepted
-    print(f"beacon: stats {json.dumps(stats)}", file=sys.stderr)
-    return EXIT_OK
+    return stats
+
+
+def _chosen_ids(
+    scenario_path: Path, known: tuple[str, ...], ids: Sequence[str] | None, simulated: bool
+) -> tuple[str, ...]:
+    """The beacon ids to host (None: the scenario's); a simulated beacon must be in it."""
+    chosen = tuple(known if ids is None else ids)
+    if not chosen:
+        raise BeaconArgumentError("--ids", "no beacon id given")
+    for ident in chosen:
+        check_name("beacon", ident)
+    if len(set(chosen)) != len(chosen):
+        raise BeaconArgumentError("--ids", "a beacon id is given twice")
+    missing = [i for i in chosen if i not in known]
+    if simulated and missing:
+        raise BeaconArgumentError(
+            f"{scenario_path}: beacon(s) {', '.join(missing)}",
+            f"not in the scenario (known: {', '.join(known)})",
+        )
+    return chosen
 
 
 def _stop_when_drained(feed: LineRssiFeed, stop: threading.Event) -> None:

@@ -223,8 +223,3 @@ def write_mission(
             extra(inner)
         sink.add_metadata("recorder", {"decode": "0"})
     return path
-
-
-def rssi_counts() -> dict[str, int]:
-    """RSSI messages per beacon in the synthetic file (201 steps; b2 −2, b3 +1)."""
-    return {"b1": 201, "b2": 199, "b3": 202}

@@ -288,8 +288,7 @@ def after(t: np.ndarray, values: np.ndarray, start: float | None) -> np.ndarray:
 def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -> dict[str, Any]:
     """Every metric of the mission as plain JSON values (see the module doc)."""
     converged, t_conv = convergence(span)
-    meta = mission_metadata(data)
-    overrides = recorded_overrides(data.metadata)
+    meta, overrides = mission_metadata(data), recorded_overrides(data.metadata)
     result: dict[str, Any] = {
         "file": str(data.path),
         "mission": data.mission,
@@ -322,22 +321,10 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
         within = time_within(tl)
         result["time_within_10pct_s"] = within
         settle = t_conv if t_conv is not None else within
-        last = len(tl.t) - 1
-        final_targets = tl.targets[last][~np.isnan(tl.targets[last, :, 0])]
-        result["final"] = {
-            "time_s": float(tl.t[last]),
-            "position": [float(v) for v in tl.drone[last]],
-            "radius_m": _num(tl.max_distance[last]),
-            "optimal_center": [_num(tl.optimal[last, 0]), _num(tl.optimal[last, 1])],
-            "optimal_radius_m": _num(tl.optimal[last, 2]),
-            "ratio": _num(tl.ratio[last]),
-            "covered": bool(tl.covered[last]),
-            "footprint_radius_m": _num(tl.footprint[last]),
-            "targets": [[float(x), float(y)] for x, y in final_targets],
-        }
+        result["final"] = final_state(tl)
         finite = np.isfinite(tl.ratio)
         result["ratio"] = {
-            "final": _num(tl.ratio[last]),
+            "final": _num(tl.ratio[-1]),
             "min": _num(tl.ratio[finite].min()) if finite.any() else None,
             "after_convergence": _stats(after(tl.t, tl.ratio, settle)),
         }
@@ -357,6 +344,23 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
                 "final": _num(err[-1]),
             }
     return result
+
+
+def final_state(tl: Timeline) -> dict[str, Any]:
+    """The geometry at the mission's end (the timeline's last instant)."""
+    last = len(tl.t) - 1
+    final_targets = tl.targets[last][~np.isnan(tl.targets[last, :, 0])]
+    return {
+        "time_s": float(tl.t[last]),
+        "position": [float(v) for v in tl.drone[last]],
+        "radius_m": _num(tl.max_distance[last]),
+        "optimal_center": [_num(tl.optimal[last, 0]), _num(tl.optimal[last, 1])],
+        "optimal_radius_m": _num(tl.optimal[last, 2]),
+        "ratio": _num(tl.ratio[last]),
+        "covered": bool(tl.covered[last]),
+        "footprint_radius_m": _num(tl.footprint[last]),
+        "targets": [[float(x), float(y)] for x, y in final_targets],
+    }
 
 
 def _num(value: float) -> float | None:

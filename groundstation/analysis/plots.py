@@ -96,40 +96,7 @@ def plot_trajectory(
     guesses = None if estimated is None else np.asarray(estimated, dtype=float).reshape(-1, 2)
 
     def draw(ax: Axes, inset: bool = False) -> None:
-        for track in target_tracks:
-            tr = np.asarray(track, dtype=float).reshape(-1, 2)
-            ax.plot(tr[:, 0], tr[:, 1], color="tab:green", lw=0.6, alpha=0.5)
-        ax.scatter(
-            initial[:, 0],
-            initial[:, 1],
-            marker="o",
-            s=28,
-            color="tab:green",
-            label="targets" if targets_final is None else "targets (start)",
-            zorder=3,
-        )
-        if targets_final is not None:
-            final = np.asarray(targets_final, dtype=float).reshape(-1, 2)
-            ax.scatter(
-                final[:, 0],
-                final[:, 1],
-                marker="s",
-                s=24,
-                facecolors="none",
-                edgecolors="tab:green",
-                label="targets (end)",
-                zorder=3,
-            )
-        if guesses is not None and len(guesses):
-            ax.scatter(
-                guesses[:, 0],
-                guesses[:, 1],
-                marker="x",
-                s=30,
-                color="tab:orange",
-                label="targets estimated by the drone (end)",
-                zorder=4,
-            )
+        _targets(ax, initial, targets_final, guesses, target_tracks)
         if not inset and labels is not None and len(labels) == len(initial) <= 40:
             for (x, y), text in zip(initial, labels, strict=True):
                 ax.annotate(text, (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
@@ -137,21 +104,10 @@ def plot_trajectory(
             ax.plot(drone_xy[:, 0], drone_xy[:, 1], color="tab:blue", lw=1.5, label="drone path")
             ax.plot(*drone_xy[0], marker="^", color="tab:blue", ms=8, ls="", label="start")
             ax.plot(*drone_xy[-1], marker="*", color="tab:blue", ms=12, ls="", label="end")
-        theta = np.linspace(0.0, 2.0 * np.pi, 256)
-        for c in circles:
-            ax.plot(
-                c.x + c.r * np.cos(theta),
-                c.y + c.r * np.sin(theta),
-                color=c.color,
-                ls=c.linestyle,
-                lw=1.2,
-                label=f"{c.label} (r = {c.r:.2f} m)",
-            )
-            ax.plot(c.x, c.y, marker="+", color=c.color, ms=8, ls="")
-        if inset:
-            return
-        ax.set_aspect("equal", adjustable="datalim")
-        _finish(ax, "x (m)", "y (m)", title or "trajectory")
+        _circles(ax, circles)
+        if not inset:
+            ax.set_aspect("equal", adjustable="datalim")
+            _finish(ax, "x (m)", "y (m)", title or "trajectory")
 
     if isinstance(target, Axes):
         draw(target)
@@ -173,6 +129,59 @@ def plot_trajectory(
     if zoom is not None:
         _zoom(ax, fig.add_subplot(grid[1, 1]), zoom, draw)
     return save(fig, target)
+
+
+def _targets(
+    ax: Axes,
+    initial: np.ndarray,
+    targets_final: np.ndarray | None,
+    guesses: np.ndarray | None,
+    tracks: Sequence[np.ndarray],
+) -> None:
+    """The true targets (their tracks, start and end) and the drone's estimates."""
+    for track in tracks:
+        tr = np.asarray(track, dtype=float).reshape(-1, 2)
+        ax.plot(tr[:, 0], tr[:, 1], color="tab:green", lw=0.6, alpha=0.5)
+    label = "targets" if targets_final is None else "targets (start)"
+    ax.scatter(
+        initial[:, 0], initial[:, 1], marker="o", s=28, color="tab:green", label=label, zorder=3
+    )
+    if targets_final is not None:
+        final = np.asarray(targets_final, dtype=float).reshape(-1, 2)
+        ax.scatter(
+            final[:, 0],
+            final[:, 1],
+            marker="s",
+            s=24,
+            facecolors="none",
+            edgecolors="tab:green",
+            label="targets (end)",
+            zorder=3,
+        )
+    if guesses is not None and len(guesses):
+        ax.scatter(
+            guesses[:, 0],
+            guesses[:, 1],
+            marker="x",
+            s=30,
+            color="tab:orange",
+            label="targets estimated by the drone (end)",
+            zorder=4,
+        )
+
+
+def _circles(ax: Axes, circles: Sequence[CircleSpec]) -> None:
+    theta = np.linspace(0.0, 2.0 * np.pi, 256)
+    for c in circles:
+        ax.plot(
+            c.x + c.r * np.cos(theta),
+            c.y + c.r * np.sin(theta),
+            color=c.color,
+            ls=c.linestyle,
+            lw=1.2,
+            label=f"{c.label} (r = {c.r:.2f} m)",
+        )
+        ax.plot(c.x, c.y, marker="+", color=c.color, ms=8, ls="")
 
 
 def _zoom(ax: Axes, inset: Axes, zoom: tuple[float, float, float], draw: Any) -> None:

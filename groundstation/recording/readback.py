@@ -44,37 +44,8 @@ def read_mission(
     strategy: str,
 ) -> tuple[MissionResult | None, RecordingFacts]:
     """The mission result (None if the drone never started) and the recording's facts."""
-    state_topic = drone_state(mission, drone)
-    drone_truth_topic = truth_drone(mission, drone)
     info = RecordingFacts()
-    states: list[DroneState] = []
-    drone_truth: list[Truth] = []
-    beacon_truth: dict[str, list[Truth]] = {}
-    last_seq: dict[str, tuple[int, int, int]] = {}
-    """beacon -> (first seq, last seq, count)"""
-    try:
-        with open(path, "rb") as stream:
-            reader = make_reader(stream)
-            for _schema, channel, message in reader.iter_messages():
-                info.messages += 1
-                topic = channel.topic
-                info.topics[topic] = info.topics.get(topic, 0) + 1
-                chunks = chunks_after_prefix(mission, topic) or []
-                try:
-                    if topic == state_topic:
-                        states.append(decode(DroneState, message.data))
-                    elif topic == drone_truth_topic:
-                        drone_truth.append(decode(Truth, message.data))
-                    elif len(chunks) == 3 and chunks[:2] == ["truth", "beacon"]:
-                        beacon_truth.setdefault(chunks[2], []).append(decode(Truth, message.data))
-                    elif len(chunks) == 3 and chunks[0] == "beacon" and chunks[2] == "rssi":
-                        sample = decode(RssiSample, message.data)
-                        first, last, count = last_seq.get(sample.beacon, (sample.seq, -1, 0))
-                        last_seq[sample.beacon] = (first, max(last, sample.seq), count + 1)
-                except MessageError:
-                    continue  # the recorder writes only valid payloads; a foreign file may not
-    except (OSError, McapError) as exc:
-        raise RecordingError(path, f"cannot be read back: {exc}") from None
+    states, drone_truth, beacon_truth, last_seq = _read(path, mission, drone, info)
     info.seq_gaps = {b: (last - first + 1) - n for b, (first, last, n) in last_seq.items()}
     span = mission_span(
         [st.stamp_ns for st in states],
@@ -105,6 +76,44 @@ def read_mission(
         strategy=strategy,
     )
     return result, info
+
+
+def _read(
+    path: Path, mission: str, drone: str, info: RecordingFacts
+) -> tuple[list[DroneState], list[Truth], dict[str, list[Truth]], dict[str, tuple[int, int, int]]]:
+    """The drone's states and true poses, each beacon's truth, and per beacon (first seq,
+    last seq, count) of its RSSI; message and topic counts go into ``info``."""
+    state_topic = drone_state(mission, drone)
+    drone_truth_topic = truth_drone(mission, drone)
+    states: list[DroneState] = []
+    drone_truth: list[Truth] = []
+    beacon_truth: dict[str, list[Truth]] = {}
+    last_seq: dict[str, tuple[int, int, int]] = {}
+    """beacon -> (first seq, last seq, count)"""
+    try:
+        with open(path, "rb") as stream:
+            reader = make_reader(stream)
+            for _schema, channel, message in reader.iter_messages():
+                info.messages += 1
+                topic = channel.topic
+                info.topics[topic] = info.topics.get(topic, 0) + 1
+                chunks = chunks_after_prefix(mission, topic) or []
+                try:
+                    if topic == state_topic:
+                        states.append(decode(DroneState, message.data))
+                    elif topic == drone_truth_topic:
+                        drone_truth.append(decode(Truth, message.data))
+                    elif len(chunks) == 3 and chunks[:2] == ["truth", "beacon"]:
+                        beacon_truth.setdefault(chunks[2], []).append(decode(Truth, message.data))
+                    elif len(chunks) == 3 and chunks[0] == "beacon" and chunks[2] == "rssi":
+                        sample = decode(RssiSample, message.data)
+                        first, last, count = last_seq.get(sample.beacon, (sample.seq, -1, 0))
+                        last_seq[sample.beacon] = (first, max(last, sample.seq), count + 1)
+                except MessageError:
+                    continue  # the recorder writes only valid payloads; a foreign file may not
+    except (OSError, McapError) as exc:
+        raise RecordingError(path, f"cannot be read back: {exc}") from None
+    return states, drone_truth, beacon_truth, last_seq
 
 
 def _newest(series: list[Truth], until_ns: int) -> Truth | None:
