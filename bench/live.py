@@ -3,8 +3,8 @@
 Real missions (``run_mission``, 60 static beacons at 10 Hz in 6 processes, 15 s of
 mission time at time scale 1, loopback), in turn: without ``--live``; with it and one
 WebSocket client (tests/foxglove_client.py, a process of its own, as the Foxglove app
-is) subscribed to the views that the Foxglove layout shows; and with one subscribed to
-every channel, the raw RSSI included. For each run the drone's control tick lateness
+is, started and loaded before the mission) subscribed to the views that the Foxglove
+layout shows; and with one subscribed to every channel, the raw RSSI included. For each run the drone's control tick lateness
 (its deadline loop's wake-up jitter) p50 / p99 / max, from the drone's stats line; then
 the median over the rounds of each kind. About 6 minutes on 2 cores.
 """
@@ -75,6 +75,8 @@ def one_run(work: Path, subscribe: tuple[str, ...] | None) -> tuple[dict[str, fl
              str(SECONDS + 60), *(subscribe or ())],
             stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
+        assert client.stdout is not None
+        client.stdout.readline()  # "ready": its start-up is not counted against the mission
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         run_mission(
             _scenario(folder),
@@ -87,7 +89,7 @@ def one_run(work: Path, subscribe: tuple[str, ...] | None) -> tuple[dict[str, fl
     received = 0
     if client is not None:
         out, _ = client.communicate(timeout=120)
-        received = int(out.strip() or 0)
+        received = int(out.split()[-1]) if out.split() else 0
     log = next(folder.glob("*.logs")) / "drone.log"
     stats = json.loads(re.findall(r"drone: stats (\{.*\})", log.read_text())[-1])
     loop = stats["loop"]

@@ -142,8 +142,10 @@ def connect_when_up(url: str, timeout_s: float = 30.0) -> None:
 
 def main(argv: list[str]) -> int:
     """``python -m tests.foxglove_client URL SECONDS [SCHEMA_OR_TOPIC …]``: subscribe (to
-    everything without a name) until the server closes or SECONDS pass; print the count."""
+    everything without a name) until the server closes or SECONDS pass; print "ready" once
+    loaded, then the count."""
     url, seconds, names = argv[0], float(argv[1]), set(argv[2:]) or {ALL}
+    print("ready", flush=True)  # imports done: what follows is the client's steady work
     connect_when_up(url, timeout_s=60)
     got = collect(url, names, {"never": 1}, timeout_s=seconds)
     print(len(got.messages), flush=True)
