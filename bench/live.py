@@ -5,8 +5,9 @@ mission time at time scale 1, loopback), in turn: without ``--live``; with it an
 WebSocket client (tests/foxglove_client.py, a process of its own, as the Foxglove app
 is, started and loaded before the mission) subscribed to the views that the Foxglove
 layout shows; and with one subscribed to every channel, the raw RSSI included. For each
-run the drone's control tick lateness (its deadline loop's wake-up jitter) p50 / p99 / max, from the drone's stats line; then
-the median over the rounds of each kind. About 6 minutes on 2 cores.
+run the drone's control tick lateness (its deadline loop's wake-up jitter) p50 / p99 /
+max, from the drone's stats line; then the median over the rounds of each kind. About
+6 minutes on 2 cores.
 """
 
 from __future__ import annotations
