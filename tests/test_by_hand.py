@@ -78,4 +78,5 @@ def test_the_readme_mission_by_hand(tmp_path: Path) -> None:
     metrics = json.loads((tmp_path / "a" / "metrics.json").read_text())
     assert metrics["converged"] is True and metrics["start_s"] > 0
     assert metrics["final"]["ratio"] == pytest.approx(1.0, abs=0.01)
-    assert metrics["final"]["covered"] is True
+    # every time counts from the start, wherever it came in the recording
+    assert 0 < metrics["time_to_converge_s"] <= metrics["duration_s"] < 120
