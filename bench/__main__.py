@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "zenoh": "bench.zenoh_bench",
     "mcap": "bench.mcap_bench",
     "sitl": "bench.sitl_bench",
+    "live": "bench.live",
 }
 
 

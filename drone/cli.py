@@ -12,9 +12,9 @@ from pathlib import Path
 
 from drone.vehicle_choice import flown_vehicle
 from drone.vehicles import AutopilotError
+from shared.cli import run_main
 from shared.clock import MissionClock, add_clock_arguments, clock_from_args
-from shared.errors import RangecoverError
-from shared.exits import EXIT_BAD_INPUT, EXIT_GOAL_FAILED, EXIT_OK
+from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.lifecycle import add_lifecycle_arguments, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.scenario import load_scenario
@@ -30,7 +30,12 @@ SWITCH_INTERVAL_S = 0.0005
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m drone", description=__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m drone",
+        description="The drone: hears the beacons' RSSI, estimates the targets and flies"
+        " over them. It waits IDLE for 'start' (python -m groundstation command start)"
+        " unless --autostart is given; Ctrl-C or SIGTERM stops it.",
+    )
     parser.add_argument("--scenario", type=Path, required=True, help="scenario TOML file")
     parser.add_argument("--strategy", default=None, help="override [drone] strategy")
     parser.add_argument("--seed", type=int, default=None, help="override [mission] seed")
@@ -58,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_clock_arguments(parser)
     add_lifecycle_arguments(parser)
     add_zenoh_arguments(parser)
+    parser.set_defaults(func=_run)
     return parser
 
 
@@ -118,8 +124,7 @@ def run_drone(
     return EXIT_OK if node.failure is None else EXIT_GOAL_FAILED
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+def _run(args: argparse.Namespace) -> int:
     try:
         return run_drone(
             args.scenario,
@@ -134,8 +139,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             vehicle=args.vehicle,
         )
     except AutopilotError as exc:
+        # the autopilot refused or was lost: the mission failed, the input was fine
         print(f"drone: error: {exc}", file=sys.stderr)
         return EXIT_GOAL_FAILED
-    except RangecoverError as exc:
-        print(f"drone: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    return run_main("drone", build_parser(), argv)

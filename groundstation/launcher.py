@@ -40,7 +40,7 @@ import zenoh
 from drone.core import Mode
 from groundstation.command import CommandError, send_command
 from groundstation.processes import Child, stop_all
-from groundstation.recording.readback import Recording, read_mission
+from groundstation.recording.readback import RecordingFacts, read_mission
 from groundstation.sitl import SitlPaths, sitl_of_flag
 from groundstation.sitl_launch import land_and_wait, start_sitl_for
 from shared.clock import MissionClock
@@ -101,6 +101,7 @@ def run_mission(
     timings: LaunchTimings | None = None,
     report: bool = False,
     vehicle: str | None = None,
+    live_port: int | None = None,
 ) -> int:
     """Run the mission of ``scenario_path``; 0 if it reached its goal, 1 if not.
 
@@ -127,6 +128,7 @@ def run_mission(
     )
     if vehicle is not None:
         launch.sitl = sitl_of_flag(vehicle)
+    launch.live_port = live_port
     return launch.run(json_only)
 
 
@@ -203,6 +205,8 @@ class Launch:
         self.groups = [ids[i : i + k] for i in range(0, len(ids), k)]
         self.mcap_path, self.log_dir = _reserve_paths(out_dir, self.mission)
         self.children: list[Child] = []
+        self.live_port: int | None = None
+        """Serve the recording live to Foxglove on this loopback port (``run --live``)."""
         self.stop = threading.Event()
         self.failure: str | None = None
         self.sitl: SitlPaths | None = None
@@ -274,6 +278,11 @@ class Launch:
         t0 = time.monotonic()
 
         record = ["record", "--mission", self.mission, "--out", str(self.mcap_path)]
+        for key, value in self._overrides().items():
+            record += ["--override", f"{key}={value}"]
+        if self.live_port is not None:
+            record += ["--live", str(self.live_port)]
+            self.say.line(f"Foxglove live: ws://127.0.0.1:{self.live_port}")
         self._spawn("recorder", "groundstation", [*record, *scenario_args[:2], *common])
         if not self._wait_tokens(live, alive_now, {alive(self.mission, "recorder", RECORDER_ID)}):
             return EXIT_GOAL_FAILED
@@ -341,7 +350,7 @@ class Launch:
                     return EXIT_GOAL_FAILED
                 continue
             last_heard = now
-            if start_ns is None and newest.mode != "IDLE":
+            if start_ns is None and newest.mode != Mode.IDLE:
                 start_ns = newest.stamp_ns
             if newest.mode != last_mode:
                 self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
@@ -350,7 +359,7 @@ class Launch:
             if newest.goal_reached:
                 return self._land_sitl(session) if self.sitl is not None else EXIT_OK
             if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
-                return EXIT_OK if newest.mode == "FOLLOWING" else EXIT_GOAL_FAILED
+                return EXIT_OK if newest.mode == Mode.FOLLOWING else EXIT_GOAL_FAILED
         self.failure = "interrupted"
         return EXIT_GOAL_FAILED
 
@@ -371,6 +380,16 @@ class Launch:
             self.say.line,
         )
         return EXIT_OK if self.failure is None else EXIT_GOAL_FAILED
+
+    def _overrides(self) -> dict[str, str]:
+        """The flags that change the mission, for the recording's metadata."""
+        given = {
+            "strategy": self.strategy,
+            "seed": self.seed,
+            "time_scale": self.time_scale,
+            "beacons_per_process": max(len(g) for g in self.groups) if self.groups else None,
+        }
+        return {k: str(v) for k, v in given.items() if v is not None}
 
     # -- children ------------------------------------------------------------------------
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:
@@ -502,7 +521,7 @@ def _status_text(state: DroneState, half_fov_tan: float) -> str:
     )
 
 
-def _summary(mission: str, r: MissionResult, info: Recording, mcap: Path, logs: Path) -> str:
+def _summary(mission: str, r: MissionResult, info: RecordingFacts, mcap: Path, logs: Path) -> str:
     x, y, z = r.final_position
     cx, cy = r.optimal_center
     lost = sum(info.seq_gaps.values())

@@ -2,7 +2,7 @@
 
 ``stop_on_signals(stop)`` turns SIGINT and SIGTERM into ``stop.set()`` so the program's
 loops end at their next wait and its resources close in order (a Zenoh session that is
-not closed can keep the process from exiting: FIELD-NOTES.md).
+not closed can keep the process from exiting, and Ctrl-C then hangs too).
 
 ``Workers`` runs a process's long-lived threads so that one that dies stops the process
 (non-zero exit) instead of leaving it running without it.

@@ -35,7 +35,7 @@ Decibel = Annotated[float, msgspec.Meta(ge=-1e3, le=1e3)]
 
 class Message(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     """Base of every message: unknown fields are ignored so that newer senders that
-    add fields keep working with older receivers (INTERFACES.md: extend, don't break)."""
+    add fields keep working with older receivers (docs/interfaces.md: extend, don't break)."""
 
 
 class RssiSample(Message, frozen=True):

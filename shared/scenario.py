@@ -1,4 +1,4 @@
-"""The scenario file (TOML, INTERFACES.md) loaded into typed, frozen configuration.
+"""The scenario file (TOML, docs/interfaces.md) loaded into typed, frozen configuration.
 
 ``load_scenario(path)`` reads the file, checks every value against its rule and returns a
 :class:`Scenario`; anything wrong raises :class:`ScenarioError` naming the file, the key,
@@ -173,6 +173,10 @@ def load_scenario(path: str | Path, seed: int | None = None) -> Scenario:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(source, "(file)", MISSING, f"cannot be read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(
+            source, "(file)", MISSING, f"is not a text (UTF-8) file: byte {exc.start} is not text"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

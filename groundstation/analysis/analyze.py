@@ -33,7 +33,14 @@ from groundstation.analysis.report import comparison_rows, comparison_table, mis
 
 METRICS_FILE = "metrics.json"
 REPORT_FILE = "report.md"
-PLOT_FILES = ("trajectory.png", "max_distance.png", "ratio.png", "altitude.png", "rssi_range.png")
+PLOT_FILES = (
+    "trajectory.png",
+    "max_distance.png",
+    "ratio.png",
+    "altitude.png",
+    "rssi_range.png",
+    "timeline.png",
+)
 PROGRESS_MIN = 100_000
 """Files with fewer messages read too fast to need a bar."""
 
@@ -60,12 +67,18 @@ def _steps_bar(total: int) -> Progress | None:
     return update
 
 
-def analyze_file(path: Path, out_dir: Path, *, rerun: bool = False) -> dict[str, Any]:
-    """Analyse one recording into ``out_dir``; returns its metrics."""
-    data = load_mission(path, _bar(f"read {path.name}"))
+def analyze_file(
+    path: Path | Sequence[Path], out_dir: Path, *, rerun: bool = False
+) -> dict[str, Any]:
+    """Analyse one recording (one file, or the parts of a split one in order) into
+    ``out_dir``; returns its metrics."""
+    first = path if isinstance(path, Path) else path[0]
+    data = load_mission(path, _bar(f"read {first.name}"))
     span = mission_span(data)
     tl = build_timeline(data, span)
     metrics = compute_metrics(data, span, tl)
+    if len(data.parts) > 1:
+        metrics["parts"] = [str(p) for p in data.parts]
     if tl is not None:
         metrics["series"] = series_for_json(tl)
     try:
@@ -90,10 +103,9 @@ def _rerun(
 
     result = rerun(data, data.scenario, progress=_steps_bar(len(data.state_t)))
     metrics["rerun"] = result.summary()
-    t0 = span.start if span is not None else 0.0
-    errors = {"rerun (current estimator)": (result.t - t0, result.mean_error)}
+    errors = {"rerun (current estimator)": _clip(span, result.t, result.mean_error)}
     if len(result.recorded_t):
-        errors["recorded (in the file)"] = (result.recorded_t - t0, result.recorded_error)
+        errors["recorded (in the file)"] = _clip(span, result.recorded_t, result.recorded_error)
     return [
         plots.plot_estimate_error(
             out_dir / "rerun_error.png",
@@ -125,7 +137,7 @@ def make_plots(
     converge = metrics.get("time_to_converge_s")
     try:
         if tl is not None:
-            written.append(_trajectory(data, tl, xyz, out_dir / PLOT_FILES[0]))
+            written.append(_trajectory(data, tl, xyz, out_dir / PLOT_FILES[0], span))
             written.append(
                 plots.plot_max_distance(
                     out_dir / PLOT_FILES[1],
@@ -144,7 +156,7 @@ def make_plots(
                 plots.plot_ratio(out_dir / PLOT_FILES[2], tl.t, tl.ratio, converge_time=converge)
             )
         elif len(xyz):
-            written.append(_trajectory(data, None, xyz, out_dir / PLOT_FILES[0]))
+            written.append(_trajectory(data, None, xyz, out_dir / PLOT_FILES[0], span))
         if len(t):
             sc = data.scenario
             final_r = (metrics.get("final") or {}).get("optimal_radius_m")
@@ -163,15 +175,81 @@ def make_plots(
             )
         if data.beacons:
             written.append(_rssi_ranges(data, span, t, xyz, out_dir / PLOT_FILES[4]))
+        if len(data.state_ns):
+            written.append(_timeline(data, span, out_dir / PLOT_FILES[5]))
     except OSError as exc:
         raise AnalysisError(out_dir, f"cannot write a plot: {exc.strerror}") from None
     return written
 
 
-def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: Path) -> Path:
+def _timeline(data: MissionData, span: Span | None, path: Path) -> Path:
+    from drone.core import Mode
+
+    t = data.state_t
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    keep = span.mask(t) if span is not None else np.ones(len(t), dtype=bool)
+    t0 = span.start if span is not None else 0.0
+    modes = [data.state_mode[i] for i, k in zip(order, keep, strict=True) if k]
+    return plots.plot_timeline(
+        path,
+        t[keep] - t0,
+        modes,
+        np.asarray(data.state_dropped, dtype=float)[order][keep],
+        np.asarray(data.state_stale, dtype=float)[order][keep],
+        mode_order=[str(m) for m in Mode],
+        title=f"{data.mission}: mode, drops and stale ticks",
+    )
+
+
+def final_estimates(data: MissionData, span: Span | None) -> np.ndarray:
+    """(k, 2) each beacon's last position estimate within the span (placed ones only)."""
+    out = []
+    for s in data.beacons.values():
+        if not len(s.est_t):
+            continue
+        et = np.asarray(s.est_t)
+        inside = np.nonzero(span.mask(et))[0] if span is not None else np.arange(len(et))
+        if len(inside) == 0:
+            continue
+        last = inside[np.argmax(et[inside])]
+        x, y = s.est_x[last], s.est_y[last]
+        if np.isfinite(x) and np.isfinite(y):
+            out.append((x, y))
+    return np.array(out).reshape(-1, 2)
+
+
+def _zoom(tl: Timeline, estimates: np.ndarray) -> tuple[float, float, float] | None:
+    """The square around the true target that decides coverage at the end (the farthest
+    from the drone): its true and estimated place, the optimal circle and the footprint."""
+    last = tl.targets[-1]
+    known = ~np.isnan(last[:, 0])
+    if not known.any():
+        return None
+    pts = last[known]
+    dx, dy = tl.drone[-1, :2]
+    far = pts[int(np.argmax(np.hypot(pts[:, 0] - dx, pts[:, 1] - dy)))]
+    half = 0.25
+    if len(estimates):
+        near = float(np.min(np.hypot(estimates[:, 0] - far[0], estimates[:, 1] - far[1])))
+        half = max(half, 1.5 * near)
+    gap = abs(float(tl.footprint[-1]) - float(tl.optimal[-1, 2]))
+    if np.isfinite(gap):
+        half = max(half, 1.5 * gap)
+    r = float(tl.optimal[-1, 2])
+    if np.isfinite(r) and half >= 0.5 * r:
+        return None  # as large as the map: no zoom
+    return float(far[0]), float(far[1]), half
+
+
+def _trajectory(
+    data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: Path, span: Span | None
+) -> Path:
     circles: list[plots.CircleSpec] = []
     tracks: list[np.ndarray] = []
     final = None
+    estimates = final_estimates(data, span)
+    zoom = None
     if tl is not None:
         first_known = [~np.isnan(tl.targets[:, j, 0]) for j in range(len(tl.ids))]
         initial = np.array([tl.targets[int(np.argmax(k)), j] for j, k in enumerate(first_known)])
@@ -193,9 +271,10 @@ def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: P
             plots.CircleSpec(dx, dy, float(tl.footprint[-1]), "camera footprint", "tab:blue", "--")
         )
         labels: list[str] | None = list(tl.ids)
+        zoom = _zoom(tl, estimates)
     else:
-        estimates = [(s.est_x[-1], s.est_y[-1]) for s in data.beacons.values() if len(s.est_x)]
-        initial = np.array([e for e in estimates if np.isfinite(e[0])]).reshape(-1, 2)
+        initial = estimates
+        estimates = np.empty((0, 2))
         labels = None
     step = max(1, len(xyz) // 5000)
     return plots.plot_trajectory(
@@ -208,6 +287,8 @@ def _trajectory(data: MissionData, tl: Timeline | None, xyz: np.ndarray, path: P
         labels=labels,
         title=f"{data.mission}: trajectory"
         + ("" if tl is not None else " (targets: the drone's final estimates)"),
+        estimated=estimates if len(estimates) else None,
+        zoom=zoom,
     )
 
 
@@ -270,25 +351,37 @@ def _unique_dirs(files: Sequence[Path], out: Path) -> list[Path]:
 
 
 def run_analyze(files: Sequence[Path], out_dir: Path | None = None, rerun: bool = False) -> int:
-    """The ``analyze`` subcommand (bad input raises RangecoverError: exit 2)."""
-    files = [Path(f) for f in files]
-    if len(files) == 1:
-        out = out_dir or files[0].with_name(files[0].stem + "-analysis")
-        metrics = analyze_file(files[0], out, rerun=rerun)
+    """The ``analyze`` subcommand (bad input raises RangecoverError: exit 2). The parts of
+    a split recording (given one by one, or as their folder) are one mission."""
+    from groundstation.recording.parts import group_parts
+
+    missions = group_parts([Path(f) for f in files])
+    firsts = [parts[0] for parts in missions]
+    if len(missions) == 1:
+        out = out_dir or _default_out(missions[0])
+        metrics = analyze_file(missions[0], out, rerun=rerun)
         _announce(metrics, out)
         return 0
-    out = out_dir or files[0].with_name("comparison")
+    out = out_dir or firsts[0].with_name("comparison")
     all_metrics = []
-    for f, sub in zip(files, _unique_dirs(files, out), strict=True):
-        metrics = analyze_file(f, sub, rerun=rerun)
+    for parts, sub in zip(missions, _unique_dirs(firsts, out), strict=True):
+        metrics = analyze_file(parts, sub, rerun=rerun)
         _announce(metrics, sub)
         all_metrics.append(metrics)
     _write(out / "comparison.md", comparison_table(all_metrics))
     _write(
         out / "comparison.json", json.dumps(_clean(comparison_rows(all_metrics)), indent=2) + "\n"
     )
-    print(f"analyze: comparison of {len(files)} recordings in {out / 'comparison.md'}")
+    print(f"analyze: comparison of {len(missions)} recordings in {out / 'comparison.md'}")
     return 0
+
+
+def _default_out(parts: Sequence[Path]) -> Path:
+    first = parts[0]
+    if len(parts) == 1:
+        return first.with_name(first.stem + "-analysis")
+    base = first.stem.rsplit("_", 1)[0]
+    return first.with_name(base + "-analysis")
 
 
 def _announce(metrics: dict[str, Any], out: Path) -> None:
@@ -299,5 +392,6 @@ def _announce(metrics: dict[str, Any], out: Path) -> None:
         f"analyze: {metrics['file']}: mission {metrics['mission']},"
         f" converged {'yes' if metrics['converged'] else 'no'}"
         + (f", final ratio {ratio:.4f}" if ratio is not None else "")
+        + (f" ({len(metrics['parts'])} parts)" if metrics.get("parts") else "")
         + f"; report {out / REPORT_FILE}"
     )

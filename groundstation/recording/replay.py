@@ -31,7 +31,7 @@ import zenoh
 from groundstation.recording.reading import (
     MISSION,
     VIEW,
-    Recording,
+    IndexedRecording,
     classify_all,
     foreign_note,
     messages_in_time_order,
@@ -41,7 +41,7 @@ from groundstation.recording.topics import LivelinessChange
 from shared.errors import MessageError, RangecoverError
 from shared.lifecycle import stop_on_signals
 from shared.messages import decode
-from shared.session import ZenohOptions, open_session
+from shared.session import ZenohOptions, open_session, zenoh_reason
 
 _NS = 1_000_000_000
 DEFAULT_DELAY_S = 0.5
@@ -139,7 +139,7 @@ class Replayer:
 
 
 def select_channels(
-    recording: Recording, patterns: Sequence[str] | None
+    recording: IndexedRecording, patterns: Sequence[str] | None
 ) -> tuple[dict[int, bool], str | None]:
     """The channel ids to replay (-> is liveliness) and the note on skipped topics."""
     kinds = classify_all(recording)
@@ -154,7 +154,9 @@ def select_channels(
             try:
                 exprs.append(zenoh.KeyExpr(pattern))
             except zenoh.ZError as exc:
-                raise ReplayError(f"--topics {pattern!r}", f"not a key expression: {exc}") from None
+                raise ReplayError(
+                    f"--topics {pattern!r}", f"not a key expression: {zenoh_reason(exc)}"
+                ) from None
         chosen = {
             cid: live
             for cid, live in chosen.items()
@@ -172,7 +174,7 @@ def select_channels(
     return chosen, foreign_note(recording, kinds)
 
 
-def items_of(recording: Recording, channels: dict[int, bool]) -> Iterator[Item]:
+def items_of(recording: IndexedRecording, channels: dict[int, bool]) -> Iterator[Item]:
     for channel, message in messages_in_time_order(recording, channels):
         yield Item(channel.topic, message.data, message.log_time, channels[channel.id])
 
