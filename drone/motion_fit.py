@@ -50,6 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drone.history import thin, window
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
@@ -184,41 +185,8 @@ class MotionFit:
         self._n[slots] += 1
 
     def _thin(self, slot: int) -> None:
-        """Make room in a full history: merge consecutive pairs of the older half whose
-        merged weight stays within ``merge_max`` readings (weighted means of time,
-        position and RSSI in dB, where the noise is Gaussian; weights summed). Readings
-        a period apart were taken centimetres apart, so a small merge keeps nearly all
-        their information, where dropping one would lose half of it. Once the older
-        half is merged as far as that goes, its oldest quarter is forgotten (the history
-        then slides: about ``history_max``·``merge_max`` readings are kept)."""
-        n = int(self._n[slot])
-        rows = self._data[:, slot]
-        pairs = (n // 2) // 2
-        w = rows[5, : 2 * pairs]
-        can = (w[0::2] + w[1::2]) <= self.config.merge_max
-        if can.sum() < max(n // 16, 1):
-            drop = n // 4
-            rows[:, : n - drop] = rows[:, drop:n].copy()
-            self._n[slot] = n - drop
-            return
-        old = rows[:, : 2 * pairs].reshape(6, pairs, 2)
-        total = old[5].sum(axis=1)
-        merged = np.empty((6, pairs))
-        merged[:5] = (old[:5] * old[5]).sum(axis=2) / total
-        merged[5] = total
-        # each pair becomes one merged entry or stays two entries, in order
-        keep = np.empty((6, pairs, 2))
-        keep[:, :, 0] = np.where(can, merged, old[:, :, 0])
-        keep[:, :, 1] = old[:, :, 1]
-        alive = np.stack([np.ones(pairs, dtype=bool), ~can], axis=1).reshape(-1)
-        head = keep.reshape(6, -1)[:, alive]
-        rest = rows[:, 2 * pairs : n].copy()
-        m = head.shape[1]
-        rows[:, :m] = head
-        rows[:, m : m + rest.shape[1]] = rest
-        self._n[slot] = m + rest.shape[1]
-
-    # -- the fit -------------------------------------------------------------------
+        """Make room in a full history (:func:`drone.history.thin`)."""
+        self._n[slot] = thin(self._data[:, slot], int(self._n[slot]), 5, self.config.merge_max)
 
     def solve(self, t_s: float, slots: np.ndarray) -> FitResult:
         """Advance every fit to ``t_s``, take one LM step each, scan where needed."""
@@ -254,19 +222,9 @@ class MotionFit:
         return self._result(slots)
 
     def _window(self, slots: np.ndarray, stride: int = 1) -> Data:
-        """The (k, H) histories of ``slots``, weights zero past each one's count; with
-        ``stride``, every stride-th reading (the latest kept), weighted stride times."""
-        n = self._n[slots]
-        h = int(n.max()) if len(slots) else 0
-        if stride <= 1:
-            t, x, y, z, p, w = self._data[:, slots, :h]
-            w = np.where(np.arange(h)[None, :] < n[:, None], w, 0.0)
-            return t, x, y, z, p, w
-        cols = (n[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
-        ok = cols >= 0
-        picked = self._data[:, slots[:, None], np.maximum(cols, 0)]
-        t, x, y, z, p, w = picked
-        return t, x, y, z, p, np.where(ok, w * stride, 0.0)
+        """The (k, H) histories of ``slots`` (:func:`drone.history.window`)."""
+        t, x, y, z, p, w = window(self._data, self._n, slots, 5, stride)
+        return t, x, y, z, p, w
 
     def _pass(
         self, theta: np.ndarray, data: Data, normal: bool

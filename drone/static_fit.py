@@ -48,6 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drone.history import thin, window
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
@@ -231,46 +232,15 @@ class StaticFit:
         self._n[slots] += 1
 
     def _thin(self, slot: int) -> None:
-        """Make room: merge consecutive pairs of the older half taken in one segment
-        (weighted means of position and RSSI; weights summed, up to ``merge_max``);
-        if too few can merge, forget the oldest quarter."""
-        n = int(self._n[slot])
-        rows = self._data[:, slot]
-        pairs = (n // 2) // 2
-        w, cell = rows[4, : 2 * pairs], rows[5, : 2 * pairs]
-        can = ((w[0::2] + w[1::2]) <= self.config.merge_max) & (cell[0::2] == cell[1::2])
-        if can.sum() < max(n // 16, 1):
-            drop = n // 4
-            rows[:, : n - drop] = rows[:, drop:n].copy()
-            self._n[slot] = n - drop
-            return
-        old = rows[:, : 2 * pairs].reshape(6, pairs, 2)
-        total = old[4].sum(axis=1)
-        merged = np.empty((6, pairs))
-        merged[:4] = (old[:4] * old[4]).sum(axis=2) / total
-        merged[4] = total
-        merged[5] = old[5, :, 0]
-        keep = np.empty((6, pairs, 2))
-        keep[:, :, 0] = np.where(can, merged, old[:, :, 0])
-        keep[:, :, 1] = old[:, :, 1]
-        alive = np.stack([np.ones(pairs, dtype=bool), ~can], axis=1).reshape(-1)
-        head = keep.reshape(6, -1)[:, alive]
-        rest = rows[:, 2 * pairs : n].copy()
-        m = head.shape[1]
-        rows[:, :m] = head
-        rows[:, m : m + rest.shape[1]] = rest
-        self._n[slot] = m + rest.shape[1]
+        """Make room in a full history (:func:`drone.history.thin`)."""
+        self._n[slot] = thin(
+            self._data[:, slot], int(self._n[slot]), 4, self.config.merge_max, key=5
+        )
 
     def _window(self, slots: np.ndarray, stride: int = 1) -> tuple[np.ndarray, ...]:
-        n = self._n[slots]
-        h = int(n.max()) if len(slots) else 0
-        if stride <= 1:
-            x, y, z, p, w, c = self._data[:, slots, :h]
-            return x, y, z, p, np.where(np.arange(h)[None, :] < n[:, None], w, 0.0), c
-        cols = (n[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
-        ok = cols >= 0
-        x, y, z, p, w, c = self._data[:, slots[:, None], np.maximum(cols, 0)]
-        return x, y, z, p, np.where(ok, w * stride, 0.0), c
+        """The (k, H) histories of ``slots`` (:func:`drone.history.window`)."""
+        x, y, z, p, w, c = window(self._data, self._n, slots, 4, stride)
+        return x, y, z, p, w, c
 
     # -- the fit -------------------------------------------------------------------
 

@@ -1,0 +1,67 @@
+"""Bounded per-beacon reading histories, shared by the fits of :mod:`drone.static_fit`
+and :mod:`drone.motion_fit`.
+
+A history is an array ``data`` of shape (rows, slots, H): one column per reading of a
+slot, ``n[slot]`` columns in use. One row holds the weight (how many readings a column
+stands for); the rows before it are values averaged when columns merge; an optional
+``key`` row (a path segment) must agree for two columns to merge and is kept as it is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def window(
+    data: np.ndarray, n: np.ndarray, slots: np.ndarray, weight: int, stride: int = 1
+) -> np.ndarray:
+    """The (rows, k, H) histories of ``slots``, weights zero past each one's count; with
+    ``stride``, every stride-th reading (the latest kept), weighted stride times."""
+    counts = n[slots]
+    h = int(counts.max()) if len(slots) else 0
+    if stride <= 1:
+        out = data[:, slots, :h].copy()
+        out[weight] = np.where(np.arange(h)[None, :] < counts[:, None], out[weight], 0.0)
+        return out
+    cols = (counts[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
+    ok = cols >= 0
+    out = data[:, slots[:, None], np.maximum(cols, 0)]
+    out[weight] = np.where(ok, out[weight] * stride, 0.0)
+    return out
+
+
+def thin(rows: np.ndarray, n: int, weight: int, merge_max: int, key: int | None = None) -> int:
+    """Make room in one full history ``rows`` (rows, H) of ``n`` columns; the new count.
+
+    Consecutive pairs of the older half merge when their weights sum to at most
+    ``merge_max`` (and their ``key`` agrees): weighted means of the value rows, weights
+    summed. Readings a period apart were taken centimetres apart, so a merge keeps
+    nearly all their information, where dropping one would lose half of it. Once the
+    older half is merged as far as that goes, its oldest quarter is forgotten (the
+    history then slides)."""
+    pairs = (n // 2) // 2
+    w = rows[weight, : 2 * pairs]
+    can = (w[0::2] + w[1::2]) <= merge_max
+    if key is not None:
+        k = rows[key, : 2 * pairs]
+        can &= k[0::2] == k[1::2]
+    if can.sum() < max(n // 16, 1):
+        drop = n // 4
+        rows[:, : n - drop] = rows[:, drop:n].copy()
+        return n - drop
+    count = rows.shape[0]
+    old = rows[:, : 2 * pairs].reshape(count, pairs, 2)
+    total = old[weight].sum(axis=1)
+    merged = old[:, :, 0].copy()
+    merged[:weight] = (old[:weight] * old[weight]).sum(axis=2) / total
+    merged[weight] = total
+    keep = np.empty((count, pairs, 2))
+    keep[:, :, 0] = np.where(can, merged, old[:, :, 0])
+    keep[:, :, 1] = old[:, :, 1]
+    alive = np.stack([np.ones(pairs, dtype=bool), ~can], axis=1).reshape(-1)
+    head = keep.reshape(count, -1)[:, alive]
+    rest = rows[:, 2 * pairs : n].copy()
+    m = head.shape[1]
+    rows[:, :m] = head
+    rows[:, m : m + rest.shape[1]] = rest
+    return m + rest.shape[1]
