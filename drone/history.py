@@ -9,7 +9,38 @@ stands for); the rows before it are values averaged when columns merge; an optio
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
+
 import numpy as np
+
+
+class SlotHistories(ABC):
+    """Per-slot histories and per-slot state arrays that grow together."""
+
+    _cap: int
+    _hist: int
+    _data: np.ndarray
+
+    @abstractmethod
+    def _alloc(self, capacity: int, history: int) -> None:
+        """Fresh arrays for ``capacity`` slots of ``history`` columns."""
+
+    @abstractmethod
+    def _state(self) -> tuple[np.ndarray, ...]:
+        """The per-slot state arrays (first axis: the slot)."""
+
+    def ensure(self, capacity: int) -> None:
+        """Room for slots ``0 … capacity − 1``."""
+        if capacity > self._cap:
+            self._resize(max(capacity, 2 * self._cap), self._hist)
+
+    def _resize(self, capacity: int, history: int) -> None:
+        data, old = self._data, self._state()
+        c, h = self._cap, self._hist
+        self._alloc(capacity, history)
+        self._data[:, :c, :h] = data
+        for a, b in zip(old, self._state(), strict=True):
+            b[:c] = a
 
 
 def window(

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drone.history import thin, window
+from drone.history import SlotHistories, thin, window
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
@@ -113,7 +113,7 @@ class FitResult:
 Data = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
-class MotionFit:
+class MotionFit(SlotHistories):
     """Per-slot histories and fits; slots are small integers chosen by the caller."""
 
     def __init__(
@@ -148,19 +148,6 @@ class MotionFit:
     def _state(self) -> tuple[np.ndarray, ...]:
         return (self._n, self._theta, self._fitted, self._lam, self._cov, self._cost,
                 self._misfit, self._margin, self._scanned)  # fmt: skip
-
-    def ensure(self, capacity: int) -> None:
-        """Room for slots ``0 … capacity − 1``."""
-        if capacity > self._cap:
-            self._resize(max(capacity, 2 * self._cap), self._hist)
-
-    def _resize(self, capacity: int, history: int) -> None:
-        data, old = self._data, self._state()
-        c, h = self._cap, self._hist
-        self._alloc(capacity, history)
-        self._data[:, :c, :h] = data
-        for a, b in zip(old, self._state(), strict=True):
-            b[:c] = a
 
     def clear(self, slot: int) -> None:
         self._n[slot] = 0

@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drone.history import thin, window
+from drone.history import SlotHistories, thin, window
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
@@ -112,7 +112,7 @@ class StaticFitResult:
     """(k, 2) where a fit does not, the rival basin's position (NaN otherwise)."""
 
 
-class StaticFit:
+class StaticFit(SlotHistories):
     """Per-slot reading histories and fits; slots are small integers of the caller."""
 
     def __init__(self, model: RadioModel, config: StaticFitConfig, capacity: int = 16) -> None:
@@ -165,18 +165,6 @@ class StaticFit:
     def _state(self) -> tuple[np.ndarray, ...]:
         return (self._n, self._theta, self._cov, self._lam, self._cost, self._fitted,
                 self._margin, self._scanned, self._rival)  # fmt: skip
-
-    def ensure(self, capacity: int) -> None:
-        if capacity > self._cap:
-            self._resize(max(capacity, 2 * self._cap), self._hist)
-
-    def _resize(self, capacity: int, history: int) -> None:
-        data, old = self._data, self._state()
-        c, h = self._cap, self._hist
-        self._alloc(capacity, history)
-        self._data[:, :c, :h] = data
-        for a, b in zip(old, self._state(), strict=True):
-            b[:c] = a
 
     def clear(self, slot: int) -> None:
         self._n[slot] = 0
