@@ -20,6 +20,7 @@ class SlotHistories(ABC):
     _cap: int
     _hist: int
     _data: np.ndarray
+    _n: np.ndarray
 
     @abstractmethod
     def _alloc(self, capacity: int, history: int) -> None:
@@ -28,6 +29,21 @@ class SlotHistories(ABC):
     @abstractmethod
     def _state(self) -> tuple[np.ndarray, ...]:
         """The per-slot state arrays (first axis: the slot)."""
+
+    @abstractmethod
+    def _thin(self, slot: int) -> None:
+        """Make room in the full history of ``slot``."""
+
+    def _make_room(self, slots: np.ndarray, history_max: int) -> None:
+        """Before appending one column to each of ``slots``: grow the histories up to
+        ``history_max`` columns, then thin the full ones."""
+        full = slots[self._n[slots] >= self._hist]
+        if len(full):
+            if self._hist < history_max:
+                self._resize(self._cap, min(2 * self._hist, history_max))
+            else:
+                for s in full:
+                    self._thin(int(s))
 
     def ensure(self, capacity: int) -> None:
         """Room for slots ``0 … capacity − 1``."""

@@ -205,13 +205,7 @@ class StaticFit(SlotHistories):
 
     def append(self, slots: np.ndarray, values: np.ndarray) -> None:
         """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
-        full = slots[self._n[slots] >= self._hist]
-        if len(full):
-            if self._hist < self.config.history_max:
-                self._resize(self._cap, min(2 * self._hist, self.config.history_max))
-            else:
-                for s in full:
-                    self._thin(int(s))
+        self._make_room(slots, self.config.history_max)
         seg = self._segment(values[:, 1:4].mean(axis=0))
         at = self._n[slots]
         self._data[0:4, slots, at] = values[:, 1:5].T
