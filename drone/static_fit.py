@@ -84,7 +84,7 @@ class StaticFitConfig:
     scan_points: int = 160
     margin_min: float = 16.0
     """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
-    history_max: int = 1536
+    history_max: int = 512
     merge_max: int = 8
     group_min: int = 4
     """The offsets' prior is learned from the group once this many fits are informed."""
