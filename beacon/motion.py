@@ -1,4 +1,4 @@
-"""How a target moves: static, or at a constant velocity.
+"""How a target moves: static, at a constant velocity, or piecewise (walk, stop, walk).
 
 The paper's mobile case (Section 5.1, Fig. 7) moves ten targets "toward the positive
 X-axis with a random speed in the range [0, 0.2] m/s": a *group drift*. Here that is a
@@ -78,9 +78,40 @@ class ConstantVelocity:
         return (self.start[0] + self.velocity[0] * dt, self.start[1] + self.velocity[1] * dt)
 
 
-def motion_for(spec: BeaconSpec) -> Static | ConstantVelocity:
-    """The motion of a scenario's beacon: static if its velocity is zero, else constant
-    velocity from its position at ``t = 0`` (the group drift of Fig. 7)."""
+@dataclass(frozen=True)
+class Piecewise:
+    """A target at ``start`` at t = 0 that walks each segment (velocity, duration_s) in
+    turn — walk, stop, turn, walk on — and stays where the last one ends."""
+
+    start: Vec2
+    segments: tuple[tuple[Vec2, float], ...]
+
+    def __post_init__(self) -> None:
+        _check_vec("start", self.start)
+        for velocity, duration in self.segments:
+            _check_vec("velocity", velocity)
+            if not (math.isfinite(duration) and duration > 0):
+                raise MotionError("duration_s", duration, "must be finite and > 0")
+
+    def position(self, t_s: float) -> Vec2:
+        _check_time(t_s)
+        x, y = self.start
+        left = max(t_s, 0.0)
+        for (vx, vy), duration in self.segments:
+            step = min(left, duration)
+            x, y = x + vx * step, y + vy * step
+            left -= step
+            if left <= 0.0:
+                break
+        return (x, y)
+
+
+def motion_for(spec: BeaconSpec) -> Static | ConstantVelocity | Piecewise:
+    """The motion of a scenario's beacon: its segments if it has some, else static if
+    its velocity is zero, else constant velocity from its position at ``t = 0`` (the
+    group drift of Fig. 7)."""
+    if spec.segments:
+        return Piecewise(spec.position, spec.segments)
     if spec.velocity == (0.0, 0.0):
         return Static(spec.position)
     return ConstantVelocity(spec.position, spec.velocity)

@@ -110,6 +110,9 @@ class BeaconSpec:
     id: str
     position: Vec2
     velocity: Vec2 = (0.0, 0.0)
+    segments: tuple[tuple[Vec2, float], ...] = ()
+    """Piecewise motion from ``position`` at t = 0: (velocity, duration_s) in order; after
+    the last the target stays where it is. Exclusive with a nonzero ``velocity``."""
 
 
 @dataclass(frozen=True)
@@ -118,6 +121,9 @@ class TargetsSpec:
     area: tuple[float, float, float, float] = (0.0, 0.0, 10.0, 10.0)
     speed_range: Vec2 = (0.0, 0.0)
     direction_rad: float = 0.0
+    schedule: tuple[tuple[float, float], ...] = ()
+    """The group walks, stops and walks on: (speed factor, duration_s) in order, each
+    target's drawn velocity times the factor; after the last span the group stays."""
 
 
 @dataclass(frozen=True)
@@ -360,7 +366,12 @@ def _resolve_beacons(
             float(speed * math.cos(targets.direction_rad)),
             float(speed * math.sin(targets.direction_rad)),
         )
-        drawn.append(BeaconSpec(id=ident, position=(float(x), float(y)), velocity=velocity))
+        if targets.schedule:
+            segments = tuple(((velocity[0] * f, velocity[1] * f), d) for f, d in targets.schedule)
+            spec = BeaconSpec(id=ident, position=(float(x), float(y)), segments=segments)
+        else:
+            spec = BeaconSpec(id=ident, position=(float(x), float(y)), velocity=velocity)
+        drawn.append(spec)
     return explicit + tuple(drawn)
 
 
@@ -539,14 +550,49 @@ class _Reader:
             seen.add(ident)
             if "position" not in item:
                 raise self.fail(f"[{section}] position", MISSING, "is required")
+            velocity = self.vec2(item, section, "velocity", (0.0, 0.0))
+            segments = self.segments(item.get("segments", []), section)
+            if segments and velocity != (0.0, 0.0):
+                raise self.fail(
+                    f"[{section}] segments", item["segments"], "cannot go with a velocity"
+                )
             out.append(
                 BeaconSpec(
                     id=ident,
                     position=self.vec2(item, section, "position", (0.0, 0.0)),
-                    velocity=self.vec2(item, section, "velocity", (0.0, 0.0)),
+                    velocity=velocity,
+                    segments=segments,
                 )
             )
-            self.known_keys(section, item, {"id", "position", "velocity"})
+            self.known_keys(section, item, {"id", "position", "velocity", "segments"})
+        return tuple(out)
+
+    def segments(self, items: object, section: str) -> tuple[tuple[Vec2, float], ...]:
+        """``[{velocity = [vx, vy], duration_s = T}, …]``: walk, stop, turn, walk on."""
+        where = f"[{section}] segments"
+        if not isinstance(items, list):
+            raise self.fail(where, items, "must be an array of {velocity, duration_s}")
+        out: list[tuple[Vec2, float]] = []
+        for i, item in enumerate(items):
+            at = f"{section}] segments[{i}"
+            if not isinstance(item, dict) or set(item) != {"velocity", "duration_s"}:
+                raise self.fail(where, items, "each must be {velocity = [vx, vy], duration_s}")
+            velocity = self.vec2(item, at, "velocity", (0.0, 0.0))
+            duration = self.number(item, at, "duration_s", 0.0, lambda x: x > 0, "must be > 0")
+            out.append((velocity, duration))
+        return tuple(out)
+
+    def schedule(self, items: object) -> tuple[tuple[float, float], ...]:
+        """``[[speed_factor, duration_s], …]`` of ``[targets]``."""
+        where = "[targets] schedule"
+        if not isinstance(items, list):
+            raise self.fail(where, items, "must be an array of [speed_factor, duration_s]")
+        out: list[tuple[float, float]] = []
+        for i, item in enumerate(items):
+            factor, duration = self.vec(item, f"{where}[{i}]", 2)
+            if factor < 0 or duration <= 0:
+                raise self.fail(f"{where}[{i}]", item, "needs speed_factor >= 0 and duration_s > 0")
+            out.append((factor, duration))
         return tuple(out)
 
     def targets(self, table: object) -> TargetsSpec:
@@ -571,5 +617,14 @@ class _Reader:
                 "[targets] speed_range", list(speed), "must be [lo, hi] with 0 <= lo <= hi"
             )
         direction = self.number(table, "targets", "direction_rad", 0.0)
-        self.known_keys("targets", table, {"count", "area", "speed_range", "direction_rad"})
-        return TargetsSpec(count=count, area=area, speed_range=speed, direction_rad=direction)
+        schedule = self.schedule(table.get("schedule", []))
+        self.known_keys(
+            "targets", table, {"count", "area", "speed_range", "direction_rad", "schedule"}
+        )
+        return TargetsSpec(
+            count=count,
+            area=area,
+            speed_range=speed,
+            direction_rad=direction,
+            schedule=schedule,
+        )

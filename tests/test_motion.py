@@ -81,3 +81,33 @@ def test_bad_construction_raises() -> None:
         Static((math.inf, 0.0))
     with pytest.raises(MotionError, match="t0_s"):
         ConstantVelocity((0.0, 0.0), (0.0, 0.0), t0_s=math.nan)
+
+
+def test_piecewise_walks_stops_and_walks_on_then_stays() -> None:
+    from beacon.motion import Piecewise
+
+    walk = Piecewise((1.0, 2.0), (((0.5, 0.0), 10.0), ((0.0, 0.0), 5.0), ((0.0, -1.0), 2.0)))
+    assert walk.position(0.0) == (1.0, 2.0)
+    assert walk.position(4.0) == pytest.approx((3.0, 2.0))
+    assert walk.position(10.0) == pytest.approx((6.0, 2.0))
+    assert walk.position(14.0) == pytest.approx((6.0, 2.0))  # stopped
+    assert walk.position(16.0) == pytest.approx((6.0, 1.0))
+    assert walk.position(100.0) == pytest.approx((6.0, 0.0))  # stays after the last
+    with pytest.raises(MotionError):
+        Piecewise((0.0, 0.0), (((1.0, 0.0), 0.0),))
+
+
+def test_scenario_segments_and_schedules_move_the_targets() -> None:
+    from shared.scenario import parse_scenario
+
+    walker = {"id": "w", "position": [0.0, 0.0], "segments": [
+        {"velocity": [1.0, 0.0], "duration_s": 2.0}, {"velocity": [0.0, 0.0], "duration_s": 5.0}]}  # fmt: skip
+    sc = parse_scenario({"beacon": [walker, {"id": "s", "position": [3.0, 3.0]}]})
+    assert motion_for(sc.beacons[0]).position(9.0) == pytest.approx((2.0, 0.0))
+    group = parse_scenario(
+        {"targets": {"count": 4, "speed_range": [0.1, 0.2], "schedule": [[1.0, 10.0], [0.0, 10.0]]}}
+    )
+    for spec in group.beacons:
+        m = motion_for(spec)
+        assert m.position(10.0) != spec.position
+        assert m.position(10.0) == m.position(20.0) == m.position(60.0)

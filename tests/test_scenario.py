@@ -121,6 +121,25 @@ BAD_CASES = [
     ("unknown section", MINIMAL + "[camera]\nfov = 1.0\n", "camera", "unknown key"),
     ("bool as number", MINIMAL + "[drone]\nv_max = true\n", "[drone] v_max", "must be a number"),
     ("not toml", "[mission\nname=", "(file)", "not valid TOML"),
+    (
+        "segment of no time",
+        MINIMAL + "segments = [{ velocity = [1.0, 0.0], duration_s = 0.0 }]\n",
+        "segments[0] duration_s",
+        "must be > 0",
+    ),
+    (
+        "segments and a velocity",
+        MINIMAL
+        + "velocity = [0.1, 0.0]\nsegments = [{ velocity = [1.0, 0.0], duration_s = 1.0 }]\n",
+        "[beacon #2] segments",
+        "cannot go with a velocity",
+    ),
+    (
+        "bad schedule",
+        "[targets]\ncount = 3\nschedule = [[-1.0, 10.0]]\n",
+        "[targets] schedule[0]",
+        "speed_factor >= 0",
+    ),
 ]
 
 

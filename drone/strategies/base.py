@@ -66,13 +66,22 @@ def declared_mobile(scenario: Scenario) -> bool:
     """Whether the mission declares a moving group.
 
     The rule is the mission's declaration, not a measurement: a scenario whose
-    ``[targets] speed_range`` reaches above 0 or whose ``[[beacon]] velocity`` is set
-    declares a mobile group (in the field, the operator's mission file says so). Only
+    ``[targets] speed_range`` reaches above 0 (and whose ``schedule``, if any, walks at
+    some point) or whose ``[[beacon]] velocity`` or ``segments`` move declares a mobile
+    group (in the field, the operator's mission file says so). Only
     this one boolean is read from the target part of the scenario; positions never.
     """
-    if scenario.targets is not None and scenario.targets.speed_range[1] > 0.0:
+    targets = scenario.targets
+    if (
+        targets is not None
+        and targets.speed_range[1] > 0.0
+        and (not targets.schedule or any(f > 0.0 for f, _ in targets.schedule))
+    ):
         return True
-    return any(b.velocity != (0.0, 0.0) for b in scenario.explicit_beacons)
+    return any(
+        b.velocity != (0.0, 0.0) or any(v != (0.0, 0.0) for v, _ in b.segments)
+        for b in scenario.explicit_beacons
+    )
 
 
 class Locator(Protocol):
