@@ -100,8 +100,11 @@ def test_piecewise_walks_stops_and_walks_on_then_stays() -> None:
 def test_scenario_segments_and_schedules_move_the_targets() -> None:
     from shared.scenario import parse_scenario
 
-    walker = {"id": "w", "position": [0.0, 0.0], "segments": [
-        {"velocity": [1.0, 0.0], "duration_s": 2.0}, {"velocity": [0.0, 0.0], "duration_s": 5.0}]}  # fmt: skip
+    segments = [
+        {"velocity": [1.0, 0.0], "duration_s": 2.0},
+        {"velocity": [0.0, 0.0], "duration_s": 5.0},
+    ]
+    walker = {"id": "w", "position": [0.0, 0.0], "segments": segments}
     sc = parse_scenario({"beacon": [walker, {"id": "s", "position": [3.0, 3.0]}]})
     assert motion_for(sc.beacons[0]).position(9.0) == pytest.approx((2.0, 0.0))
     group = parse_scenario(
