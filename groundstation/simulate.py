@@ -11,6 +11,10 @@ over the centre and at the altitude of eq. 2) or at ``duration_s``.
 Result: ``time_to_converge_s`` is the time the strategy stopped the horizontal motion
 over the centre (the paper's measure), ``converged`` that it also reached the altitude.
 A mobile group has no goal to reach: the run lasts ``duration_s`` and succeeds then.
+``time_to_coverage_s`` is judged from the true trajectory
+(:func:`shared.coverage.time_to_coverage`), ``confidence`` is the last step's claim.
+With ``record_readings`` the run also keeps every reading the drone got
+(:attr:`SimulationRun.readings`).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +32,7 @@ from beacon.rssi_source import SimulatedRssi
 from drone.core import Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle
+from shared.coverage import time_to_coverage
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.result import MissionResult, mission_result, result_json
 from shared.scenario import Scenario, load_scenario
@@ -58,10 +63,17 @@ class SimulationRun:
     """(n,) the core's largest filtered range (NaN before any)."""
     targets: np.ndarray
     """(n, m, 2) true target positions at each step."""
+    confidence: np.ndarray
+    """(n,) the strategy's claimed probability that every target is in view (NaN: none)."""
     result: MissionResult
     stop_time_s: float | None
     goal_reached: bool
     dropped: dict[str, int] = field(default_factory=dict)
+    last_decision: Decision | None = None
+    """The core's decision at the last step (its estimates and beliefs)."""
+    readings: np.ndarray | None = None
+    """With ``record_readings``: (k, 6) t, beacon index, drone x, y, z, rssi of every
+    reading handed to the core (the drone's true position when it was taken)."""
 
     @property
     def exit_code(self) -> int:
@@ -74,6 +86,7 @@ def simulate(
     strategy: str | None = None,
     progress: Progress | None = None,
     core_factory: Callable[[Scenario, str | None], DroneCore] = DroneCore,
+    record_readings: bool = False,
 ) -> SimulationRun:
     """Simulate ``scenario`` (``strategy`` overrides ``[drone] strategy``)."""
     core = core_factory(scenario, strategy)
@@ -101,13 +114,17 @@ def simulate(
     def sample(j: int) -> int:
         return round(j * _NS / rate)
 
+    readings: list[tuple[float, ...]] | None = [] if record_readings else None
+
     def emit(t_ns: int, position: tuple[float, float, float]) -> None:
         radio_at[0] = position
         t = t_ns / _NS
-        for ident, source in zip(ids, sources, strict=True):
+        for k, (ident, source) in enumerate(zip(ids, sources, strict=True)):
             rssi = source.read(t)
             if rssi is not None:
                 core.observe(ident, rssi, t)
+                if readings is not None:
+                    readings.append((t, k, *position, rssi))
 
     rows: list[tuple[float, Pose, Decision, tuple[float, float, float]]] = []
     j = 0
@@ -136,7 +153,10 @@ def simulate(
             j += 1
         vehicle.apply(flown, dt_s)
 
-    return _record(scenario, core, rows, motions, stop_time)
+    run = _record(scenario, core, rows, motions, stop_time)
+    if readings is None:
+        return run
+    return replace(run, readings=np.array(readings, dtype=np.float64).reshape(-1, 6))
 
 
 def _record(
@@ -152,14 +172,17 @@ def _record(
     targets = np.array([[m.position(float(t)) for m in motions] for t in times])
     final = rows[-1]
     goal = final[2].goal_reached
+    fov = scenario.drone.camera_fov_rad
     result = mission_result(
         converged=goal,
         time_to_converge_s=stop_time if goal else None,
         final_time_s=final[0],
         final_position=final[1].xyz(),
         final_targets=[(float(x), float(y)) for x, y in targets[-1]],
-        camera_fov_rad=scenario.drone.camera_fov_rad,
+        camera_fov_rad=fov,
         strategy=core.strategy_name,
+        time_to_coverage_s=time_to_coverage(times, poses[:, :3], targets, fov),
+        confidence=final[2].confidence,
     )
     return SimulationRun(
         scenario=scenario.mission.name,
@@ -175,10 +198,14 @@ def _record(
             [math.nan if d.max_range_m is None else d.max_range_m for d in decisions]
         ),
         targets=targets,
+        confidence=np.array(
+            [math.nan if d.confidence is None else d.confidence for d in decisions]
+        ),
         result=result,
         stop_time_s=stop_time,
         goal_reached=goal,
         dropped=dict(core.dropped),
+        last_decision=final[2],
     )
 
 

@@ -4,8 +4,11 @@
 the final true state: ``radius_m`` (largest 2D distance from the drone to a target),
 the optimum (Welzl's smallest enclosing circle of the final targets), ``ratio`` and
 ``covered`` (the camera footprint of radius ``z·tan(φ/2)`` at the final altitude contains
-every final target). :func:`result_json` turns it into one line of JSON with a fixed key
-order (the field order of :class:`MissionResult`).
+every final target), ``footprint_ratio`` (that footprint's radius over the optimum's);
+``time_to_coverage_s`` (:func:`shared.coverage.time_to_coverage`, from the true
+trajectory) and ``confidence`` (the drone's own claim) are handed in.
+:func:`result_json` turns it into one line of JSON with a fixed key order (the field
+order of :class:`MissionResult`).
 
 Byte-determinism: every float is rounded to :data:`DIGITS` decimals (nanometres,
 nanoseconds; nothing that matters) so that last-ulp differences between platforms or
@@ -21,14 +24,12 @@ from collections.abc import Sequence
 
 import msgspec
 
+from shared.coverage import COVER_REL_TOL
 from shared.errors import MessageError, RangecoverError
 from shared.geometry import smallest_enclosing_circle
 
 DIGITS = 9
 """Decimals kept in every float of the result."""
-
-COVER_REL_TOL = 1e-9
-"""``covered`` allows the footprint to fall short of ``radius_m`` by this fraction."""
 
 
 class ResultError(RangecoverError, ValueError):
@@ -63,6 +64,13 @@ class MissionResult(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     strategy: str
     footprint_radius_m: float = 0.0
     """The camera footprint radius ``z·tan(φ/2)`` at the final altitude (an extension)."""
+    time_to_coverage_s: float | None = None
+    """The first time from which every true target stays in the footprint to the end
+    (from truth, never from the drone); None: never."""
+    footprint_ratio: float | None = None
+    """``footprint_radius_m / optimal_radius_m``; None when the optimum is 0."""
+    confidence: float | None = None
+    """The drone's claimed probability, at the end, that every target is in view."""
 
 
 def mission_result(
@@ -74,6 +82,8 @@ def mission_result(
     final_targets: Sequence[Sequence[float]],
     camera_fov_rad: float,
     strategy: str,
+    time_to_coverage_s: float | None = None,
+    confidence: float | None = None,
 ) -> MissionResult:
     """The result of a mission from its final true state.
 
@@ -84,6 +94,10 @@ def mission_result(
         raise ResultError("converged", converged, "must be a bool")
     if time_to_converge_s is not None:
         _nonneg("time_to_converge_s", time_to_converge_s)
+    if time_to_coverage_s is not None:
+        _nonneg("time_to_coverage_s", time_to_coverage_s)
+    if confidence is not None and not 0.0 <= _finite("confidence", confidence) <= 1.0:
+        raise ResultError("confidence", confidence, "must be in [0, 1]")
     _nonneg("final_time_s", final_time_s)
     if len(final_position) != 3:
         raise ResultError("final_position", final_position, "must be [x, y, z]")
@@ -122,6 +136,9 @@ def mission_result(
         covered=covered,
         strategy=strategy,
         footprint_radius_m=_round(footprint),
+        time_to_coverage_s=None if time_to_coverage_s is None else _round(time_to_coverage_s),
+        footprint_ratio=_round(footprint / optimum.r) if optimum.r > 0 else None,
+        confidence=None if confidence is None else _round(float(confidence)),
     )
 
 

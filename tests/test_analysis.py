@@ -54,6 +54,7 @@ def test_coverage_and_tracking(analysed: tuple[dict[str, Any], Path]) -> None:
     # 5 m footprint from y = -4 (t = 4 s) on
     assert (m["start_s"], m["duration_s"]) == (0.0, pytest.approx(13.0))
     assert m["coverage_share"] == pytest.approx(9 / 13, abs=STEP_S / 13)
+    assert m["time_to_coverage_s"] == pytest.approx(4.0, abs=STEP_S)
     assert m["tracking_error_m"]["max"] == pytest.approx(0.0, abs=1e-9)
     assert m["estimate_error_m"]["after_convergence"]["mean"] == pytest.approx(0.1)
     assert m["estimate_error_m"]["final"] == pytest.approx(0.1)

@@ -166,6 +166,14 @@ def test_run_reaches_the_quality_of_simulate(
     assert run.ratio is not None and sim.ratio is not None
     assert run.ratio == pytest.approx(sim.ratio, rel=0.01)
     assert run.covered == sim.covered
+    # Coverage judged from the recorded truth, as simulate judges it from its own: the
+    # distributed run starts its flight a little later, so compare to its own stop.
+    assert run.time_to_coverage_s is not None and sim.time_to_coverage_s is not None
+    assert run.time_to_converge_s is not None and sim.time_to_converge_s is not None
+    assert run.time_to_coverage_s - run.time_to_converge_s == pytest.approx(
+        sim.time_to_coverage_s - sim.time_to_converge_s, abs=1.0
+    )
+    assert run.footprint_ratio == pytest.approx(sim.footprint_ratio, rel=0.01)
 
 
 def test_processes_not_up_in_time_are_named(

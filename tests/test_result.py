@@ -82,6 +82,9 @@ def test_json_has_the_interface_keys_in_a_stable_order() -> None:
         "covered",
         "strategy",
         "footprint_radius_m",
+        "time_to_coverage_s",
+        "footprint_ratio",
+        "confidence",
     ]
     assert data["converged"] is False
     assert data["time_to_converge_s"] is None

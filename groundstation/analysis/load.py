@@ -88,6 +88,8 @@ class MissionData:
     state_max_range: array[float] = field(default_factory=lambda: array("d"))
     state_goal: array[int] = field(default_factory=lambda: array("b"))
     state_mode: list[str] = field(default_factory=list)
+    state_confidence: array[float] = field(default_factory=lambda: array("d"))
+    """The drone's claimed confidence per state (NaN: none claimed)."""
     truth_drone_t: array[float] = field(default_factory=lambda: array("d"))
     truth_drone_x: array[float] = field(default_factory=lambda: array("d"))
     truth_drone_y: array[float] = field(default_factory=lambda: array("d"))
@@ -232,6 +234,7 @@ def _handler(data: MissionData, topic: str, message_type: type) -> Callable[[Any
             data.state_max_range.append(np.nan if s.max_range_m is None else s.max_range_m)
             data.state_goal.append(1 if s.goal_reached else 0)
             data.state_mode.append(s.mode)
+            data.state_confidence.append(np.nan if s.confidence is None else s.confidence)
 
         return on_state
 

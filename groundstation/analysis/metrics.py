@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from groundstation.analysis.load import MissionData, mission_metadata, recorder_drops
+from shared.coverage import time_to_coverage
 from shared.geometry import smallest_enclosing_circle
 
 CONVERGED_MODES = ("ASCENDING", "HOVERING")
@@ -295,6 +296,8 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
         "converged": converged,
         "time_to_converge_s": t_conv,
         "time_within_10pct_s": None,
+        "time_to_coverage_s": None,
+        "confidence": _last_confidence(data, span),
         "final": None,
         "ratio": None,
         "coverage_share": None,
@@ -311,6 +314,10 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
     if tl is not None:
         within = time_within(tl)
         result["time_within_10pct_s"] = within
+        covered_from = time_to_coverage(tl.t, tl.drone, tl.targets, data.camera_fov_rad)
+        result["time_to_coverage_s"] = (
+            None if covered_from is None or span is None else covered_from - span.start
+        )
         settle = t_conv if t_conv is not None else within
         last = len(tl.t) - 1
         final_targets = tl.targets[last][~np.isnan(tl.targets[last, :, 0])]
@@ -347,6 +354,18 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
                 "final": _num(err[-1]),
             }
     return result
+
+
+def _last_confidence(data: MissionData, span: Span | None) -> float | None:
+    """The drone's claimed confidence in its last state of the span (None: not claimed)."""
+    t = np.asarray(data.state_t)
+    if span is None or len(t) == 0:
+        return None
+    inside = np.flatnonzero(span.mask(t))
+    if len(inside) == 0:
+        return None
+    last = inside[np.argmax(t[inside])]
+    return _num(data.state_confidence[last])
 
 
 def _num(value: float) -> float | None:

@@ -5,19 +5,24 @@ mode other than IDLE), the *stop* (first state in ASCENDING or HOVERING: the str
 stopped over the centre) and the *end* (first state with ``goal_reached``, or the last
 state within ``duration_s`` of the start). Times in the result count from the start,
 as in ``simulate`` (which starts at 0). Positions come from the recorded truth: the
-drone's true pose and every beacon's newest true position at the end.
+drone's true pose and every beacon's newest true position at the end;
+``time_to_coverage_s`` from the same truth at every recorded state of the span
+(:func:`shared.coverage.time_to_coverage`), ``confidence`` from the end's state.
 """
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from groundstation.recording.writer import RecordingError
 from shared.clock import NS_PER_S
+from shared.coverage import time_to_coverage
 from shared.errors import MessageError
 from shared.keys import chunks_after_prefix, drone_state, truth_drone
 from shared.messages import DroneState, RssiSample, Truth, decode
@@ -85,6 +90,7 @@ def read_mission(
         raise RecordingError(path, f"cannot be read back: {exc}") from None
     info.seq_gaps = {b: (last - first + 1) - n for b, (first, last, n) in last_seq.items()}
     states.sort(key=lambda s: s.stamp_ns)
+    spanned: list[DroneState] = []
     for state in states:
         if info.start_ns is None and state.mode != IDLE:
             info.start_ns = state.stamp_ns
@@ -96,6 +102,7 @@ def read_mission(
             break
         info.end_ns = state.stamp_ns
         info.last_mode = state.mode
+        spanned.append(state)
         if state.goal_reached:
             info.goal_ns = state.stamp_ns
             break
@@ -119,8 +126,31 @@ def read_mission(
         final_targets=[(t.position[0], t.position[1]) for t in targets if t is not None],
         camera_fov_rad=camera_fov_rad,
         strategy=strategy,
+        time_to_coverage_s=_coverage_time(
+            [s.stamp_ns for s in spanned], start, drone_truth, beacon_truth, camera_fov_rad
+        ),
+        confidence=spanned[-1].confidence,
     )
     return result, info
+
+
+def _coverage_time(
+    stamps: list[int], start: int, drone: list[Truth], beacons: dict[str, list[Truth]], fov: float
+) -> float | None:
+    """:func:`time_to_coverage` over ``stamps`` (ns) from the newest truth at each, in
+    seconds from ``start``."""
+    series = [sorted(s, key=lambda t: t.stamp_ns) for s in (drone, *beacons.values())]
+    keys = [[t.stamp_ns for t in s] for s in series]
+
+    def at(j: int, stamp: int, dims: int) -> list[float]:
+        i = bisect.bisect_right(keys[j], stamp) - 1
+        position = series[j][i].position if i >= 0 else ()
+        return list(position[:dims]) if len(position) >= dims else [np.nan] * dims
+
+    xyz = np.array([at(0, t, 3) for t in stamps]).reshape(-1, 3)
+    targets = np.array([[at(j, t, 2) for j in range(1, len(series))] for t in stamps])
+    times = (np.array(stamps) - start) / NS_PER_S
+    return time_to_coverage(times, xyz, targets.reshape(len(stamps), -1, 2), fov)
 
 
 def _newest(series: list[Truth], until_ns: int) -> Truth | None:
