@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from groundstation.analysis.experiment_runs import StaticTask, static_scenario
+from groundstation.experiments.runs import StaticTask, static_scenario
 from groundstation.simulate import simulate
 from shared.scenario import Scenario
 

@@ -21,12 +21,11 @@ from __future__ import annotations
 import time
 
 from bench.step_time import CASES, best
-from groundstation.analysis import experiment_cases as cases
-from groundstation.analysis import experiment_noise as noise
-from groundstation.analysis import experiment_table3 as table3
-from groundstation.analysis.experiment_common import Runner, Settings
-from groundstation.analysis.experiment_runs import STRATEGIES
-from groundstation.analysis.experiment_targets import key_figures, key_text
+from groundstation.experiments import fig7, noise, table3
+from groundstation.experiments.common import Settings
+from groundstation.experiments.executor import Runner
+from groundstation.experiments.runs import STRATEGIES
+from groundstation.experiments.targets import key_figures, key_text
 
 
 def step_means(strategy: str) -> tuple[float, float]:
@@ -42,7 +41,7 @@ def main() -> None:
     with Runner() as runner:
         t3 = table3.compute(table3.plan(settings), runner)
         nz = noise.compute(noise.plan(settings), runner)
-        f7 = cases.compute_fig7(cases.plan_fig7(settings), runner)
+        f7 = fig7.compute(fig7.plan(settings), runner)
         workers = runner.workers
         runs = runner.runs
     simulated = time.perf_counter() - start

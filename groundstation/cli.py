@@ -91,7 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
     experiment = sub.add_parser(
         "experiment", help="regenerate the paper's evaluation (report + figures), both strategies"
     )
-    experiment.add_argument("name", metavar="NAME", help="table3, fig4, fig5, fig7, noise or all")
+    experiment.add_argument(
+        "name", metavar="NAME", help="table3, fig4, fig5, fig7, noise, channel or all"
+    )
     experiment.add_argument("--out", type=Path, required=True, help="folder for the report")
     experiment.add_argument(
         "--seeds", type=int, default=None, metavar="N", help="seeds per configuration"
@@ -100,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers", type=int, default=None, metavar="W", help="worker processes (default 2)"
     )
     experiment.add_argument("--quick", action="store_true", help="a tiny configuration")
+    experiment.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the tasks on this dask.distributed scheduler (tcp://HOST:PORT)",
+    )
 
     recover = sub.add_parser("recover", help="make a truncated recording whole and indexed")
     recover.add_argument("source", type=Path, metavar="IN", help="truncated MCAP file")
@@ -178,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
             return run_analyze(args.files, out_dir=args.out, rerun=args.rerun)
         if args.command == "experiment":
-            from groundstation.analysis.experiments import run_experiment
+            from groundstation.experiments.report import run_experiment
 
             return run_experiment(
                 args.name,
@@ -186,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 seeds=args.seeds,
                 workers=args.workers,
                 quick=args.quick,
+                scheduler=args.scheduler,
             )
         if args.command == "recover":
             from groundstation.recording.recover import run_recover

@@ -25,6 +25,7 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 
+from shared import stats
 from shared.errors import RangecoverError
 
 NS_PER_S = 1_000_000_000
@@ -166,11 +167,11 @@ class LoopStats:
 
 
 def percentile(values: list[int], q: float) -> int | None:
-    """The q-th percentile (0-100) of ``values`` by nearest rank, None if empty."""
+    """The q-th percentile (0-100) of ``values`` in whole nanoseconds
+    (:func:`shared.stats.percentile`, rounded), None if empty."""
     if not values:
         return None
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, max(0, math.ceil(q / 100 * len(ordered)) - 1))]
+    return round(stats.percentile(values, q))
 
 
 def append_bounded(values: list[int], value: int, keep: int) -> None:

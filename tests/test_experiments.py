@@ -13,22 +13,19 @@ from typing import Any
 import numpy as np
 import pytest
 
-from groundstation.analysis.experiment_common import (
-    ExperimentError,
-    Runner,
-    Settings,
-    clean,
-    percentile,
-)
-from groundstation.analysis.experiment_runs import (
+from groundstation.cli import main
+from shared import clock
+from shared.stats import percentile
+from groundstation.experiments.common import ExperimentError, Settings, clean
+from groundstation.experiments.executor import Runner
+from groundstation.experiments.report import EXPERIMENTS, NAMES
+from groundstation.experiments.runs import (
     StaticTask,
     lower_bound_s,
     run_static,
     target_switches,
 )
-from groundstation.analysis.experiment_targets import key_figures
-from groundstation.analysis.experiments import EXPERIMENTS, NAMES
-from groundstation.cli import main
+from groundstation.experiments.targets import key_figures
 from tests.mission_harness import run_module
 from tests.test_plots import assert_png_with_content
 
@@ -168,6 +165,10 @@ def test_percentile_matches_numpy() -> None:
     for q in (0.0, 50.0, 95.0, 100.0):
         assert percentile(values, q) == pytest.approx(float(np.percentile(values, q)))
     assert math.isnan(percentile([], 50.0))
+    # The loop statistics use the same definition, in whole nanoseconds.
+    ns = [5, 1, 4, 2]
+    assert clock.percentile(ns, 50.0) == round(percentile(ns, 50.0)) == 3
+    assert clock.percentile(ns, 95.0) == round(float(np.percentile(ns, 95.0)))
     assert clean({"a": (1.0000000001, math.nan)}) == {"a": [1.0, None]}
 
 
@@ -178,8 +179,8 @@ def test_settings_count() -> None:
 
 
 def test_key_figures_judge_shares_from_below_and_ratios_from_above() -> None:
-    from groundstation.analysis.experiment_runs import StaticOutcome
-    from groundstation.analysis.experiment_table3 import Table3Data, Table3Plan
+    from groundstation.experiments.runs import StaticOutcome
+    from groundstation.experiments.table3 import Table3Data, Table3Plan
 
     def outcome(strategy: str, ratio: float, converged: bool) -> StaticOutcome:
         return StaticOutcome(
@@ -198,7 +199,7 @@ def test_key_figures_judge_shares_from_below_and_ratios_from_above() -> None:
 
 
 def test_a_missing_scenario_file_is_named(tmp_path: Path) -> None:
-    from groundstation.analysis.experiment_runs import CaseTask, case_scenario
+    from groundstation.experiments.runs import CaseTask, case_scenario
 
     with pytest.raises(ExperimentError, match=r"nope\.toml.*is not a file"):
         case_scenario(CaseTask(str(tmp_path / "nope.toml"), "paper"))

@@ -7,7 +7,8 @@ by side (``paper``: Algorithm 1 as written; ``pursuit``: the default). Output in
 ``NAME.md`` (the report, with the key figures against issue 4's targets), ``NAME.json``
 (its numbers, every run; no timings, so that it is the same for any number of workers)
 and PNG figures named after their experiment. The work runs on ``--workers`` processes
-with a progress bar per experiment on stderr.
+with a progress bar per experiment on stderr (or, with ``--scheduler ADDRESS``, on an
+existing ``dask.distributed`` cluster: :mod:`groundstation.experiments.executor`).
 """
 
 from __future__ import annotations
@@ -15,35 +16,33 @@ from __future__ import annotations
 import json
 import subprocess
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from groundstation.analysis import experiment_cases as cases
-from groundstation.analysis import experiment_fig4 as fig4
-from groundstation.analysis import experiment_noise as noise
-from groundstation.analysis import experiment_table3 as table3
-from groundstation.analysis.experiment_common import (
+from groundstation.experiments import fig4, fig5, fig7, noise, table3
+from groundstation.experiments.common import (
+    Experiment,
     ExperimentError,
     Figures,
-    Runner,
     Section,
     Settings,
     clean,
 )
-from groundstation.analysis.experiment_runs import STRATEGIES
-from groundstation.analysis.experiment_targets import KeyFigure, key_figures, key_markdown
+from groundstation.experiments.executor import Runner
+from groundstation.experiments.runs import STRATEGIES
+from groundstation.experiments.targets import KeyFigure, key_figures, key_markdown
 
-SectionFn = Callable[[Settings, Runner, Figures], tuple[Section, Any]]
-
-EXPERIMENTS: dict[str, SectionFn] = {
-    "table3": table3.section,
-    "fig4": fig4.section,
-    "fig5": cases.section_fig5,
-    "fig7": cases.section_fig7,
-    "noise": noise.section,
+EXPERIMENTS: dict[str, Experiment[Any, Any]] = {
+    e.name: e
+    for e in (
+        table3.EXPERIMENT,
+        fig4.EXPERIMENT,
+        fig5.EXPERIMENT,
+        fig7.EXPERIMENT,
+        noise.EXPERIMENT,
+    )
 }
 NAMES: tuple[str, ...] = (*EXPERIMENTS, "all")
 
@@ -89,7 +88,7 @@ def make_report(
     data: dict[str, Any] = {}
     for n in names:
         t0 = time.perf_counter()
-        section, data[n] = EXPERIMENTS[n](settings, runner, Figures(out_dir))
+        section, data[n] = EXPERIMENTS[n].run(settings, runner, Figures(out_dir))
         sections.append(replace(section, wall_s=time.perf_counter() - t0))
     keys = key_figures(data.get("table3"), data.get("noise"), data.get("fig7"))
     wall = time.perf_counter() - start
@@ -182,7 +181,10 @@ def _command(name: str, settings: Settings, runner: Runner) -> str:
     parts = ["python -m groundstation experiment", name, "--out DIR"]
     if settings.seeds is not None:
         parts.append(f"--seeds {settings.seeds}")
-    parts.append(f"--workers {runner.workers}")
+    if runner.scheduler is not None:
+        parts.append(f"--scheduler {runner.scheduler}")
+    else:
+        parts.append(f"--workers {runner.workers}")
     if settings.quick:
         parts.append("--quick")
     return " ".join(parts)
@@ -195,12 +197,13 @@ def run_experiment(
     workers: int | None = None,
     quick: bool = False,
     progress: bool = True,
+    scheduler: str | None = None,
 ) -> int:
     """The ``experiment`` subcommand; :class:`ExperimentError` (bad input) goes to the CLI."""
     if name not in NAMES:
         raise UnknownExperimentError(name)
     settings = Settings(seeds=seeds, quick=quick)
-    with Runner(workers, progress=progress) as runner:
+    with Runner(workers, progress=progress, scheduler=scheduler) as runner:
         command = _command(name, settings, runner).replace("DIR", str(out_dir))
         report = make_report(name, out_dir, settings, runner, command)
     print(

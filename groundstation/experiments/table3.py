@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.analysis import plots
-from groundstation.analysis.experiment_common import (
+from groundstation.experiments.common import (
+    Experiment,
     Figures,
-    Runner,
     Section,
     Settings,
     md_table,
@@ -26,14 +26,15 @@ from groundstation.analysis.experiment_common import (
     pct,
     xy,
 )
-from groundstation.analysis.experiment_runs import (
+from groundstation.experiments.executor import Runner
+from groundstation.experiments.runs import (
     STRATEGIES,
     StaticOutcome,
     StaticTask,
     run_static,
     static_cost,
 )
-from groundstation.analysis.experiment_summary import (
+from groundstation.experiments.summary import (
     FALSE_STOP,
     StaticSummary,
     outcome_row,
@@ -249,6 +250,4 @@ def render(data: Table3Data, figures: Figures) -> Section:
     return Section("table3", "Table 3 — static groups", text, tuple(figures.paths), json_data)
 
 
-def section(settings: Settings, runner: Runner, figures: Figures) -> tuple[Section, Table3Data]:
-    data = compute(plan(settings), runner)
-    return render(data, figures), data
+EXPERIMENT = Experiment("table3", plan, compute, render)

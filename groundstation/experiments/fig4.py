@@ -16,15 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.analysis import plots
-from groundstation.analysis.experiment_common import (
-    Figures,
-    Runner,
-    Section,
-    Settings,
-    md_table,
-    num,
-)
-from groundstation.analysis.experiment_runs import OnCircleTask, count_on_circle
+from groundstation.experiments.common import Experiment, Figures, Section, Settings, md_table, num
+from groundstation.experiments.executor import Runner
+from groundstation.experiments.runs import OnCircleTask, count_on_circle
 
 TOLERANCES_M = (0.0, 0.001, 0.01, 0.05, 0.2)
 MAX_SHOWN = 6
@@ -175,6 +169,4 @@ def render(data: Fig4Data, figures: Figures) -> Section:
     )
 
 
-def section(settings: Settings, runner: Runner, figures: Figures) -> tuple[Section, Fig4Data]:
-    data = compute(plan(settings), runner)
-    return render(data, figures), data
+EXPERIMENT = Experiment("fig4", plan, compute, render)

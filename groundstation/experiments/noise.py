@@ -14,24 +14,25 @@ from dataclasses import dataclass
 import numpy as np
 
 from groundstation.analysis import plots
-from groundstation.analysis.experiment_common import (
+from groundstation.experiments.common import (
+    Experiment,
     Figures,
-    Runner,
     Section,
     Settings,
     md_table,
     num,
     pct,
 )
-from groundstation.analysis.experiment_runs import (
+from groundstation.experiments.executor import Runner
+from groundstation.experiments.runs import (
     STRATEGIES,
     StaticOutcome,
     StaticTask,
     run_static,
     static_cost,
 )
-from groundstation.analysis.experiment_summary import FALSE_STOP, StaticSummary, summarize
-from groundstation.analysis.experiment_table3 import plan as table3_plan
+from groundstation.experiments.summary import FALSE_STOP, StaticSummary, summarize
+from groundstation.experiments.table3 import plan as table3_plan
 
 
 @dataclass(frozen=True)
@@ -208,6 +209,4 @@ def render(data: NoiseData, figures: Figures) -> Section:
     return Section("noise", "Shadowing noise", text, tuple(figures.paths), json_data)
 
 
-def section(settings: Settings, runner: Runner, figures: Figures) -> tuple[Section, NoiseData]:
-    data = compute(plan(settings), runner)
-    return render(data, figures), data
+EXPERIMENT = Experiment("noise", plan, compute, render)

@@ -9,7 +9,7 @@
 - :func:`count_on_circle`: Fig. 4's geometry: how many of m random points lie on their
   smallest enclosing circle, within each tolerance.
 
-They run in worker processes (:class:`~groundstation.analysis.experiment_common.Runner`);
+They run in worker processes (:class:`~groundstation.experiments.common.Runner`);
 every random draw is seeded from the task, so a task gives the same answer anywhere.
 """
 
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation.analysis.experiment_common import ExperimentError
+from groundstation.experiments.common import ExperimentError
 from groundstation.simulate import simulate
 from shared.geometry import smallest_enclosing_circle
 from shared.result import MissionResult

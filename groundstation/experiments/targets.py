@@ -8,10 +8,10 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-from groundstation.analysis.experiment_cases import Fig7Data
-from groundstation.analysis.experiment_common import md_table, mean
-from groundstation.analysis.experiment_noise import NoiseData
-from groundstation.analysis.experiment_table3 import Table3Data
+from groundstation.experiments.common import md_table, mean
+from groundstation.experiments.fig7 import Fig7Data
+from groundstation.experiments.noise import NoiseData
+from groundstation.experiments.table3 import Table3Data
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,9 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from groundstation.analysis.experiment_common import mean, median, percentile
-from groundstation.analysis.experiment_runs import StaticOutcome
+from groundstation.experiments.common import mean, median
+from groundstation.experiments.runs import StaticOutcome
+from shared.stats import percentile
 
 FALSE_STOP = 1.1
 """A stop with the ratio above this is a false stop (the strategy believed it was done)."""
