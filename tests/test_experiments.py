@@ -14,8 +14,6 @@ import numpy as np
 import pytest
 
 from groundstation.cli import main
-from shared import clock
-from shared.stats import percentile
 from groundstation.experiments.common import ExperimentError, Settings, clean
 from groundstation.experiments.executor import Runner
 from groundstation.experiments.report import EXPERIMENTS, NAMES
@@ -26,6 +24,8 @@ from groundstation.experiments.runs import (
     target_switches,
 )
 from groundstation.experiments.targets import key_figures
+from shared import clock
+from shared.stats import percentile
 from tests.mission_harness import run_module
 from tests.test_plots import assert_png_with_content
 
