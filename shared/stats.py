@@ -20,4 +20,6 @@ def percentile(values: Iterable[float], q: float) -> float:
     pos = (len(data) - 1) * q / 100.0
     lo = math.floor(pos)
     hi = min(lo + 1, len(data) - 1)
+    if pos == lo or data[hi] == data[lo]:
+        return data[lo]  # also keeps inf (a "never" counted as a value) out of inf − inf
     return data[lo] + (data[hi] - data[lo]) * (pos - lo)

@@ -35,6 +35,7 @@ SECTION_TITLES = {
     "fig5": "Figs. 5 and 6",
     "fig7": "Figs. 7 and 8",
     "noise": "Shadowing noise",
+    "channel": "A real radio channel",
 }
 
 

@@ -2,7 +2,8 @@
 
 NAME is one of :data:`NAMES`: ``table3`` (static groups, m = 10…60, many seeds),
 ``fig4`` (targets on the smallest circle), ``fig5`` (Figs. 5–6), ``fig7`` (Figs. 7–8,
-moving targets), ``noise`` (shadowing σ = 0…4 dB), or ``all``. Both strategies run side
+moving targets), ``noise`` (shadowing σ = 0…4 dB), ``channel`` (the paper's channel
+and field radios), or ``all``. Both strategies run side
 by side (``paper``: Algorithm 1 as written; ``pursuit``: the default). Output in DIR:
 ``NAME.md`` (the report, with the key figures against issue 4's targets), ``NAME.json``
 (its numbers, every run; no timings, so that it is the same for any number of workers)
@@ -21,7 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from groundstation.experiments import fig4, fig5, fig7, noise, table3
+from groundstation.experiments import channel, fig4, fig5, fig7, noise, table3
 from groundstation.experiments.common import (
     Experiment,
     ExperimentError,
@@ -42,6 +43,7 @@ EXPERIMENTS: dict[str, Experiment[Any, Any]] = {
         fig5.EXPERIMENT,
         fig7.EXPERIMENT,
         noise.EXPERIMENT,
+        channel.EXPERIMENT,
     )
 }
 NAMES: tuple[str, ...] = (*EXPERIMENTS, "all")

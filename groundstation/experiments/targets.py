@@ -32,7 +32,7 @@ def _within(values: Sequence[float], limits: Sequence[float], at_least: bool) ->
     return all(v <= lim for v, lim in zip(values, limits, strict=True))
 
 
-def _fig(
+def figure_row(
     figure: str,
     paper: str,
     target: str,
@@ -51,8 +51,13 @@ def _fig(
     return KeyFigure(figure, paper, target, values, met)
 
 
-def _slash(digits: int, unit: str = "") -> Callable[[Sequence[float]], str]:
-    return lambda v: " / ".join("–" if math.isnan(x) else f"{x:.{digits}f}{unit}" for x in v)
+def slash(digits: int, unit: str = "") -> Callable[[Sequence[float]], str]:
+    def one(x: float) -> str:
+        if math.isnan(x):
+            return "–"
+        return "never" if x == math.inf else f"{x:.{digits}f}{unit}"
+
+    return lambda v: " / ".join(one(x) for x in v)
 
 
 def key_figures(
@@ -71,19 +76,19 @@ def key_figures(
         sizes = table3.plan.sizes
         what = f"m = {sizes[0]}…{sizes[-1]} × {table3.plan.seeds} seeds"
         out.append(
-            _fig(
+            figure_row(
                 f"noise-free static, {what}: runs that converge",
                 "few",
                 "100 %",
                 strategies,
                 lambda s: [100.0 * table3.summary(s).converged_share],
                 [100.0],
-                _slash(0, " %"),
+                slash(0, " %"),
                 at_least=True,
             )
         )
         out.append(
-            _fig(
+            figure_row(
                 "…ratio median / p95 / max",
                 "≈ 1.01–1.02 claimed, 1.18 measured",
                 "≤ 1.002 / ≤ 1.005 / ≤ 1.01",
@@ -94,18 +99,18 @@ def key_figures(
                     table3.summary(s).ratio_max,
                 ],
                 [1.002, 1.005, 1.01],
-                _slash(4),
+                slash(4),
             )
         )
         out.append(
-            _fig(
+            figure_row(
                 "…time to converge / lower bound, median",
                 "≈ 2.8 (Fig. 5: 46 s), ≈ 5.7 measured",
                 "≤ 1.15",
                 strategies,
                 lambda s: [table3.summary(s).time_over_bound_median],
                 [1.15],
-                _slash(3),
+                slash(3),
             )
         )
     if noise is not None:
@@ -114,7 +119,7 @@ def key_figures(
             if sigma not in noise.plan.sigmas_db:
                 continue
             out.append(
-                _fig(
+                figure_row(
                     f"shadowing σ = {sigma:g} dB, m = {nsizes} × {noise.plan.seeds} seeds:"
                     " ratio median / p95",
                     paper,
@@ -125,13 +130,13 @@ def key_figures(
                         noise.summary(s, x).ratio_p95,
                     ],
                     limits,
-                    _slash(4),
+                    slash(4),
                 )
             )
     if fig7 is not None:
         lo, hi = fig7.plan.window
         out.append(
-            _fig(
+            figure_row(
                 f"mobile (Fig. 7), mean gap {lo:.0f}–{hi:.0f} s, noise-free / "
                 f"{fig7.plan.noise_sigma_db:g} dB (mean of {fig7.plan.noise_seeds})",
                 "0.76 m",
@@ -139,12 +144,12 @@ def key_figures(
                 strategies,
                 lambda s: [fig7.gap_clean(s), mean(fig7.gaps_noisy(s))],
                 [0.02, 0.3],
-                _slash(3, " m"),
+                slash(3, " m"),
             )
         )
     if step_s is not None:
         out.append(
-            _fig(
+            figure_row(
                 "compute per control step, m = 60 / m = 1000, mean",
                 "—",
                 "≤ 100 µs / ≤ 2 ms",
@@ -161,8 +166,10 @@ def _mark(met: bool | None) -> str:
     return "–" if met is None else ("✓" if met else "✗")
 
 
-def key_markdown(figures: Sequence[KeyFigure], strategies: Sequence[str]) -> str:
-    header = ["figure", "paper (issue 4)", *strategies, "target"]
+def key_markdown(
+    figures: Sequence[KeyFigure], strategies: Sequence[str], reference: str = "paper (issue 4)"
+) -> str:
+    header = ["figure", reference, *strategies, "target"]
     rows = [
         [f.figure, f.paper]
         + [f"{f.values.get(s, '–')} {_mark(f.met.get(s))}" for s in strategies]
@@ -172,9 +179,11 @@ def key_markdown(figures: Sequence[KeyFigure], strategies: Sequence[str]) -> str
     return md_table(header, rows)
 
 
-def key_text(figures: Sequence[KeyFigure], strategies: Sequence[str]) -> str:
+def key_text(
+    figures: Sequence[KeyFigure], strategies: Sequence[str], reference: str = "paper (issue 4)"
+) -> str:
     """A plain-text table (for a terminal)."""
-    header = ["figure", *strategies, "target", "paper (issue 4)"]
+    header = ["figure", *strategies, "target", reference]
     rows = [
         [f.figure]
         + [f"{f.values.get(s, '–')} {_mark(f.met.get(s))}" for s in strategies]
