@@ -1,7 +1,8 @@
 """Run the benchmarks and print their figures: ``python -m bench [NAME …]``.
 
 Each benchmark is a module of this package with a ``main() -> None`` that prints its
-own table. With no NAME, all of them run, in the order below.
+own table. With no NAME, all of them run, in the order below. Options after one NAME go
+to that benchmark (``python -m bench channel --seeds 5``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ BENCHMARKS: dict[str, str] = {
     "welzl": "bench.welzl",
     "quality": "bench.quality",
     "strategies": "bench.strategies",
+    "channel": "bench.channel",
     "step": "bench.step_time",
     "intake": "bench.intake",
     "localization": "bench.localization",
@@ -23,7 +25,11 @@ BENCHMARKS: dict[str, str] = {
 
 
 def main(argv: list[str]) -> int:
-    names = argv or list(BENCHMARKS)
+    split = next((i for i, a in enumerate(argv) if a.startswith("-")), len(argv))
+    names, options = argv[:split] or list(BENCHMARKS), argv[split:]
+    if options and len(names) != 1:
+        print(f"options {options} need exactly one benchmark named first", file=sys.stderr)
+        return 2
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         print(f"unknown benchmark(s) {unknown}; known: {', '.join(BENCHMARKS)}", file=sys.stderr)
@@ -31,7 +37,10 @@ def main(argv: list[str]) -> int:
     for name in names:
         print(f"\n== {name} ==", flush=True)
         module = importlib.import_module(BENCHMARKS[name])
-        module.main()
+        if options:
+            module.main(options)
+        else:
+            module.main()
     return 0
 
 
