@@ -50,7 +50,8 @@ def _direct_bound(
 def test_the_bound_is_the_fisher_bound_of_the_model() -> None:
     pos = _circle(40) + np.array([1.0, 0.5, 0.0])
     target = (0.3, -0.2)
-    gap = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=2)
+    pos[::2, 2] += 1.0  # the field is over 3D positions: altitude decorrelates too
+    gap = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
     cov = 9.0 * np.exp(-gap / 5.0) + np.eye(40) * 2.0
     got = crb.position_bound(
         pos, np.ones(40), target, 2.1, sigma_db=3.0, decorrelation_m=5.0, noise_var_db2=2.0,

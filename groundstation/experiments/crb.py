@@ -7,14 +7,14 @@ noise of the readings is Gaussian with covariance
 
     Cᵢⱼ = σ² exp(−|xᵢ − xⱼ| / L)  +  δᵢⱼ (var_fading + q²/12) / nᵢ
 
-— the correlated shadowing (Gudmundson, over the drone's ground positions; i.i.d. when
-L = 0), and per reading the Rician fading in dB (:func:`rician_db_variance`, computed
+— the correlated shadowing (Gudmundson, over the drone's 3D positions, as
+:class:`shared.channel.ShadowingField` draws it; i.i.d. when L = 0), and per reading the Rician fading in dB (:func:`rician_db_variance`, computed
 numerically) and the quantisation step q. The priors are the channel's: b ~ U(±a)
 (variance a²/3), e ~ U(±w) (w²/3); a parameter whose spread is 0 is known and left out.
 Fisher information F = Jᵀ C⁻¹ J (+ the priors' precision), the bound on the position
 error sqrt(trace of the position block of F⁻¹), with J evaluated at the true θ.
 
-To keep it cheap the readings are binned along the path: every bin of
+To keep it cheap the readings are binned along the (3D) path: every bin of
 :data:`BIN_M` of path holds the mean of its readings (nᵢ of them) at their mean
 position; the shadowing is the same within a bin (L ≫ 0.25 m), the per-reading noise
 averages down by nᵢ.
@@ -63,7 +63,7 @@ def bin_path(
     (mean position (n, 3), mean RSSI (n,), count (n,))."""
     if len(positions) == 0:
         return np.empty((0, 3)), np.empty(0), np.empty(0)
-    steps = np.linalg.norm(np.diff(positions[:, :2], axis=0), axis=1)
+    steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
     path = np.concatenate(([0.0], np.cumsum(steps)))
     index = np.floor(path / bin_m).astype(np.int64)
     _, first, counts = np.unique(index, return_index=True, return_counts=True)
@@ -105,8 +105,7 @@ def position_bound(
     cov = np.diag(noise_var_db2 / counts)
     if sigma_db > 0:
         if decorrelation_m > 0:
-            ground = positions[:, :2]
-            gap = np.linalg.norm(ground[:, None, :] - ground[None, :, :], axis=2)
+            gap = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=2)
             cov = cov + sigma_db**2 * np.exp(-gap / decorrelation_m)
         else:
             cov = cov + np.diag(np.full(len(d2), sigma_db**2) / counts)
