@@ -9,8 +9,9 @@ noise of the readings is Gaussian with covariance
 
 — the correlated shadowing (Gudmundson, over the drone's 3D positions, as
 :class:`shared.channel.ShadowingField` draws it; i.i.d. when L = 0), and per reading
-the Rician fading in dB (:func:`rician_db_variance`, computed numerically) and the quantisation step q. The priors are the channel's: b ~ U(±a)
-(variance a²/3), e ~ U(±w) (w²/3); a parameter whose spread is 0 is known and left out.
+the Rician fading in dB (:func:`rician_db_variance`, computed numerically) and the
+quantisation step q. The priors are the channel's: b ~ U(±a) (variance a²/3),
+e ~ U(±w) (w²/3); a parameter whose spread is 0 is known and left out.
 Fisher information F = Jᵀ C⁻¹ J (+ the priors' precision), the bound on the position
 error sqrt(trace of the position block of F⁻¹), with J evaluated at the true θ.
 
