@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -336,7 +337,12 @@ def render(data: ChannelData, figures: Figures) -> Section:
             " bound (median).",
         ]
     )
-    json_data = {
+    return Section("channel", "A real radio channel", text, tuple(figures.paths), _json(data))
+
+
+def _json(data: ChannelData) -> dict[str, Any]:
+    p = data.plan
+    return {
         "plan": {
             "channels": {c: CHANNELS[c] for c in p.channels},
             "sizes": p.sizes,
@@ -353,7 +359,6 @@ def render(data: ChannelData, figures: Figures) -> Section:
         },
         "runs": [outcome_row(o) for o in data.outcomes],
     }
-    return Section("channel", "A real radio channel", text, tuple(figures.paths), json_data)
 
 
 def _describe(name: str) -> str:

@@ -9,6 +9,7 @@ a target over time (Fig. 6).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -86,7 +87,7 @@ def _mark_switches(ax: Axes, tr: CaseTrace) -> None:
     ax.legend(fontsize=7, loc="best")
 
 
-def render(data: Fig5Data, figures: Figures) -> Section:
+def _plot(data: Fig5Data, figures: Figures) -> None:
     n = len(data.traces)
     fig, axes = grid(1, n, 6.0 * n, 6.0)
     for ax, tr in zip(axes[0], data.traces, strict=True):
@@ -116,41 +117,48 @@ def render(data: Fig5Data, figures: Figures) -> Section:
     fig, _ = max_distance_grid(data.traces, "Fig. 6", "largest distance to a target", converge=True)
     plots.save(fig, figures.path("fig6_max_distance"))
 
+
+def _run(tr: CaseTrace) -> tuple[list[str], dict[str, Any]]:
+    r = tr.result
+    bound = tr.lower_bound_s
+    t_conv = r.time_to_converge_s
+    settle = tr.settle_time(SETTLE_M)
+    row = [
+        tr.strategy,
+        "yes" if r.converged else "no",
+        num(t_conv, 1, " s"),
+        num(None if t_conv is None else t_conv / bound, 2),
+        num(settle, 1, " s"),
+        xy(r.final_position[:2]),
+        num(r.radius_m, 3),
+        xy(r.optimal_center),
+        num(r.optimal_radius_m, 3),
+        num(r.ratio, 4),
+        _switch_text(tr),
+    ]
+    run = {
+        "converged": r.converged,
+        "time_to_converge_s": t_conv,
+        "lower_bound_s": bound,
+        "raw_switches": tr.raw_switches,
+        "settle_s": settle,
+        "final_center": r.final_position[:2],
+        "final_radius_m": r.radius_m,
+        "welzl_center": r.optimal_center,
+        "welzl_radius_m": r.optimal_radius_m,
+        "ratio": r.ratio,
+        "switches": [[float(tr.times[i]), tr.farthest[i]] for i in tr.switches],
+    }
+    return row, run
+
+
+def render(data: Fig5Data, figures: Figures) -> Section:
+    _plot(data, figures)
     rows = []
     json_runs = {}
     for tr in data.traces:
-        r = tr.result
-        bound = tr.lower_bound_s
-        t_conv = r.time_to_converge_s
-        settle = tr.settle_time(SETTLE_M)
-        rows.append(
-            [
-                tr.strategy,
-                "yes" if r.converged else "no",
-                num(t_conv, 1, " s"),
-                num(None if t_conv is None else t_conv / bound, 2),
-                num(settle, 1, " s"),
-                xy(r.final_position[:2]),
-                num(r.radius_m, 3),
-                xy(r.optimal_center),
-                num(r.optimal_radius_m, 3),
-                num(r.ratio, 4),
-                _switch_text(tr),
-            ]
-        )
-        json_runs[tr.strategy] = {
-            "converged": r.converged,
-            "time_to_converge_s": t_conv,
-            "lower_bound_s": bound,
-            "raw_switches": tr.raw_switches,
-            "settle_s": settle,
-            "final_center": r.final_position[:2],
-            "final_radius_m": r.radius_m,
-            "welzl_center": r.optimal_center,
-            "welzl_radius_m": r.optimal_radius_m,
-            "ratio": r.ratio,
-            "switches": [[float(tr.times[i]), tr.farthest[i]] for i in tr.switches],
-        }
+        row, json_runs[tr.strategy] = _run(tr)
+        rows.append(row)
     bound0 = json_runs[data.traces[0].strategy]["lower_bound_s"]
     text = "\n".join(
         [

@@ -9,6 +9,7 @@ over several noise draws of the same group, at σ = 2 dB.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -80,7 +81,7 @@ def compute(p: Fig7Plan, runner: Runner) -> Fig7Data:
     return Fig7Data(p, tuple(traces[:n]), per)
 
 
-def render(data: Fig7Data, figures: Figures) -> Section:
+def _plot(data: Fig7Data, figures: Figures) -> None:
     p = data.plan
     n = len(data.clean)
     fig, axes = grid(n, len(p.snapshots), 5.6 * len(p.snapshots), 5.4 * n)
@@ -130,28 +131,36 @@ def render(data: Fig7Data, figures: Figures) -> Section:
     ax.set_title("Fig. 8 gap: largest distance over the current optimum")
     plots.save(fig, figures.path("fig8_gap"))
 
+
+def _run(data: Fig7Data, tr: CaseTrace) -> tuple[list[str], dict[str, Any]]:
+    gaps = data.gaps_noisy(tr.strategy)
+    settle = tr.settle_time(SETTLE_M)
+    row = [
+        tr.strategy,
+        num(tr.gap_mean, 3, " m"),
+        num(settle, 1, " s"),
+        num(tr.result.ratio, 4),
+        num(mean(gaps), 3, " m"),
+        num(median(gaps), 3, " m"),
+        num(max(gaps, default=float("nan")), 3, " m"),
+    ]
+    run = {
+        "gap_mean_m": tr.gap_mean,
+        "settle_s": settle,
+        "final_ratio": tr.result.ratio,
+        "noisy_gap_mean_m": gaps,
+    }
+    return row, run
+
+
+def render(data: Fig7Data, figures: Figures) -> Section:
+    p = data.plan
+    _plot(data, figures)
     rows = []
     json_runs = {}
     for tr in data.clean:
-        gaps = data.gaps_noisy(tr.strategy)
-        settle = tr.settle_time(SETTLE_M)
-        rows.append(
-            [
-                tr.strategy,
-                num(tr.gap_mean, 3, " m"),
-                num(settle, 1, " s"),
-                num(tr.result.ratio, 4),
-                num(mean(gaps), 3, " m"),
-                num(median(gaps), 3, " m"),
-                num(max(gaps, default=float("nan")), 3, " m"),
-            ]
-        )
-        json_runs[tr.strategy] = {
-            "gap_mean_m": tr.gap_mean,
-            "settle_s": settle,
-            "final_ratio": tr.result.ratio,
-            "noisy_gap_mean_m": gaps,
-        }
+        row, json_runs[tr.strategy] = _run(data, tr)
+        rows.append(row)
     lo, hi = p.window
     text = "\n".join(
         [
