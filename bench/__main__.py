@@ -17,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "channel": "bench.channel",
     "step": "bench.step_time",
     "intake": "bench.intake",
+    "strangers": "bench.strangers",
     "localization": "bench.localization",
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",
