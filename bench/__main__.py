@@ -1,7 +1,8 @@
 """Run the benchmarks and print their figures: ``python -m bench [NAME …]``.
 
 Each benchmark is a module of this package with a ``main() -> None`` that prints its
-own table. With no NAME, all of them run, in the order below. Options after one NAME go
+own table. With no NAME, all of them run, in the order below, but those of
+:data:`ON_REQUEST` (hours on two cores at their default size). Options after one NAME go
 to that benchmark (``python -m bench channel --seeds 5``).
 """
 
@@ -24,10 +25,14 @@ BENCHMARKS: dict[str, str] = {
     "mcap": "bench.mcap_bench",
 }
 
+ON_REQUEST = ("channel",)
+"""Run only when named: ``channel`` is 1 500 missions of 400 s at its default 50 seeds."""
+
 
 def main(argv: list[str]) -> int:
     split = next((i for i, a in enumerate(argv) if a.startswith("-")), len(argv))
-    names, options = argv[:split] or list(BENCHMARKS), argv[split:]
+    names = argv[:split] or [n for n in BENCHMARKS if n not in ON_REQUEST]
+    options = argv[split:]
     if options and len(names) != 1:
         print(f"options {options} need exactly one benchmark named first", file=sys.stderr)
         return 2

@@ -1,0 +1,21 @@
+"""``python -m bench``: options after one name go to it; bad ones are refused (exit 2)."""
+
+from __future__ import annotations
+
+import pytest
+
+from bench.__main__ import main
+
+
+def test_options_need_exactly_one_benchmark(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["channel", "welzl", "--seeds", "2"]) == 2
+    assert "exactly one benchmark" in capsys.readouterr().err
+    assert main(["nope"]) == 2
+
+
+@pytest.mark.parametrize("option", ["--seeds", "--workers"])
+def test_channel_refuses_a_count_below_one(option: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["channel", option, "0"])
+    assert exc.value.code == 2
+    assert f"{option}: 0: must be >= 1" in capsys.readouterr().err
