@@ -4,14 +4,17 @@ trajectories), the ``within`` bound on the footprint, and ``simulate``'s result 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from groundstation.recording.readback import read_mission
 from groundstation.simulate import simulate
 from shared.coverage import held_from, in_view, time_to_coverage, welzl_radii
 from shared.result import ResultError, mission_result
 from shared.scenario import load_scenario
+from tests.synthetic import MISSION, write_mission
 
 FOV = math.pi / 2  # footprint radius = z
 TARGETS = np.array([(-1.0, 0.0), (1.0, 0.0)])  # Welzl radius 1 around the origin
@@ -92,3 +95,16 @@ def test_simulate_judges_coverage_from_its_own_true_trajectory() -> None:
     assert recorded.result == r
     assert recorded.readings is not None and recorded.readings.shape[1] == 6
     assert set(np.unique(recorded.readings[:, 1]).astype(int)) == set(range(10))
+
+
+def test_the_recorded_mission_is_judged_from_its_truth(tmp_path: Path) -> None:
+    """The launcher's result from an MCAP file: tests/synthetic.py's mission has every
+    target in the 5 m footprint from t = 4 s on (the drone at y = -4 flying north)."""
+    path = write_mission(tmp_path / "syn.mcap")
+    result, _info = read_mission(
+        path, MISSION, "d1", duration_s=20.0, camera_fov_rad=FOV, strategy="pursuit"
+    )
+    assert result is not None and result.converged
+    assert result.time_to_coverage_s == pytest.approx(4.0, abs=0.1)
+    assert result.footprint_ratio == pytest.approx(5.0 / 2.0)
+    assert result.confidence is None  # its states claim none
