@@ -2,38 +2,46 @@
 
 The paper steers toward the farthest target with a sliding-mode law and stops when
 conditions (7)/(8) certify the centre; measured, that orbits ~1.5 m off the optimum and
-rarely stops (README, "The paper, as written"). Here the drone instead estimates
-*every* target's position from its RSSI history (:mod:`drone.tracking`) and flies
-straight to the centre of the smallest circle around the estimates, which is the
-optimum itself once the estimates are right:
+rarely stops (README). Here the drone estimates *every* target's position from its
+RSSI history (:mod:`drone.tracking`) and flies to the centre of the smallest circle
+around the estimates, which is the optimum itself once the estimates are right.
 
-- **certain** — every fix is trusted and the fixes that decide the circle (those within
-  a few standard deviations of it) have a standard deviation below ``certainty``·r:
-  go straight to the centre; on arrival (within ``arrive_tol_m``) stop and ask for the
-  altitude whose camera footprint covers the circle plus the remaining uncertainty.
-- **uncertain** (shadowing noise): orbit the estimated centre at ``orbit_share``·r.
-  Staying on the centre would add readings from one place only, which narrows the
-  range to each target but not its bearing; the orbit keeps the geometry rich.
-- **moving group** (declared mobile): never stop. Each target is fitted with a
-  constant-velocity model by maximum likelihood (:mod:`drone.motion_fit`). While the
-  fixes are uncertain (or for at most ``mobile_budget_s``) the drone approaches the
-  moving centre and orbits it at ``mobile_orbit_m`` in the centre's moving frame
-  (feed-forward of the centre's velocity), which gives every target the bearings a
-  straight follow would not (a drone moving uniformly with the group leaves each
-  target's track free to rotate about it); then it follows the centre with its
-  velocity as feed-forward. Every fix is gated against its beacon's filtered range
-  (a fix that disagrees is put at that range on its bearing), so the goal is never
-  farther than the largest range: a wild fix cannot send the drone away.
-- **too spread** (r plus margin larger than the footprint at z_max): cruise
-  (Mode CRUISING in the core) — climb to z_max and orbit the (moving) centre on the
-  ring(s) that sweep the footprint over the whole circle (one ring at r − R plus a
-  quarter of the spare width while r ≤ 1.8 R; concentric rings beyond); every target
-  is in view at least once per ``Plan.revisit_s`` = the ring cycle's length over the
-  drone's speed relative to the centre (2π·ρ/v̄ for one ring over a static group).
+**A static group.** Each target's fit comes with a covariance (and, where its data
+leave one open, a rival basin); its 95 % region reaches |μ − p| + 2.448·√λ_max from the
+drone (:mod:`drone.strategies.coverage`).
+
+- *exploring*: until every target is placed and the widest region is within
+  ``cover_gate``·r, the drone stays at its navigation altitude, where readings carry the
+  most horizontal information, and heads for the estimated centre;
+- *covering*: then it holds the altitude whose footprint contains every region and
+  descends as they shrink, on an orbit of ``orbit_share``·r (at most one correlation
+  length of the shadowing the tracker found) with climbs of one correlation length
+  every second lap, so that each lap reads at new places;
+- *certain*: once the deciding fixes' spread is below ``certainty``·r, or has improved by
+  less than ``plateau_gain`` over ``plateau_s`` of orbiting (the data, not a clock,
+  decide), or after ``explore_budget_s``: go to the centre and stop there
+  (``converged``), asking for the altitude that covers every region from where it
+  stopped. ``confidence`` is the probability, under the fits' Gaussians, that every
+  target is in that footprint.
+
+**A moving group** (declared mobile): never stop; the altitude holds every target's
+95 % region in the footprint as the group walks (climbing at once, descending only
+``descend_hold_m`` below). Each target is fitted with a constant-velocity model by
+maximum likelihood (:mod:`drone.motion_fit`). While the fixes are uncertain (or for at
+most ``mobile_budget_s``) the drone approaches the moving centre and orbits it at
+``mobile_orbit_m`` in the centre's moving frame (feed-forward of the centre's
+velocity), which gives every target the bearings a straight follow would not; then it
+follows the centre with its velocity as feed-forward. Every fix is gated against its
+beacon's filtered range, so the goal is never farther than the largest range.
+
+**Too spread** (the circle plus its margin wider than the footprint at z_max): cruise
+(Mode CRUISING in the core) — climb to z_max and orbit the (moving) centre on the
+ring(s) that sweep the footprint over the whole circle; every target is in view at
+least once per ``Plan.revisit_s``.
 
 Before the first fix (the first few tenths of a second) the drone turns at ū while
-moving at v̄: the arc gives the least squares the geometry it needs. Inputs are the
-tracker's estimates, the drone's own pose and time — never true positions.
+moving at v̄: the arc gives the fits their first geometry. Inputs are the tracker's
+estimates, the drone's own pose and time — never true positions.
 """
 
 from __future__ import annotations
@@ -47,7 +55,7 @@ import numpy as np
 
 from drone.ranging import RangeTable
 from drone.strategies.base import Belief, Plan, Point, Strategy, StrategyConfig, View
-from drone.strategies.coverage import K95, confidence, reach
+from drone.strategies.coverage import K95, confidence, reach, region_radius
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.geometry import REL_EPS, Circle, smallest_enclosing_circle
@@ -78,7 +86,13 @@ class PursuitConfig:
     times the threshold (hysteresis: no dithering between orbit and approach)."""
     explore_budget_s: float = 240.0
     """After this long uncertain, commit to the best estimate anyway (and say so)."""
-    plateau_s: float = 30.0
+    cover_gate: float = 1.0
+    """The drone holds every target's region in view once the widest region's radius is
+    at most this many times the circle's; until then it explores low."""
+    descend_hold_m: float = 0.5
+    """Following, the drone descends only once the altitude it needs is this much lower
+    than the one it holds (it climbs at once)."""
+    plateau_s: float = 45.0
     plateau_gain: float = 0.1
     """The deciding fixes count as settled once their spread has improved by less than
     this share over the last ``plateau_s`` (more readings would not tell more)."""
@@ -129,6 +143,8 @@ class PursuitStrategy(Strategy):
         self._start_s: float | None = None
         self._first_s: float | None = None
         self._uncertainties: deque[tuple[float, float]] = deque()
+        self._covering = False
+        self._held_z: float | None = None
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
         self.plateaued = False
@@ -158,7 +174,7 @@ class PursuitStrategy(Strategy):
         if self.config.mobile:
             points = self._points_gated(snap, view)
         else:
-            points = self._points(snap, view.pose)
+            points = self._points(snap, view.pose, self._tracker.range_log_sd())
         have = np.isfinite(points).all(axis=1)
         missing = not have.all()
         if self._first_s is None:
@@ -199,7 +215,7 @@ class PursuitStrategy(Strategy):
         the altitude that covers every region."""
         assert base.center is not None
         center = base.center
-        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r)
+        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r, True)
         certain = self._certain(view.t_s, uncertainty, r)
         if (certain or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
@@ -221,16 +237,15 @@ class PursuitStrategy(Strategy):
             command = self._orbit(view.pose, center, orbit)
         else:
             command = self._goto(view.pose, center)
-        if snap.trusted.all():
-            z = self._cover_altitude(snap, points, here)
-            if self._orbiting:
-                z += self._climb(view.t_s, orbit)
-        else:
-            # Before every target is placed, stay low where the readings carry the most
-            # horizontal information (∂D/∂h = h/D shrinks with altitude); the regions
-            # of unplaced targets (their range times its offset factor) are no reason
-            # to climb away from what would place them.
+        z = self._cover_altitude(snap, points, here)
+        if self._exploring(snap, r):
+            # Stay low where the readings carry the most horizontal information
+            # (∂D/∂h = h/D shrinks with altitude) until every target is placed and its
+            # region is small enough to hold in a footprint of ``cover_gate``·r: wide
+            # regions are no reason to climb away from what would narrow them.
             z = self.config.drone.altitude_m
+        elif self._orbiting:
+            z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
         return replace(plan, confidence=self._confidence(snap, points, here, z))
@@ -244,10 +259,12 @@ class PursuitStrategy(Strategy):
             self._committed = uncertainty < self.params.release * threshold
         else:
             self._committed = uncertainty < threshold
+        if self.plateaued:
+            self._committed = True
         history = self._uncertainties
-        if not math.isfinite(uncertainty):
-            history.clear()
-        else:
+        # The plateau counts only while the drone gathers readings on its orbit: a
+        # straight approach improves the fixes in steps, not steadily.
+        if math.isfinite(uncertainty) and self._orbiting:
             history.append((t_s, uncertainty))
             while len(history) > 2 and history[1][0] <= t_s - self.params.plateau_s:
                 history.popleft()
@@ -260,6 +277,20 @@ class PursuitStrategy(Strategy):
         if not self._committed and t_s - (self._start_s or t_s) >= self.params.explore_budget_s:
             self._committed = self.budget_spent = True
         return self._committed
+
+    def _exploring(self, snap: Snapshot, r: float) -> bool:
+        """Whether the drone still gathers readings low rather than covering: some
+        target is not placed, or the widest 95 % region reaches further than
+        ``cover_gate``·r (with hysteresis: back to exploring past twice that)."""
+        if not snap.placed.all():
+            self._covering = False
+            return True
+        spread = region_radius(snap.cov)
+        apart = np.hypot(*(snap.rivals - snap.positions).T)
+        region = float(np.max(np.where(np.isfinite(apart), apart + spread, spread)))
+        limit = self.params.cover_gate * max(r, 1.0)
+        self._covering = region <= (2.0 * limit if self._covering else limit)
+        return not self._covering
 
     def _orbit_radius(self, r: float) -> float:
         """A share of the circle, at most one decorrelation length (the readings of a
@@ -279,7 +310,7 @@ class PursuitStrategy(Strategy):
 
     def _reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
         factor = math.exp(K95 * self._tracker.range_log_sd())
-        return reach(points, snap.cov, snap.trusted, here, snap.ranges, factor)
+        return reach(points, snap.cov, snap.placed, here, snap.ranges, factor, snap.rivals)
 
     def _cover_altitude(self, snap: Snapshot, points: np.ndarray, here: Point) -> float:
         """The altitude whose footprint holds every target's 95 % region (and
@@ -292,7 +323,7 @@ class PursuitStrategy(Strategy):
         self, snap: Snapshot, points: np.ndarray, here: Point, altitude: float
     ) -> float | None:
         radius = altitude * math.tan(0.5 * self.config.drone.camera_fov_rad)
-        return confidence(points, snap.cov, snap.trusted, here, radius)
+        return confidence(points, snap.cov, snap.placed, here, radius, snap.rivals)
 
     # -- estimates -----------------------------------------------------------------
 
@@ -318,14 +349,31 @@ class PursuitStrategy(Strategy):
         velocity = self._center_velocity(snap, points, center)
         if (self._committed or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, velocity, base)
-        if self._committed:
-            return self._follow(view.pose, velocity, center, base)
         orbit = self.params.mobile_orbit_m
         distance = math.dist(view.pose.xy(), center)
-        self._orbiting = self._orbiting or distance < 0.5 * orbit
+        self._orbiting = not self._committed and (self._orbiting or distance < 0.5 * orbit)
         if self._orbiting:
-            return _with(base, self._orbit(view.pose, center, orbit, velocity))
-        return self._follow(view.pose, velocity, center, base)
+            plan = _with(base, self._orbit(view.pose, center, orbit, velocity))
+        else:
+            plan = self._follow(view.pose, velocity, center, base)
+        here = view.pose.xy()
+        z = self._camera_altitude(snap, points, here)
+        return replace(plan, altitude_m=z, confidence=self._confidence(snap, points, here, z))
+
+    def _camera_altitude(self, snap: Snapshot, points: np.ndarray, here: Point) -> float:
+        """While following: the altitude whose footprint holds every target's region
+        (the navigation altitude until every target is placed), climbing at once when
+        more is needed and descending only past ``descend_hold_m`` (no pumping)."""
+        drone = self.config.drone
+        if snap.placed.all():
+            target = min(self._cover_altitude(snap, points, here), drone.z_max_m)
+        else:
+            target = drone.altitude_m
+        held = self._held_z
+        if held is None or target > held or target < held - self.params.descend_hold_m:
+            held = target
+        self._held_z = held
+        return held
 
     def _center_velocity(self, snap: Snapshot, points: np.ndarray, center: Point) -> Point:
         """Velocity of the Welzl centre: the centre of the estimates one second on."""
@@ -333,17 +381,21 @@ class PursuitStrategy(Strategy):
         return (ahead.x - center[0], ahead.y - center[1])
 
     @staticmethod
-    def _points(snap: Snapshot, pose: Pose) -> np.ndarray:
-        """Trusted fixes as they are; an untrusted one keeps its bearing but is put at
-        its measured range (the range is known far better than the bearing early on).
-        NaN rows for beacons without a fix."""
+    def _points(snap: Snapshot, pose: Pose, log_sd: float) -> np.ndarray:
+        """Placed fixes no farther than their beacon's measured range allows (times
+        exp(2·``log_sd``), the readings' and offsets' spread, plus 1 m) as they are;
+        any other keeps its bearing and is put at the measured range (the range is
+        known far better than the bearing early on, and a wild fit must not send the
+        drone off). NaN rows for beacons without a fix."""
         pos = snap.positions
         here = np.array(pose.xy())
         rel = pos - here
         norm = np.hypot(rel[:, 0], rel[:, 1])
         ranges = np.nan_to_num(snap.ranges, nan=0.0)
+        factor = math.exp(2.0 * log_sd)
+        agree = norm <= ranges * factor + 1.0
         scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
-        return np.where(snap.trusted[:, None], pos, scaled)
+        return np.where((snap.placed & agree)[:, None], pos, scaled)
 
     def _points_gated(self, snap: Snapshot, view: View) -> np.ndarray:
         """Every fix that agrees with its beacon's filtered range (within ``gate_sigmas``
@@ -378,9 +430,12 @@ class PursuitStrategy(Strategy):
         return np.where(np.isfinite(d), d, np.nan_to_num(snap.ranges, nan=0.0)), var
 
     @staticmethod
-    def _uncertainty(snap: Snapshot, points: np.ndarray, center: Point, r: float) -> float:
-        """The largest standard deviation among the fixes that may decide the circle."""
-        if not snap.trusted.all():
+    def _uncertainty(
+        snap: Snapshot, points: np.ndarray, center: Point, r: float, placed: bool = False
+    ) -> float:
+        """The largest standard deviation among the fixes that may decide the circle
+        (inf while one is not trusted — or, with ``placed``, not placed)."""
+        if not (snap.placed if placed else snap.trusted).all():
             return math.inf
         gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
         deciding = gap >= r - 3.0 * snap.sd - 0.05
