@@ -16,7 +16,7 @@ import pytest
 from groundstation.cli import main
 from groundstation.experiments.common import ExperimentError, Settings, clean
 from groundstation.experiments.executor import Runner
-from groundstation.experiments.report import EXPERIMENTS, NAMES
+from groundstation.experiments.report import IN_ALL, NAMES
 from groundstation.experiments.runs import (
     StaticTask,
     lower_bound_s,
@@ -35,7 +35,6 @@ SECTION_TITLES = {
     "fig5": "Figs. 5 and 6",
     "fig7": "Figs. 7 and 8",
     "noise": "Shadowing noise",
-    "channel": "A real radio channel",
 }
 
 
@@ -62,7 +61,7 @@ def test_all_writes_every_section_its_figures_and_the_key_figures(all_quick: Pat
     for name in figures:
         assert_png_with_content(all_quick / name)
     data = json.loads((all_quick / "all.json").read_text(encoding="utf-8"))
-    assert set(data["sections"]) == set(EXPERIMENTS)
+    assert set(data["sections"]) == set(IN_ALL)
     assert data["strategies"] == ["paper", "pursuit"]
     # Both strategies ran the same groups (same seeds, same optimum).
     runs = data["sections"]["table3"]["runs"]
@@ -73,7 +72,7 @@ def test_all_writes_every_section_its_figures_and_the_key_figures(all_quick: Pat
     assert len(by_strategy["paper"]) == 4  # quick: m = 10, 20 × 2 seeds
 
 
-@pytest.mark.parametrize("name", list(EXPERIMENTS))
+@pytest.mark.parametrize("name", list(IN_ALL))
 def test_each_name_alone_gives_its_section_with_the_same_numbers(
     name: str, all_quick: Path, tmp_path: Path
 ) -> None:

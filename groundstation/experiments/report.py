@@ -3,7 +3,7 @@
 NAME is one of :data:`NAMES`: ``table3`` (static groups, m = 10…60, many seeds),
 ``fig4`` (targets on the smallest circle), ``fig5`` (Figs. 5–6), ``fig7`` (Figs. 7–8,
 moving targets), ``noise`` (shadowing σ = 0…4 dB), ``channel`` (the paper's channel
-and field radios), or ``all``. Both strategies run side
+and field radios), or ``all`` (all but ``channel``). Both strategies run side
 by side (``paper``: Algorithm 1 as written; ``pursuit``: the default). Output in DIR:
 ``NAME.md`` (the report, with the key figures against issue 4's targets), ``NAME.json``
 (its numbers, every run; no timings, so that it is the same for any number of workers)
@@ -47,6 +47,9 @@ EXPERIMENTS: dict[str, Experiment[Any, Any]] = {
     )
 }
 NAMES: tuple[str, ...] = (*EXPERIMENTS, "all")
+IN_ALL: tuple[str, ...] = tuple(n for n in EXPERIMENTS if n != "channel")
+"""What ``all`` runs: the paper's evaluation (``channel``, 1 500 missions of 400 s at its
+default size, runs when named)."""
 
 
 class UnknownExperimentError(ExperimentError):
@@ -84,7 +87,7 @@ def make_report(
         out_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ExperimentError("--out", str(out_dir), f"cannot be created: {exc.strerror}") from None
-    names = list(EXPERIMENTS) if name == "all" else [name]
+    names = list(IN_ALL) if name == "all" else [name]
     start = time.perf_counter()
     sections: list[Section] = []
     data: dict[str, Any] = {}
