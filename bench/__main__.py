@@ -23,6 +23,7 @@ BENCHMARKS: dict[str, str] = {
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",
     "mcap": "bench.mcap_bench",
+    "sitl": "bench.sitl_bench",
 }
 
 ON_REQUEST = ("channel",)

@@ -29,9 +29,8 @@ from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.ranging import Range, rounds, without_slot
 from drone.static_fit import StaticFit, StaticFitConfig
 from drone.vehicle import Pose
+from shared.geometry import Point
 from shared.radio import RadioModel
-
-Point = tuple[float, float]
 
 _SMOOTHING = 0.2
 """Weight of a new reading in a beacon's smoothed RSSI (dB)."""
@@ -137,6 +136,12 @@ class GroupTracker:
         if self._static is not None:
             told = max(told, sum(self._static.noise_var)) + self._static.offset_prior_var
         return math.sqrt(told) * math.log(10.0) / (10.0 * self.model.path_loss_exponent)
+
+    @property
+    def noise_model_changes(self) -> int:
+        """Changes whenever the static fit's noise model changes kind: the spreads
+        before and after are not comparable."""
+        return 0 if self._static is None else self._static.model_changes
 
     @property
     def decorrelation_m(self) -> float:

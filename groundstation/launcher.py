@@ -41,6 +41,8 @@ from drone.core import Mode
 from groundstation.command import CommandError, send_command
 from groundstation.processes import Child, stop_all
 from groundstation.recording.readback import Recording, read_mission
+from groundstation.sitl import SitlPaths, sitl_of_flag
+from groundstation.sitl_launch import land_and_wait, start_sitl_for
 from shared.clock import MissionClock
 from shared.errors import MessageError, RangecoverError
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
@@ -98,6 +100,7 @@ def run_mission(
     *,
     timings: LaunchTimings | None = None,
     report: bool = False,
+    vehicle: str | None = None,
 ) -> int:
     """Run the mission of ``scenario_path``; 0 if it reached its goal, 1 if not.
 
@@ -122,6 +125,8 @@ def run_mission(
         say=_Say(json_only),
         report=report,
     )
+    if vehicle is not None:
+        launch.sitl = sitl_of_flag(vehicle)
     return launch.run(json_only)
 
 
@@ -200,6 +205,9 @@ class Launch:
         self.children: list[Child] = []
         self.stop = threading.Event()
         self.failure: str | None = None
+        self.sitl: SitlPaths | None = None
+        """``--vehicle sitl``: the drone flies ArduCopter SITL started here."""
+        self.drone_extra: list[str] = []
 
     def _write_report(self, json_only: bool) -> None:
         """Analyse the recording beside it; a failed analysis is said, not fatal."""
@@ -226,6 +234,8 @@ class Launch:
             stack.callback(self.say.done)
             stack.callback(self._stop_children)  # also if the hub cannot be opened
             session, hub = _open_hub(stack)
+            if self.sitl is not None:  # stopped after the drone
+                self.drone_extra = self._start_sitl(stack)
             # Children stop while the hub is still up (the stack unwinds in reverse).
             stack.callback(self._stop_children)
             child_zenoh = ZenohOptions(connect=(hub,)).to_argv()
@@ -275,6 +285,7 @@ class Launch:
         drone_args = [*scenario_args, *common]
         if self.strategy is not None:
             drone_args += ["--strategy", self.strategy]
+        drone_args += self.drone_extra
         self._spawn("drone", "drone", drone_args)
         if not self._wait_tokens(live, alive_now, expected):
             return EXIT_GOAL_FAILED
@@ -295,10 +306,11 @@ class Launch:
         late = clock.now_s()
         if late > 0:
             self.say.line(f"start reached the drone {late:.2f} s after mission time 0")
-        return self._follow(clock, live, alive_now, states)
+        return self._follow(session, clock, live, alive_now, states)
 
     def _follow(
         self,
+        session: zenoh.Session,
         clock: MissionClock,
         live: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
         alive_now: set[str],
@@ -336,11 +348,29 @@ class Launch:
                 last_mode = newest.mode
             self.say.status(_status_text(newest, half_fov_tan))
             if newest.goal_reached:
-                return EXIT_OK
+                return self._land_sitl(session) if self.sitl is not None else EXIT_OK
             if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
                 return EXIT_OK if newest.mode == "FOLLOWING" else EXIT_GOAL_FAILED
         self.failure = "interrupted"
         return EXIT_GOAL_FAILED
+
+    # -- SITL ----------------------------------------------------------------------------
+    def _start_sitl(self, stack: contextlib.ExitStack) -> list[str]:
+        assert self.sitl is not None
+        return start_sitl_for(
+            self.sitl, stack, self.scenario, self.time_scale, self.log_dir, self.say.line
+        )
+
+    def _land_sitl(self, session: zenoh.Session) -> int:
+        self.failure = land_and_wait(
+            session,
+            self.mission,
+            self.drone,
+            self.timings.stall_timeout_s,
+            self.stop,
+            self.say.line,
+        )
+        return EXIT_OK if self.failure is None else EXIT_GOAL_FAILED
 
     # -- children ------------------------------------------------------------------------
     def _spawn(self, name: str, module: str, args: list[str]) -> Child:

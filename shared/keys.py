@@ -102,10 +102,6 @@ def log(mission: str, role: str, ident: str) -> str:
     return f"{mission_prefix(mission)}/log/{check_name('role', role)}/{check_name('id', ident)}"
 
 
-def all_logs(mission: str) -> str:
-    return f"{mission_prefix(mission)}/log/*/*"
-
-
 def chunks_after_prefix(mission: str, key: str) -> list[str] | None:
     """Split ``key`` into its chunks after the mission prefix, or None if outside it."""
     prefix = mission_prefix(mission) + "/"
@@ -145,3 +141,10 @@ def log_of_key(mission: str, key: str) -> tuple[str, str] | None:
     if chunks is None or len(chunks) != 3 or chunks[0] != "log":
         return None
     return chunks[1], chunks[2]
+
+
+def drone_autopilot(mission: str, drone: str, name: str) -> str:
+    """Where the drone republishes its autopilot's own telemetry (``name`` is one of
+    :data:`shared.messages.AUTOPILOT_MESSAGE_TYPES`: heartbeat, local_position_ned, …)."""
+    head = f"{mission_prefix(mission)}/drone/{check_name('drone', drone)}"
+    return f"{head}/autopilot/{check_name('autopilot message', name)}"

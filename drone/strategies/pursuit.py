@@ -14,9 +14,10 @@ drone (:mod:`drone.strategies.coverage`).
   ``cover_gate``·r, the drone stays at its navigation altitude, where readings carry the
   most horizontal information, and heads for the estimated centre;
 - *covering*: then it holds the altitude whose footprint contains every region and
-  descends as they shrink, on an orbit of ``orbit_share``·r (at most one correlation
-  length of the shadowing the tracker found) with climbs of one correlation length
-  every second lap, so that each lap reads at new places;
+  descends as they shrink;
+- both orbit the centre at ``orbit_share``·r; where the tracker finds the shadowing
+  correlated, the radius breathes (0.3–0.9 of that every three laps) and the drone
+  climbs one correlation length every second lap, so each lap reads at new places;
 - *certain*: once the deciding fixes' spread is below ``certainty``·r, or has improved by
   less than ``plateau_gain`` over ``plateau_s`` of orbiting (the data, not a clock,
   decide), or after ``explore_budget_s``: go to the centre and stop there
@@ -53,7 +54,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from drone.ranging import RangeTable
 from drone.strategies.base import Belief, Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
@@ -92,8 +92,8 @@ class PursuitConfig:
     descend_hold_m: float = 0.5
     """Following, the drone descends only once the altitude it needs is this much lower
     than the one it holds (it climbs at once)."""
-    plateau_s: float = 45.0
-    plateau_gain: float = 0.1
+    plateau_s: float = 60.0
+    plateau_gain: float = 0.05
     """The deciding fixes count as settled once their spread has improved by less than
     this share over the last ``plateau_s`` (more readings would not tell more)."""
     mobile_certainty: float = 0.04
@@ -145,6 +145,7 @@ class PursuitStrategy(Strategy):
         self._uncertainties: deque[tuple[float, float]] = deque()
         self._covering = False
         self._held_z: float | None = None
+        self._noise_changes = 0
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
         self.plateaued = False
@@ -166,8 +167,8 @@ class PursuitStrategy(Strategy):
         snap = self._tracker.snapshot()
         if not snap.ids:
             return Plan(command=STOP)
-        table = getattr(view.ranges, "table", None)
-        if isinstance(table, RangeTable):
+        table = view.table
+        if table is not None:
             farthest = table.farthest()
         else:
             farthest = view.ranges[0][0] if view.ranges else None
@@ -217,11 +218,14 @@ class PursuitStrategy(Strategy):
         center = base.center
         uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r, True)
         certain = self._certain(view.t_s, uncertainty, r)
-        if (certain or self._cruising) and self._too_spread(r, uncertainty):
+        # Too spread is known before the fixes are certain once even the circle less
+        # the deciding fixes' 95 % spread is wider than the footprint at z_max.
+        surely = r - K95 * uncertainty > self.config.max_footprint_m
+        if (certain or surely or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
         here = view.pose.xy()
         distance = math.dist(here, center)
-        orbit = self._orbit_radius(r)
+        orbit = self._orbit_radius(r, view.t_s)
         # Approach first (the straight leg already adds geometry); orbit only if the
         # drone reaches the rough centre still uncertain, until it is certain.
         self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
@@ -244,7 +248,7 @@ class PursuitStrategy(Strategy):
             # region is small enough to hold in a footprint of ``cover_gate``·r: wide
             # regions are no reason to climb away from what would narrow them.
             z = self.config.drone.altitude_m
-        elif self._orbiting:
+        if self._orbiting:
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
@@ -262,6 +266,11 @@ class PursuitStrategy(Strategy):
         if self.plateaued:
             self._committed = True
         history = self._uncertainties
+        changes = self._tracker.noise_model_changes
+        if changes != self._noise_changes:
+            # a new noise model restates every spread: the plateau starts again
+            self._noise_changes = changes
+            history.clear()
         # The plateau counts only while the drone gathers readings on its orbit: a
         # straight approach improves the fixes in steps, not steadily.
         if math.isfinite(uncertainty) and self._orbiting:
@@ -292,12 +301,17 @@ class PursuitStrategy(Strategy):
         self._covering = region <= (2.0 * limit if self._covering else limit)
         return not self._covering
 
-    def _orbit_radius(self, r: float) -> float:
-        """A share of the circle, at most one decorrelation length (the readings of a
-        wider orbit would add ground the footprint must then also cover)."""
+    def _orbit_radius(self, r: float, t_s: float) -> float:
+        """A share of the circle; on a radio whose shadowing is correlated, the radius
+        breathes between 0.3 and 0.9 of that share every three laps, so that the orbit
+        keeps reading over new ground (a fixed orbit revisits places whose field it has
+        read, and adds little)."""
         orbit = max(self.params.min_orbit_m, self.params.orbit_share * r)
-        length = self._tracker.decorrelation_m
-        return min(orbit, max(length, self.params.min_orbit_m)) if length > 0 else orbit
+        if self._tracker.decorrelation_m <= 0.0:
+            return orbit
+        lap = 2.0 * math.pi * orbit / self.config.drone.v_max
+        phase = 2.0 * math.pi * (t_s - (self._start_s or t_s)) / (3.0 * lap)
+        return max(self.params.min_orbit_m, orbit * (0.6 - 0.3 * math.cos(phase)))
 
     def _climb(self, t_s: float, orbit: float) -> float:
         """Extra altitude while orbiting: one decorrelation length up and down every
@@ -353,7 +367,7 @@ class PursuitStrategy(Strategy):
         distance = math.dist(view.pose.xy(), center)
         self._orbiting = not self._committed and (self._orbiting or distance < 0.5 * orbit)
         if self._orbiting:
-            plan = _with(base, self._orbit(view.pose, center, orbit, velocity))
+            plan = replace(base, command=self._orbit(view.pose, center, orbit, velocity))
         else:
             plan = self._follow(view.pose, velocity, center, base)
         here = view.pose.xy()
@@ -418,8 +432,8 @@ class PursuitStrategy(Strategy):
     def _filtered(snap: Snapshot, view: View) -> tuple[np.ndarray, np.ndarray]:
         """Each beacon's filtered range and its variance, in the snapshot's order (the
         newest raw range where the filter has none)."""
-        table = getattr(view.ranges, "table", None)
-        if isinstance(table, RangeTable):
+        table = view.table
+        if table is not None:
             rows = [table.position(b) for b in snap.ids]
             if all(r is not None for r in rows):
                 idx = np.array(rows, dtype=np.int64)
@@ -497,9 +511,9 @@ class PursuitStrategy(Strategy):
                 self._ring, self._swept = (self._ring + 1) % len(rings), 0.0
         self._bearing = bearing if on_ring else None
         command = self._orbit(pose, center, rho, drift)
-        return _with(
+        return replace(
             base,
-            command,
+            command=command,
             cruising=True,
             altitude_m=self.config.drone.z_max_m,
             revisit_s=self.revisit_s(need, math.hypot(*drift)),
@@ -552,11 +566,11 @@ class PursuitStrategy(Strategy):
         vy = velocity[1] + (center[1] - pose.y) / tau
         speed = math.hypot(vx, vy)
         if speed < 1e-9:
-            return _with(base, STOP)
+            return replace(base, command=STOP)
         error = _wrap(math.atan2(vy, vx) - pose.heading)
         u = max(-drone.u_max, min(drone.u_max, error / dt))
         v = min(drone.v_max, speed) * max(0.0, math.cos(error))
-        return _with(base, VehicleCommand(u, v, 0.0))
+        return replace(base, command=VehicleCommand(u, v, 0.0))
 
 
 class WarmCircle:
@@ -634,25 +648,3 @@ def _beliefs(snap: Snapshot) -> Mapping[str, Belief]:
             tx_offset_sd_db=sd if known else None,
         )
     return out
-
-
-def _with(
-    plan: Plan,
-    command: VehicleCommand,
-    *,
-    converged: bool = False,
-    altitude_m: float | None = None,
-    cruising: bool = False,
-    revisit_s: float | None = None,
-) -> Plan:
-    return Plan(
-        command=command,
-        farthest=plan.farthest,
-        converged=converged,
-        altitude_m=altitude_m,
-        center=plan.center,
-        radius_m=plan.radius_m,
-        estimates=plan.estimates,
-        cruising=cruising,
-        revisit_s=revisit_s,
-    )
