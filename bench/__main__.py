@@ -1,7 +1,9 @@
 """Run the benchmarks and print their figures: ``python -m bench [NAME …]``.
 
 Each benchmark is a module of this package with a ``main() -> None`` that prints its
-own table. With no NAME, all of them run, in the order below.
+own table. With no NAME, all of them run, in the order below, but those of
+:data:`ON_REQUEST` (hours on two cores at their default size). Options after one NAME go
+to that benchmark (``python -m bench channel --seeds 5``).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ BENCHMARKS: dict[str, str] = {
     "welzl": "bench.welzl",
     "quality": "bench.quality",
     "strategies": "bench.strategies",
+    "channel": "bench.channel",
     "step": "bench.step_time",
     "intake": "bench.intake",
     "strangers": "bench.strangers",
@@ -24,9 +27,17 @@ BENCHMARKS: dict[str, str] = {
     "live": "bench.live",
 }
 
+ON_REQUEST = ("channel",)
+"""Run only when named: ``channel`` is 1 500 missions of 400 s at its default 50 seeds."""
+
 
 def main(argv: list[str]) -> int:
-    names = argv or list(BENCHMARKS)
+    split = next((i for i, a in enumerate(argv) if a.startswith("-")), len(argv))
+    names = argv[:split] or [n for n in BENCHMARKS if n not in ON_REQUEST]
+    options = argv[split:]
+    if options and len(names) != 1:
+        print(f"options {options} need exactly one benchmark named first", file=sys.stderr)
+        return 2
     unknown = [n for n in names if n not in BENCHMARKS]
     if unknown:
         print(f"unknown benchmark(s) {unknown}; known: {', '.join(BENCHMARKS)}", file=sys.stderr)
@@ -34,7 +45,10 @@ def main(argv: list[str]) -> int:
     for name in names:
         print(f"\n== {name} ==", flush=True)
         module = importlib.import_module(BENCHMARKS[name])
-        module.main()
+        if options:
+            module.main(options)
+        else:
+            module.main()
     return 0
 
 

@@ -105,10 +105,15 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from groundstation.analysis.experiments import run_experiment
+    from groundstation.experiments.report import run_experiment
 
     return run_experiment(
-        args.name, out_dir=args.out, seeds=args.seeds, workers=args.workers, quick=args.quick
+        args.name,
+        out_dir=args.out,
+        seeds=args.seeds,
+        workers=args.workers,
+        quick=args.quick,
+        scheduler=args.scheduler,
     )
 
 
@@ -325,7 +330,9 @@ def _other_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
     experiment = sub.add_parser(
         "experiment", help="regenerate the paper's evaluation (report + figures), both strategies"
     )
-    experiment.add_argument("name", metavar="NAME", help="table3, fig4, fig5, fig7, noise or all")
+    experiment.add_argument(
+        "name", metavar="NAME", help="table3, fig4, fig5, fig7, noise, channel or all"
+    )
     experiment.add_argument("--out", type=Path, required=True, help="folder for the report")
     experiment.add_argument(
         "--seeds", type=int, default=None, metavar="N", help="seeds per configuration"
@@ -334,6 +341,12 @@ def _other_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "--workers", type=int, default=None, metavar="W", help="worker processes (default 2)"
     )
     experiment.add_argument("--quick", action="store_true", help="a tiny configuration")
+    experiment.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the tasks on this dask.distributed scheduler (tcp://HOST:PORT)",
+    )
     experiment.set_defaults(func=_experiment)
 
     certs = sub.add_parser(

@@ -170,6 +170,11 @@ def test_run_reaches_the_quality_of_simulate(
     assert run.ratio is not None and sim.ratio is not None
     assert run.ratio == pytest.approx(sim.ratio, rel=0.01)
     assert run.covered == sim.covered
+    # Coverage judged from the recorded truth (tests/test_coverage.py checks the number on
+    # a synthetic recording): both runs end covered, so both have a time to coverage.
+    assert run.time_to_coverage_s is not None and sim.time_to_coverage_s is not None
+    assert 0.0 <= run.time_to_coverage_s <= run.final_time_s
+    assert run.footprint_ratio == pytest.approx(sim.footprint_ratio, rel=0.01)
 
 
 def test_processes_not_up_in_time_are_named(

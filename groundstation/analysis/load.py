@@ -94,6 +94,8 @@ class MissionData:
     """Inputs the drone had dropped so far (all reasons), per state."""
     state_stale: array[int] = field(default_factory=lambda: array("q"))
     """Control ticks held for stale RSSI so far, per state."""
+    state_confidence: array[float] = field(default_factory=lambda: array("d"))
+    """The drone's claimed confidence per state (NaN: none claimed)."""
     truth_drone_t: array[float] = field(default_factory=lambda: array("d"))
     truth_drone_x: array[float] = field(default_factory=lambda: array("d"))
     truth_drone_y: array[float] = field(default_factory=lambda: array("d"))
@@ -137,6 +139,7 @@ class MissionData:
         self.state_mode.append(s.mode)
         self.state_dropped.append(sum(s.dropped.values()))
         self.state_stale.append(s.dropped.get("tick/stale", 0))
+        self.state_confidence.append(np.nan if s.confidence is None else s.confidence)
 
     def add_estimate(self, e: DroneEstimate) -> None:
         t = e.stamp_ns / _NS

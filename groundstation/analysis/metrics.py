@@ -39,6 +39,7 @@ from groundstation.analysis.load import (
     recorder_drops,
 )
 from groundstation.recording.span import mission_span as recorded_span
+from shared.coverage import time_to_coverage
 from shared.geometry import smallest_enclosing_circle
 
 WITHIN = 1.1
@@ -304,6 +305,8 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
         "converged": converged,
         "time_to_converge_s": t_conv,
         "time_within_10pct_s": None,
+        "time_to_coverage_s": None,
+        "confidence": _last_confidence(data, span),
         "final": None,
         "ratio": None,
         "coverage_share": None,
@@ -320,6 +323,10 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
     if tl is not None:
         within = time_within(tl)
         result["time_within_10pct_s"] = within
+        # the timeline counts from the start already
+        result["time_to_coverage_s"] = time_to_coverage(
+            tl.t, tl.drone, tl.targets, data.camera_fov_rad
+        )
         settle = t_conv if t_conv is not None else within
         result["final"] = final_state(tl)
         finite = np.isfinite(tl.ratio)
@@ -361,6 +368,18 @@ def final_state(tl: Timeline) -> dict[str, Any]:
         "footprint_radius_m": _num(tl.footprint[last]),
         "targets": [[float(x), float(y)] for x, y in final_targets],
     }
+
+
+def _last_confidence(data: MissionData, span: Span | None) -> float | None:
+    """The drone's claimed confidence in its last state of the span (None: not claimed)."""
+    t = np.asarray(data.state_t)
+    if span is None or len(t) == 0:
+        return None
+    inside = np.flatnonzero(span.mask(t))
+    if len(inside) == 0:
+        return None
+    last = inside[np.argmax(t[inside])]
+    return _num(data.state_confidence[last])
 
 
 def _num(value: float) -> float | None:
