@@ -32,7 +32,7 @@ import math
 import re
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from functools import cached_property
 
@@ -270,7 +270,10 @@ class DroneCore:
             command = self._vertical(pose.z, self._drone.z_min_m)
             if command.w == 0.0:
                 self._mode = Mode.LANDED
-        return self._decision(command, ranges, self._last_plan)
+        plan = self._last_plan
+        if mode not in _PLANNING:
+            plan = replace(plan, confidence=self._strategy.confidence_now(pose))
+        return self._decision(command, ranges, plan)
 
     def _planned(self, plan: Plan, pose: Pose) -> VehicleCommand:
         """The command for a plan in NAVIGATING / FOLLOWING / CRUISING: enter or leave

@@ -176,3 +176,8 @@ class Strategy(ABC):
     @abstractmethod
     def plan(self, view: View) -> Plan:
         """The command for this step."""
+
+    def confidence_now(self, pose: Pose) -> float | None:
+        """The probability that every target is in the footprint of ``pose`` now, for
+        the steps the core does not plan (ascending, hovering); None: not claimed."""
+        return None

@@ -236,7 +236,7 @@ class PursuitStrategy(Strategy):
             # The footprint is centred under the drone, not on the estimated centre.
             z = self._cover_altitude(snap, points, here)
             plan = replace(base, converged=True, altitude_m=z)
-            return replace(plan, confidence=self._confidence(snap, points, here, z))
+            return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
         if self._orbiting:
             command = self._orbit(view.pose, center, orbit)
         else:
@@ -252,7 +252,7 @@ class PursuitStrategy(Strategy):
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
-        return replace(plan, confidence=self._confidence(snap, points, here, z))
+        return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
 
     def _certain(self, t_s: float, uncertainty: float, r: float) -> bool:
         """Whether the deciding fixes are settled: below ``certainty``·r, or improving
@@ -333,9 +333,21 @@ class PursuitStrategy(Strategy):
         need = float(self._reach(snap, points, here).max()) + self.params.cover_floor_m
         return self.config.altitude_for(need)
 
+    def confidence_now(self, pose: Pose) -> float | None:
+        """P(every target in the footprint of ``pose``) under the tracker's estimates
+        now (a static group's estimates keep improving while the drone hovers)."""
+        with np.errstate(all="ignore"):
+            snap = self._tracker.snapshot()
+            if not snap.ids:
+                return None
+            points = self._points(snap, pose, self._tracker.range_log_sd())
+            return self._confidence(snap, points, pose.xy(), pose.z)
+
     def _confidence(
         self, snap: Snapshot, points: np.ndarray, here: Point, altitude: float
     ) -> float | None:
+        """The claim at ``altitude`` over ``here``: always the drone's own altitude (a
+        claim about the footprint it is still climbing to would say more than it knows)."""
         radius = altitude * math.tan(0.5 * self.config.drone.camera_fov_rad)
         return confidence(points, snap.cov, snap.placed, here, radius, snap.rivals)
 
@@ -372,7 +384,8 @@ class PursuitStrategy(Strategy):
             plan = self._follow(view.pose, velocity, center, base)
         here = view.pose.xy()
         z = self._camera_altitude(snap, points, here)
-        return replace(plan, altitude_m=z, confidence=self._confidence(snap, points, here, z))
+        confident = self._confidence(snap, points, here, view.pose.z)
+        return replace(plan, altitude_m=z, confidence=confident)
 
     def _camera_altitude(self, snap: Snapshot, points: np.ndarray, here: Point) -> float:
         """While following: the altitude whose footprint holds every target's region
