@@ -1,4 +1,4 @@
-"""Every figure of issue 10's target table in one run (``python -m bench channel``).
+"""Every figure of the field-radio target table in one run (``python -m bench channel``).
 
 The runs of ``python -m groundstation experiment channel`` (the same tasks, seeds and
 numbers): both strategies over m ∈ {10, 30, 60} × ``--seeds`` (default 50), Table 3's
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> None:
     steps = {s: step_means(s) for s in STRATEGIES}
     wall = time.perf_counter() - start
     print(
-        "issue 10's targets (python -m bench channel): targets uniform in [0, 10]², start"
+        "the field-radio targets (python -m bench channel): targets uniform in [0, 10]², start"
         f" (0, 0) heading 3π/2, Table 2 parameters, 10 Hz RSSI, {plan.duration_s:.0f} s,"
         f" m = {', '.join(map(str, plan.sizes))} × {plan.seeds} seeds"
     )

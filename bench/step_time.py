@@ -10,7 +10,7 @@ over the steps while navigating, the mean of ``step`` alone and of one ``observe
 Each case runs ``REPEATS`` times and the fastest run is reported (the machine is shared;
 the fastest run is the one least disturbed by other processes).
 
-Targets (issue 4): ≤ 100 µs mean at m = 60 and ≤ 2 ms at m = 1000, one core.
+Targets: ≤ 100 µs mean at m = 60 and ≤ 2 ms at m = 1000, one core.
 
 A moving group (``MOBILE``: targets drifting +X at speeds drawn from [0, 0.2] m/s,
 σ = 2 dB, the Fig. 7 case and a larger one) is timed too, with the mean, median and

@@ -1,4 +1,4 @@
-"""Both strategies against issue 4's targets, in one run (``python -m bench strategies``).
+"""Both strategies against the strategy targets, in one run (``python -m bench strategies``).
 
 Every figure of the issue's target table, for ``paper`` and ``pursuit``, measured by the
 experiments' own runners (the same runs as ``python -m groundstation experiment``):
@@ -48,7 +48,7 @@ def main() -> None:
     steps = {s: step_means(s) for s in STRATEGIES}
     wall = time.perf_counter() - start
     print(
-        "paper vs pursuit against issue 4's targets (python -m bench strategies): targets"
+        "paper vs pursuit against the strategy targets (python -m bench strategies): targets"
         " uniform in [0, 10]², start (0, 0) heading 3π/2, Table 2 parameters, 10 Hz RSSI;"
         f" static runs {t3.plan.duration_s:.0f} s noise-free, {nz.plan.duration_s:.0f} s noisy"
     )

@@ -126,7 +126,7 @@ def test_a_run_is_judged_from_truth_and_is_deterministic() -> None:
 def test_quick_channel_report(tmp_path: Path) -> None:
     assert main(["experiment", "channel", "--out", str(tmp_path), "--quick", "--workers", "1"]) == 0
     text = (tmp_path / "channel.md").read_text(encoding="utf-8")
-    assert "### Against issue 10's targets" in text
+    assert "### Against the field-radio targets" in text
     assert "claimed 95 % region holds the truth" in text
     data = json.loads((tmp_path / "channel.json").read_text(encoding="utf-8"))
     section = data["sections"]["channel"]

@@ -54,7 +54,7 @@ def test_all_writes_every_section_its_figures_and_the_key_figures(all_quick: Pat
     text = (all_quick / "all.md").read_text(encoding="utf-8")
     for title in SECTION_TITLES.values():
         assert f"## {title}" in text
-    assert "## Key figures against issue 4's targets" in text
+    assert "## Key figures against the strategy targets" in text
     assert "wall time:" in text
     figures = _figures(text)
     assert len(figures) >= 8

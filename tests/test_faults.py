@@ -1,4 +1,4 @@
-"""Faults during a mission of real processes on loopback Zenoh (issue 6, item 3):
+"""Faults during a mission of real processes on loopback Zenoh:
 
 - a beacon frozen with SIGSTOP: its liveliness token drops after the (short) lease, the
   drone forgets it within 2 s, and the mission reaches its goal with the others;

@@ -9,7 +9,7 @@ drone's, the time to coverage, the time until every target stays in a footprint 
 ≤ 1.2 × the Welzl radius and the time to converge over the noise-free lower bound, the
 share of beacon × runs whose truth lies in the drone's claimed 95 % region, the final
 position error (and, on the correlated channels, over its Cramér–Rao bound) and the
-claimed confidence — beside issue 10's targets.
+claimed confidence — beside the field-radio targets.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ HARD = "hard"
 SIGMA = ("paper σ 0 dB", "paper σ 2 dB", "paper σ 4 dB")
 CRB_CHANNELS = (FIELD, HARD)
 """Where the runs record their readings and compute the Cramér–Rao bound."""
-REFERENCE = "today (issue 10)"
+REFERENCE = "before the field estimator (measured)"
 
 
 @dataclass(frozen=True)
@@ -99,7 +99,7 @@ def compute(p: ChannelPlan, runner: Runner) -> ChannelData:
     return ChannelData(p, tuple(runner.map(run_channel, p.tasks(), "channel", channel_cost)))
 
 
-# --- issue 10's target table ------------------------------------------------------------
+# --- the field-radio target table ------------------------------------------------------------
 
 
 def _nan(value: float | None) -> float:
@@ -139,7 +139,7 @@ _FIELD_ROWS: tuple[Row, ...] = (
 def key_figures(
     data: ChannelData, step_s: Mapping[str, tuple[float, float]] | None = None
 ) -> list[KeyFigure]:
-    """Issue 10's target rows for the channels run (``step_s``: strategy → mean seconds of
+    """The field-radio target rows for the channels run (``step_s``: strategy → mean seconds of
     observe + step at m = 60 and m = 1000)."""
     ss = data.plan.strategies
     have = set(data.plan.channels)
@@ -318,7 +318,7 @@ def render(data: ChannelData, figures: Figures) -> Section:
             " bound of (sₓ, s_y, p_t offset, ε offset) for the readings its path collected, under"
             " the channel's correlation (readings binned per 0.25 m of path).",
             "",
-            "### Against issue 10's targets",
+            "### Against the field-radio targets",
             "",
             key_markdown(key_figures(data), p.strategies, REFERENCE),
             "",
@@ -332,7 +332,7 @@ def render(data: ChannelData, figures: Figures) -> Section:
             "",
             figures.markdown(),
             "",
-            "Targets (issue 10) for the figure: field preset footprint ratio median ≤ 1.5,"
+            "Targets for the figure: field preset footprint ratio median ≤ 1.5,"
             " p95 ≤ 2.0; time until every target stays in a footprint ≤ 2 × r ≤ 3 × the lower"
             " bound (median).",
         ]

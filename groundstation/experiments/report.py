@@ -5,7 +5,7 @@ NAME is one of :data:`NAMES`: ``table3`` (static groups, m = 10…60, many seeds
 moving targets), ``noise`` (shadowing σ = 0…4 dB), ``channel`` (the paper's channel
 and field radios), or ``all`` (all but ``channel``). Both strategies run side
 by side (``paper``: Algorithm 1 as written; ``pursuit``: the default). Output in DIR:
-``NAME.md`` (the report, with the key figures against issue 4's targets), ``NAME.json``
+``NAME.md`` (the report, with the key figures against the strategy targets), ``NAME.json``
 (its numbers, every run; no timings, so that it is the same for any number of workers)
 and PNG figures named after their experiment. The work runs on ``--workers`` processes
 with a progress bar per experiment on stderr (or, with ``--scheduler ADDRESS``, on an
@@ -153,7 +153,7 @@ def _markdown(
     if keys:
         lines += [
             "",
-            "## Key figures against issue 4's targets",
+            "## Key figures against the strategy targets",
             "",
             "✓ met, ✗ not met (both strategies measured the same way).",
             "",

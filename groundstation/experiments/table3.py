@@ -228,7 +228,7 @@ def render(data: Table3Data, figures: Figures) -> Section:
             "",
             "Converged: stopped over the centre and reached the altitude within the run."
             f" False stops: converged with the ratio above {FALSE_STOP}."
-            " Times are medians over the converged runs. Lower bound (issue 4's): the straight"
+            " Times are medians over the converged runs. Lower bound: the straight"
             " line from the start to the optimal centre at v̄ plus the initial turn toward it at"
             " ū. It is not strict: the drone may turn while it moves, so a run can beat it"
             " (ratios just under 1).",

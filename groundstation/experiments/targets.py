@@ -1,4 +1,4 @@
-"""Issue 4's target table from the experiments' data: each figure, both strategies, the
+"""The strategy target table from the experiments' data: each figure, both strategies, the
 target beside it and whether it is met. One computation, two presentations: the ``all``
 report (Markdown) and ``python -m bench strategies`` (plain text)."""
 
@@ -193,7 +193,7 @@ def _mark(met: bool | None) -> str:
 
 
 def key_markdown(
-    figures: Sequence[KeyFigure], strategies: Sequence[str], reference: str = "paper (issue 4)"
+    figures: Sequence[KeyFigure], strategies: Sequence[str], reference: str = "paper"
 ) -> str:
     header = ["figure", reference, *strategies, "target"]
     rows = [
@@ -206,7 +206,7 @@ def key_markdown(
 
 
 def key_text(
-    figures: Sequence[KeyFigure], strategies: Sequence[str], reference: str = "paper (issue 4)"
+    figures: Sequence[KeyFigure], strategies: Sequence[str], reference: str = "paper"
 ) -> str:
     """A plain-text table (for a terminal)."""
     header = ["figure", *strategies, "target", reference]
