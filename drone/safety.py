@@ -121,7 +121,7 @@ def inside_point(fence: Fence) -> tuple[float, float]:
 def limit_altitude(w: float, z: float, dt: float, limits: Limits) -> float:
     """Vertical speed that keeps z within [z_min, z_max] after dt (and |w| <= w_max)."""
     # A non-finite request means "no vertical speed", which must still bring a drone that
-    # is out of [z_min, z_max] back (was: 0 returned at once, leaving it out).
+    # is out of [z_min, z_max] back.
     w = max(-limits.w_max, min(limits.w_max, w)) if math.isfinite(w) else 0.0
     if not (dt > 0.0 and math.isfinite(dt)):
         return w
