@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 
 from drone.core import Decision, DroneCore, Mode
 from drone.strategies import make_strategy
-from drone.strategies.pursuit import PursuitConfig, PursuitStrategy, WarmCircle
+from drone.strategies.estimates import WarmCircle
+from drone.strategies.pursuit import PursuitConfig, PursuitStrategy
 from drone.vehicle import Pose, Unicycle
 from groundstation.simulate import simulate
 from shared.geometry import smallest_enclosing_circle

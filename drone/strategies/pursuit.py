@@ -49,16 +49,16 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 
 import numpy as np
 
-from drone.strategies.base import Belief, Plan, Point, Strategy, StrategyConfig, View
+from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
+from drone.strategies.estimates import PointMap, WarmCircle, beliefs_of
+from drone.strategies.steering import goto, orbit, wrap
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
-from shared.geometry import REL_EPS, Circle, smallest_enclosing_circle
 from shared.radio import RadioModel
 
 
@@ -109,14 +109,6 @@ class PursuitConfig:
     (and keeps the drone from counting as certain) rather than stalling the mission."""
     gate_sigmas: float = 4.0
     """A fix farther than this many standard deviations from its measured range is not used."""
-
-
-_ALIGNED_RAD = 0.02
-"""Heading error below which the final approach goes straight (≈ 1 mm per 5 cm)."""
-
-
-def _wrap(angle: float) -> float:
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class PursuitStrategy(Strategy):
@@ -201,7 +193,7 @@ class PursuitStrategy(Strategy):
             center=center,
             radius_m=circle.r,
             estimates=estimates,
-            beliefs=_beliefs(snap),
+            beliefs=beliefs_of(snap),
         )
         if self.config.mobile:
             return self._plan_mobile(view, snap, points, circle.r, base, missing)
@@ -519,7 +511,7 @@ class PursuitStrategy(Strategy):
         bearing = math.atan2(pose.y - center[1], pose.x - center[0])
         on_ring = abs(math.dist(pose.xy(), center) - rho) < 0.25 * self.config.max_footprint_m
         if on_ring and self._bearing is not None:
-            self._swept += abs(_wrap(bearing - self._bearing))
+            self._swept += abs(wrap(bearing - self._bearing))
             if self._swept >= 2.0 * math.pi:
                 self._ring, self._swept = (self._ring + 1) % len(rings), 0.0
         self._bearing = bearing if on_ring else None
@@ -535,41 +527,12 @@ class PursuitStrategy(Strategy):
     # -- steering ------------------------------------------------------------------
 
     def _goto(self, pose: Pose, target: Point) -> VehicleCommand:
-        """Turn toward ``target`` and close in.
-
-        Far off, turn while moving (the arc costs less than stopping to turn). Within a
-        turning radius v̄/ū a moving turn would circle the point, so turn on the spot
-        until aligned, then go straight, arriving exactly within one period.
-        """
-        drone, dt = self.config.drone, self.config.dt_s
-        dx, dy = target[0] - pose.x, target[1] - pose.y
-        distance = math.hypot(dx, dy)
-        error = _wrap(math.atan2(dy, dx) - pose.heading)
-        u = max(-drone.u_max, min(drone.u_max, error / dt))
-        if distance > drone.v_max / drone.u_max:
-            v = drone.v_max * math.cos(error) if abs(error) < 0.5 * math.pi else 0.0
-            return VehicleCommand(u, v, 0.0)
-        if abs(error) > _ALIGNED_RAD:
-            return VehicleCommand(u, 0.0, 0.0)
-        return VehicleCommand(u, min(drone.v_max, distance / dt), 0.0)
+        return goto(self.config.drone, self.config.dt_s, pose, target)
 
     def _orbit(
         self, pose: Pose, center: Point, radius: float, drift: Point = (0.0, 0.0)
     ) -> VehicleCommand:
-        """Circle ``center`` counter-clockwise at ``radius`` (a guiding vector field),
-        in the frame of a centre moving at ``drift`` (m/s)."""
-        drone, dt = self.config.drone, self.config.dt_s
-        dx, dy = pose.x - center[0], pose.y - center[1]
-        out = math.hypot(dx, dy)
-        heading = math.atan2(dy, dx) + 0.5 * math.pi + math.atan2(out - radius, 0.7)
-        ux, uy = math.cos(heading), math.sin(heading)
-        # Ground velocity drift + a·u of magnitude v̄ (a > 0 while |drift| < v̄).
-        along = drift[0] * ux + drift[1] * uy
-        disc = along * along - (drift[0] ** 2 + drift[1] ** 2) + drone.v_max**2
-        a = -along + math.sqrt(max(disc, 0.0))
-        heading = math.atan2(drift[1] + a * uy, drift[0] + a * ux)
-        error = _wrap(heading - pose.heading)
-        return VehicleCommand(max(-drone.u_max, min(drone.u_max, error / dt)), drone.v_max, 0.0)
+        return orbit(self.config.drone, self.config.dt_s, pose, center, radius, drift)
 
     def _follow(self, pose: Pose, velocity: Point, center: Point, base: Plan) -> Plan:
         """Track the moving centre: its velocity as feed-forward plus a position loop."""
@@ -580,84 +543,7 @@ class PursuitStrategy(Strategy):
         speed = math.hypot(vx, vy)
         if speed < 1e-9:
             return replace(base, command=STOP)
-        error = _wrap(math.atan2(vy, vx) - pose.heading)
+        error = wrap(math.atan2(vy, vx) - pose.heading)
         u = max(-drone.u_max, min(drone.u_max, error / dt))
         v = min(drone.v_max, speed) * max(0.0, math.cos(error))
         return replace(base, command=VehicleCommand(u, v, 0.0))
-
-
-class WarmCircle:
-    """The smallest enclosing circle of a point set that changes a little per call.
-
-    Warm start: the circle of last call's boundary points (two or three), recomputed at
-    their new places, is tested against every point (one vectorised pass); the circle
-    of a subset that contains every point *is* the smallest circle of all of them (no
-    smaller circle can contain the subset), so the answer is Welzl's, exact up to
-    rounding. Points found outside join the subset (the worst first) and the test
-    repeats; after a few rounds without success, plain Welzl on all points.
-    """
-
-    _ROUNDS = 4
-
-    def __init__(self) -> None:
-        self._support: np.ndarray | None = None
-
-    def __call__(self, points: np.ndarray) -> Circle:
-        n = len(points)
-        circle: Circle | None = None
-        gap: np.ndarray | None = None
-        support = self._support
-        if support is not None and len(support) and int(support.max()) < n:
-            for _ in range(self._ROUNDS):
-                c = smallest_enclosing_circle(points[support])
-                gap = np.hypot(points[:, 0] - c.x, points[:, 1] - c.y)
-                out = np.flatnonzero(gap > c.r * (1.0 + REL_EPS))
-                if not len(out):
-                    circle = c
-                    break
-                worst = out[np.argsort(-gap[out])[:4]]
-                support = np.union1d(support, worst)
-        if circle is None:
-            circle = smallest_enclosing_circle(points)
-            gap = None
-        if gap is None:
-            gap = np.hypot(points[:, 0] - circle.x, points[:, 1] - circle.y)
-        # the boundary points, as shared.geometry.on_circle finds them
-        self._support = np.flatnonzero(np.abs(gap - circle.r) <= 1e-9 * max(circle.r, 1.0))
-        return circle
-
-
-class PointMap(Mapping[str, Point | None]):
-    """The estimates a plan used, by beacon, read from the points array on demand."""
-
-    def __init__(self, snap: Snapshot, points: np.ndarray) -> None:
-        self._ids, self._index, self._points = snap.ids, snap.index, points
-
-    def __getitem__(self, beacon: str) -> Point | None:
-        i = self._index[beacon]
-        x, y = float(self._points[i, 0]), float(self._points[i, 1])
-        return (x, y) if math.isfinite(x) and math.isfinite(y) else None
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self._ids)
-
-    def __len__(self) -> int:
-        return len(self._ids)
-
-
-def _beliefs(snap: Snapshot) -> Mapping[str, Belief]:
-    """Each beacon's covariance and p_t offset, where the tracker has them."""
-    out: dict[str, Belief] = {}
-    cov, offsets = snap.cov, snap.offsets
-    for i, beacon in enumerate(snap.ids):
-        c = cov[i]
-        if not np.isfinite(c).all():
-            continue
-        b, sd = float(offsets[i, 0]), float(offsets[i, 1])
-        known = math.isfinite(b) and math.isfinite(sd)
-        out[beacon] = Belief(
-            covariance=(float(c[0, 0]), float(0.5 * (c[0, 1] + c[1, 0])), float(c[1, 1])),
-            tx_offset_db=b if known else None,
-            tx_offset_sd_db=sd if known else None,
-        )
-    return out

@@ -1,0 +1,63 @@
+"""Steering of the pursuit strategy: go to a point, circle a (moving) point.
+
+Pure functions of the drone's limits (``[drone]``), the control period and the pose: the
+unicycle of eq. (1) turned toward a heading at up to ū, at up to v̄.
+"""
+
+from __future__ import annotations
+
+import math
+
+from drone.vehicle import Pose, VehicleCommand
+from shared.geometry import Point
+from shared.scenario import DroneConfig
+
+ALIGNED_RAD = 0.02
+"""Heading error below which the final approach goes straight (≈ 1 mm per 5 cm)."""
+
+
+def wrap(angle: float) -> float:
+    """``angle`` in [−π, π)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def goto(drone: DroneConfig, dt: float, pose: Pose, target: Point) -> VehicleCommand:
+    """Turn toward ``target`` and close in.
+
+    Far off, turn while moving (the arc costs less than stopping to turn). Within a
+    turning radius v̄/ū a moving turn would circle the point, so turn on the spot
+    until aligned, then go straight, arriving exactly within one period.
+    """
+    dx, dy = target[0] - pose.x, target[1] - pose.y
+    distance = math.hypot(dx, dy)
+    error = wrap(math.atan2(dy, dx) - pose.heading)
+    u = max(-drone.u_max, min(drone.u_max, error / dt))
+    if distance > drone.v_max / drone.u_max:
+        v = drone.v_max * math.cos(error) if abs(error) < 0.5 * math.pi else 0.0
+        return VehicleCommand(u, v, 0.0)
+    if abs(error) > ALIGNED_RAD:
+        return VehicleCommand(u, 0.0, 0.0)
+    return VehicleCommand(u, min(drone.v_max, distance / dt), 0.0)
+
+
+def orbit(
+    drone: DroneConfig,
+    dt: float,
+    pose: Pose,
+    center: Point,
+    radius: float,
+    drift: Point = (0.0, 0.0),
+) -> VehicleCommand:
+    """Circle ``center`` counter-clockwise at ``radius`` (a guiding vector field),
+    in the frame of a centre moving at ``drift`` (m/s)."""
+    dx, dy = pose.x - center[0], pose.y - center[1]
+    out = math.hypot(dx, dy)
+    heading = math.atan2(dy, dx) + 0.5 * math.pi + math.atan2(out - radius, 0.7)
+    ux, uy = math.cos(heading), math.sin(heading)
+    # Ground velocity drift + a·u of magnitude v̄ (a > 0 while |drift| < v̄).
+    along = drift[0] * ux + drift[1] * uy
+    disc = along * along - (drift[0] ** 2 + drift[1] ** 2) + drone.v_max**2
+    a = -along + math.sqrt(max(disc, 0.0))
+    heading = math.atan2(drift[1] + a * uy, drift[0] + a * ux)
+    error = wrap(heading - pose.heading)
+    return VehicleCommand(max(-drone.u_max, min(drone.u_max, error / dt)), drone.v_max, 0.0)
