@@ -126,6 +126,8 @@ class StaticFit(SlotHistories):
         """The shadowing field's correlation length in use (m)."""
         self.model_changes = 0
         """How often the noise model changed kind (a field found or lost, its length)."""
+        self.field_found = False
+        """The group's residuals show a correlated field (not the prior split)."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
         self._segment_m = config.segment_m
@@ -486,6 +488,7 @@ class StaticFit(SlotHistories):
             self.model_changes += 1
         self.noise_var = (var_nu, best[1])
         self.length_m = best[2]
+        self.field_found = best[1] > 0.0
 
     def _reml(
         self,

@@ -145,9 +145,9 @@ class GroupTracker:
 
     @property
     def decorrelation_m(self) -> float:
-        """The shadowing field's correlation length the static fit uses (m); 0 when it
-        finds no correlated part (or the group is mobile)."""
-        if self._static is None or self._static.noise_var[1] <= 0.0:
+        """The shadowing field's correlation length the static fit found (m); 0 until it
+        finds a correlated part in the residuals (or for a mobile group)."""
+        if self._static is None or not self._static.field_found:
             return 0.0
         return self._static.length_m
 

@@ -69,6 +69,8 @@ class PursuitConfig:
     orbit_share: float = 0.5
     """Radius of the information-gathering orbit, as a share of the circle's radius."""
     min_orbit_m: float = 1.0
+    max_orbit_m: float = 5.0
+    """The orbit is never wider (an early circle of wild fixes is much too large)."""
     arrive_tol_m: float = 0.005
     """Distance to the centre at which the drone counts as arrived (m)…"""
     arrive_share: float = 0.1
@@ -175,7 +177,7 @@ class PursuitStrategy(Strategy):
         waited = view.t_s - self._first_s >= self.params.fixless_grace_s
         if not have.any() or (missing and not waited):
             # No fix yet for some beacon: an arc at full speed and turn rate gives the
-            # least squares its first geometry.
+            # fits their first geometry.
             drone = self.config.drone
             return Plan(VehicleCommand(drone.u_max, drone.v_max, 0.0), farthest=farthest)
         estimates = PointMap(snap, points)
@@ -298,7 +300,8 @@ class PursuitStrategy(Strategy):
         breathes between 0.3 and 0.9 of that share every three laps, so that the orbit
         keeps reading over new ground (a fixed orbit revisits places whose field it has
         read, and adds little)."""
-        orbit = max(self.params.min_orbit_m, self.params.orbit_share * r)
+        share = self.params.orbit_share * r
+        orbit = min(max(self.params.min_orbit_m, share), self.params.max_orbit_m)
         if self._tracker.decorrelation_m <= 0.0:
             return orbit
         lap = 2.0 * math.pi * orbit / self.config.drone.v_max
