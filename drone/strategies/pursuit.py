@@ -215,9 +215,11 @@ class PursuitStrategy(Strategy):
         # Too spread is known before the fixes are certain once even the circle less
         # the deciding fixes' 95 % spread is wider than the footprint at z_max.
         surely = r - K95 * uncertainty > self.config.max_footprint_m
-        if (certain or surely or self._cruising) and self._too_spread(r, uncertainty):
+        if (surely or self._cruising) and self._too_spread(r, uncertainty):
             return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
         here = view.pose.xy()
+        if certain and self._cover_need(snap, points, center) > self.config.max_footprint_m:
+            return self._hold_wide(view, snap, points, center, base)
         distance = math.dist(here, center)
         orbit = self._orbit_radius(r, view.t_s)
         # Approach first (the straight leg already adds geometry); orbit only if the
@@ -246,6 +248,22 @@ class PursuitStrategy(Strategy):
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
+        return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
+
+    def _cover_need(self, snap: Snapshot, points: np.ndarray, at: Point) -> float:
+        """The footprint radius that holds every region from over ``at``."""
+        return float(self._reach(snap, points, at).max()) + self.params.cover_floor_m
+
+    def _hold_wide(
+        self, view: View, snap: Snapshot, points: np.ndarray, center: Point, base: Plan
+    ) -> Plan:
+        """Settled, but the regions are wider than the footprint at z_max: over the
+        centre at z_max, in CRUISING — the drone says it cannot certify coverage (its
+        ``confidence`` says how likely every target is in view) rather than claim it."""
+        here = view.pose.xy()
+        command = self._goto(view.pose, center) if math.dist(here, center) > 0.05 else STOP
+        z = self.config.drone.z_max_m
+        plan = replace(base, command=command, cruising=True, altitude_m=z)
         return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
 
     def _certain(self, t_s: float, uncertainty: float, r: float) -> bool:
