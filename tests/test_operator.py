@@ -71,7 +71,11 @@ def test_command_flies_the_mission_and_status_shows_it(mission: tuple[Harness, P
         assert b["samples"] > 0 and 0 <= b["rssi_age_s"] < 1.0
     assert isinstance(snap["position"], list) and len(snap["position"]) == 3
 
-    assert command(h, s, "resume").stdout.strip() == "NAVIGATING"
+    # back to the mode it held from: NAVIGATING, or a later one if the mission reached
+    # its goal before the hold (the commands are processes of their own)
+    resumed = command(h, s, "resume")
+    assert resumed.returncode == 0
+    assert resumed.stdout.strip() in ("NAVIGATING", "ASCENDING", "HOVERING", "CRUISING")
     assert command(h, s, "land").stdout.strip() == "LANDING"
     after_land = command(h, s, "resume")
     assert after_land.returncode == 1 and after_land.stdout.strip() in ("LANDING", "LANDED")
