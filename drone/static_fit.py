@@ -92,10 +92,10 @@ class StaticFitConfig:
     offset_floor_db: float = 0.002
     exponent_floor: float = 0.0002
     noise_group_max: int = 16
+    """At most this many trusted fits feed the noise model's likelihood."""
     field_evidence: float = 20.0
     """A correlated field is assumed once it beats independent readings by this much
     in −2 log-likelihood (a likelihood ratio e^10)."""
-    """At most this many trusted fits feed the noise model's likelihood."""
 
 
 @dataclass(frozen=True)
@@ -138,8 +138,6 @@ class StaticFit(SlotHistories):
         self._refit_t = -math.inf
         self._noise_t = -math.inf
         self._t = 0.0
-        self._cinv: np.ndarray | None = None
-        self._cinv_slots = np.zeros(0, dtype=np.int64)
         self._alloc(capacity, 128)
 
     @property
@@ -203,7 +201,6 @@ class StaticFit(SlotHistories):
         np.add.at(merged, np.arange(n) // 2, self._centres)
         self._centres = merged
         self._data[5] = np.floor(self._data[5] / 2.0)
-        self._cinv = None
 
     def append(self, slots: np.ndarray, values: np.ndarray) -> None:
         """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""

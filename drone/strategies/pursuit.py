@@ -209,6 +209,7 @@ class PursuitStrategy(Strategy):
         until the data stop improving the deciding fixes, then stop over the centre at
         the altitude that covers every region."""
         assert base.center is not None
+        self._t0(view)  # the budget and the orbit's phases count from the first plan
         center = base.center
         uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r, True)
         certain = self._certain(view.t_s, uncertainty, r)
