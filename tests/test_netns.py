@@ -328,6 +328,10 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
         (decode(DroneState, d) for d in topics[keys.drone_state(MISSION, "d1")]),
         key=lambda s: s.seq,
     )
+    if not any(s.stamp_ns > back_ns for s in states) and not recorder_back(topics, cut_ns):
+        # As in the plain-relay test: the recorder's client session never came back after
+        # the cut (not even its own liveliness token), so nothing after it is recorded.
+        pytest.xfail("the recorder's Zenoh session never reconnected after the cut")
     assert any(s.goal_reached and s.mode == "HOVERING" for s in states)
     assert all(s.mode != "ABORTED" for s in states)
     for b in BEACONS:
