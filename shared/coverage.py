@@ -90,3 +90,25 @@ def time_to_coverage(
     """The first time from which every true target stays in view to the end (see
     :func:`in_view`; ``within``: in a footprint ≤ that × the Welzl radius); None: never."""
     return held_from(np.asarray(times), in_view(drone_xyz, targets, camera_fov_rad, within))
+
+
+def view_figures(
+    drone_xyz: np.ndarray, targets: np.ndarray, camera_fov_rad: float
+) -> tuple[float | None, float | None, float | None]:
+    """After the first step with every true target in view: the share of steps with every
+    target in view, and the mean and largest footprint / Welzl radius over those steps
+    (a camera that keeps the group in view, and how wide it opens to); Nones if every
+    target is never in view at once."""
+    ok = in_view(drone_xyz, targets, camera_fov_rad)
+    first = np.flatnonzero(ok)
+    if len(first) == 0:
+        return None, None, None
+    tail = slice(int(first[0]), None)
+    share = float(np.mean(ok[tail]))
+    xyz = np.asarray(drone_xyz, dtype=np.float64)[tail]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = footprint_radius(xyz[:, 2], camera_fov_rad) / welzl_radii(np.asarray(targets)[tail])
+    finite = ratio[np.isfinite(ratio)]
+    if len(finite) == 0:
+        return share, None, None
+    return share, float(finite.mean()), float(finite.max())

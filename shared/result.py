@@ -71,6 +71,13 @@ class MissionResult(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     """``footprint_radius_m / optimal_radius_m``; None when the optimum is 0."""
     confidence: float | None = None
     """The drone's claimed probability, at the end, that every target is in view."""
+    in_view_share: float | None = None
+    """From the first moment every true target was in the footprint: the share of the
+    mission's steps with every one in it (from truth); None: never all at once."""
+    footprint_ratio_mean: float | None = None
+    """Over those steps, the footprint radius / the true group's Welzl radius: mean…"""
+    footprint_ratio_max: float | None = None
+    """…and largest."""
 
 
 def mission_result(
@@ -84,6 +91,7 @@ def mission_result(
     strategy: str,
     time_to_coverage_s: float | None = None,
     confidence: float | None = None,
+    view: tuple[float | None, float | None, float | None] = (None, None, None),
 ) -> MissionResult:
     """The result of a mission from its final true state.
 
@@ -139,7 +147,15 @@ def mission_result(
         time_to_coverage_s=None if time_to_coverage_s is None else _round(time_to_coverage_s),
         footprint_ratio=_round(footprint / optimum.r) if optimum.r > 0 else None,
         confidence=None if confidence is None else _round(float(confidence)),
+        in_view_share=_maybe(view[0]),
+        footprint_ratio_mean=_maybe(view[1]),
+        footprint_ratio_max=_maybe(view[2]),
     )
+
+
+def _maybe(value: float | None) -> float | None:
+    """``value`` rounded, or None where it is None or not finite."""
+    return None if value is None or not math.isfinite(value) else _round(value)
 
 
 def result_json(result: MissionResult) -> str:

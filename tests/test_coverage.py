@@ -108,3 +108,17 @@ def test_the_recorded_mission_is_judged_from_its_truth(tmp_path: Path) -> None:
     assert result.time_to_coverage_s == pytest.approx(4.0, abs=0.1)
     assert result.footprint_ratio == pytest.approx(5.0 / 2.0)
     assert result.confidence is None  # its states claim none
+
+
+def test_view_figures_count_from_the_first_full_view() -> None:
+    from shared.coverage import view_figures
+
+    # two targets 2 m apart (Welzl radius 1 m); footprint radius = z (φ = 90°)
+    targets = np.array([[[-1.0, 0.0], [1.0, 0.0]]] * 4)
+    drone = np.array([[0.0, 0.0, 0.5], [0.0, 0.0, 1.0], [0.0, 0.0, 0.5], [0.0, 0.0, 3.0]])
+    share, mean, top = view_figures(drone, targets, math.pi / 2)
+    assert share == pytest.approx(2 / 3)  # in view at steps 1 and 3 of steps 1-3
+    assert mean == pytest.approx((1.0 + 0.5 + 3.0) / 3)
+    assert top == pytest.approx(3.0)
+    never = view_figures(drone[:1], targets[:1], math.pi / 2)
+    assert never == (None, None, None)

@@ -85,6 +85,9 @@ def test_json_has_the_interface_keys_in_a_stable_order() -> None:
         "time_to_coverage_s",
         "footprint_ratio",
         "confidence",
+        "in_view_share",
+        "footprint_ratio_mean",
+        "footprint_ratio_max",
     ]
     assert data["converged"] is False
     assert data["time_to_converge_s"] is None

@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from groundstation.recording.span import MissionSpan, mission_span
 from groundstation.recording.writer import RecordingError
 from shared.clock import NS_PER_S
-from shared.coverage import time_to_coverage
+from shared.coverage import time_to_coverage, view_figures
 from shared.errors import MessageError
 from shared.keys import chunks_after_prefix, drone_state, truth_drone
 from shared.messages import DroneState, RssiSample, Truth, decode
@@ -73,6 +73,9 @@ def read_mission(
     spanned = sorted(
         (st for st in states if span.start_ns <= st.stamp_ns <= end), key=lambda st: st.stamp_ns
     )
+    times, xyz, track = _truth_track(
+        [st.stamp_ns for st in spanned], span.start_ns, drone_truth, beacon_truth
+    )
     result = mission_result(
         converged=span.goal,
         time_to_converge_s=span.seconds_from_start(stop)
@@ -83,14 +86,9 @@ def read_mission(
         final_targets=[(t.position[0], t.position[1]) for t in targets if t is not None],
         camera_fov_rad=camera_fov_rad,
         strategy=strategy,
-        time_to_coverage_s=_coverage_time(
-            [st.stamp_ns for st in spanned],
-            span.start_ns,
-            drone_truth,
-            beacon_truth,
-            camera_fov_rad,
-        ),
+        time_to_coverage_s=time_to_coverage(times, xyz, track, camera_fov_rad),
         confidence=spanned[-1].confidence if spanned else None,
+        view=view_figures(xyz, track, camera_fov_rad),
     )
     return result, info
 
@@ -133,11 +131,11 @@ def _read(
     return states, drone_truth, beacon_truth, last_seq
 
 
-def _coverage_time(
-    stamps: list[int], start: int, drone: list[Truth], beacons: dict[str, list[Truth]], fov: float
-) -> float | None:
-    """:func:`time_to_coverage` over ``stamps`` (ns) from the newest truth at each, in
-    seconds from ``start``."""
+def _truth_track(
+    stamps: list[int], start: int, drone: list[Truth], beacons: dict[str, list[Truth]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """At each of ``stamps`` (ns) the newest truth: (times from ``start`` in seconds,
+    drone (n, 3), targets (n, m, 2))."""
     series = [sorted(s, key=lambda t: t.stamp_ns) for s in (drone, *beacons.values())]
     keys = [[t.stamp_ns for t in s] for s in series]
 
@@ -149,7 +147,7 @@ def _coverage_time(
     xyz = np.array([at(0, t, 3) for t in stamps]).reshape(-1, 3)
     targets = np.array([[at(j, t, 2) for j in range(1, len(series))] for t in stamps])
     times = (np.array(stamps) - start) / NS_PER_S
-    return time_to_coverage(times, xyz, targets.reshape(len(stamps), -1, 2), fov)
+    return times, xyz, targets.reshape(len(stamps), -1, 2)
 
 
 def _newest(series: list[Truth], until_ns: int) -> Truth | None:
