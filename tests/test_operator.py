@@ -91,8 +91,9 @@ def test_status_live_view_renders_until_interrupted(mission: tuple[Harness, Path
     try:
         h.wait_state("a few states", lambda st: st.seq > 30)
         assert command(h, s, "start").returncode == 0
-        h.wait_state("the drone navigating", lambda st: st.mode == "NAVIGATING")
-        h.wait_state("a few more states", lambda st: st.seq > 60)
+        navigating = h.wait_state("the drone navigating", lambda st: st.mode == "NAVIGATING")
+        # several of the view's refreshes after it (its last frame is what it prints)
+        h.wait_state("a few more states", lambda st: st.seq > navigating.seq + 50)
     finally:
         view.send_signal(signal.SIGINT)
         out, err = view.communicate(timeout=20)
