@@ -51,11 +51,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.history import SlotHistories, thin, window
+from drone.lm import RIDGE, levenberg_marquardt
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
-_RIDGE = 1e-9
-"""Added to the normal matrix: negligible information, and never a singular matrix."""
 
 
 @dataclass(frozen=True)
@@ -247,23 +246,7 @@ class MotionFit(SlotHistories):
         self, theta: np.ndarray, lam: np.ndarray, data: Data, steps: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``steps`` Levenberg–Marquardt steps from ``theta``; (θ, λ, cost, χ², normal)."""
-        cost, chi2, a, b = self._pass(theta, data, True)
-        eye = np.eye(4)
-        for _ in range(steps):
-            damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
-            step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
-            trial = theta + step
-            # One pass at the trial gives its cost and, if it is taken, the normal
-            # equations of the next step.
-            t_cost, t_chi2, t_a, t_b = self._pass(trial, data, True)
-            better = np.isfinite(t_cost) & (t_cost <= cost)
-            theta = np.where(better[:, None], trial, theta)
-            cost = np.where(better, t_cost, cost)
-            chi2 = np.where(better, t_chi2, chi2)
-            a = np.where(better[:, None, None], t_a, a)
-            b = np.where(better[:, None], t_b, b)
-            lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
-        return theta, lam, cost, chi2, a
+        return levenberg_marquardt(lambda t: self._pass(t, data, True), theta, lam, steps)
 
     def _store(
         self, slots: np.ndarray, theta: np.ndarray, lam: np.ndarray, cost: np.ndarray,
@@ -279,7 +262,7 @@ class MotionFit(SlotHistories):
         # The ridge keeps a direction the data do not see (a target on the line of a
         # straight leg) invertible: its variance comes out huge, so the fit is not
         # trusted - never a singular-matrix error.
-        self._cov[slots] = np.linalg.inv(a + _RIDGE * np.eye(4)) * scale[:, None, None]
+        self._cov[slots] = np.linalg.inv(a + RIDGE * np.eye(4)) * scale[:, None, None]
 
     def _step(self, slots: np.ndarray) -> None:
         data = self._window(slots)

@@ -49,10 +49,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.history import SlotHistories, thin, window
+from drone.lm import RIDGE, levenberg_marquardt
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
-_RIDGE = 1e-9
 _UNSEEN = 1e12
 """Variance given to a segment in which a beacon has no reading (it then weighs 0)."""
 
@@ -326,21 +326,7 @@ class StaticFit(SlotHistories):
         steps: int,
         stride: int = 1,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        cost, chi, a, b = self._pass(theta, slots, cinv, stride)
-        eye = np.eye(4)
-        for _ in range(steps):
-            damped = a + lam[:, None, None] * (a * eye) + _RIDGE * eye
-            step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
-            trial = theta + step
-            t_cost, t_chi, t_a, t_b = self._pass(trial, slots, cinv, stride)
-            better = np.isfinite(t_cost) & (t_cost <= cost)
-            theta = np.where(better[:, None], trial, theta)
-            cost = np.where(better, t_cost, cost)
-            chi = np.where(better, t_chi, chi)
-            a = np.where(better[:, None, None], t_a, a)
-            b = np.where(better[:, None], t_b, b)
-            lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
-        return theta, lam, cost, chi, a
+        return levenberg_marquardt(lambda t: self._pass(t, slots, cinv, stride), theta, lam, steps)
 
     def _weights(self, slots: np.ndarray) -> np.ndarray:
         """C⁻¹ of ``slots`` under the noise model in use."""
@@ -361,7 +347,7 @@ class StaticFit(SlotHistories):
         else:
             dof = np.maximum(self._n[slots] - 2.0, 1.0)
         scale = np.maximum(chi / dof, 1.0)
-        self._cov[slots] = np.linalg.inv(a + _RIDGE * np.eye(4)) * scale[:, None, None]
+        self._cov[slots] = np.linalg.inv(a + RIDGE * np.eye(4)) * scale[:, None, None]
 
     def _refine(self, slots: np.ndarray, steps: int) -> None:
         cinv = self._weights(slots)
@@ -412,7 +398,7 @@ class StaticFit(SlotHistories):
         gap = theta3[:, :, 0:2] - win0[:, None, 0:2]
         apart = np.hypot(gap[:, :, 0], gap[:, :, 1])
         with np.errstate(all="ignore"):
-            info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + _RIDGE * np.eye(2))
+            info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + RIDGE * np.eye(2))
         far = np.einsum("kni,kij,knj->kn", gap, info, gap)
         distinct = (apart > 1.0) & ~(far <= 25.0)
         rival_cost = np.where(distinct, cost, np.inf)
