@@ -272,7 +272,10 @@ class DroneCore:
                 self._mode = Mode.LANDED
         plan = self._last_plan
         if mode not in _PLANNING:
-            plan = replace(plan, confidence=self._strategy.confidence_now(pose))
+            # a claim about the footprint only while there is one in the air
+            airborne = mode not in (Mode.IDLE, Mode.LANDED, Mode.ABORTED)
+            now = self._strategy.confidence_now(pose) if airborne else None
+            plan = replace(plan, confidence=now)
         return self._decision(command, ranges, plan)
 
     def _planned(self, plan: Plan, pose: Pose) -> VehicleCommand:

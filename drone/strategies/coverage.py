@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy.special import ndtr
 
 K95 = math.sqrt(-2.0 * math.log(0.05))
 """√χ²₂(0.95) = 2.448: the 95 % ellipse of a 2D Gaussian, in standard deviations."""
@@ -85,4 +86,4 @@ def confidence(
     z = (radius - distance) / sd
     if not np.isfinite(z).all():
         return None
-    return float(np.prod([0.5 * math.erfc(-float(v) / math.sqrt(2.0)) for v in z]))
+    return float(np.prod(ndtr(z)))

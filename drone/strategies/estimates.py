@@ -72,19 +72,31 @@ class PointMap(Mapping[str, Point | None]):
         return len(self._ids)
 
 
-def beliefs_of(snap: Snapshot) -> Mapping[str, Belief]:
-    """Each beacon's covariance and p_t offset, where the tracker has them."""
-    out: dict[str, Belief] = {}
-    cov, offsets = snap.cov, snap.offsets
-    for i, beacon in enumerate(snap.ids):
-        c = cov[i]
+class BeliefMap(Mapping[str, Belief]):
+    """Each beacon's covariance and p_t offset, where the tracker has them, built on
+    demand from the snapshot's arrays (a step that nobody publishes does not pay for
+    one object per beacon)."""
+
+    def __init__(self, snap: Snapshot) -> None:
+        self._snap = snap
+        finite = np.isfinite(snap.cov).all(axis=(1, 2))
+        self._ids = tuple(b for b, ok in zip(snap.ids, finite, strict=True) if ok)
+
+    def __getitem__(self, beacon: str) -> Belief:
+        i = self._snap.index[beacon]
+        c = self._snap.cov[i]
         if not np.isfinite(c).all():
-            continue
-        b, sd = float(offsets[i, 0]), float(offsets[i, 1])
+            raise KeyError(beacon)
+        b, sd = float(self._snap.offsets[i, 0]), float(self._snap.offsets[i, 1])
         known = math.isfinite(b) and math.isfinite(sd)
-        out[beacon] = Belief(
+        return Belief(
             covariance=(float(c[0, 0]), float(0.5 * (c[0, 1] + c[1, 0])), float(c[1, 1])),
             tx_offset_db=b if known else None,
             tx_offset_sd_db=sd if known else None,
         )
-    return out
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._ids)
+
+    def __len__(self) -> int:
+        return len(self._ids)

@@ -55,7 +55,7 @@ import numpy as np
 
 from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
-from drone.strategies.estimates import PointMap, WarmCircle, beliefs_of
+from drone.strategies.estimates import BeliefMap, PointMap, WarmCircle
 from drone.strategies.steering import goto, orbit, wrap
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
@@ -195,7 +195,7 @@ class PursuitStrategy(Strategy):
             center=center,
             radius_m=circle.r,
             estimates=estimates,
-            beliefs=beliefs_of(snap),
+            beliefs=BeliefMap(snap),
         )
         if self.config.mobile:
             return self._plan_mobile(view, snap, points, circle.r, base, missing)
