@@ -14,6 +14,7 @@ from drone.core import Decision, DroneCore, Mode
 from drone.strategies.coverage import K95
 from drone.vehicle import Pose
 from groundstation.simulate import simulate
+from shared.coverage import in_view
 from shared.scenario import Scenario, load_scenario
 
 
@@ -66,11 +67,13 @@ def test_converged_means_every_claimed_region_in_view_and_the_claims_hold(seed: 
         # converged: the footprint it hovers with holds every region it claims (1 cm:
         # the altitude tolerance of the vertical phase)
         assert _reach(d, x, y) <= z * half + 0.01
-    # the claimed confidence is about the footprint the drone has, never more than
-    # what truth allows: a claim of near certainty with a target out of view fails
-    result = run.result
-    if result.confidence is not None and result.confidence > 0.95:
-        assert result.covered
+    # the claimed confidence is about the footprint the drone has: at the steps it
+    # claims more than 95 % that every target is in view, truth agrees at least as often
+    claims = np.array([d.confidence is not None and d.confidence > 0.95 for *_, d in core.seen])
+    truly = in_view(run.poses[:, :3], run.targets, sc.drone.camera_fov_rad)
+    assert len(claims) == len(truly)
+    if claims.any():
+        assert truly[claims].mean() >= 0.95
     # the claimed 95 % regions hold the true targets (most of the time: 95 % claimed)
     last = core.seen[-1][3]
     truth = {b.id: np.asarray(b.position) for b in sc.beacons}
