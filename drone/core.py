@@ -7,7 +7,9 @@
 Modes (a small state machine; commands arrive through :meth:`DroneCore.command`):
 
     IDLE ──start──► NAVIGATING ──converged──► ASCENDING ──at altitude──► HOVERING
-         └─(mobile)─► FOLLOWING (never stops)
+         └─(moving)─► FOLLOWING (never stops)
+    NAVIGATING ◄──the group walks / stands──► FOLLOWING
+    ASCENDING / HOVERING ──the group walks again──► FOLLOWING
     NAVIGATING / FOLLOWING ◄──too spread / coverable again──► CRUISING
     NAVIGATING / FOLLOWING / CRUISING / ASCENDING / HOVERING ──hold──► HOLDING ──resume──► back
     any but LANDED / ABORTED ──land──► LANDING (down at w̄ to z_min) ──► LANDED
@@ -23,7 +25,9 @@ navigation altitude, vertically first.
 The core never raises on input: a sample or a pose that is not finite or out of range
 is dropped and counted by reason in :attr:`DroneCore.dropped`. Its only inputs are
 (beacon id, RSSI, time), its own pose and the mission's configuration; from the target
-part of the scenario it reads nothing but the declaration that the group is mobile.
+part of the scenario it reads nothing but the declaration that the group is mobile, and
+that only as the strategy's prior: whether the group walks is the strategy's
+(:attr:`Strategy.moving`), decided from the readings where its tracker can.
 """
 
 from __future__ import annotations
@@ -128,7 +132,7 @@ class DroneCore:
         self.strategy_name = self._strategy.name
         self._drone = scenario.drone
         self._dt = scenario.mission.dt_s
-        self._mobile = self._strategy.config.mobile
+        self._mobile = self._strategy.moving
         self._bank = RangeBank(
             RadioModel.from_config(scenario.radio),
             RangeFilterConfig.for_drone(scenario.drone),
@@ -156,7 +160,13 @@ class DroneCore:
 
     @property
     def mobile(self) -> bool:
+        """The group has walked at some step (or was declared to)."""
         return self._mobile
+
+    @property
+    def moving(self) -> bool:
+        """The strategy's state of the group now: it walks."""
+        return self._strategy.moving
 
     # -- inputs -------------------------------------------------------------------
 
@@ -214,7 +224,7 @@ class DroneCore:
                 return (True, mode, None)
             if mode != Mode.IDLE:
                 return (False, mode, f"cannot start in mode {mode}")
-            self._mode = Mode.FOLLOWING if self._mobile else Mode.NAVIGATING
+            self._mode = Mode.FOLLOWING if self._strategy.moving else Mode.NAVIGATING
         elif name == "hold":
             if mode == Mode.HOLDING:
                 return (True, mode, None)
@@ -249,13 +259,14 @@ class DroneCore:
         ranges = self._bank.ranges(t_s)
         self._locator.add(pose, ranges, t_s)
         command = STOP
+        self._follow_motion()
         mode = self._mode
         if mode in _PLANNING:
             plan = self._strategy.plan(View(t_s, pose, ranges.sorted(), self._locator, ranges))
             self._last_plan = plan
             command = self._planned(plan, pose)
             mode = self._mode
-            if plan.converged and not self._mobile and mode != Mode.CRUISING:
+            if plan.converged and not self._strategy.moving and mode != Mode.CRUISING:
                 self._stopped = True
                 goal = plan.altitude_m if plan.altitude_m is not None else pose.z
                 self._goal_altitude = min(goal + self._cover_margin_m, self._drone.z_max_m)
@@ -278,6 +289,18 @@ class DroneCore:
             plan = replace(plan, confidence=now)
         return self._decision(command, ranges, plan)
 
+    def _follow_motion(self) -> None:
+        """The mode that fits the group's state: FOLLOWING while it walks (from
+        NAVIGATING, or from ASCENDING / HOVERING when a group that stood walks on),
+        NAVIGATING once it stands (the strategy then converges over it anew)."""
+        moving = self._strategy.moving
+        self._mobile = self._mobile or moving
+        mode = self._mode
+        if moving and mode in (Mode.NAVIGATING, Mode.ASCENDING, Mode.HOVERING):
+            self._mode = Mode.FOLLOWING
+        elif not moving and mode == Mode.FOLLOWING:
+            self._mode = Mode.NAVIGATING
+
     def _planned(self, plan: Plan, pose: Pose) -> VehicleCommand:
         """The command for a plan in NAVIGATING / FOLLOWING / CRUISING: enter or leave
         CRUISING as the plan says, and change altitude (vertically, alone) first."""
@@ -287,7 +310,7 @@ class DroneCore:
             climb = self._vertical(pose.z, goal)
             return climb if climb.w != 0.0 else plan.command
         if self._mode == Mode.CRUISING:
-            self._mode = Mode.FOLLOWING if self._mobile else Mode.NAVIGATING
+            self._mode = Mode.FOLLOWING if self._strategy.moving else Mode.NAVIGATING
             self._restore_altitude = plan.altitude_m is None
         if plan.altitude_m is not None and not plan.converged:
             # The strategy holds an altitude while it flies (its coverage): climb or

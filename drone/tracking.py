@@ -9,8 +9,15 @@ between two control steps, and hands (t, x, y, z, rssi) to one of two fits:
   offset and its ε offset by generalised least squares in the log domain, with a noise
   model of the place (shadowing shared by readings taken close together) and of the
   reading (fading, quantisation), both estimated from the group's residuals;
-- **a moving group** (``mobile``) — :mod:`drone.motion_fit`: a constant-velocity model
-  per target by maximum likelihood in the log domain.
+- **a moving group** — :mod:`drone.motion_fit`: a constant-velocity model per target by
+  maximum likelihood in the log domain.
+
+Which of the two: :mod:`drone.motion_state` tests, from the readings alone, whether each
+target stands or walks; the group walks when one of its targets does. The declaration
+``mobile`` is the initial state only. When the group's state changes, a fresh fit of the
+other kind starts from the readings since the change (as the detector dates it), and
+until it has placed every target the old fit stands in for the ones it has not (a
+handover, no gap in the fixes).
 
 Both take the drone's radio model (:class:`shared.radio.RadioModel`: the nominal p_t,
 ε and σ it is told) as an object; neither ever sees a true position.
@@ -26,6 +33,7 @@ from functools import cached_property
 import numpy as np
 
 from drone.motion_fit import MotionFit, MotionFitConfig
+from drone.motion_state import MotionDetector, MotionStateConfig
 from drone.ranging import Range, rounds, without_slot
 from drone.static_fit import StaticFit, StaticFitConfig
 from drone.vehicle import Pose
@@ -39,11 +47,16 @@ _SMOOTHING = 0.2
 @dataclass(frozen=True)
 class TrackerConfig:
     mobile: bool = False
-    """Fit a constant-velocity model per target (a moving group, drone.motion_fit)."""
+    """The group is declared moving: the detector's initial state (a prior)."""
+    detect: bool = True
+    """Decide from the readings whether the group moves (False: the declaration holds)."""
+    handover_max_s: float = 30.0
+    """The old fit stands in for the new one's missing fixes at most this long (s)."""
     trust_ratio: float = 0.3
     """A fix is trusted when its standard deviation is below this share of its 3D range."""
     static: StaticFitConfig = field(default_factory=StaticFitConfig)
     motion: MotionFitConfig = field(default_factory=MotionFitConfig)
+    motion_state: MotionStateConfig = field(default_factory=MotionStateConfig)
 
 
 @dataclass(frozen=True)
@@ -74,6 +87,8 @@ class Snapshot:
     """(m, 2) estimated p_t offset (dB) and its standard deviation (NaN: not estimated)."""
     version: int = 0
     """Changes whenever the positions may have (a cache key for the strategy)."""
+    moving: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    """(m,) the detector's state of each target: it walks (empty: not stated)."""
 
     @cached_property
     def index(self) -> Mapping[str, int]:
@@ -95,6 +110,7 @@ class Snapshot:
             self.cov[keep],
             self.offsets[keep],
             self.version,
+            self.moving[keep] if len(self.moving) else self.moving,
         )
 
 
@@ -119,15 +135,33 @@ class GroupTracker:
         self._snapshot: Snapshot | None = None
         self._moving: MotionFit | None = None
         self._static: StaticFit | None = None
+        self._cap = capacity
         if config.mobile:
             self._moving = MotionFit(model, config.motion, capacity)
         else:
             self._static = StaticFit(model, config.static, capacity)
-        self._cap = capacity
+        self._detector = MotionDetector(model, config.motion_state, capacity, config.mobile)
+        self._old: MotionFit | StaticFit | None = None
+        """The fit being handed over from (see the module docstring)."""
+        self._handover_t = -math.inf
         self._range = np.full(capacity, np.nan)
         self._range3 = np.full(capacity, np.nan)
         self._level = np.full(capacity, np.nan)
         """Per beacon, its readings smoothed in dB (the ranges' robust source)."""
+
+    @property
+    def moving(self) -> bool:
+        """The group's state: some target walks (the declaration until the detector
+        decides otherwise)."""
+        return self._detector.moving
+
+    @property
+    def motion_changes(self) -> int:
+        """How often the group's state changed (a strategy resets its plan then)."""
+        return self._detector.changes
+
+    def _fits(self) -> list[MotionFit | StaticFit]:
+        return [f for f in (self._moving, self._static, self._old) if f is not None]
 
     def range_log_sd(self) -> float:
         """The standard deviation of ln D̂ for one beacon not yet placed: its readings'
@@ -179,9 +213,9 @@ class GroupTracker:
             new = np.full(self._cap, np.nan)
             new[:n] = old
             setattr(self, name, new)
-        fit = self._moving if self._moving is not None else self._static
-        assert fit is not None
-        fit.ensure(self._cap)
+        for fit in self._fits():
+            fit.ensure(self._cap)
+        self._detector.ensure(self._cap)
 
     def forget(self, beacon: str) -> None:
         slot = self._slots.pop(beacon, None)
@@ -189,9 +223,9 @@ class GroupTracker:
             return
         self._pending = without_slot(self._pending, 3, slot)
         self._range[slot] = self._range3[slot] = self._level[slot] = np.nan
-        fit = self._moving if self._moving is not None else self._static
-        assert fit is not None
-        fit.clear(slot)
+        for fit in self._fits():
+            fit.clear(slot)
+        self._detector.clear(slot)
         self._free.append(slot)
         self._ids = None
         self._snapshot = None
@@ -269,11 +303,9 @@ class GroupTracker:
         self._range3[slot] = np.sqrt(d3_sq)
         self._range[slot] = np.sqrt(np.maximum(d3_sq - z * z, 0.0))
         values = np.column_stack([t, x, y, z, rssi])
-        if self._moving is not None:
-            self._moving.append(slot, values)
-        else:
-            assert self._static is not None
-            self._static.append(slot, values)
+        for fit in self._fits():
+            fit.append(slot, values)
+        self._detector.append(slot, values)
 
     # -- output --------------------------------------------------------------------
 
@@ -299,20 +331,22 @@ class GroupTracker:
             none = np.zeros(0, bool)
             return Snapshot(self._t, ids, empty, empty, np.zeros(0), none, none, empty,
                             np.zeros(0), np.zeros((0, 2, 2)), empty, self._version)  # fmt: skip
-        if self._moving is not None:
-            fit = self._moving.solve(self._t, slots)
-            positions, velocities, cov, trusted = (
-                fit.positions, fit.velocities, fit.cov, fit.trusted)  # fmt: skip
-            offsets = np.full((len(ids), 2), np.nan)
-            rivals = np.full((len(ids), 2), np.nan)
-            placed = trusted
-        else:
-            assert self._static is not None
-            result = self._static.solve(self._t, slots)
-            positions, cov, trusted = result.positions, result.cov, result.trusted
-            velocities = np.zeros_like(positions)
-            offsets, rivals = result.offsets, result.rivals
-            placed = trusted | np.isfinite(rivals).all(axis=1)
+        positions, velocities, cov, trusted, offsets, rivals, placed = self._fit_rows(
+            self._moving if self._moving is not None else self._static, slots
+        )
+        if self._old is not None:
+            # The handover: the old fit's fix wherever the new one has none yet.
+            old = self._fit_rows(self._old, slots)
+            gap = ~placed & old[6]
+            done = placed.all() or self._t - self._handover_t > self.config.handover_max_s
+            if done:
+                self._old = None
+            elif gap.any():
+                rows = (positions, velocities, cov, trusted, offsets, rivals, placed)
+                positions, velocities, cov, trusted, offsets, rivals, placed = (
+                    np.where(gap.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+                    for a, b in zip(rows, old, strict=True)
+                )
         var = cov[:, 0, 0] + cov[:, 1, 1]
         sd = np.where(np.isfinite(var), np.sqrt(np.abs(var)), np.inf)
         # Relative to the 3D range: a target right below the drone is no easier to
@@ -320,8 +354,49 @@ class GroupTracker:
         scale = np.maximum(np.nan_to_num(self._range3[slots], nan=0.0), 1.0)
         placed = placed & np.isfinite(sd)
         trusted = placed & trusted & (sd < self.config.trust_ratio * scale)
+        if self.config.detect and self._old is None:
+            noise = self.model.shadowing_sigma_db**2
+            if self._static is not None:
+                noise = max(noise, sum(self._static.noise_var))
+            offset = offsets[:, 0] if self._static is not None else np.zeros(len(ids))
+            if self._detector.update(self._t, slots, positions, velocities, offset, trusted, noise):
+                self._switch(slots)
         return Snapshot(self._t, ids, positions, velocities, sd, trusted, placed, rivals,
-                        self._range[slots], cov, offsets, self._version)  # fmt: skip
+                        self._range[slots], cov, offsets, self._version,
+                        self._detector.beacon_moving(slots))  # fmt: skip
+
+    def _fit_rows(
+        self, fit: MotionFit | StaticFit | None, slots: np.ndarray
+    ) -> tuple[np.ndarray, ...]:
+        """``fit`` solved now: positions, velocities, covariances, trusted, offsets,
+        rivals and placed of ``slots``."""
+        if isinstance(fit, MotionFit):
+            result = fit.solve(self._t, slots)
+            k = len(slots)
+            return (result.positions, result.velocities, result.cov, result.trusted,
+                    np.full((k, 2), np.nan), np.full((k, 2), np.nan), result.trusted)  # fmt: skip
+        assert fit is not None
+        static = fit.solve(self._t, slots)
+        placed = static.trusted | np.isfinite(static.rivals).all(axis=1)
+        return (static.positions, np.zeros_like(static.positions), static.cov, static.trusted,
+                static.offsets, static.rivals, placed)  # fmt: skip
+
+    def _switch(self, slots: np.ndarray) -> None:
+        """The group's state changed: a fresh fit of the other kind from the latest
+        readings; the current one stands in until the new one has placed every target."""
+        self._old = self._moving if self._moving is not None else self._static
+        self._handover_t = self._t
+        if self._detector.moving:
+            self._moving, self._static = MotionFit(self.model, self.config.motion, self._cap), None
+            fit: MotionFit | StaticFit = self._moving
+        else:
+            self._static, self._moving = StaticFit(self.model, self.config.static, self._cap), None
+            fit = self._static
+        recent = self._detector.recent(slots, self._detector.since_s)
+        longest = max((len(r) for r in recent), default=0)
+        for k in range(longest):
+            pick = [i for i, r in enumerate(recent) if len(r) > k]
+            fit.append(slots[pick], np.array([recent[i][k] for i in pick]))
 
     # -- the Locator protocol of drone.strategies.base ------------------------------
 

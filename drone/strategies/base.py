@@ -177,6 +177,17 @@ class Strategy(ABC):
     def plan(self, view: View) -> Plan:
         """The command for this step."""
 
+    @property
+    def moving(self) -> bool:
+        """The group walks: follow it, never stop (the declaration, unless the strategy's
+        tracker finds otherwise from the readings)."""
+        return self.config.mobile
+
+    def motion_states(self) -> Mapping[str, bool]:
+        """Each beacon's motion state as the strategy knows it (True: it walks); empty
+        when it does not tell them apart."""
+        return {}
+
     def confidence_now(self, pose: Pose) -> float | None:
         """The probability that every target is in the footprint of ``pose`` now, for
         the steps the core does not plan (ascending, hovering); None: not claimed."""

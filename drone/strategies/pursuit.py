@@ -25,7 +25,8 @@ drone (:mod:`drone.strategies.coverage`).
   stopped. ``confidence`` is the probability, under the fits' Gaussians, that every
   target is in that footprint.
 
-**A moving group** (declared mobile): never stop; the altitude holds every target's
+**A moving group** (the tracker's detector finds one walking, :mod:`drone.motion_state`;
+the declaration is its initial state): never stop; the altitude holds every target's
 95 % region in the footprint as the group walks (climbing at once, descending only
 ``descend_hold_m`` below). Each target is fitted with a constant-velocity model by
 maximum likelihood (:mod:`drone.motion_fit`). While the fixes are uncertain (or for at
@@ -140,6 +141,7 @@ class PursuitStrategy(Strategy):
         self._covering = False
         self._held_z: float | None = None
         self._noise_changes = 0
+        self._motion_changes = 0
         self.budget_spent = False
         """The exploration budget ran out before the estimates were certain."""
         self.plateaued = False
@@ -152,6 +154,25 @@ class PursuitStrategy(Strategy):
 
     def make_tracker(self) -> GroupTracker:
         return self._tracker
+
+    @property
+    def moving(self) -> bool:
+        return self._tracker.moving
+
+    def motion_states(self) -> dict[str, bool]:
+        snap = self._tracker.snapshot()
+        if len(snap.moving) != len(snap.ids):
+            return {}
+        return dict(zip(snap.ids, snap.moving.tolist(), strict=True))
+
+    def _restart(self, t_s: float) -> None:
+        """The group stopped or walked on: the plan starts afresh from now (its budget,
+        the commitment, the orbit, the plateau); the circle stays warm."""
+        self._start_s = t_s
+        self._committed = self._orbiting = self._covering = False
+        self._uncertainties.clear()
+        self._held_z = None
+        self.plateaued = self.budget_spent = False
 
     def plan(self, view: View) -> Plan:
         with np.errstate(all="ignore"):
@@ -166,7 +187,12 @@ class PursuitStrategy(Strategy):
             farthest = table.farthest()
         else:
             farthest = view.ranges[0][0] if view.ranges else None
-        if self.config.mobile:
+        changes = self._tracker.motion_changes
+        if changes != self._motion_changes:
+            self._motion_changes = changes
+            self._restart(view.t_s)
+        moving = self._tracker.moving
+        if moving:
             points = self._points_gated(snap, view)
         else:
             points = self._points(snap, view.pose, self._tracker.range_log_sd())
@@ -197,7 +223,7 @@ class PursuitStrategy(Strategy):
             estimates=estimates,
             beliefs=BeliefMap(snap),
         )
-        if self.config.mobile:
+        if moving:
             return self._plan_mobile(view, snap, points, circle.r, base, missing)
         return self._plan_static(view, snap, points, circle.r, base, missing)
 

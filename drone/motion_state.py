@@ -1,0 +1,354 @@
+"""Whether each target, and the group, stands still or walks: decided from the RSSI alone.
+
+Every ``every_s`` the detector fits, per beacon and over each recent window of
+``windows_s`` (the readings of the last w seconds, with the drone's position at each), a
+constant-velocity model linearised about the tracker's current estimate (position p̂
+now, velocity v̂ — zero for a static fit — and p_t offset b̂):
+
+    rssiᵢ = h(Pᵢ, zᵢ; p + v·τᵢ) + b + νᵢ,   τᵢ = tᵢ − now,   νᵢ ~ N(0, s²)
+
+by a few Gauss–Newton steps on θ = (p, v, b), with weak priors on v and b. ``s²`` is the
+ranging noise the tracker estimates, or the fit's own residual mean square where that is
+larger (an F-type test: a model error the noise model misses does not read as motion),
+never below ``noise_floor_db``². The fit gives the velocity v̂ and its covariance C; from
+them, in the Gaussian approximation of the profile likelihood:
+
+- *motion*: the Wald statistic Λ = v̂ᵀC⁻¹v̂ of "v = 0" (χ²₂ under a static target), per
+  beacon, and for the group's common velocity (the information-weighted mean of the
+  beacons' v̂, with the summed information): the group walks once, in ``confirm``
+  consecutive tests, a beacon's or the common Λ exceeds ``start_chi2`` at a speed above
+  ``min_speed_mps``;
+- *rest*: the log likelihood ratio of "v = 0" against "v = the velocity the tracker
+  holds" (the motion fit's, learnt over the whole walk), summed over the beacons: the
+  group stands once, in ``confirm`` consecutive tests, that ratio favours rest by
+  ``stop_nats`` in some window while no beacon's Λ exceeds ``start_chi2`` there. A
+  direction the geometry does not observe (the tangent, seen from a hovering drone)
+  weighs nothing either way.
+
+The scenario's declaration is the initial state (a prior); only beacons whose estimate
+the tracker trusts are tested, so a group keeps its state until its fixes are known.
+Pure: arrays in, states out; no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shared.radio import RadioModel
+
+_LN10 = math.log(10.0)
+
+
+@dataclass(frozen=True)
+class MotionStateConfig:
+    windows_s: tuple[float, ...] = (4.0, 8.0, 16.0)
+    """The recent windows tested (s): a short one sees a change soon, a long one sees a
+    slow walk through noise."""
+    every_s: float = 1.0
+    """A test this often (s)."""
+    capacity: int = 256
+    """Readings kept per beacon (at least the longest window at the reading rate)."""
+    min_readings: int = 20
+    """A window with fewer readings of a beacon is not tested for it."""
+    start_chi2: float = 36.0
+    """Λ above which a velocity counts as significant (χ²₂ tail e⁻¹⁸ ≈ 1.5·10⁻⁸)."""
+    stop_nats: float = 8.0
+    """Log likelihood ratio by which rest must beat the held velocity."""
+    min_speed_mps: float = 0.03
+    """A significant velocity slower than this is not a walk (a model error of the
+    drone's own path, not a person)."""
+    confirm: int = 2
+    """Consecutive tests that must agree before the state changes (hysteresis)."""
+    noise_floor_db: float = 1e-3
+    position_prior_m: float = 2.0
+    """The tracker's position is the fit's prior, this wide (m): a hovering drone
+    reads a range, not a bearing, and the test must not wander along the circle."""
+    offset_prior_db: float = 3.0
+    speed_prior_mps: float = 1.0
+    steps: int = 3
+    """Gauss–Newton steps per test, from the tracker's estimate."""
+    rho_max: float = 0.98
+    """The residuals' lag-one correlation is taken as at most this (inflation ≤ 99)."""
+    group_min: int = 3
+    """The group's common velocity is tested over at least this many beacons…"""
+    group_share: float = 0.5
+    """…and this share of the beacons heard."""
+    trust_hold_s: float = 15.0
+    """A beacon is tested while its estimate was trusted this recently (s): a moving
+    fit loses its trust when its target stops, which is what the test must see."""
+
+
+@dataclass(frozen=True)
+class WindowTest:
+    """One window's test of the tested beacons (arrays in their order)."""
+
+    velocity: np.ndarray
+    """(k, 2) fitted velocity."""
+    info: np.ndarray
+    """(k, 2, 2) its information (inverse covariance)."""
+    wald: np.ndarray
+    """(k,) Λ of v = 0."""
+    rest_nats: np.ndarray
+    """(k,) log likelihood ratio of v = 0 over the held velocity (positive: rest)."""
+    window_s: float
+
+
+class MotionDetector:
+    """Recent readings per slot and the motion state of each slot and of the group."""
+
+    def __init__(
+        self, model: RadioModel, config: MotionStateConfig, capacity: int, moving: bool
+    ) -> None:
+        self.model = model
+        self.config = config
+        self._gain = 10.0 * model.path_loss_exponent / _LN10
+        self._k = config.capacity
+        self.moving = moving
+        """The group's state: some target walks."""
+        self._alloc(capacity)
+        self._votes = 0
+        """Consecutive tests that called for the other group state."""
+        self._test_t = -math.inf
+        self._heard = 0
+        self.since_s = -math.inf
+        """Readings from this time on are tested: the state has held since (the start
+        of the shortest window that showed the last change)."""
+        self.tests = 0
+        """Tests made (a test needs trusted fixes)."""
+        self.changes = 0
+        """Times the group's state changed."""
+
+    def _alloc(self, capacity: int) -> None:
+        self._cap = capacity
+        self._data = np.full((5, capacity, self._k), np.nan)
+        """Rows t, x, y, z, rssi; a ring of columns per slot."""
+        self._head = np.zeros(capacity, dtype=np.int64)
+        self._beacon = np.full(capacity, self.moving)
+        self._beacon_votes = np.zeros(capacity, dtype=np.int64)
+        self._trusted_t = np.full(capacity, -np.inf)
+
+    def ensure(self, capacity: int) -> None:
+        if capacity <= self._cap:
+            return
+        data, head, beacon, votes = self._data, self._head, self._beacon, self._beacon_votes
+        trusted, n = self._trusted_t, self._cap
+        self._alloc(max(capacity, 2 * n))
+        self._data[:, :n] = data
+        self._head[:n], self._beacon[:n], self._beacon_votes[:n] = head, beacon, votes
+        self._trusted_t[:n] = trusted
+
+    def clear(self, slot: int) -> None:
+        self._data[:, slot] = np.nan
+        self._head[slot] = 0
+        self._beacon[slot] = self.moving
+        self._beacon_votes[slot] = 0
+        self._trusted_t[slot] = -np.inf
+
+    def append(self, slots: np.ndarray, values: np.ndarray) -> None:
+        """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
+        at = self._head[slots] % self._k
+        self._data[:, slots, at] = values.T
+        self._head[slots] += 1
+
+    def beacon_moving(self, slots: np.ndarray) -> np.ndarray:
+        """(k,) each slot's state: its target walks."""
+        return self._beacon[slots].copy()
+
+    def recent(self, slots: np.ndarray, since_s: float) -> list[np.ndarray]:
+        """Per slot, its kept readings from ``since_s`` on, (n, 5) in time order."""
+        out = []
+        for s in slots:
+            rows = self._data[:, s].T
+            rows = rows[np.isfinite(rows[:, 0]) & (rows[:, 0] >= since_s)]
+            out.append(rows[np.argsort(rows[:, 0], kind="stable")])
+        return out
+
+    # -- the test ------------------------------------------------------------------
+
+    def update(
+        self,
+        t_s: float,
+        slots: np.ndarray,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        offsets: np.ndarray,
+        trusted: np.ndarray,
+        noise_db2: float,
+    ) -> bool:
+        """Test the slots (every ``every_s``) against the tracker's estimates of them
+        (rows in the order of ``slots``; ``offsets`` NaN where not estimated; those
+        trusted within ``trust_hold_s``) with the ranging noise ``noise_db2`` (dB²); True
+        when the group's state changed."""
+        cfg = self.config
+        self._trusted_t[slots[trusted]] = t_s
+        if t_s - self._test_t < cfg.every_s - 1e-9:
+            return False
+        self._test_t = t_s
+        self._heard = len(slots)
+        recent = t_s - self._trusted_t[slots] <= cfg.trust_hold_s
+        use = recent & np.isfinite(positions).all(axis=1)
+        if not use.any():
+            return False
+        tested = slots[use]
+        held = np.where(np.isfinite(velocities[use]), velocities[use], 0.0)
+        if not self.moving:
+            held = np.zeros_like(held)
+        start = np.concatenate([positions[use], held, np.nan_to_num(offsets[use, None])], 1)
+        # No window reaches back past the last change: the readings before it belong
+        # to the other state.
+        span = t_s - self.since_s
+        windows = sorted({min(w, span) for w in cfg.windows_s})
+        with np.errstate(all="ignore"):
+            made = [self._test(t_s, w, tested, start, held, noise_db2) for w in windows]
+        tests = [x for x in made if x is not None]
+        if not tests:
+            return False
+        self.tests += 1
+        walks = self._walks(tests)
+        self._vote_beacons(tested, walks, tests)
+        seen = self._rests(tests) if self.moving else self._walk_window(tests, walks)
+        self._votes = self._votes + 1 if seen is not None else 0
+        if seen is None or self._votes < cfg.confirm:
+            return False
+        self._votes = 0
+        self.since_s = t_s - seen
+        self.moving = not self.moving
+        self.changes += 1
+        if not self.moving:
+            self._beacon[:] = False
+        self._beacon_votes[:] = 0
+        if self.moving and not self._beacon[tested].any():
+            self._beacon[tested[walks | self._weak_walks(tests)]] = True
+        return True
+
+    def _speeds_ok(self, x: WindowTest) -> np.ndarray:
+        return np.hypot(x.velocity[:, 0], x.velocity[:, 1]) > self.config.min_speed_mps
+
+    def _walks(self, tests: list[WindowTest]) -> np.ndarray:
+        """(k,) the beacon's velocity is significant in some window."""
+        cfg = self.config
+        return np.any([(x.wald > cfg.start_chi2) & self._speeds_ok(x) for x in tests], axis=0)
+
+    def _weak_walks(self, tests: list[WindowTest]) -> np.ndarray:
+        """(k,) the beacon's velocity is at two standard deviations in some window."""
+        return np.any([(x.wald > 4.0) & self._speeds_ok(x) for x in tests], axis=0)
+
+    def _walk_window(self, tests: list[WindowTest], walks: np.ndarray) -> float | None:
+        """The shortest window in which a beacon's velocity or the group's common one
+        is significant (None: none)."""
+        cfg = self.config
+        least = max(cfg.group_min, cfg.group_share * self._heard)
+        for x in tests:
+            one = ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
+            if one:
+                return x.window_s
+            if np.count_nonzero(x.info.any(axis=(1, 2))) < least:
+                continue
+            info = x.info.sum(axis=0)
+            pull = np.einsum("kij,kj->i", x.info, x.velocity)
+            v = np.linalg.solve(info + 1e-12 * np.eye(2), pull)
+            wald = float(v @ info @ v)
+            if wald > cfg.start_chi2 and math.hypot(*v) > cfg.min_speed_mps:
+                return x.window_s
+        return None
+
+    def _rests(self, tests: list[WindowTest]) -> float | None:
+        """The shortest window in which the group's rest beats its held velocity by
+        ``stop_nats`` while no beacon walks significantly (None: none)."""
+        cfg = self.config
+        for x in tests:
+            if (
+                float(x.rest_nats.sum()) > cfg.stop_nats
+                and not ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
+            ):
+                return x.window_s
+        return None
+
+    def _vote_beacons(self, tested: np.ndarray, walks: np.ndarray, tests: list[WindowTest]) -> None:
+        """Each beacon's own state, with the same hysteresis (reported; the group's
+        state decides the fit)."""
+        cfg = self.config
+        rests = np.any(
+            [(x.rest_nats > cfg.stop_nats) & ~((x.wald > cfg.start_chi2) & self._speeds_ok(x))
+             for x in tests], axis=0)  # fmt: skip
+        state = self._beacon[tested]
+        other = np.where(state, rests, walks)
+        votes = np.where(other, self._beacon_votes[tested] + 1, 0)
+        flip = votes >= cfg.confirm
+        self._beacon[tested] = np.where(flip, ~state, state)
+        self._beacon_votes[tested] = np.where(flip, 0, votes)
+
+    def _inflation(
+        self, t: np.ndarray, w: np.ndarray, e: np.ndarray, seen: np.ndarray
+    ) -> np.ndarray:
+        """(k,) the variance inflation of a slope fitted through residuals correlated
+        from one reading to the next (lag-one correlation ρ: (1 + ρ)/(1 − ρ), the
+        effective number of readings), for the share ``seen`` of the noise that the
+        residuals show (a field of shadowing the drone flies through reads as a slow
+        drift; the noise the tracker states but the residuals do not show, none)."""
+        cfg = self.config
+        order = np.argsort(np.where(w > 0, t, np.inf), axis=1, kind="stable")
+        es = np.take_along_axis(e * w, order, axis=1)
+        ws = np.take_along_axis(w, order, axis=1)
+        pairs = np.einsum("ij,ij->i", es[:, 1:] * ws[:, :-1], es[:, :-1])
+        power = np.einsum("ij,ij->i", es, es)
+        rho = np.clip(pairs / np.maximum(power, 1e-300), 0.0, cfg.rho_max)
+        full = (1.0 + rho) / (1.0 - rho)
+        return 1.0 + (full - 1.0) * np.clip(seen, 0.0, 1.0)
+
+    def _test(
+        self,
+        t_s: float,
+        window_s: float,
+        slots: np.ndarray,
+        start: np.ndarray,
+        held: np.ndarray,
+        noise_db2: float,
+    ) -> WindowTest | None:
+        cfg = self.config
+        t, x, y, z, p = (self._data[i, slots] for i in range(5))
+        w = (np.isfinite(t) & (t >= t_s - window_s - 1e-9)).astype(np.float64)
+        n = w.sum(axis=1)
+        if not (n >= cfg.min_readings).any():
+            return None
+        t, x, y, z, p = (np.nan_to_num(a) for a in (t, x, y, z, p))
+        tau = np.where(w > 0, t - t_s, 0.0)
+        theta = start.copy()
+        centre = start.copy()
+        centre[:, 2:5] = 0.0
+        ip, iv = 1.0 / cfg.position_prior_m**2, 1.0 / cfg.speed_prior_mps**2
+        prior = np.diag([ip, ip, iv, iv, 1.0 / cfg.offset_prior_db**2])
+        floor = max(noise_db2, cfg.noise_floor_db**2)
+        a = np.zeros((len(slots), 5, 5))
+        s2 = np.full(len(slots), floor)
+        for _ in range(cfg.steps):
+            dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
+            dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
+            rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
+            e = p - self.model.mean_rssi(rho) - theta[:, 4:5]
+            g = self._gain / rho
+            jac = np.stack([g * dx, g * dy, g * dx * tau, g * dy * tau, np.ones_like(g)], 2)
+            rss = np.einsum("ij,ij->i", w, e * e)
+            s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
+            jw = jac * (w / s2[:, None])[:, :, None]
+            a = np.einsum("kni,knj->kij", jw, jac) + prior
+            b = np.einsum("kni,kn->ki", jw, e)
+            b -= (theta - centre) @ prior
+            step = np.linalg.solve(a + 1e-9 * np.eye(5), b[:, :, None])[:, :, 0]
+            ok = np.asarray(np.isfinite(step).all(axis=1))
+            theta = np.where(ok[:, None], theta + step, theta)
+        cov = np.linalg.inv(a + 1e-9 * np.eye(5))[:, 2:4, 2:4]
+        cov *= self._inflation(t, w, e, rss / np.maximum(n - 5.0, 1.0) / s2)[:, None, None]
+        info = np.linalg.inv(cov + 1e-12 * np.eye(2))
+        v = theta[:, 2:4]
+        finite = np.isfinite(info).all(axis=(1, 2)) & np.isfinite(v).all(axis=1)
+        valid = (n >= cfg.min_readings) & finite
+        v = np.where(valid[:, None], v, 0.0)
+        info = np.where(valid[:, None, None], info, 0.0)
+        wald = np.einsum("ki,kij,kj->k", v, info, v)
+        d = v - held
+        rest = 0.5 * (np.einsum("ki,kij,kj->k", d, info, d) - wald)
+        return WindowTest(v, info, wald, rest, window_s)
