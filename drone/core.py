@@ -99,6 +99,8 @@ class Decision:
     """Their uncertainty, by beacon."""
     confidence: float | None = None
     """The strategy's probability that every target is in the footprint (see Plan)."""
+    motion: Mapping[str, bool] = field(default_factory=dict, repr=False, compare=False)
+    """Each beacon's motion state (True: it walks), where the strategy tells."""
 
     @cached_property
     def estimates(self) -> tuple[BeaconEstimate, ...]:
@@ -108,7 +110,7 @@ class Decision:
         if table is None:
             return ()
         return tuple(
-            _estimate(b, d, rate, self.positions.get(b), self.beliefs.get(b))
+            _estimate(b, d, rate, self.positions.get(b), self.beliefs.get(b), self.motion.get(b))
             for b, d, rate in zip(table.ids, table.d.tolist(), table.rate.tolist(), strict=True)
         )
 
@@ -354,15 +356,25 @@ class DroneCore:
             goal_reached=self._mode == Mode.HOVERING,
             stopped=self._stopped,
             revisit_s=plan.revisit_s if self._mode == Mode.CRUISING else None,
+            motion=self._strategy.motion_states(),
         )
 
 
 def _estimate(
-    beacon: str, d: float, rate: float, position: Point | None, belief: Belief | None
+    beacon: str,
+    d: float,
+    rate: float,
+    position: Point | None,
+    belief: Belief | None,
+    moving: bool | None = None,
 ) -> BeaconEstimate:
     if belief is None:
         return BeaconEstimate(
-            beacon=beacon, range_m=min(d, COORD_MAX_M), range_rate_mps=rate, position=position
+            beacon=beacon,
+            range_m=min(d, COORD_MAX_M),
+            range_rate_mps=rate,
+            position=position,
+            moving=moving,
         )
     cov = tuple(max(-_VAR_MAX, min(_VAR_MAX, c)) for c in belief.covariance)
     return BeaconEstimate(
@@ -373,6 +385,7 @@ def _estimate(
         covariance=(cov[0], cov[1], cov[2]) if all(math.isfinite(c) for c in cov) else None,
         tx_offset_db=belief.tx_offset_db,
         tx_offset_sd_db=belief.tx_offset_sd_db,
+        moving=moving,
     )
 
 

@@ -32,7 +32,7 @@ from beacon.rssi_source import SimulatedRssi
 from drone.core import Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle
-from shared.coverage import time_to_coverage, view_figures
+from shared.coverage import motion_figures, time_to_coverage, view_figures
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.result import MissionResult, mission_result, result_json
 from shared.scenario import Scenario, load_scenario
@@ -183,6 +183,7 @@ def _record(
         strategy=core.strategy_name,
         time_to_coverage_s=time_to_coverage(times, poses[:, :3], targets, fov),
         view=view_figures(poses[:, :3], targets, fov),
+        motion=motion_figures(times, targets, [str(d.mode) for d in decisions]),
         confidence=final[2].confidence,
     )
     return SimulationRun(

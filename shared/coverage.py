@@ -112,3 +112,48 @@ def view_figures(
     if len(finite) == 0:
         return share, None, None
     return share, float(finite.mean()), float(finite.max())
+
+
+MOVE_EPS_MPS = 1e-3
+"""A true target moving slower than this between two steps counts as standing."""
+
+
+def group_walks(times: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """(n,) bool from truth: some target moved faster than :data:`MOVE_EPS_MPS` over the
+    step that ends here (False at the first step; a target whose position is unknown at
+    either end does not count)."""
+    t = np.asarray(times, dtype=np.float64)
+    pts = np.asarray(targets, dtype=np.float64)
+    out = np.zeros(len(t), dtype=bool)
+    if len(t) < 2:
+        return out
+    step = np.hypot(*(pts[1:] - pts[:-1]).transpose(2, 0, 1))
+    dt = np.maximum(np.diff(t), 1e-12)[:, None]
+    with np.errstate(invalid="ignore"):
+        out[1:] = (step > MOVE_EPS_MPS * dt).any(axis=1)
+    return out
+
+
+def motion_figures(
+    times: np.ndarray, targets: np.ndarray, modes: tuple[str, ...] | list[str]
+) -> tuple[float | None, float | None]:
+    """From truth and the drone's modes: (time from the group's first stop to the drone
+    HOVERING over it, time from the group's first walk after that stop to the drone
+    FOLLOWING or CRUISING), in seconds; None where the group never stops (walks on) or
+    the drone never gets there before the group changes again."""
+    t = np.asarray(times, dtype=np.float64)
+    walks = group_walks(t, targets)
+    mode = np.asarray(modes)
+    stops = np.flatnonzero(walks[:-1] & ~walks[1:]) + 1
+    if len(stops) == 0:
+        return None, None
+    stop = int(stops[0])
+    again = np.flatnonzero(walks[stop:])
+    end = stop + int(again[0]) if len(again) else len(t)
+    hover = np.flatnonzero(mode[stop:end] == "HOVERING")
+    to_hover = float(t[stop + int(hover[0])] - t[stop]) if len(hover) else None
+    if end >= len(t):
+        return to_hover, None
+    follow = np.flatnonzero(np.isin(mode[end:], ("FOLLOWING", "CRUISING")))
+    to_follow = float(t[end + int(follow[0])] - t[end]) if len(follow) else None
+    return to_hover, to_follow

@@ -81,6 +81,9 @@ class BeaconEstimate(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     """The estimated offset of this beacon's p_t from the nominal one (dB)…"""
     tx_offset_sd_db: Decibel | None = None
     """…and its standard deviation (dB)."""
+    moving: bool | None = None
+    """The drone's motion state of this beacon, from its RSSI: True, it walks; False, it
+    stands; None: not stated (a strategy that does not tell, or an older recording)."""
 
 
 class DroneEstimate(Message, frozen=True):

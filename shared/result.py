@@ -77,6 +77,12 @@ class MissionResult(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     footprint_ratio_mean: float | None = None
     """Over those steps, the footprint radius / the true group's Welzl radius: mean…"""
     footprint_ratio_max: float | None = None
+    stop_to_hover_s: float | None = None
+    """From the group's first stop (truth) to the drone HOVERING over it (s); None: the
+    group never stopped, or the drone did not hover before it walked again."""
+    start_to_follow_s: float | None = None
+    """From the group walking again after that stop (truth) to the drone FOLLOWING (or
+    CRUISING) (s); None: it never walked again, or the drone never followed."""
     """…and largest."""
 
 
@@ -92,6 +98,7 @@ def mission_result(
     time_to_coverage_s: float | None = None,
     confidence: float | None = None,
     view: tuple[float | None, float | None, float | None] = (None, None, None),
+    motion: tuple[float | None, float | None] = (None, None),
 ) -> MissionResult:
     """The result of a mission from its final true state.
 
@@ -150,6 +157,8 @@ def mission_result(
         in_view_share=_maybe(view[0]),
         footprint_ratio_mean=_maybe(view[1]),
         footprint_ratio_max=_maybe(view[2]),
+        stop_to_hover_s=_maybe(motion[0]),
+        start_to_follow_s=_maybe(motion[1]),
     )
 
 

@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from groundstation.recording.span import MissionSpan, mission_span
 from groundstation.recording.writer import RecordingError
 from shared.clock import NS_PER_S
-from shared.coverage import time_to_coverage, view_figures
+from shared.coverage import motion_figures, time_to_coverage, view_figures
 from shared.errors import MessageError
 from shared.keys import chunks_after_prefix, drone_state, truth_drone
 from shared.messages import DroneState, RssiSample, Truth, decode
@@ -89,6 +89,7 @@ def read_mission(
         time_to_coverage_s=time_to_coverage(times, xyz, track, camera_fov_rad),
         confidence=spanned[-1].confidence if spanned else None,
         view=view_figures(xyz, track, camera_fov_rad),
+        motion=motion_figures(times, track, [st.mode for st in spanned]),
     )
     return result, info
 
