@@ -1,33 +1,36 @@
 """Whether each target, and the group, stands still or walks: decided from the RSSI alone.
 
 Every ``every_s`` the detector fits, per beacon and over each recent window of
-``windows_s`` (the readings of the last w seconds, with the drone's position at each), a
-constant-velocity model linearised about the tracker's current estimate (position p̂
-now, velocity v̂ — zero for a static fit — and p_t offset b̂):
+``windows_s`` (the readings of the last w seconds, with the drone's position at each, and
+none from before the last change of state), three models about the tracker's current
+estimate (position p̂ now, velocity, p_t offset b̂):
 
     rssiᵢ = h(Pᵢ, zᵢ; p + v·τᵢ) + b + νᵢ,   τᵢ = tᵢ − now,   νᵢ ~ N(0, s²)
 
-by a few Gauss–Newton steps on θ = (p, v, b), with weak priors on v and b. ``s²`` is the
-ranging noise the tracker estimates, or the fit's own residual mean square where that is
-larger (an F-type test: a model error the noise model misses does not read as motion),
-never below ``noise_floor_db``². The fit gives the velocity v̂ and its covariance C; from
-them, in the Gaussian approximation of the profile likelihood:
+by a few Gauss–Newton steps on θ = (p, v, b) with weak priors on p (about p̂), v and b:
+a walk (v free), rest (v = 0) and the walk held (v = the tracker's velocity while the
+group walks; once it stands, the velocity each target had when it stopped). ``s²`` is
+the ranging noise the tracker estimates, or the walk's residual mean square where that
+is larger (an F-type test: a model error the noise model misses does not read as
+motion), never below ``noise_floor_db``²; residuals correlated from one reading to the
+next (a shadowing field the drone flies through) count for fewer readings. From the
+fits' costs, the likelihood ratios:
 
-- *motion*: the Wald statistic Λ = v̂ᵀC⁻¹v̂ of "v = 0" (χ²₂ under a static target), per
-  beacon, and for the group's common velocity (the information-weighted mean of the
-  beacons' v̂, with the summed information): the group walks once, in ``confirm``
-  consecutive tests, a beacon's or the common Λ exceeds ``start_chi2`` at a speed above
-  ``min_speed_mps``;
-- *rest*: the log likelihood ratio of "v = 0" against "v = the velocity the tracker
-  holds" (the motion fit's, learnt over the whole walk), summed over the beacons: the
-  group stands once, in ``confirm`` consecutive tests, that ratio favours rest by
-  ``stop_nats`` in some window while no beacon's Λ exceeds ``start_chi2`` there. A
-  direction the geometry does not observe (the tangent, seen from a hovering drone)
-  weighs nothing either way.
+- *a walk*: Λ = χ²(rest) − χ²(walk), χ²₂ under a static target, per beacon, and for the
+  group's common velocity (the beacons' information, scaled to their Λ): the group walks
+  once, in ``confirm`` consecutive tests, a beacon's or the common Λ exceeds
+  ``start_chi2`` at a speed above ``min_speed_mps`` — or the walk it had beats rest by
+  ``stop_nats`` (people walk on as they walked);
+- *rest*: the log likelihood ratio of rest over the held walk, summed over the beacons:
+  the group stands once, in ``confirm`` consecutive tests, it exceeds ``stop_nats`` in
+  some window while no beacon's Λ exceeds ``start_chi2`` there. A direction the
+  geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
+  either way.
 
 The scenario's declaration is the initial state (a prior); only beacons whose estimate
-the tracker trusts are tested, so a group keeps its state until its fixes are known.
-Pure: arrays in, states out; no clock, no I/O.
+the tracker trusted lately are tested, so a group keeps its state until its fixes are
+known. A group never seen walking has no held walk, so only the Λ test can call it
+moving. Pure: arrays in, states out; no clock, no I/O.
 """
 
 from __future__ import annotations
@@ -40,11 +43,13 @@ import numpy as np
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
+_PIN = 1e12
+"""Prior information that holds a velocity where it is put (a model with v fixed)."""
 
 
 @dataclass(frozen=True)
 class MotionStateConfig:
-    windows_s: tuple[float, ...] = (4.0, 8.0, 16.0)
+    windows_s: tuple[float, ...] = (4.0, 8.0, 16.0, 24.0)
     """The recent windows tested (s): a short one sees a change soon, a long one sees a
     slow walk through noise."""
     every_s: float = 1.0
@@ -70,8 +75,10 @@ class MotionStateConfig:
     speed_prior_mps: float = 1.0
     steps: int = 3
     """Gauss–Newton steps per test, from the tracker's estimate."""
-    rho_max: float = 0.98
-    """The residuals' lag-one correlation is taken as at most this (inflation ≤ 99)."""
+    block_s: float = 1.0
+    inflation_max: float = 100.0
+    """Residuals that hold over blocks of ``block_s`` count for fewer readings, down to
+    one in this many (see ``_inflation``)."""
     group_min: int = 3
     """The group's common velocity is tested over at least this many beacons…"""
     group_share: float = 0.5
@@ -90,7 +97,7 @@ class WindowTest:
     info: np.ndarray
     """(k, 2, 2) its information (inverse covariance)."""
     wald: np.ndarray
-    """(k,) Λ of v = 0."""
+    """(k,) Λ: the likelihood ratio statistic of the walk over rest."""
     rest_nats: np.ndarray
     """(k,) log likelihood ratio of v = 0 over the held velocity (positive: rest)."""
     window_s: float
@@ -129,16 +136,18 @@ class MotionDetector:
         self._beacon = np.full(capacity, self.moving)
         self._beacon_votes = np.zeros(capacity, dtype=np.int64)
         self._trusted_t = np.full(capacity, -np.inf)
+        self._walked = np.zeros((capacity, 2))
+        """Each slot's velocity when the group last stopped (zero: never seen walking)."""
 
     def ensure(self, capacity: int) -> None:
         if capacity <= self._cap:
             return
         data, head, beacon, votes = self._data, self._head, self._beacon, self._beacon_votes
-        trusted, n = self._trusted_t, self._cap
+        trusted, walked, n = self._trusted_t, self._walked, self._cap
         self._alloc(max(capacity, 2 * n))
         self._data[:, :n] = data
         self._head[:n], self._beacon[:n], self._beacon_votes[:n] = head, beacon, votes
-        self._trusted_t[:n] = trusted
+        self._trusted_t[:n], self._walked[:n] = trusted, walked
 
     def clear(self, slot: int) -> None:
         self._data[:, slot] = np.nan
@@ -146,6 +155,7 @@ class MotionDetector:
         self._beacon[slot] = self.moving
         self._beacon_votes[slot] = 0
         self._trusted_t[slot] = -np.inf
+        self._walked[slot] = 0.0
 
     def append(self, slots: np.ndarray, values: np.ndarray) -> None:
         """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
@@ -193,10 +203,13 @@ class MotionDetector:
         if not use.any():
             return False
         tested = slots[use]
-        held = np.where(np.isfinite(velocities[use]), velocities[use], 0.0)
-        if not self.moving:
-            held = np.zeros_like(held)
-        start = np.concatenate([positions[use], held, np.nan_to_num(offsets[use, None])], 1)
+        fitted = np.where(np.isfinite(velocities[use]), velocities[use], 0.0)
+        # The walk the rest is weighed against: the tracker's velocity while the group
+        # walks, and once it stands the velocity each target had (people walk on as
+        # they walked; zero for a target never seen walking, which weighs nothing).
+        held = fitted if self.moving else self._walked[tested]
+        first = fitted if self.moving else np.zeros_like(fitted)
+        start = np.concatenate([positions[use], first, np.nan_to_num(offsets[use, None])], 1)
         # No window reaches back past the last change: the readings before it belong
         # to the other state.
         span = t_s - self.since_s
@@ -210,11 +223,15 @@ class MotionDetector:
         walks = self._walks(tests)
         self._vote_beacons(tested, walks, tests)
         seen = self._rests(tests) if self.moving else self._walk_window(tests, walks)
+        if seen is None and not self.moving:
+            seen = self._walks_on(tests)
         self._votes = self._votes + 1 if seen is not None else 0
         if seen is None or self._votes < cfg.confirm:
             return False
         self._votes = 0
         self.since_s = t_s - seen
+        if self.moving:
+            self._walked[tested] = held
         self.moving = not self.moving
         self.changes += 1
         if not self.moving:
@@ -255,6 +272,14 @@ class MotionDetector:
                 return x.window_s
         return None
 
+    def _walks_on(self, tests: list[WindowTest]) -> float | None:
+        """The shortest window in which the walk the group had beats rest by
+        ``stop_nats`` (None: none, or it never walked)."""
+        for x in tests:
+            if -float(x.rest_nats.sum()) > self.config.stop_nats:
+                return x.window_s
+        return None
+
     def _rests(self, tests: list[WindowTest]) -> float | None:
         """The shortest window in which the group's rest beats its held velocity by
         ``stop_nats`` while no beacon walks significantly (None: none)."""
@@ -281,23 +306,28 @@ class MotionDetector:
         self._beacon[tested] = np.where(flip, ~state, state)
         self._beacon_votes[tested] = np.where(flip, 0, votes)
 
-    def _inflation(
-        self, t: np.ndarray, w: np.ndarray, e: np.ndarray, seen: np.ndarray
-    ) -> np.ndarray:
-        """(k,) the variance inflation of a slope fitted through residuals correlated
-        from one reading to the next (lag-one correlation ρ: (1 + ρ)/(1 − ρ), the
-        effective number of readings), for the share ``seen`` of the noise that the
-        residuals show (a field of shadowing the drone flies through reads as a slow
-        drift; the noise the tracker states but the residuals do not show, none)."""
+    def _inflation(self, t: np.ndarray, w: np.ndarray, e: np.ndarray) -> np.ndarray:
+        """(k,) how many readings count as one: the residuals' variance of their means
+        over blocks of ``block_s`` against their own (≈ 1 for independent noise, the
+        readings per block for noise that holds over a block — a shadowing field the
+        drone flies through reads as a slow drift), at least 1, at most
+        ``inflation_max``."""
         cfg = self.config
-        order = np.argsort(np.where(w > 0, t, np.inf), axis=1, kind="stable")
-        es = np.take_along_axis(e * w, order, axis=1)
-        ws = np.take_along_axis(w, order, axis=1)
-        pairs = np.einsum("ij,ij->i", es[:, 1:] * ws[:, :-1], es[:, :-1])
-        power = np.einsum("ij,ij->i", es, es)
-        rho = np.clip(pairs / np.maximum(power, 1e-300), 0.0, cfg.rho_max)
-        full = (1.0 + rho) / (1.0 - rho)
-        return 1.0 + (full - 1.0) * np.clip(seen, 0.0, 1.0)
+        k = len(e)
+        start = np.min(np.where(w > 0, t, np.inf), axis=1, keepdims=True)
+        block = np.where(w > 0, np.floor((t - start) / cfg.block_s), 0.0).astype(np.int64)
+        nb = int(block.max()) + 1 if block.size else 1
+        rows = np.broadcast_to(np.arange(k)[:, None], block.shape)
+        sums = np.zeros((k, nb))
+        counts = np.zeros((k, nb))
+        np.add.at(sums, (rows, block), e * w)
+        np.add.at(counts, (rows, block), w)
+        used = counts > 0
+        between = np.where(used, sums * sums / np.maximum(counts, 1.0), 0.0).sum(axis=1)
+        n = w.sum(axis=1)
+        within = np.einsum("ij,ij->i", w, e * e)
+        ratio = (between / np.maximum(used.sum(axis=1), 1)) / np.maximum(within / n, 1e-300)
+        return np.clip(np.nan_to_num(ratio, nan=1.0), 1.0, cfg.inflation_max)
 
     def _test(
         self,
@@ -315,40 +345,84 @@ class MotionDetector:
         if not (n >= cfg.min_readings).any():
             return None
         t, x, y, z, p = (np.nan_to_num(a) for a in (t, x, y, z, p))
-        tau = np.where(w > 0, t - t_s, 0.0)
-        theta = start.copy()
-        centre = start.copy()
-        centre[:, 2:5] = 0.0
+        data = (np.where(w > 0, t - t_s, 0.0), x, y, z, p, w)
         ip, iv = 1.0 / cfg.position_prior_m**2, 1.0 / cfg.speed_prior_mps**2
         prior = np.diag([ip, ip, iv, iv, 1.0 / cfg.offset_prior_db**2])
+        centre = start.copy()
+        centre[:, 2:5] = 0.0
         floor = max(noise_db2, cfg.noise_floor_db**2)
-        a = np.zeros((len(slots), 5, 5))
-        s2 = np.full(len(slots), floor)
-        for _ in range(cfg.steps):
+        # The walk: v free, and the noise level s² it leaves.
+        theta, cost, a, s2, e = self._fit(data, start, prior, centre, floor, None)
+        inflation = self._inflation(t, w, e)
+        # Rest (v = 0) and the held walk (v = the tracker's), at the same s².
+        pin = prior.copy()
+        pin[2, 2] = pin[3, 3] = _PIN
+        still = start.copy()
+        still[:, 2:4] = 0.0
+        at_rest = centre.copy()
+        _, cost_rest, _, _, _ = self._fit(data, still, pin, at_rest, floor, s2)
+        walk = start.copy()
+        walk[:, 2:4] = held
+        at_held = centre.copy()
+        at_held[:, 2:4] = held
+        _, cost_held, _, _, _ = self._fit(data, walk, pin, at_held, floor, s2)
+        cov = np.linalg.inv(a + 1e-9 * np.eye(5))[:, 2:4, 2:4] * inflation[:, None, None]
+        info = np.linalg.inv(cov + 1e-12 * np.eye(2))
+        v = theta[:, 2:4]
+        # The likelihood ratios, less the priors' share of the costs, per effective
+        # reading (the inflation).
+        lr_walk = np.maximum(cost_rest - cost, 0.0) / inflation
+        lr_rest = 0.5 * (cost_held - cost_rest) / inflation
+        finite = np.isfinite(info).all(axis=(1, 2)) & np.isfinite(v).all(axis=1)
+        valid = (n >= cfg.min_readings) & finite & np.isfinite(lr_walk) & np.isfinite(lr_rest)
+        v = np.where(valid[:, None], v, 0.0)
+        # The information scaled so that its quadratic form at v̂ is the likelihood
+        # ratio (the curvature the data show along the fitted velocity, not the
+        # linearisation's): the group's common velocity is then weighed as the
+        # beacons' own tests are.
+        wald = np.einsum("ki,kij,kj->k", v, info, v)
+        calibre = np.where(wald > 0.0, lr_walk / np.maximum(wald, 1e-300), 0.0)
+        info = np.where(valid[:, None, None], info * np.minimum(calibre, 1.0)[:, None, None], 0.0)
+        return WindowTest(
+            v, info, np.where(valid, lr_walk, 0.0), np.where(valid, lr_rest, 0.0), window_s
+        )
+
+    def _fit(
+        self,
+        data: tuple[np.ndarray, ...],
+        start: np.ndarray,
+        prior: np.ndarray,
+        centre: np.ndarray,
+        floor: float,
+        s2_fixed: np.ndarray | None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Gauss–Newton steps from ``start``: (θ, cost, normal matrix, s², residuals).
+        The cost is the χ² of the data at s² plus the prior's quadratic term; s² is the
+        residual mean square (at least ``floor``) unless ``s2_fixed``."""
+        cfg = self.config
+        tau, x, y, z, p, w = data
+        n = w.sum(axis=1)
+        theta = start.copy()
+        s2 = np.full(len(theta), floor) if s2_fixed is None else s2_fixed
+        a = np.zeros((len(theta), 5, 5))
+        for step_no in range(cfg.steps + 1):
             dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
             dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
             rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
             e = p - self.model.mean_rssi(rho) - theta[:, 4:5]
+            rss = np.einsum("ij,ij->i", w, e * e)
+            if s2_fixed is None:
+                s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
+            off = theta - centre
+            cost = rss / s2 + np.einsum("ki,ij,kj->k", off, prior, off)
             g = self._gain / rho
             jac = np.stack([g * dx, g * dy, g * dx * tau, g * dy * tau, np.ones_like(g)], 2)
-            rss = np.einsum("ij,ij->i", w, e * e)
-            s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
             jw = jac * (w / s2[:, None])[:, :, None]
             a = np.einsum("kni,knj->kij", jw, jac) + prior
-            b = np.einsum("kni,kn->ki", jw, e)
-            b -= (theta - centre) @ prior
+            if step_no == cfg.steps:
+                break
+            b = np.einsum("kni,kn->ki", jw, e) - off @ prior
             step = np.linalg.solve(a + 1e-9 * np.eye(5), b[:, :, None])[:, :, 0]
             ok = np.asarray(np.isfinite(step).all(axis=1))
             theta = np.where(ok[:, None], theta + step, theta)
-        cov = np.linalg.inv(a + 1e-9 * np.eye(5))[:, 2:4, 2:4]
-        cov *= self._inflation(t, w, e, rss / np.maximum(n - 5.0, 1.0) / s2)[:, None, None]
-        info = np.linalg.inv(cov + 1e-12 * np.eye(2))
-        v = theta[:, 2:4]
-        finite = np.isfinite(info).all(axis=(1, 2)) & np.isfinite(v).all(axis=1)
-        valid = (n >= cfg.min_readings) & finite
-        v = np.where(valid[:, None], v, 0.0)
-        info = np.where(valid[:, None, None], info, 0.0)
-        wald = np.einsum("ki,kij,kj->k", v, info, v)
-        d = v - held
-        rest = 0.5 * (np.einsum("ki,kij,kj->k", d, info, d) - wald)
-        return WindowTest(v, info, wald, rest, window_s)
+        return theta, cost, a, s2, e

@@ -331,7 +331,7 @@ def _other_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         "experiment", help="regenerate the paper's evaluation (report + figures), both strategies"
     )
     experiment.add_argument(
-        "name", metavar="NAME", help="table3, fig4, fig5, fig7, noise, channel or all"
+        "name", metavar="NAME", help="table3, fig4, fig5, fig7, motion, noise, channel or all"
     )
     experiment.add_argument("--out", type=Path, required=True, help="folder for the report")
     experiment.add_argument(

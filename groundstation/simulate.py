@@ -87,8 +87,11 @@ def simulate(
     progress: Progress | None = None,
     core_factory: Callable[[Scenario, str | None], DroneCore] = DroneCore,
     record_readings: bool = False,
+    to_end: bool = False,
 ) -> SimulationRun:
-    """Simulate ``scenario`` (``strategy`` overrides ``[drone] strategy``)."""
+    """Simulate ``scenario`` (``strategy`` overrides ``[drone] strategy``); with
+    ``to_end`` the run lasts ``duration_s`` even once the goal is reached (the drone
+    hovers on, still listening)."""
     core = core_factory(scenario, strategy)
     core.command("start")
     drone = scenario.drone
@@ -145,7 +148,7 @@ def simulate(
             stop_time = t
         if progress is not None and i % every == 0:
             progress(t, duration)
-        if (decision.goal_reached and not core.mobile) or i == n_steps:
+        if (decision.goal_reached and not core.mobile and not to_end) or i == n_steps:
             break
         next_ns = t_ns + dt_ns
         while (s_ns := sample(j)) <= next_ns:

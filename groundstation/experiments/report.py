@@ -2,7 +2,8 @@
 
 NAME is one of :data:`NAMES`: ``table3`` (static groups, m = 10…60, many seeds),
 ``fig4`` (targets on the smallest circle), ``fig5`` (Figs. 5–6), ``fig7`` (Figs. 7–8,
-moving targets), ``noise`` (shadowing σ = 0…4 dB), ``channel`` (the paper's channel
+moving targets), ``motion`` (motion found from the RSSI: stop and go, false detections,
+in view), ``noise`` (shadowing σ = 0…4 dB), ``channel`` (the paper's channel
 and field radios), or ``all`` (all but ``channel``). Both strategies run side
 by side (``paper``: Algorithm 1 as written; ``pursuit``: the default). Output in DIR:
 ``NAME.md`` (the report, with the key figures against the strategy targets), ``NAME.json``
@@ -22,7 +23,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-from groundstation.experiments import channel, fig4, fig5, fig7, noise, table3
+from groundstation.experiments import channel, fig4, fig5, fig7, motion, noise, table3
 from groundstation.experiments.common import (
     Experiment,
     ExperimentError,
@@ -42,14 +43,15 @@ EXPERIMENTS: dict[str, Experiment[Any, Any]] = {
         fig4.EXPERIMENT,
         fig5.EXPERIMENT,
         fig7.EXPERIMENT,
+        motion.EXPERIMENT,
         noise.EXPERIMENT,
         channel.EXPERIMENT,
     )
 }
 NAMES: tuple[str, ...] = (*EXPERIMENTS, "all")
-IN_ALL: tuple[str, ...] = tuple(n for n in EXPERIMENTS if n != "channel")
+IN_ALL: tuple[str, ...] = tuple(n for n in EXPERIMENTS if n not in ("channel", "motion"))
 """What ``all`` runs: the paper's evaluation (``channel``, 1 500 missions of 400 s at its
-default size, runs when named)."""
+default size, and ``motion`` run when named)."""
 
 
 class UnknownExperimentError(ExperimentError):
