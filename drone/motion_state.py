@@ -121,8 +121,11 @@ class MotionDetector:
         self._test_t = -math.inf
         self._heard = 0
         self.since_s = -math.inf
-        """Readings from this time on are tested: the state has held since (the start
-        of the shortest window that showed the last change)."""
+        """Readings from this time on are tested: the last change was found then (a
+        window reaching further back would mix the two states)."""
+        self.onset_s = -math.inf
+        """The earliest the last change can have begun: the start of the shortest
+        window that showed it (the readings a fit for the new state starts from)."""
         self.tests = 0
         """Tests made (a test needs trusted fixes)."""
         self.changes = 0
@@ -229,7 +232,7 @@ class MotionDetector:
         if seen is None or self._votes < cfg.confirm:
             return False
         self._votes = 0
-        self.since_s = t_s - seen
+        self.since_s, self.onset_s = t_s, t_s - seen
         if self.moving:
             self._walked[tested] = held
         self.moving = not self.moving

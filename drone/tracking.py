@@ -392,7 +392,7 @@ class GroupTracker:
         else:
             self._static, self._moving = StaticFit(self.model, self.config.static, self._cap), None
             fit = self._static
-        recent = self._detector.recent(slots, self._detector.since_s)
+        recent = self._detector.recent(slots, self._detector.onset_s)
         longest = max((len(r) for r in recent), default=0)
         for k in range(longest):
             pick = [i for i, r in enumerate(recent) if len(r) > k]

@@ -1,0 +1,183 @@
+"""The motion detector (drone.motion_state) on synthetic readings, and the detected state
+steering the mission (stop and go, a static group never treated as moving)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from drone.motion_state import MotionDetector, MotionStateConfig
+from groundstation.simulate import simulate
+from shared.coverage import group_walks, motion_figures
+from shared.radio import RadioModel
+from shared.scenario import parse_scenario
+
+MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0, shadowing_sigma_db=2.0)
+TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
+Z = 5.0
+DT = 0.1
+
+
+def drive(
+    detector: MotionDetector,
+    velocities: np.ndarray,
+    seconds: float,
+    sigma_db: float,
+    seed: int,
+    t0: float = 0.0,
+    start: np.ndarray | None = None,
+    tell_velocity: bool = True,
+    held: np.ndarray | None = None,
+) -> tuple[list[float], np.ndarray]:
+    """Readings of the targets (walking at ``velocities`` from ``start``) from a drone
+    orbiting (5, 5) at 3 m; the tracker's estimate handed to the detector is the truth
+    (and, with ``tell_velocity``, the true velocity, or ``held``: a tracker that still
+    holds a walk). The times the state changed, and where the targets ended."""
+    rng = np.random.default_rng(seed)
+    where = (TARGETS if start is None else start).copy()
+    slots = np.arange(len(where))
+    changes = []
+    for i in range(round(seconds / DT)):
+        t = t0 + i * DT
+        angle = 0.5 * t / 3.0
+        x, y = 5.0 + 3.0 * math.cos(angle), 5.0 + 3.0 * math.sin(angle)
+        where = where + velocities * DT
+        d2 = ((where - (x, y)) ** 2).sum(axis=1) + Z * Z
+        rssi = MODEL.mean_rssi(d2) + rng.normal(0.0, sigma_db, len(d2))
+        values = np.column_stack(
+            [
+                np.full(len(d2), t),
+                np.full(len(d2), x),
+                np.full(len(d2), y),
+                np.full(len(d2), Z),
+                rssi,
+            ]
+        )
+        detector.append(slots, values)
+        told = velocities if tell_velocity else np.zeros_like(velocities)
+        if held is not None:
+            told = held
+        offsets = np.zeros(len(where))
+        trusted = np.ones(len(where), dtype=bool)
+        if detector.update(t, slots, where, told, offsets, trusted, sigma_db**2):
+            changes.append(t)
+    return changes, where
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_static_group_under_two_db_is_never_called_moving(seed: int) -> None:
+    detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=False)
+    changes, _ = drive(detector, np.zeros_like(TARGETS), 90.0, 2.0, seed)
+    assert changes == []
+    assert detector.tests > 60  # it did test, every second
+    assert not detector.beacon_moving(np.arange(4)).any()
+
+
+def test_a_group_that_starts_walking_is_found_moving_and_one_that_stops_standing() -> None:
+    detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=False)
+    walk = np.tile([0.15, 0.05], (4, 1))
+    still, where = drive(detector, np.zeros_like(TARGETS), 20.0, 0.5, 1)
+    assert still == []
+    started, where = drive(detector, walk, 20.0, 0.5, 2, t0=20.0, start=where)
+    assert len(started) == 1 and started[0] - 20.0 <= 10.0
+    assert detector.moving
+    assert detector.beacon_moving(np.arange(4)).any()
+    # readings from before the change are not tested against the new state, and the
+    # onset precedes the true start of the walk
+    assert detector.since_s == started[0]
+    assert detector.onset_s <= 20.0
+    # the tracker's constant-velocity fit still holds the walk when the group stops
+    stopped, _ = drive(
+        detector, np.zeros_like(TARGETS), 30.0, 0.5, 3, t0=40.0, start=where, held=walk
+    )
+    assert len(stopped) == 1 and stopped[0] - 40.0 <= 20.0
+    assert not detector.moving
+    assert not detector.beacon_moving(np.arange(4)).any()
+
+
+def test_the_declaration_is_only_the_initial_state() -> None:
+    detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
+    assert detector.moving
+    changes, _ = drive(detector, np.zeros_like(TARGETS), 30.0, 0.5, 4, tell_velocity=False)
+    # a "moving" group whose tracker holds no walk: rest cannot beat a walk of zero,
+    # so the state stays as declared (nothing seen contradicts it)
+    assert changes == []
+    walking = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
+    told = np.tile([0.15, 0.0], (4, 1))
+
+    # the tracker still holds the walk it learnt, but the targets stand: rest wins
+    rng = np.random.default_rng(5)
+    slots = np.arange(4)
+    flips = []
+    for i in range(300):
+        t = i * DT
+        angle = 0.5 * t / 3.0
+        x, y = 5.0 + 3.0 * math.cos(angle), 5.0 + 3.0 * math.sin(angle)
+        d2 = ((TARGETS - (x, y)) ** 2).sum(axis=1) + Z * Z
+        rssi = MODEL.mean_rssi(d2) + rng.normal(0.0, 0.5, 4)
+        walking.append(slots, np.column_stack([np.full(4, t), np.full(4, x), np.full(4, y),
+                                               np.full(4, Z), rssi]))  # fmt: skip
+        if walking.update(t, slots, TARGETS, told, np.zeros(4), np.ones(4, bool), 0.25):
+            flips.append(t)
+    assert len(flips) == 1 and not walking.moving
+
+
+def test_motion_figures_from_truth_and_modes() -> None:
+    times = np.arange(0.0, 10.0, 1.0)
+    x = np.array([0, 1, 2, 3, 3, 3, 3, 4, 5, 6], dtype=float)
+    targets = np.stack([x, np.zeros(10)], axis=1)[:, None, :]
+    walks = group_walks(times, targets)
+    assert walks.tolist() == [False, True, True, True, False, False, False, True, True, True]
+    modes = ["FOLLOWING"] * 5 + ["HOVERING"] * 3 + ["FOLLOWING"] * 2
+    assert motion_figures(times, targets, modes) == (1.0, 1.0)
+    never = ["FOLLOWING"] * 4 + ["NAVIGATING"] * 3 + ["HOVERING"] * 3
+    assert motion_figures(times, targets, never) == (None, None)
+    static = np.zeros((10, 1, 2))
+    assert motion_figures(times, static, ["HOVERING"] * 10) == (None, None)
+
+
+def _stop_and_go(sigma_db: float, seed: int) -> dict[str, object]:
+    return {
+        "mission": {"name": "stop-and-go", "duration_s": 75.0, "seed": seed},
+        "drone": {"start": [0.0, 0.0], "heading_rad": 4.71238898038469, "strategy": "pursuit"},
+        "radio": {"shadowing_sigma_db": sigma_db, "rate_hz": 10.0},
+        "targets": {
+            "count": 6,
+            "area": [0.0, 0.0, 10.0, 10.0],
+            "speed_range": [0.05, 0.2],
+            "direction_rad": 0.0,
+            "schedule": [[1.0, 25.0], [0.0, 30.0], [1.0, 20.0]],
+        },
+    }
+
+
+def test_a_group_that_stops_is_hovered_over_and_followed_when_it_walks_on() -> None:
+    run = simulate(parse_scenario(_stop_and_go(0.0, 1), "stop-and-go test"))
+    r = run.result
+    assert r.stop_to_hover_s is not None and r.stop_to_hover_s <= 20.0
+    assert r.start_to_follow_s is not None and r.start_to_follow_s <= 10.0
+    modes = list(run.modes)
+    assert modes[0] == "FOLLOWING" and modes[-1] == "FOLLOWING"
+    assert "HOVERING" in modes
+    estimate = run.last_decision
+    assert estimate is not None
+    states = [b.moving for b in estimate.estimates]
+    assert states and all(s is not None for s in states) and any(states)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_a_static_group_under_two_db_is_never_treated_as_moving(seed: int) -> None:
+    data = {
+        "mission": {"name": "static", "duration_s": 60.0, "seed": seed},
+        "drone": {"start": [0.0, 0.0], "heading_rad": 4.71238898038469, "strategy": "pursuit"},
+        "radio": {"shadowing_sigma_db": 2.0, "rate_hz": 10.0},
+        "targets": {"count": 8, "area": [0.0, 0.0, 10.0, 10.0]},
+    }
+    run = simulate(parse_scenario(data, "static test"), to_end=True)
+    assert not run.mobile
+    assert "FOLLOWING" not in run.modes
+    decision = run.last_decision
+    assert decision is not None
+    assert [b.moving for b in decision.estimates] == [False] * 8
