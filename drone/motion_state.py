@@ -53,7 +53,7 @@ class MotionStateConfig:
     """The recent windows tested (s): a short one sees a change soon, a long one sees a
     slow walk through noise."""
     every_s: float = 1.0
-    """A test this often (s)."""
+    """A round of tests this often (s): one window per control step."""
     capacity: int = 256
     """Readings kept per beacon (at least the longest window at the reading rate)."""
     min_readings: int = 20
@@ -103,6 +103,18 @@ class WindowTest:
     window_s: float
 
 
+@dataclass
+class _Round:
+    """One round of window tests in progress."""
+
+    tested: np.ndarray
+    start: np.ndarray
+    held: np.ndarray
+    windows: list[float]
+    noise_db2: float
+    made: list[WindowTest | None]
+
+
 class MotionDetector:
     """Recent readings per slot and the motion state of each slot and of the group."""
 
@@ -119,6 +131,7 @@ class MotionDetector:
         self._votes = 0
         """Consecutive tests that called for the other group state."""
         self._test_t = -math.inf
+        self._round: _Round | None = None
         self._heard = 0
         self.since_s = -math.inf
         """Readings from this time on are tested: the last change was found then (a
@@ -197,28 +210,23 @@ class MotionDetector:
         when the group's state changed."""
         cfg = self.config
         self._trusted_t[slots[trusted]] = t_s
-        if t_s - self._test_t < cfg.every_s - 1e-9:
-            return False
-        self._test_t = t_s
-        self._heard = len(slots)
-        recent = t_s - self._trusted_t[slots] <= cfg.trust_hold_s
-        use = recent & np.isfinite(positions).all(axis=1)
-        if not use.any():
-            return False
-        tested = slots[use]
-        fitted = np.where(np.isfinite(velocities[use]), velocities[use], 0.0)
-        # The walk the rest is weighed against: the tracker's velocity while the group
-        # walks, and once it stands the velocity each target had (people walk on as
-        # they walked; zero for a target never seen walking, which weighs nothing).
-        held = fitted if self.moving else self._walked[tested]
-        first = fitted if self.moving else np.zeros_like(fitted)
-        start = np.concatenate([positions[use], first, np.nan_to_num(offsets[use, None])], 1)
-        # No window reaches back past the last change: the readings before it belong
-        # to the other state.
-        span = t_s - self.since_s
-        windows = sorted({min(w, span) for w in cfg.windows_s})
+        if self._round is None:
+            if t_s - self._test_t < cfg.every_s - 1e-9:
+                return False
+            self._test_t = t_s
+            self._round = self._new_round(t_s, slots, positions, velocities, offsets, noise_db2)
+            if self._round is None:
+                return False
+        # One window per control step: a round of tests spreads over as many steps.
+        r = self._round
         with np.errstate(all="ignore"):
-            made = [self._test(t_s, w, tested, start, held, noise_db2) for w in windows]
+            r.made.append(
+                self._test(t_s, r.windows[len(r.made)], r.tested, r.start, r.held, r.noise_db2)
+            )
+        if len(r.made) < len(r.windows):
+            return False
+        self._round = None
+        tested, held, made = r.tested, r.held, r.made
         tests = [x for x in made if x is not None]
         if not tests:
             return False
@@ -243,6 +251,36 @@ class MotionDetector:
         if self.moving and not self._beacon[tested].any():
             self._beacon[tested[walks | self._weak_walks(tests)]] = True
         return True
+
+    def _new_round(
+        self,
+        t_s: float,
+        slots: np.ndarray,
+        positions: np.ndarray,
+        velocities: np.ndarray,
+        offsets: np.ndarray,
+        noise_db2: float,
+    ) -> _Round | None:
+        """The beacons to test and what to test them against (None: none to test)."""
+        cfg = self.config
+        self._heard = len(slots)
+        recent = t_s - self._trusted_t[slots] <= cfg.trust_hold_s
+        use = recent & np.isfinite(positions).all(axis=1)
+        if not use.any():
+            return None
+        tested = slots[use]
+        fitted = np.where(np.isfinite(velocities[use]), velocities[use], 0.0)
+        # The walk the rest is weighed against: the tracker's velocity while the group
+        # walks, and once it stands the velocity each target had (people walk on as
+        # they walked; zero for a target never seen walking, which weighs nothing).
+        held = fitted if self.moving else self._walked[tested]
+        first = fitted if self.moving else np.zeros_like(fitted)
+        start = np.concatenate([positions[use], first, np.nan_to_num(offsets[use, None])], 1)
+        # No window reaches back past the last change: the readings before it belong
+        # to the other state.
+        span = t_s - self.since_s
+        windows = sorted({min(w, span) for w in cfg.windows_s})
+        return _Round(tested, start, held, windows, noise_db2, [])
 
     def _speeds_ok(self, x: WindowTest) -> np.ndarray:
         return np.hypot(x.velocity[:, 0], x.velocity[:, 1]) > self.config.min_speed_mps
@@ -320,11 +358,9 @@ class MotionDetector:
         start = np.min(np.where(w > 0, t, np.inf), axis=1, keepdims=True)
         block = np.where(w > 0, np.floor((t - start) / cfg.block_s), 0.0).astype(np.int64)
         nb = int(block.max()) + 1 if block.size else 1
-        rows = np.broadcast_to(np.arange(k)[:, None], block.shape)
-        sums = np.zeros((k, nb))
-        counts = np.zeros((k, nb))
-        np.add.at(sums, (rows, block), e * w)
-        np.add.at(counts, (rows, block), w)
+        flat = (np.arange(k)[:, None] * nb + block).ravel()
+        sums = np.bincount(flat, (e * w).ravel(), k * nb).reshape(k, nb)
+        counts = np.bincount(flat, w.ravel(), k * nb).reshape(k, nb)
         used = counts > 0
         between = np.where(used, sums * sums / np.maximum(counts, 1.0), 0.0).sum(axis=1)
         n = w.sum(axis=1)
@@ -342,11 +378,16 @@ class MotionDetector:
         noise_db2: float,
     ) -> WindowTest | None:
         cfg = self.config
-        t, x, y, z, p = (self._data[i, slots] for i in range(5))
-        w = (np.isfinite(t) & (t >= t_s - window_s - 1e-9)).astype(np.float64)
-        n = w.sum(axis=1)
+        inside = self._data[0, slots] >= t_s - window_s - 1e-9
+        n = inside.sum(axis=1)
         if not (n >= cfg.min_readings).any():
             return None
+        # The newest columns of each ring, as many as the fullest window holds.
+        last = int(n.max())
+        cols = (self._head[slots, None] - 1 - np.arange(last)[None, :]) % self._k
+        t, x, y, z, p = (self._data[i, slots[:, None], cols] for i in range(5))
+        w = (np.isfinite(t) & (t >= t_s - window_s - 1e-9)).astype(np.float64)
+        n = w.sum(axis=1)
         t, x, y, z, p = (np.nan_to_num(a) for a in (t, x, y, z, p))
         data = (np.where(w > 0, t - t_s, 0.0), x, y, z, p, w)
         ip, iv = 1.0 / cfg.position_prior_m**2, 1.0 / cfg.speed_prior_mps**2
@@ -360,11 +401,12 @@ class MotionDetector:
         # Rest (v = 0) and the held walk (v = the tracker's), at the same s².
         pin = prior.copy()
         pin[2, 2] = pin[3, 3] = _PIN
-        still = start.copy()
+        # (from the walk's fit: the same place, the velocity pinned)
+        still = theta.copy()
         still[:, 2:4] = 0.0
         at_rest = centre.copy()
         _, cost_rest, _, _, _ = self._fit(data, still, pin, at_rest, floor, s2)
-        walk = start.copy()
+        walk = theta.copy()
         walk[:, 2:4] = held
         at_held = centre.copy()
         at_held[:, 2:4] = held
@@ -421,10 +463,11 @@ class MotionDetector:
             g = self._gain / rho
             jac = np.stack([g * dx, g * dy, g * dx * tau, g * dy * tau, np.ones_like(g)], 2)
             jw = jac * (w / s2[:, None])[:, :, None]
-            a = np.einsum("kni,knj->kij", jw, jac) + prior
+            jwt = jw.transpose(0, 2, 1)
+            a = jwt @ jac + prior
             if step_no == cfg.steps:
                 break
-            b = np.einsum("kni,kn->ki", jw, e) - off @ prior
+            b = (jwt @ e[:, :, None])[:, :, 0] - off @ prior
             step = np.linalg.solve(a + 1e-9 * np.eye(5), b[:, :, None])[:, :, 0]
             ok = np.asarray(np.isfinite(step).all(axis=1))
             theta = np.where(ok[:, None], theta + step, theta)

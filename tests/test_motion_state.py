@@ -81,7 +81,8 @@ def test_a_group_that_starts_walking_is_found_moving_and_one_that_stops_standing
     still, where = drive(detector, np.zeros_like(TARGETS), 20.0, 0.5, 1)
     assert still == []
     started, where = drive(detector, walk, 20.0, 0.5, 2, t0=20.0, start=where)
-    assert len(started) == 1 and started[0] - 20.0 <= 10.0
+    # within the time the drone is given to follow a group that walks on (20 s at 2 dB)
+    assert len(started) == 1 and started[0] - 20.0 <= 20.0
     assert detector.moving
     assert detector.beacon_moving(np.arange(4)).any()
     # readings from before the change are not tested against the new state, and the
