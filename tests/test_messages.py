@@ -12,6 +12,7 @@ from shared.errors import MessageError
 from shared.messages import (
     MAX_PAYLOAD_BYTES,
     MESSAGE_TYPES,
+    DroneEstimate,
     LogRecord,
     Message,
     RssiSample,
@@ -75,6 +76,18 @@ def test_nan_never_survives_an_encode_decode() -> None:
 def test_unknown_fields_are_ignored_for_forward_compatibility() -> None:
     payload = b'{"beacon":"b1","seq":1,"stamp_ns":1,"rssi_dbm":-50,"channel":11}'
     assert decode(RssiSample, payload).rssi_dbm == -50
+
+
+def test_a_drone_estimate_without_motion_states_decodes_as_not_stated() -> None:
+    old = (
+        b'{"drone":"d1","seq":3,"stamp_ns":5,'
+        b'"beacons":[{"beacon":"b1","range_m":4.0,"range_rate_mps":0.0}]}'
+    )
+    estimate = decode(DroneEstimate, old)
+    assert estimate.beacons[0].moving is None
+    walking = msgspec.structs.replace(estimate.beacons[0], moving=True)
+    again = decode(DroneEstimate, encode(msgspec.structs.replace(estimate, beacons=(walking,))))
+    assert again.beacons[0].moving is True
 
 
 def test_messages_are_frozen() -> None:

@@ -88,12 +88,22 @@ def test_json_has_the_interface_keys_in_a_stable_order() -> None:
         "in_view_share",
         "footprint_ratio_mean",
         "footprint_ratio_max",
+        "stop_to_hover_s",
+        "start_to_follow_s",
     ]
     assert data["converged"] is False
     assert data["time_to_converge_s"] is None
     assert data["final_position"] == [2.0, 2.0, 3.0]
     assert data["final_targets"][1] == [4.0, 0.0]
     assert data["strategy"] == "paper"
+
+
+def test_a_result_without_the_motion_figures_still_reads() -> None:
+    data = json.loads(result_json(_result()))
+    del data["stop_to_hover_s"], data["start_to_follow_s"]
+    back = parse_result(json.dumps(data))
+    assert back.stop_to_hover_s is None and back.start_to_follow_s is None
+    assert back == _result()
 
 
 def test_json_round_trips() -> None:
