@@ -23,7 +23,8 @@ fits' costs, the likelihood ratios:
   ``stop_nats`` (people walk on as they walked);
 - *rest*: the log likelihood ratio of rest over the held walk, summed over the beacons:
   the group stands once, in ``confirm`` consecutive tests, it exceeds ``stop_nats`` in
-  some window while no beacon's Λ exceeds ``start_chi2`` there. A direction the
+  some window that tests every beacon heard while no beacon's Λ exceeds ``start_chi2``
+  there. A direction the
   geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
   either way.
 
@@ -101,6 +102,8 @@ class WindowTest:
     rest_nats: np.ndarray
     """(k,) log likelihood ratio of v = 0 over the held velocity (positive: rest)."""
     window_s: float
+    valid: np.ndarray
+    """(k,) the beacon had enough readings in the window and its fits are finite."""
 
 
 @dataclass
@@ -303,7 +306,7 @@ class MotionDetector:
             one = ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
             if one:
                 return x.window_s
-            if np.count_nonzero(x.info.any(axis=(1, 2))) < least:
+            if np.count_nonzero(x.valid) < least:
                 continue
             info = x.info.sum(axis=0)
             pull = np.einsum("kij,kj->i", x.info, x.velocity)
@@ -322,10 +325,14 @@ class MotionDetector:
         return None
 
     def _rests(self, tests: list[WindowTest]) -> float | None:
-        """The shortest window in which the group's rest beats its held velocity by
-        ``stop_nats`` while no beacon walks significantly (None: none)."""
+        """The shortest window in which every beacon heard is tested, the group's rest
+        beats its held velocity by ``stop_nats`` and no beacon walks significantly
+        (None: none)."""
         cfg = self.config
         for x in tests:
+            # every target must stand: each one heard has a test in this window
+            if np.count_nonzero(x.valid) < self._heard:
+                continue
             if (
                 float(x.rest_nats.sum()) > cfg.stop_nats
                 and not ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
@@ -406,6 +413,11 @@ class MotionDetector:
         still[:, 2:4] = 0.0
         at_rest = centre.copy()
         _, cost_rest, _, _, _ = self._fit(data, still, pin, at_rest, floor, s2)
+        # …and from the tracker's place: rest is as good as its best basin.
+        still = start.copy()
+        still[:, 2:4] = 0.0
+        _, other, _, _, _ = self._fit(data, still, pin, at_rest, floor, s2)
+        cost_rest = np.fmin(cost_rest, other)
         walk = theta.copy()
         walk[:, 2:4] = held
         at_held = centre.copy()
@@ -429,7 +441,12 @@ class MotionDetector:
         calibre = np.where(wald > 0.0, lr_walk / np.maximum(wald, 1e-300), 0.0)
         info = np.where(valid[:, None, None], info * np.minimum(calibre, 1.0)[:, None, None], 0.0)
         return WindowTest(
-            v, info, np.where(valid, lr_walk, 0.0), np.where(valid, lr_rest, 0.0), window_s
+            v,
+            info,
+            np.where(valid, lr_walk, 0.0),
+            np.where(valid, lr_rest, 0.0),
+            window_s,
+            valid,
         )
 
     def _fit(
@@ -450,6 +467,7 @@ class MotionDetector:
         theta = start.copy()
         s2 = np.full(len(theta), floor) if s2_fixed is None else s2_fixed
         a = np.zeros((len(theta), 5, 5))
+        best = np.full(len(theta), np.inf)
         for step_no in range(cfg.steps + 1):
             dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
             dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
@@ -460,6 +478,7 @@ class MotionDetector:
                 s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
             off = theta - centre
             cost = rss / s2 + np.einsum("ki,ij,kj->k", off, prior, off)
+            best = np.where(np.isfinite(cost), np.minimum(best, cost), best)
             g = self._gain / rho
             jac = np.stack([g * dx, g * dy, g * dx * tau, g * dy * tau, np.ones_like(g)], 2)
             jw = jac * (w / s2[:, None])[:, :, None]
@@ -471,4 +490,6 @@ class MotionDetector:
             step = np.linalg.solve(a + 1e-9 * np.eye(5), b[:, :, None])[:, :, 0]
             ok = np.asarray(np.isfinite(step).all(axis=1))
             theta = np.where(ok[:, None], theta + step, theta)
-        return theta, cost, a, s2, e
+        # At a fixed s², the least cost any step reached (a Gauss–Newton step may
+        # overshoot); with s² re-estimated, the last.
+        return theta, cost if s2_fixed is None else best, a, s2, e
