@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from groundstation.cli import main
-from groundstation.experiments.common import ExperimentError, Settings, clean
+from groundstation.experiments.common import ExperimentError, Figures, Settings, clean
 from groundstation.experiments.executor import Runner
 from groundstation.experiments.report import IN_ALL, NAMES
 from groundstation.experiments.runs import (
@@ -203,3 +203,34 @@ def test_a_missing_scenario_file_is_named(tmp_path: Path) -> None:
 
     with pytest.raises(ExperimentError, match=r"nope\.toml.*is not a file"):
         case_scenario(CaseTask(str(tmp_path / "nope.toml"), "paper"))
+
+
+def test_the_motion_report_counts_false_detections_and_names_missing_events(
+    tmp_path: Path,
+) -> None:
+    from groundstation.experiments import motion
+
+    p = motion.MotionPlan(seeds=2)
+
+    def outcome(task: motion.MotionTask) -> motion.MotionOutcome:
+        noisy = task.sigma_db is not None
+        return motion.MotionOutcome(
+            task,
+            in_view_share=0.5 if noisy else 1.0,
+            footprint_ratio_mean=1.2 if noisy else 1.05,
+            stop_to_hover_s=None if noisy else 11.0,
+            start_to_follow_s=3.0,
+            treated_moving=task.case == "static" and task.seed == 2,
+        )
+
+    data = motion.MotionData(p, tuple(outcome(t) for t in motion.tasks(p)))
+    section = motion.render(data, Figures(tmp_path))
+    rows = [line for line in section.markdown.splitlines() if line.startswith("| p")]
+    assert len(rows) == len(p.strategies)
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert cells[1] == "11.0 s (max 11.0 s)" and cells[2] == "never"
+        assert cells[5] == "1 of 2"
+        assert cells[6] == "100 % (min 100 %) / 50 % (min 50 %)"
+    runs = section.data["runs"]["pursuit"]
+    assert sum(r["treated_moving"] for r in runs) == 1
