@@ -111,7 +111,7 @@ def motion_for(spec: BeaconSpec) -> Static | ConstantVelocity | Piecewise:
     its velocity is zero, else constant velocity from its position at ``t = 0`` (the
     group drift of Fig. 7)."""
     if spec.segments:
-        return Piecewise(spec.position, spec.segments)
+        return Piecewise(spec.position, tuple((s.velocity, s.duration_s) for s in spec.segments))
     if spec.velocity == (0.0, 0.0):
         return Static(spec.position)
     return ConstantVelocity(spec.position, spec.velocity)

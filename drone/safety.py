@@ -15,11 +15,11 @@ only move forward while heading within 45° of the fence's inside point, so it c
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
 from drone.vehicle import Pose, Unicycle, VehicleCommand, wrap_angle
+from shared.geometry import in_polygon
 from shared.scenario import DroneConfig, GeofenceConfig
 
 SUBSTEPS = 8
@@ -72,29 +72,7 @@ def contains(fence: Fence, x: float, y: float) -> bool:
         return False
     if isinstance(fence, CircleFence):
         return math.hypot(x - fence.x, y - fence.y) <= fence.r
-    return _in_polygon(fence.vertices, x, y)
-
-
-def _in_polygon(vertices: Sequence[tuple[float, float]], x: float, y: float) -> bool:
-    inside = False
-    n = len(vertices)
-    for i in range(n):
-        x1, y1 = vertices[i]
-        x2, y2 = vertices[(i + 1) % n]
-        if _on_segment(x1, y1, x2, y2, x, y):
-            return True
-        if (y1 > y) != (y2 > y):
-            cross_x = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
-            if x < cross_x:
-                inside = not inside
-    return inside
-
-
-def _on_segment(x1: float, y1: float, x2: float, y2: float, x: float, y: float) -> bool:
-    cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
-    if abs(cross) > 1e-12 * max(1.0, abs(x2 - x1) + abs(y2 - y1)):
-        return False
-    return min(x1, x2) <= x <= max(x1, x2) and min(y1, y2) <= y <= max(y1, y2)
+    return in_polygon(fence.vertices, x, y)
 
 
 def inside_point(fence: Fence) -> tuple[float, float]:
@@ -105,7 +83,7 @@ def inside_point(fence: Fence) -> tuple[float, float]:
     vs = fence.vertices
     cx = sum(v[0] for v in vs) / len(vs)
     cy = sum(v[1] for v in vs) / len(vs)
-    if _in_polygon(vs, cx, cy):
+    if in_polygon(vs, cx, cy):
         return (cx, cy)
     # A non-convex polygon: the centroid of some ear (triangle of 3 consecutive vertices)
     # that lies inside.
@@ -113,7 +91,7 @@ def inside_point(fence: Fence) -> tuple[float, float]:
     for i in range(n):
         a, b, c = vs[i - 1], vs[i], vs[(i + 1) % n]
         px, py = (a[0] + b[0] + c[0]) / 3, (a[1] + b[1] + c[1]) / 3
-        if _in_polygon(vs, px, py):
+        if in_polygon(vs, px, py):
             return (px, py)
     return vs[0]
 

@@ -26,6 +26,8 @@ that finding a violator early costs little); below :data:`NUMPY_THRESHOLD` point
 plain-Python loop over Python floats is faster and is used instead (see
 ``python -m bench welzl``).
 
+:func:`in_polygon` is the point-in-polygon test of the geofence (scenario and drone).
+
 The triangle tests serve the stop condition (8) of the paper: at the smallest circle's
 centre, the targets on the circle include a non-obtuse triangle (Figure 3: a circle
 through the vertices of an obtuse triangle can be shrunk by moving its centre toward
@@ -136,6 +138,29 @@ def on_circle(points: Points, circle: Circle, tol: float | None = None) -> tuple
         raise GeometryError("on_circle tol", f"{tol!r}: must be a finite number >= 0")
     dist = np.hypot(arr[:, 0] - circle.x, arr[:, 1] - circle.y)
     return tuple(int(i) for i in np.flatnonzero(np.abs(dist - circle.r) <= tol))
+
+
+def in_polygon(vertices: Sequence[tuple[float, float]], x: float, y: float) -> bool:
+    """True when (x, y) is inside the polygon or on its boundary (even-odd rule)."""
+    inside = False
+    n = len(vertices)
+    for i in range(n):
+        x1, y1 = vertices[i]
+        x2, y2 = vertices[(i + 1) % n]
+        if _on_segment(x1, y1, x2, y2, x, y):
+            return True
+        if (y1 > y) != (y2 > y):
+            cross_x = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+            if x < cross_x:
+                inside = not inside
+    return inside
+
+
+def _on_segment(x1: float, y1: float, x2: float, y2: float, x: float, y: float) -> bool:
+    cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
+    if abs(cross) > 1e-12 * max(1.0, abs(x2 - x1) + abs(y2 - y1)):
+        return False
+    return min(x1, x2) <= x <= max(x1, x2) and min(y1, y2) <= y <= max(y1, y2)
 
 
 def smallest_enclosing_circle(points: Points, seed: int = 0) -> Circle:

@@ -14,8 +14,9 @@ from shared.errors import KeyNameError
 
 ROOT = "rangecover"
 
-_NAME = re.compile(r"[A-Za-z0-9_\-]{1,64}")
+NAME_PATTERN = r"\A[A-Za-z0-9_\-]{1,64}\Z"
 """Mission names and ids become key chunks: no '/', '*', '$', '?', '#' or spaces."""
+_NAME = re.compile(NAME_PATTERN)
 
 
 def is_name(name: str) -> bool:

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -20,7 +21,7 @@ from shared.scenario import Scenario, load_scenario
 
 def field(seed: int, duration_s: float = 300.0) -> Scenario:
     sc = load_scenario("scenarios/fig5_field.toml", seed)
-    return replace(sc, mission=replace(sc.mission, duration_s=duration_s))
+    return replace(sc, mission=msgspec.structs.replace(sc.mission, duration_s=duration_s))
 
 
 class Watched(DroneCore):

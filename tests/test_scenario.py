@@ -135,6 +135,34 @@ BAD_CASES = [
         "cannot go with a velocity",
     ),
     (
+        "segment with a stray key",
+        MINIMAL + "segments = [{ velocity = [1.0, 0.0], duration_s = 1.0, turn = 1 }]\n",
+        "[beacon #2] segments",
+        "each must be {velocity = [vx, vy], duration_s}",
+    ),
+    (
+        "infinite segment velocity",
+        MINIMAL + "segments = [{ velocity = [inf, 0.0], duration_s = 1.0 }]\n",
+        "[beacon #2] segments[0] velocity",
+        "must hold finite numbers",
+    ),
+    ("fading above 60", MINIMAL + "[radio]\nfading_k_db = 61.0\n", "[radio] fading_k_db", "or inf"),
+    ("unknown preset", MINIMAL + '[radio]\npreset = "fast"\n', "[radio] preset", "one of paper"),
+    (
+        "spread of a preset above the exponent",
+        MINIMAL + '[radio]\npreset = "field"\npath_loss_exponent = 0.2\n',
+        "[radio] path_loss_exponent_spread = 0.3",
+        "below path_loss_exponent",
+    ),
+    ("beacon not a table", MINIMAL + "[[beacon]]\n" + "[drone]\n", "[beacon #3] id", "is required"),
+    ("beacons not an array", '[beacon]\nid = "a"\n', "[[beacon]]", "array of tables"),
+    (
+        "start outside the fence",
+        MINIMAL + "[geofence]\ncircle = [10.0, 10.0, 1.0]\n",
+        "[drone] start = [0.0, 0.0]",
+        "inside the [geofence]",
+    ),
+    (
         "bad schedule",
         "[targets]\ncount = 3\nschedule = [[-1.0, 10.0]]\n",
         "[targets] schedule[0]",
@@ -165,3 +193,22 @@ def test_missing_file_is_a_scenario_error(tmp_path: Path) -> None:
 def test_negative_seed_override_is_rejected(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="--seed"):
         load_scenario(write(tmp_path, MINIMAL), seed=-1)
+
+
+def test_radio_preset_values_yield_to_the_keys_given(tmp_path: Path) -> None:
+    text = MINIMAL + '[radio]\npreset = "field"\nloss_rate = 0.25\nfading_k_db = inf\n'
+    radio = load_scenario(write(tmp_path, text)).radio
+    assert (radio.loss_rate, radio.fading_k_db) == (0.25, math.inf)
+    assert (radio.quantization_db, radio.sensitivity_dbm) == (1.0, -95.0)
+
+
+def test_start_on_the_fence_edge_is_inside_as_the_drone_sees_it(tmp_path: Path) -> None:
+    from drone.safety import contains, fence_of
+
+    text = (
+        MINIMAL
+        + "[drone]\nstart = [6.0, 2.0]\n[geofence]\npolygon = [[0, 0], [6, 0], [6, 6], [0, 6]]\n"
+    )
+    scenario = load_scenario(write(tmp_path, text))
+    fence = fence_of(scenario.geofence)
+    assert fence is not None and contains(fence, *scenario.drone.start)

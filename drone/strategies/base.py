@@ -79,7 +79,7 @@ def declared_mobile(scenario: Scenario) -> bool:
     ):
         return True
     return any(
-        b.velocity != (0.0, 0.0) or any(v != (0.0, 0.0) for v, _ in b.segments)
+        b.velocity != (0.0, 0.0) or any(s.velocity != (0.0, 0.0) for s in b.segments)
         for b in scenario.explicit_beacons
     )
 

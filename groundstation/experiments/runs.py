@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+import msgspec
 import numpy as np
 
 from groundstation.experiments.common import ExperimentError
@@ -151,13 +152,18 @@ def case_scenario(task: CaseTask) -> Scenario:
     scenario = load_scenario(path)
     if task.sigma_db is not None:
         scenario = replace(
-            scenario, radio=replace(scenario.radio, shadowing_sigma_db=task.sigma_db)
+            scenario,
+            radio=msgspec.structs.replace(scenario.radio, shadowing_sigma_db=task.sigma_db),
         )
     if task.duration_s is not None:
-        scenario = replace(scenario, mission=replace(scenario.mission, duration_s=task.duration_s))
+        scenario = replace(
+            scenario, mission=msgspec.structs.replace(scenario.mission, duration_s=task.duration_s)
+        )
     if task.noise_seed is not None:
         # replace, not with_seed: the group stays the one drawn from the file's seed.
-        scenario = replace(scenario, mission=replace(scenario.mission, seed=task.noise_seed))
+        scenario = replace(
+            scenario, mission=msgspec.structs.replace(scenario.mission, seed=task.noise_seed)
+        )
     return scenario
 
 
