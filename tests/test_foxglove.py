@@ -12,6 +12,7 @@ import pytest
 from mcap.reader import make_reader
 
 from groundstation.recording import foxglove as fx
+from groundstation.recording.foxglove_messages import FOXGLOVE_SCHEMAS
 from groundstation.recording.reading import open_recording
 from groundstation.recording.topics import LivelinessChange
 from groundstation.recording.writer import McapSink
@@ -68,7 +69,7 @@ def load_schema(name: str) -> dict[str, Any]:
     return doc
 
 
-@pytest.mark.parametrize("name", fx.FOXGLOVE_SCHEMAS)
+@pytest.mark.parametrize("name", FOXGLOVE_SCHEMAS)
 def test_packaged_schemas_are_foxglove_files_named_by_their_title(name: str) -> None:
     raw = fx.foxglove_schema(name)
     assert raw.data == (SCHEMA_DIR / f"{name}.json").read_bytes()
@@ -98,13 +99,13 @@ def test_every_view_message_of_a_recording_is_valid(tmp_path: Path) -> None:
     for topic, schema in views.items():
         assert schema is not None and schema.encoding == "jsonschema"
         if topic != fx.TOPIC_COVERAGE:
-            assert schema.name in fx.FOXGLOVE_SCHEMAS
+            assert schema.name in FOXGLOVE_SCHEMAS
             assert schema.data == fx.foxglove_schema(schema.name).data
     counted = 0
     with open(path, "rb") as f:
         for schema, channel, message in make_reader(f).iter_messages(topics=sorted(views)):
             doc = json.loads(message.data)
-            if schema.name in fx.FOXGLOVE_SCHEMAS:
+            if schema.name in FOXGLOVE_SCHEMAS:
                 assert violations(doc, load_schema(schema.name)) == [], channel.topic
                 counted += 1
     assert counted > 500

@@ -4,9 +4,7 @@ topics.
 Pure: :class:`FoxgloveViews` takes decoded messages (with their topic and log time) and
 returns the view messages to write; it knows nothing of files or Zenoh.
 :class:`FoxgloveSink` wraps a recording sink and writes the views as the raw messages go
-by. The schemas are Foxglove's own JSON Schema files (``foxglove_schemas/``, MIT,
-copied verbatim: Foxglove renders a channel only when its schema name is exactly the
-file's title), loaded with :mod:`importlib.resources`.
+by. The messages' shapes are :mod:`groundstation.recording.foxglove_messages`.
 
 Channels (frame ``map`` = the mission's east-north frame; one drone per mission):
 
@@ -33,14 +31,37 @@ pose and transform with every DroneState.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
 from dataclasses import dataclass
-from functools import cache
-from importlib import resources
 from typing import Any
 
 import msgspec
 
+from groundstation.recording.foxglove_messages import (
+    BELIEVED_COLOR,
+    DRONE_FRAME,
+    ESTIMATE_COLOR,
+    FOOTPRINT_COLOR,
+    FRAME_TRANSFORM,
+    LOG,
+    LOG_INFO,
+    LOG_WARNING,
+    MAP_FRAME,
+    NS_PER_S,
+    OPTIMAL_COLOR,
+    POSE_IN_FRAME,
+    POSES_IN_FRAME,
+    SCENE_UPDATE,
+    TRUE_COLOR,
+    footprint_radius,
+    foxglove_schema,
+    line_loop,
+    pose,
+    scene_entity,
+    scene_update,
+    sphere,
+    stamp,
+    yaw_quaternion,
+)
 from groundstation.recording.topics import LivelinessChange
 from groundstation.recording.writer import (
     FinishOnExit,
@@ -54,15 +75,6 @@ from shared.geometry import smallest_enclosing_circle
 from shared.keys import chunks_after_prefix
 from shared.messages import DroneEstimate, DroneState, LogRecord, Truth, decode
 
-POSE_IN_FRAME = "foxglove.PoseInFrame"
-POSES_IN_FRAME = "foxglove.PosesInFrame"
-FRAME_TRANSFORM = "foxglove.FrameTransform"
-SCENE_UPDATE = "foxglove.SceneUpdate"
-LOG = "foxglove.Log"
-FOXGLOVE_SCHEMAS = (POSE_IN_FRAME, POSES_IN_FRAME, FRAME_TRANSFORM, SCENE_UPDATE, LOG)
-
-MAP_FRAME = "map"
-DRONE_FRAME = "drone"
 VIEW_PREFIX = "/viz/"
 TOPIC_POSE = "/viz/drone/pose"
 TOPIC_TF = "/viz/tf"
@@ -72,27 +84,11 @@ TOPIC_ESTIMATED_TARGETS = "/viz/targets/estimated"
 TOPIC_CIRCLES = "/viz/circles"
 TOPIC_COVERAGE = "/viz/coverage"
 TOPIC_LOG = "/viz/log"
-
-_NS = 1_000_000_000
-LINE_LOOP = 1
-LOG_INFO = 2
-LOG_WARNING = 3
-CIRCLE_SEGMENTS = 72
 TARGET_SIZE_M = 0.3
 
 
 def is_view_topic(topic: str) -> bool:
     return topic.startswith(VIEW_PREFIX)
-
-
-@cache
-def foxglove_schema(name: str) -> RawSchema:
-    """Foxglove's JSON Schema ``name`` (e.g. ``foxglove.Log``), byte for byte."""
-    if name not in FOXGLOVE_SCHEMAS:
-        raise KeyError(f"no Foxglove schema {name!r}; known: {', '.join(FOXGLOVE_SCHEMAS)}")
-    files = resources.files("groundstation.recording") / "foxglove_schemas"
-    data = (files / f"{name}.json").read_bytes()
-    return RawSchema(name=name, data=data)
 
 
 class CoverageView(msgspec.Struct, frozen=True):
@@ -124,99 +120,6 @@ class View:
     log_time: int
 
 
-def stamp(ns: int) -> dict[str, int]:
-    ns = max(0, ns)
-    return {"sec": ns // _NS, "nsec": ns % _NS}
-
-
-def yaw_quaternion(heading_rad: float) -> dict[str, float]:
-    half = 0.5 * heading_rad
-    return {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)}
-
-
-_IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
-
-
-def _pose(x: float, y: float, z: float, q: dict[str, float] = _IDENTITY) -> dict[str, Any]:
-    return {"position": {"x": x, "y": y, "z": z}, "orientation": q}
-
-
-def _color(r: float, g: float, b: float, a: float = 1.0) -> dict[str, float]:
-    return {"r": r, "g": g, "b": b, "a": a}
-
-
-def circle_points(x: float, y: float, r: float, z: float = 0.0) -> list[dict[str, float]]:
-    n = CIRCLE_SEGMENTS
-    return [
-        {
-            "x": x + r * math.cos(2 * math.pi * k / n),
-            "y": y + r * math.sin(2 * math.pi * k / n),
-            "z": z,
-        }
-        for k in range(n)
-    ]
-
-
-def line_loop(
-    x: float, y: float, r: float, color: dict[str, float], thickness: float = 0.05
-) -> dict[str, Any]:
-    return {
-        "type": LINE_LOOP,
-        "pose": _pose(0.0, 0.0, 0.0),
-        "thickness": thickness,
-        "scale_invariant": False,
-        "points": circle_points(x, y, r),
-        "color": color,
-        "colors": [],
-        "indices": [],
-    }
-
-
-def sphere(x: float, y: float, z: float, size: float, color: dict[str, float]) -> dict[str, Any]:
-    return {"pose": _pose(x, y, z), "size": {"x": size, "y": size, "z": size}, "color": color}
-
-
-def scene_entity(
-    ident: str,
-    t_ns: int,
-    *,
-    spheres: Iterable[dict[str, Any]] = (),
-    lines: Iterable[dict[str, Any]] = (),
-    metadata: dict[str, str] | None = None,
-) -> dict[str, Any]:
-    return {
-        "timestamp": stamp(t_ns),
-        "frame_id": MAP_FRAME,
-        "id": ident,
-        "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": False,
-        "metadata": [{"key": k, "value": v} for k, v in (metadata or {}).items()],
-        "arrows": [],
-        "cubes": [],
-        "spheres": list(spheres),
-        "cylinders": [],
-        "lines": list(lines),
-        "triangles": [],
-        "texts": [],
-        "models": [],
-    }
-
-
-def scene_update(entities: Iterable[dict[str, Any]]) -> dict[str, Any]:
-    return {"deletions": [], "entities": list(entities)}
-
-
-def footprint_radius(z: float, camera_fov_rad: float) -> float:
-    return max(z, 0.0) * math.tan(0.5 * camera_fov_rad)
-
-
-TRUE_COLOR = _color(0.1, 0.7, 0.2)
-ESTIMATE_COLOR = _color(0.95, 0.55, 0.1, 0.8)
-FOOTPRINT_COLOR = _color(0.2, 0.5, 1.0)
-OPTIMAL_COLOR = _color(0.9, 0.1, 0.1)
-BELIEVED_COLOR = _color(0.95, 0.55, 0.1, 0.6)
-
-
 class FoxgloveViews:
     """Turns a mission's messages into Foxglove view messages (see the module doc)."""
 
@@ -232,8 +135,8 @@ class FoxgloveViews:
     ) -> None:
         self.mission = mission
         self.camera_fov_rad = camera_fov_rad
-        self.scene_period_ns = round(scene_period_s * _NS)
-        self.path_period_ns = round(path_period_s * _NS)
+        self.scene_period_ns = round(scene_period_s * NS_PER_S)
+        self.path_period_ns = round(path_period_s * NS_PER_S)
         self.path_points = max(2, path_points)
         self.path_min_step_m = path_min_step_m
         self._truth: dict[str, tuple[float, float]] = {}
@@ -308,7 +211,7 @@ class FoxgloveViews:
                 TOPIC_POSE,
                 POSE_IN_FRAME,
                 log_time,
-                {"timestamp": t, "frame_id": MAP_FRAME, "pose": _pose(x, y, z, q)},
+                {"timestamp": t, "frame_id": MAP_FRAME, "pose": pose(x, y, z, q)},
             ),
             self._view(
                 TOPIC_TF,
@@ -326,7 +229,7 @@ class FoxgloveViews:
         self._extend_path(x, y, z, state.heading_rad)
         if log_time >= self._next_path:
             self._next_path = log_time + self.path_period_ns
-            poses = [_pose(px, py, pz, yaw_quaternion(ph)) for px, py, pz, ph in self._path]
+            poses = [pose(px, py, pz, yaw_quaternion(ph)) for px, py, pz, ph in self._path]
             views.append(
                 self._view(
                     TOPIC_PATH,
