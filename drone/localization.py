@@ -16,8 +16,7 @@ covariance) is read from it; below ``min_spread_m`` no estimate is reported.
 
 Optional refinement: a filterpy ExtendedKalmanFilter per target (state [sₓ, s_y], static,
 measurement d = |p − s|), started from the least-squares fix once the geometry is good.
-``bench/localization.py`` measures both; see /work/notes/core-findings.md for which is
-better and why.
+``python -m bench localization`` measures both (error and time per fix).
 """
 
 from __future__ import annotations

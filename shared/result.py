@@ -107,24 +107,13 @@ def mission_result(
     if confidence is not None and not 0.0 <= _finite("confidence", confidence) <= 1.0:
         raise ResultError("confidence", confidence, "must be in [0, 1]")
     _nonneg("final_time_s", final_time_s)
-    if len(final_position) != 3:
-        raise ResultError("final_position", final_position, "must be [x, y, z]")
-    x, y, z = (_finite("final_position", v) for v in final_position)
-    if z < 0:
-        raise ResultError("final_position", list(final_position), "altitude must be >= 0")
+    x, y, z = _position(final_position)
     fov = _finite("camera_fov_rad", camera_fov_rad)
     if not 0 < fov < math.pi:
         raise ResultError("camera_fov_rad", camera_fov_rad, "must be in (0, π)")
     if not isinstance(strategy, str) or not strategy:
         raise ResultError("strategy", strategy, "must be a non-empty string")
-    if len(final_targets) == 0:
-        raise ResultError("final_targets", final_targets, "need at least one target")
-    targets: list[tuple[float, float]] = []
-    for index, target in enumerate(final_targets):
-        if len(target) != 2:
-            raise ResultError(f"final_targets[{index}]", target, "must be [x, y]")
-        where = f"final_targets[{index}]"
-        targets.append((_finite(where, target[0]), _finite(where, target[1])))
+    targets = _targets(final_targets)
 
     radius = max(math.hypot(tx - x, ty - y) for tx, ty in targets)
     optimum = smallest_enclosing_circle(targets)
@@ -151,6 +140,27 @@ def mission_result(
         footprint_ratio_mean=_maybe(view[1]),
         footprint_ratio_max=_maybe(view[2]),
     )
+
+
+def _position(final_position: Sequence[float]) -> tuple[float, float, float]:
+    if len(final_position) != 3:
+        raise ResultError("final_position", final_position, "must be [x, y, z]")
+    x, y, z = (_finite("final_position", v) for v in final_position)
+    if z < 0:
+        raise ResultError("final_position", list(final_position), "altitude must be >= 0")
+    return x, y, z
+
+
+def _targets(final_targets: Sequence[Sequence[float]]) -> list[tuple[float, float]]:
+    if len(final_targets) == 0:
+        raise ResultError("final_targets", final_targets, "need at least one target")
+    targets: list[tuple[float, float]] = []
+    for index, target in enumerate(final_targets):
+        if len(target) != 2:
+            raise ResultError(f"final_targets[{index}]", target, "must be [x, y]")
+        where = f"final_targets[{index}]"
+        targets.append((_finite(where, target[0]), _finite(where, target[1])))
+    return targets
 
 
 def _maybe(value: float | None) -> float | None:

@@ -319,38 +319,44 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
         "skipped_topics": data.skipped,
         "truth": tl is not None,
     }
-    settle = t_conv
     if tl is not None:
-        within = time_within(tl)
-        result["time_within_10pct_s"] = within
+        result.update(_truth_metrics(data, span, tl, t_conv))
+    return result
+
+
+def _truth_metrics(
+    data: MissionData, span: Span | None, tl: Timeline, t_conv: float | None
+) -> dict[str, Any]:
+    """The metrics that need the truth (``tl``), counted from convergence when it came,
+    else from the first time within 10 %."""
+    within = time_within(tl)
+    settle = t_conv if t_conv is not None else within
+    finite = np.isfinite(tl.ratio)
+    w = tl.weights
+    centre_error = np.hypot(tl.drone[:, 0] - tl.optimal[:, 0], tl.drone[:, 1] - tl.optimal[:, 1])
+    out: dict[str, Any] = {
+        "time_within_10pct_s": within,
         # the timeline counts from the start already
-        result["time_to_coverage_s"] = time_to_coverage(
-            tl.t, tl.drone, tl.targets, data.camera_fov_rad
-        )
-        settle = t_conv if t_conv is not None else within
-        result["final"] = final_state(tl)
-        finite = np.isfinite(tl.ratio)
-        result["ratio"] = {
+        "time_to_coverage_s": time_to_coverage(tl.t, tl.drone, tl.targets, data.camera_fov_rad),
+        "final": final_state(tl),
+        "ratio": {
             "final": _num(tl.ratio[-1]),
             "min": _num(tl.ratio[finite].min()) if finite.any() else None,
             "after_convergence": _stats(after(tl.t, tl.ratio, settle)),
-        }
-        w = tl.weights
-        result["coverage_share"] = (
+        },
+        "coverage_share": (
             float((w * tl.covered).sum() / w.sum()) if w.sum() > 0 else (float(tl.covered[-1]))
-        )
-        centre_error = np.hypot(
-            tl.drone[:, 0] - tl.optimal[:, 0], tl.drone[:, 1] - tl.optimal[:, 1]
-        )
-        result["tracking_error_m"] = _stats(after(tl.t, centre_error, settle))
-        et, err = estimate_errors(data, span)
-        if len(et):
-            result["estimate_error_m"] = {
-                "after_convergence": _stats(after(et, err, settle)),
-                "overall": _stats(err),
-                "final": _num(err[-1]),
-            }
-    return result
+        ),
+        "tracking_error_m": _stats(after(tl.t, centre_error, settle)),
+    }
+    et, err = estimate_errors(data, span)
+    if len(et):
+        out["estimate_error_m"] = {
+            "after_convergence": _stats(after(et, err, settle)),
+            "overall": _stats(err),
+            "final": _num(err[-1]),
+        }
+    return out
 
 
 def final_state(tl: Timeline) -> dict[str, Any]:

@@ -86,33 +86,14 @@ def rerun(
     key = "strategy" if strategy is not None else "[drone] strategy"
     tracker = make_strategy(strategy or scenario.drone.strategy, scenario, key).make_tracker()
     ids = sorted(b for b, s in data.beacons.items() if len(s.rssi_t))
-    index = {b: i for i, b in enumerate(ids)}
-    if ids:
-        ev_t = np.concatenate([np.asarray(data.beacons[b].rssi_t) for b in ids])
-        ev_b = np.concatenate(
-            [np.full(len(data.beacons[b].rssi_t), index[b], dtype=np.int64) for b in ids]
-        )
-        ev_v = np.concatenate([np.asarray(data.beacons[b].rssi_dbm) for b in ids])
-        order = np.argsort(ev_t, kind="stable")
-        ev_t, ev_b, ev_v = ev_t[order], ev_b[order], ev_v[order]
-    else:
-        ev_t = ev_v = np.empty(0)
-        ev_b = np.empty(0, dtype=np.int64)
-    st = np.asarray(data.state_t)
-    sorder = np.argsort(st, kind="stable")
-    st = st[sorder]
-    sx, sy, sz, sh = (
-        np.asarray(a)[sorder]
-        for a in (data.state_x, data.state_y, data.state_z, data.state_heading)
-    )
+    ev_t, ev_b, ev_v = _readings(data, ids)
+    st, sx, sy, sz, sh = _states(data)
     evaluate = set(evenly_spaced(len(st), max_points).tolist())
     truth = _truth_lookup(data, ids)
     altitude = scenario.drone.altitude_m
     dropped: dict[str, int] = {}
     j = 0
-    out_t: list[float] = []
-    out_err: list[float] = []
-    out_share: list[float] = []
+    out: list[tuple[float, float, float]] = []  # t, mean error, share placed
     final: dict[str, float | None] = {}
     for k in range(len(st)):
         t = float(st[k])
@@ -133,20 +114,41 @@ def rerun(
             continue
         errors = _errors(tracker, ranges.keys(), truth, t)
         placed = [e for e in errors.values() if e is not None]
-        out_t.append(t)
-        out_err.append(float(np.mean(placed)) if placed else np.nan)
-        out_share.append(len(placed) / len(ranges) if ranges else 0.0)
+        mean = float(np.mean(placed)) if placed else np.nan
+        out.append((t, mean, len(placed) / len(ranges) if ranges else 0.0))
         final = errors
     recorded_t, recorded_error = estimate_errors(data, max_points=max_points)
+    table = np.asarray(out, dtype=np.float64).reshape(-1, 3)
     return RerunResult(
-        t=np.asarray(out_t),
-        mean_error=np.asarray(out_err),
-        placed_share=np.asarray(out_share),
+        t=table[:, 0],
+        mean_error=table[:, 1],
+        placed_share=table[:, 2],
         final_errors=final,
         recorded_t=recorded_t,
         recorded_error=recorded_error,
         dropped=dropped,
     )
+
+
+def _readings(data: MissionData, ids: list[str]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every RSSI reading of ``ids`` in time order: times, beacon indices, dBm."""
+    if not ids:
+        return np.empty(0), np.empty(0, dtype=np.int64), np.empty(0)
+    ev_t = np.concatenate([np.asarray(data.beacons[b].rssi_t) for b in ids])
+    ev_b = np.concatenate(
+        [np.full(len(data.beacons[b].rssi_t), i, dtype=np.int64) for i, b in enumerate(ids)]
+    )
+    ev_v = np.concatenate([np.asarray(data.beacons[b].rssi_dbm) for b in ids])
+    order = np.argsort(ev_t, kind="stable")
+    return ev_t[order], ev_b[order], ev_v[order]
+
+
+def _states(data: MissionData) -> tuple[np.ndarray, ...]:
+    """The drone's states in time order: t, x, y, z, heading."""
+    st = np.asarray(data.state_t)
+    order = np.argsort(st, kind="stable")
+    rest = (data.state_x, data.state_y, data.state_z, data.state_heading)
+    return (st[order], *(np.asarray(a)[order] for a in rest))
 
 
 Lookup = dict[str, tuple[np.ndarray, np.ndarray]]

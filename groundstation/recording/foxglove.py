@@ -298,6 +298,16 @@ class FoxgloveViews:
                     ),
                 )
             )
+        entities = self._circles(t_ns, x, y, foot, optimal)
+        views.append(self._view(TOPIC_CIRCLES, SCENE_UPDATE, log_time, scene_update(entities)))
+        views.append(self._coverage(state, foot, optimal, log_time))
+        return views
+
+    def _circles(
+        self, t_ns: int, x: float, y: float, foot: float, optimal: tuple[float, float, float] | None
+    ) -> list[dict[str, Any]]:
+        """The footprint, optimal and believed circles as line-loop entities."""
+        estimate = self._estimate
         entities = [
             scene_entity(
                 "circles/footprint",
@@ -325,9 +335,7 @@ class FoxgloveViews:
                     lines=[line_loop(cx, cy, estimate.radius_m, BELIEVED_COLOR)],
                 )
             )
-        views.append(self._view(TOPIC_CIRCLES, SCENE_UPDATE, log_time, scene_update(entities)))
-        views.append(self._coverage(state, foot, optimal, log_time))
-        return views
+        return entities
 
     def _coverage(
         self,
