@@ -40,6 +40,7 @@ from groundstation.experiments.common import (
     md_table,
     num,
     pct,
+    select,
 )
 from groundstation.experiments.executor import Runner
 from groundstation.experiments.runs import STRATEGIES
@@ -83,13 +84,7 @@ class ChannelData:
     outcomes: tuple[ChannelOutcome, ...]
 
     def of(self, strategy: str, channel: str, m: int | None = None) -> list[ChannelOutcome]:
-        return [
-            o
-            for o in self.outcomes
-            if o.task.strategy == strategy
-            and o.task.channel == channel
-            and (m is None or o.task.m == m)
-        ]
+        return select(self.outcomes, strategy, m, channel=channel)
 
     def summary(self, strategy: str, channel: str, m: int | None = None) -> ChannelSummary:
         return summarize(self.of(strategy, channel, m))

@@ -11,10 +11,10 @@ Percentiles are :func:`shared.stats.percentile` (linear interpolation, numpy's d
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Generic, TypeVar
+from typing import TYPE_CHECKING, Any, Generic, Protocol, TypeVar
 
 from shared.errors import RangecoverError
 from shared.stats import percentile
@@ -65,6 +65,35 @@ class Section:
 
 
 # --- numbers and Markdown -------------------------------------------------------------
+
+
+class _Task(Protocol):
+    @property
+    def strategy(self) -> str: ...
+    @property
+    def m(self) -> int: ...
+
+
+class _Outcome(Protocol):
+    @property
+    def task(self) -> _Task: ...
+
+
+OutcomeT = TypeVar("OutcomeT", bound=_Outcome)
+
+
+def select(
+    outcomes: Iterable[OutcomeT], strategy: str, m: int | None = None, **task: object
+) -> list[OutcomeT]:
+    """The outcomes of ``strategy`` (with ``m`` targets, any when None) whose task holds
+    the values of ``task`` (``sigma_db=2.0``)."""
+    return [
+        o
+        for o in outcomes
+        if o.task.strategy == strategy
+        and (m is None or o.task.m == m)
+        and all(getattr(o.task, k) == v for k, v in task.items())
+    ]
 
 
 def median(values: Sequence[float]) -> float:

@@ -22,6 +22,7 @@ from groundstation.experiments.common import (
     md_table,
     num,
     pct,
+    select,
 )
 from groundstation.experiments.executor import Runner
 from groundstation.experiments.runs import (
@@ -67,13 +68,7 @@ class NoiseData:
     outcomes: tuple[StaticOutcome, ...]
 
     def of(self, strategy: str, sigma: float, m: int | None = None) -> list[StaticOutcome]:
-        return [
-            o
-            for o in self.outcomes
-            if o.task.strategy == strategy
-            and o.task.sigma_db == sigma
-            and (m is None or o.task.m == m)
-        ]
+        return select(self.outcomes, strategy, m, sigma_db=sigma)
 
     def summary(self, strategy: str, sigma: float, m: int | None = None) -> StaticSummary:
         return summarize(self.of(strategy, sigma, m))

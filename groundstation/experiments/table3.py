@@ -24,6 +24,7 @@ from groundstation.experiments.common import (
     md_table,
     num,
     pct,
+    select,
     xy,
 )
 from groundstation.experiments.executor import Runner
@@ -81,9 +82,7 @@ class Table3Data:
     outcomes: tuple[StaticOutcome, ...]
 
     def of(self, strategy: str, m: int | None = None) -> list[StaticOutcome]:
-        return [
-            o for o in self.outcomes if o.task.strategy == strategy and (m is None or o.task.m == m)
-        ]
+        return select(self.outcomes, strategy, m)
 
     def summary(self, strategy: str, m: int | None = None) -> StaticSummary:
         return summarize(self.of(strategy, m))

@@ -64,10 +64,10 @@ from groundstation.recording.foxglove_messages import (
 )
 from groundstation.recording.topics import LivelinessChange
 from groundstation.recording.writer import (
-    FinishOnExit,
     RawSchema,
     SchemaSource,
     Sink,
+    Wrapper,
     schema_name_and_data,
 )
 from shared.errors import MessageError
@@ -398,20 +398,15 @@ VIEWED_TYPES: tuple[type[msgspec.Struct], ...] = (
 )
 
 
-class FoxgloveSink(FinishOnExit):
+class FoxgloveSink(Wrapper):
     """A sink that writes every message to ``inner`` and, beside it, its Foxglove views.
 
     Only the types that have views are decoded again (not the RSSI samples, the bulk).
     """
 
     def __init__(self, inner: Sink, views: FoxgloveViews) -> None:
-        self.inner = inner
+        super().__init__(inner)
         self.views = views
-        self.path = inner.path
-
-    @property
-    def messages(self) -> int:
-        return self.inner.messages
 
     def write(
         self,
@@ -421,7 +416,7 @@ class FoxgloveSink(FinishOnExit):
         log_time: int,
         publish_time: int,
     ) -> None:
-        self.inner.write(topic, schema_type, payload, log_time, publish_time)
+        super().write(topic, schema_type, payload, log_time, publish_time)
         if schema_type in VIEWED_TYPES:
             assert isinstance(schema_type, type)
             try:
@@ -432,15 +427,3 @@ class FoxgloveSink(FinishOnExit):
                 self.inner.write(
                     view.topic, view.schema, view.payload, view.log_time, view.log_time
                 )
-
-    def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        self.inner.add_metadata(name, data)
-
-    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
-        self.inner.add_attachment(name, media_type, data, log_time)
-
-    def topics(self) -> list[str]:
-        return self.inner.topics()
-
-    def finish(self) -> None:
-        self.inner.finish()

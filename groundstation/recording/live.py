@@ -16,22 +16,21 @@ from pathlib import Path
 
 import foxglove
 from groundstation.recording.writer import (
-    FinishOnExit,
     RecordingError,
     SchemaSource,
     Sink,
+    Wrapper,
     schema_name_and_data,
 )
 
 SERVER_NAME = "rangecover"
 
 
-class LiveSink(FinishOnExit):
+class LiveSink(Wrapper):
     """``inner`` (the file) plus the same messages on a Foxglove WebSocket server."""
 
     def __init__(self, inner: Sink, port: int, host: str = "127.0.0.1") -> None:
-        self.inner = inner
-        self.path: Path = inner.path
+        super().__init__(inner)
         self.host = host
         self.context = foxglove.Context()
         try:
@@ -52,10 +51,6 @@ class LiveSink(FinishOnExit):
         port: int = self.server.port
         return port
 
-    @property
-    def messages(self) -> int:
-        return self.inner.messages
-
     def write(
         self,
         topic: str,
@@ -64,7 +59,7 @@ class LiveSink(FinishOnExit):
         log_time: int,
         publish_time: int,
     ) -> None:
-        self.inner.write(topic, schema_type, payload, log_time, publish_time)
+        super().write(topic, schema_type, payload, log_time, publish_time)
         channel = self._channels.get(topic) or self._channel(topic, schema_type)
         channel.log(payload, log_time=log_time)
 
@@ -82,18 +77,9 @@ class LiveSink(FinishOnExit):
                 self._channels[topic] = channel
             return channel
 
-    def add_metadata(self, name: str, data: dict[str, str]) -> None:
-        self.inner.add_metadata(name, data)
-
-    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
-        self.inner.add_attachment(name, media_type, data, log_time)
-
-    def topics(self) -> list[str]:
-        return self.inner.topics()
-
     def finish(self) -> None:
         try:
-            self.inner.finish()
+            super().finish()
         finally:
             with self._lock:
                 if not self._stopped:

@@ -134,6 +134,40 @@ class FinishOnExit:
         self.finish()
 
 
+class Wrapper(FinishOnExit):
+    """A sink around ``inner``: all it does not override goes straight to ``inner``."""
+
+    def __init__(self, inner: Sink) -> None:
+        self.inner = inner
+        self.path: Path = inner.path
+
+    @property
+    def messages(self) -> int:
+        return self.inner.messages
+
+    def write(
+        self,
+        topic: str,
+        schema_type: SchemaSource,
+        payload: bytes,
+        log_time: int,
+        publish_time: int,
+    ) -> None:
+        self.inner.write(topic, schema_type, payload, log_time, publish_time)
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self.inner.add_metadata(name, data)
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int) -> None:
+        self.inner.add_attachment(name, media_type, data, log_time)
+
+    def topics(self) -> list[str]:
+        return self.inner.topics()
+
+    def finish(self) -> None:
+        self.inner.finish()
+
+
 class McapSink(FinishOnExit):
     """Writes messages to an MCAP file; one channel per topic, one schema per type."""
 
