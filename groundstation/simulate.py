@@ -31,7 +31,7 @@ from beacon.motion import Motion, motion_for
 from beacon.rssi_source import SimulatedRssi
 from drone.core import Decision, DroneCore, Mode
 from drone.safety import fence_of, limit_command, limits_of
-from drone.vehicle import Pose, Unicycle
+from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.coverage import time_to_coverage, view_figures
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.result import MissionResult, mission_result, result_json
@@ -81,6 +81,43 @@ class SimulationRun:
         return EXIT_OK if ok else EXIT_GOAL_FAILED
 
 
+class _Beacons:
+    """The simulated beacons: each sample of the radio rate, heard where the drone is at
+    that instant, goes to the core (and to ``readings`` when recorded)."""
+
+    def __init__(
+        self, scenario: Scenario, motions: Sequence[Motion], core: DroneCore, vehicle: Unicycle
+    ) -> None:
+        self.at = vehicle.pose.xyz()
+        seed = scenario.mission.seed
+        self.sources = [
+            SimulatedRssi.for_beacon(scenario.radio, seed, i, m, lambda: self.at)
+            for i, m in enumerate(motions)
+        ]
+        self.ids = scenario.beacon_ids()
+        self.core = core
+        self.rate = scenario.radio.rate_hz
+        self.next = 0
+        self.readings: list[tuple[float, ...]] | None = None
+
+    def until(
+        self, limit_ns: int, vehicle: Unicycle, flown: VehicleCommand | None, t_ns: int
+    ) -> None:
+        """Every sample due up to ``limit_ns``, heard along ``flown`` from ``t_ns`` (None:
+        where the vehicle is)."""
+        while (s_ns := round(self.next * _NS / self.rate)) <= limit_ns:
+            pose = vehicle.pose if flown is None else vehicle.predict(flown, (s_ns - t_ns) / _NS)
+            self.at = pose.xyz()
+            t = s_ns / _NS
+            for k, (ident, source) in enumerate(zip(self.ids, self.sources, strict=True)):
+                rssi = source.read(t)
+                if rssi is not None:
+                    self.core.observe(ident, rssi, t)
+                    if self.readings is not None:
+                        self.readings.append((t, k, *self.at, rssi))
+            self.next += 1
+
+
 def simulate(
     scenario: Scenario,
     strategy: str | None = None,
@@ -91,47 +128,22 @@ def simulate(
     """Simulate ``scenario`` (``strategy`` overrides ``[drone] strategy``)."""
     core = core_factory(scenario, strategy)
     core.command("start")
-    drone = scenario.drone
-    vehicle = Unicycle.for_drone(drone)
-    seed = scenario.mission.seed
+    vehicle = Unicycle.for_drone(scenario.drone)
     motions = [motion_for(b) for b in scenario.beacons]
-    radio_at: list[tuple[float, float, float]] = [vehicle.pose.xyz()]
-    sources = [
-        SimulatedRssi.for_beacon(scenario.radio, seed, i, m, lambda: radio_at[0])
-        for i, m in enumerate(motions)
-    ]
-    ids = scenario.beacon_ids()
+    beacons = _Beacons(scenario, motions, core, vehicle)
+    beacons.readings = [] if record_readings else None
     fence = fence_of(scenario.geofence)
-    limits = limits_of(drone)
+    limits = limits_of(scenario.drone)
 
     dt_ns = round(scenario.mission.dt_s * _NS)
     dt_s = dt_ns / _NS
     n_steps = math.floor(scenario.mission.duration_s * _NS / dt_ns + 1e-9)
-    rate = scenario.radio.rate_hz
     duration = scenario.mission.duration_s
     every = max(1, n_steps // 100)
 
-    def sample(j: int) -> int:
-        return round(j * _NS / rate)
-
-    readings: list[tuple[float, ...]] | None = [] if record_readings else None
-
-    def emit(t_ns: int, position: tuple[float, float, float]) -> None:
-        radio_at[0] = position
-        t = t_ns / _NS
-        for k, (ident, source) in enumerate(zip(ids, sources, strict=True)):
-            rssi = source.read(t)
-            if rssi is not None:
-                core.observe(ident, rssi, t)
-                if readings is not None:
-                    readings.append((t, k, *position, rssi))
-
     rows: list[tuple[float, Pose, Decision, tuple[float, float, float]]] = []
-    j = 0
     stop_time: float | None = None
-    while (s_ns := sample(j)) <= 0:
-        emit(s_ns, vehicle.pose.xyz())
-        j += 1
+    beacons.until(0, vehicle, None, 0)
     for i in range(n_steps + 1):
         t_ns = i * dt_ns
         t = t_ns / _NS
@@ -147,16 +159,13 @@ def simulate(
             progress(t, duration)
         if (decision.goal_reached and not core.mobile) or i == n_steps:
             break
-        next_ns = t_ns + dt_ns
-        while (s_ns := sample(j)) <= next_ns:
-            emit(s_ns, vehicle.predict(flown, (s_ns - t_ns) / _NS).xyz())
-            j += 1
+        beacons.until(t_ns + dt_ns, vehicle, flown, t_ns)
         vehicle.apply(flown, dt_s)
 
     run = _record(scenario, core, rows, motions, stop_time)
-    if readings is None:
+    if beacons.readings is None:
         return run
-    return replace(run, readings=np.array(readings, dtype=np.float64).reshape(-1, 6))
+    return replace(run, readings=np.array(beacons.readings, dtype=np.float64).reshape(-1, 6))
 
 
 def _record(
