@@ -120,7 +120,8 @@ _FIELD = re.compile(r"Object (contains unknown|missing required) field `(.*)`")
 
 def explain(error: msgspec.ValidationError, data: object, kind: type, source: str) -> ScenarioError:
     """The one-line error of a failed :func:`convert`."""
-    text, at = (_AT.fullmatch(str(error)) or _AT.fullmatch("")).groups()  # type: ignore[union-attr]
+    match = _AT.fullmatch(str(error))  # the pattern matches any text
+    text, at = match.groups() if match else ("", "")
     path: Path = tuple(name or int(index) for name, index in _STEP.findall(at or ""))
     cause = error.__cause__
     if isinstance(cause, Broken):
