@@ -165,52 +165,46 @@ def _nested(settings: Mapping[str, object]) -> dict[str, Any]:
     return out
 
 
-class _Acl:
-    """Zenoh's access control document, built rule by rule."""
+def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
+    rules: list[dict[str, Any]] = []
+    subjects: list[dict[str, Any]] = []
+    policies: list[dict[str, Any]] = []
+    both = ["ingress", "egress"]
 
-    def __init__(self) -> None:
-        self.rules: list[dict[str, Any]] = []
-        self.subjects: list[dict[str, Any]] = []
-        self.policies: list[dict[str, Any]] = []
-
-    def allow(self, rule_id: str, messages: list[str], keys: list[str], flows: list[str]) -> str:
-        rule = {"id": rule_id, "permission": "allow", "messages": messages, "flows": flows}
-        self.rules.append({**rule, "key_exprs": keys})
+    def allow(rule_id: str, messages: list[str], key_exprs: list[str], flows: list[str]) -> str:
+        rules.append(
+            {
+                "id": rule_id,
+                "permission": "allow",
+                "messages": messages,
+                "flows": flows,
+                "key_exprs": key_exprs,
+            }
+        )
         return rule_id
 
-    def policy(self, device: Device, rules: list[str]) -> None:
-        self.subjects.append({"id": device.cn, "cert_common_names": [device.cn]})
-        self.policies.append({"rules": rules, "subjects": [device.cn]})
-
-    def document(self) -> dict[str, Any]:
-        return {
-            "enabled": True,
-            "default_permission": "deny",
-            "rules": self.rules,
-            "subjects": self.subjects,
-            "policies": self.policies,
-        }
-
-
-_GROUNDSTATION_MESSAGES = [
-    "put",
-    "delete",
-    "declare_subscriber",
-    "query",
-    "reply",
-    "declare_queryable",
-    "liveliness_token",
-    "declare_liveliness_subscriber",
-    "liveliness_query",
-]
-
-
-def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
-    acl = _Acl()
-    allow = acl.allow
     # Ground station: everything of the mission (it records, queries cmd, replays).
-    gs_all = allow("gs-all", _GROUNDSTATION_MESSAGES, [mission_all(mission)], ["ingress", "egress"])
-    acl.policy(Device("groundstation", GROUNDSTATION), [gs_all])
+    gs = Device("groundstation", GROUNDSTATION)
+    subjects.append({"id": gs.cn, "cert_common_names": [gs.cn]})
+    gs_rules = [
+        allow(
+            "gs-all",
+            [
+                "put",
+                "delete",
+                "declare_subscriber",
+                "query",
+                "reply",
+                "declare_queryable",
+                "liveliness_token",
+                "declare_liveliness_subscriber",
+                "liveliness_query",
+            ],
+            [mission_all(mission)],
+            both,
+        )
+    ]
+    policies.append({"rules": gs_rules, "subjects": [gs.cn]})
 
     # A declared publisher sends only once the router has told it of a matching subscriber
     # (Zenoh 1.x writer-side filtering); a subscription such as the drone's
@@ -220,55 +214,86 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
     told_of_subscribers = allow(
         "told-of-subscribers", ["declare_subscriber"], [mission_all(mission)], ["egress"]
     )
-    acl.policy(Device("drone", drone), _drone_rules(acl, mission, drone, told_of_subscribers))
 
-    # Beacons: only their own keys.
-    for b in beacons:
-        dev = Device("beacon", b)
-        own = [beacon_all(mission, b), truth_beacon(mission, b), log(mission, "beacon", b)]
-        rules = [
-            allow(f"{dev.cn}-put", ["put"], own, ["ingress"]),
-            told_of_subscribers,
-            allow(
-                f"{dev.cn}-token", ["liveliness_token"], [alive(mission, "beacon", b)], ["ingress"]
-            ),
-            # A beacon follows the drone's true pose in simulation.
-            allow(
-                f"{dev.cn}-sub", ["declare_subscriber"], [truth_drone(mission, drone)], ["ingress"]
-            ),
-            allow(f"{dev.cn}-in", ["put"], [truth_drone(mission, drone)], ["egress"]),
-        ]
-        acl.policy(dev, rules)
-    return acl.document()
-
-
-def _drone_rules(acl: _Acl, mission: str, drone: str, told_of_subscribers: str) -> list[str]:
-    """The drone hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd."""
-    allow = acl.allow
-    rssi, beacons_alive = all_beacon_rssi(mission), all_alive_role(mission, "beacon")
-    puts = [
+    # Drone: hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd.
+    d = Device("drone", drone)
+    subjects.append({"id": d.cn, "cert_common_names": [d.cn]})
+    own = drone_all(mission, drone)
+    drone_puts = [
         drone_state(mission, drone),
         drone_estimate(mission, drone),
         truth_drone(mission, drone),
         log(mission, "drone", drone),
     ]
-    live = ["declare_liveliness_subscriber", "liveliness_query"]
-    return [
-        allow("drone-hear", ["declare_subscriber"], [rssi], ["ingress"]),
-        allow("drone-rssi-in", ["put"], [rssi], ["egress"]),
-        allow("drone-live-sub", live, [beacons_alive], ["ingress"]),
-        allow("drone-live-in", ["liveliness_token", "reply"], [beacons_alive], ["egress"]),
-        allow("drone-token", ["liveliness_token"], [alive(mission, "drone", drone)], ["ingress"]),
-        allow("drone-own", ["put"], puts, ["ingress"]),
-        told_of_subscribers,
+    drone_rules = [
+        allow("drone-hear", ["declare_subscriber"], [all_beacon_rssi(mission)], ["ingress"]),
+        allow("drone-rssi-in", ["put"], [all_beacon_rssi(mission)], ["egress"]),
         allow(
-            "drone-cmd", ["declare_queryable", "reply"], [drone_all(mission, drone)], ["ingress"]
+            "drone-live-sub",
+            ["declare_liveliness_subscriber", "liveliness_query"],
+            [all_alive_role(mission, "beacon")],
+            ["ingress"],
         ),
+        allow(
+            "drone-live-in",
+            ["liveliness_token", "reply"],
+            [all_alive_role(mission, "beacon")],
+            ["egress"],
+        ),
+        allow("drone-token", ["liveliness_token"], [alive(mission, "drone", drone)], ["ingress"]),
+        allow("drone-own", ["put"], drone_puts, ["ingress"]),
+        told_of_subscribers,
+        allow("drone-cmd", ["declare_queryable", "reply"], [own], ["ingress"]),
         allow("drone-cmd-in", ["query"], [drone_cmd(mission, drone)], ["egress"]),
         # --resume: a restarted drone asks the recorder for its own vehicle's last pose.
         allow("drone-resume", ["query"], [truth_drone(mission, drone)], ["ingress"]),
         allow("drone-resume-in", ["reply"], [truth_drone(mission, drone)], ["egress"]),
     ]
+    policies.append({"rules": drone_rules, "subjects": [d.cn]})
+
+    # Beacons: only their own keys.
+    for b in beacons:
+        dev = Device("beacon", b)
+        subjects.append({"id": dev.cn, "cert_common_names": [dev.cn]})
+        policies.append(
+            {
+                "rules": [
+                    allow(
+                        f"{dev.cn}-put",
+                        ["put"],
+                        [
+                            beacon_all(mission, b),
+                            truth_beacon(mission, b),
+                            log(mission, "beacon", b),
+                        ],
+                        ["ingress"],
+                    ),
+                    told_of_subscribers,
+                    allow(
+                        f"{dev.cn}-token",
+                        ["liveliness_token"],
+                        [alive(mission, "beacon", b)],
+                        ["ingress"],
+                    ),
+                    # A beacon follows the drone's true pose in simulation.
+                    allow(
+                        f"{dev.cn}-sub",
+                        ["declare_subscriber"],
+                        [truth_drone(mission, drone)],
+                        ["ingress"],
+                    ),
+                    allow(f"{dev.cn}-in", ["put"], [truth_drone(mission, drone)], ["egress"]),
+                ],
+                "subjects": [dev.cn],
+            }
+        )
+    return {
+        "enabled": True,
+        "default_permission": "deny",
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
+    }
 
 
 def router_config(
