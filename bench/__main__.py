@@ -9,6 +9,7 @@ to that benchmark (``python -m bench channel --seeds 5``).
 from __future__ import annotations
 
 import importlib
+import inspect
 import sys
 
 BENCHMARKS: dict[str, str] = {
@@ -16,6 +17,7 @@ BENCHMARKS: dict[str, str] = {
     "quality": "bench.quality",
     "strategies": "bench.strategies",
     "channel": "bench.channel",
+    "coverage_limit": "bench.coverage_limit",
     "step": "bench.step_time",
     "intake": "bench.intake",
     "strangers": "bench.strangers",
@@ -45,8 +47,12 @@ def main(argv: list[str]) -> int:
     for name in names:
         print(f"\n== {name} ==", flush=True)
         module = importlib.import_module(BENCHMARKS[name])
-        if options:
+        # A benchmark with options parses its own list (never this program's argv).
+        if inspect.signature(module.main).parameters:
             module.main(options)
+        elif options:
+            print(f"{name} takes no options (given {options})", file=sys.stderr)
+            return 2
         else:
             module.main()
     return 0

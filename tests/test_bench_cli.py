@@ -19,3 +19,19 @@ def test_channel_refuses_a_count_below_one(option: str, capsys: pytest.CaptureFi
         main(["channel", option, "0"])
     assert exc.value.code == 2
     assert f"{option}: 0: must be >= 1" in capsys.readouterr().err
+
+
+def test_a_benchmark_named_alone_parses_no_option(monkeypatch: pytest.MonkeyPatch) -> None:
+    # ``python -m bench channel``: the benchmark's parser sees [], not this program's argv
+    seen: list[list[str]] = []
+    import bench.channel
+
+    monkeypatch.setattr(bench.channel, "main", lambda argv=None: seen.append(argv))
+    monkeypatch.setattr("sys.argv", ["bench", "channel"])
+    assert main(["channel"]) == 0
+    assert seen == [[]]
+
+
+def test_options_to_a_benchmark_without_any_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["welzl", "--seeds", "2"]) == 2
+    assert "takes no options" in capsys.readouterr().err
