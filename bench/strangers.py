@@ -6,12 +6,15 @@ session on the same port puts well-formed RSSI samples of 10 000 made-up ids, 50
 50 ms: first without liveliness tokens (they must never join), then with a token for
 each of 10 000 more made-up ids (at most ``[drone] max_beacons`` = 2 000 of them may join:
 the worst an open network can do). Printed: the drone's resident memory (VmRSS) at the
-start, at its peak and at the end of each phase, and the drone's counts of what it
-refused.
+start, at its peak and at the end of each phase, and every ``--every-s`` through it; the
+drone's counts of what it refused, and the depths its output caches ended with
+(shared.cached: bounded in bytes, so the 2 000 members' estimates keep fewer samples).
+``--phase-s`` sets how long each phase floods (default 30 s).
 """
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import json
 import os
@@ -65,10 +68,15 @@ def _rss_mb(pid: int) -> float:
 
 
 def _phase(
-    session: zenoh.Session, clock: MissionClock, drone_pid: int, mission: str, prefix: str
+    session: zenoh.Session,
+    clock: MissionClock,
+    drone_pid: int,
+    mission: str,
+    prefix: str,
+    phase_s: float,
 ) -> list[float]:
     """RSS samples (MB), one a second, while the stranger floods ids ``<prefix>NNNNN``
-    for ``PHASE_S`` (holding a liveliness token for each when ``prefix`` is ``y``)."""
+    for ``phase_s`` (holding a liveliness token for each when ``prefix`` is ``y``)."""
     with contextlib.ExitStack() as stack:
         if prefix == "y":
             for n in range(IDS):
@@ -79,7 +87,7 @@ def _phase(
         rss = [_rss_mb(drone_pid)]
         seq = 0
         next_rss = time.monotonic() + 1.0
-        end = time.monotonic() + PHASE_S
+        end = time.monotonic() + phase_s
         while time.monotonic() < end:
             stamp = max(0, clock.now_ns())
             for n in range(PER_ROUND):
@@ -105,7 +113,13 @@ def _spawn(folder: Path, clock: MissionClock, endpoint: str, *args: str) -> subp
     )
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench strangers")
+    parser.add_argument("--phase-s", type=float, default=PHASE_S, help="flood per phase")
+    parser.add_argument("--every-s", type=int, default=5, help="memory printed every")
+    args = parser.parse_args(argv or [])
+    if args.phase_s <= 0 or args.every_s < 1:
+        parser.error("--phase-s must be > 0 and --every-s >= 1")
     endpoint = loopback_endpoint(free_loopback_port())
     clock = MissionClock.starting_in(2.0, TIME_SCALE)
     with tempfile.TemporaryDirectory(prefix="bench-strangers-") as tmp:
@@ -126,8 +140,12 @@ def main() -> None:
                     (f"{IDS} ids, no token", "x"),
                     (f"{IDS} ids, each with a token", "y"),
                 ):
-                    rss = _phase(session, clock, drone.pid, "strangers", prefix)
+                    rss = _phase(session, clock, drone.pid, "strangers", prefix, args.phase_s)
                     print(f"{name:<34} {rss[0]:>12.1f} {max(rss):>6.1f} {rss[-1]:>6.1f}")
+                    over = "  ".join(
+                        f"{t}s {mb:.0f}" for t, mb in enumerate(rss) if t % args.every_s == 0
+                    )
+                    print(f"  MB over time: {over}", flush=True)
             finally:
                 for process in (drone, beacons):
                     with contextlib.suppress(ProcessLookupError):
@@ -139,7 +157,11 @@ def main() -> None:
         print(
             f"drone: {stats['beacons']} members at the end, {stats['beacons_refused']} tokens"
             f" refused, rssi/not_member {dropped.get('rssi/not_member', 0)},"
-            f" beacon/overflow {dropped.get('beacon/overflow', 0)}"
+            f" beacon/overflow {dropped.get('beacon/overflow', 0)},"
+            f" rssi/overflow {dropped.get('rssi/overflow', 0)},"
+            f" rssi/superseded {dropped.get('rssi/superseded', 0)};"
+            f" output cache depths {stats['cache_depth']}, declared anew"
+            f" {stats['cache_resized']} times"
         )
 
 

@@ -23,28 +23,28 @@ Inputs, none of them worked on in a Zenoh callback:
 Outputs every tick (``dt_s`` of mission time, on a deadline loop): ``DroneState``,
 ``DroneEstimate`` and, in simulation, the true pose on ``truth/drone/<id>``. The drone
 never subscribes to the beacons' truth. The three are zenoh-ext advanced publishers that
-keep the last ``CACHE_WALL_S`` in a cache and send a heartbeat, so that a recorder cut
-off by a backhaul outage fetches what it missed when the link returns.
+keep the last ``CACHE_WALL_S`` in a cache of at most ``CACHE_BUDGET_BYTES`` each
+(shared.cached) and send a heartbeat, so that a recorder cut off by a backhaul outage
+fetches what it missed when the link returns.
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import threading
 import time
 from collections import Counter
 from typing import Any
 
 import zenoh
-import zenoh.ext
 
 from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
 from drone.intake import Raw, RssiIntake
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from drone.vehicles import LinkWatch, SimulatedVehicle, Vehicle
+from shared.cached import CachedPublisher, full_depth
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, percentile
 from shared.drops import DropLog
 from shared.errors import MessageError
@@ -83,10 +83,13 @@ RESUME_TIMEOUT_S = 1.0
 RESUME_RETRY_S = 0.05
 CACHE_WALL_S = 60.0
 """How much of its own output (state, estimate, truth) the drone keeps for a recorder
-that was cut off, in wall seconds: a backhaul outage up to this long loses nothing."""
-HEARTBEAT_S = 0.5
-"""How often the cached publishers announce their newest sequence number, so that a
-reconnected recorder learns of a gap even while nothing new is published."""
+that was cut off, in wall seconds: a backhaul outage up to this long loses nothing while
+the output fits :data:`CACHE_BUDGET_BYTES`."""
+CACHE_BUDGET_BYTES = 32 << 20
+"""The most each of the three cached publishers keeps. A state (≈ 0.7 KB) or a truth
+(≈ 0.1 KB) keeps its full ``CACHE_WALL_S`` at any time scale up to 40; an estimate grows
+by ≈ 193 bytes per member beacon, so the cache keeps the full 60 s at time scale 10 up
+to about 20 beacons, 5 s with 200 and 0.6 s with 2 000 (``max_beacons``)."""
 
 
 def _percentile_us(values: list[int], q: float) -> float | None:
@@ -149,24 +152,23 @@ class DroneNode:
         """Stamp of the newest sample folded into the core (mission ns)."""
         self.failure: str | None = None
         """Set by ``run`` when a worker thread died (the process must exit non-zero)."""
+        self._pubs: dict[str, CachedPublisher] = {}
         self._cmd_dropped: Counter[str] = Counter()
         """Commands refused (``cmd/decode``, ``cmd/refused``, ``cmd/reply``); written by the
         command thread under the core lock."""
 
-    def _cached_publisher(self, key: str) -> zenoh.ext.AdvancedPublisher:
-        """A publisher that keeps its last ``CACHE_WALL_S`` of samples and sends a
-        heartbeat: a recorder cut off (backhaul down) sees the gap in the sequence and
-        fetches what it missed from this cache when the link returns (zenoh-ext)."""
+    def _cached_publisher(self, key: str) -> CachedPublisher:
+        """A publisher that keeps its last ``CACHE_WALL_S`` of samples, at most
+        ``CACHE_BUDGET_BYTES``, and sends a heartbeat: a recorder cut off (backhaul down)
+        sees the gap in the sequence and fetches what it missed from this cache when the
+        link returns (shared.cached)."""
         per_s = self.clock.time_scale / self.scenario.mission.dt_s
-        return zenoh.ext.declare_advanced_publisher(
+        return CachedPublisher(
             self.session,
             key,
-            congestion_control=zenoh.CongestionControl.BLOCK,
+            depth=full_depth(CACHE_WALL_S, per_s),
+            budget_bytes=CACHE_BUDGET_BYTES,
             express=True,
-            cache=zenoh.ext.CacheConfig(max(1, math.ceil(CACHE_WALL_S * per_s))),
-            sample_miss_detection=zenoh.ext.MissDetectionConfig(
-                heartbeat=HEARTBEAT_S, sporadic_heartbeat=None
-            ),
         )
 
     # -- the main loop -------------------------------------------------------------------
@@ -183,6 +185,7 @@ class DroneNode:
                     truth_drone(self.mission, self.ident),
                 )
             ]
+            self._pubs = dict(zip(("state", "estimate", "truth"), pubs, strict=True))
             workers = Workers(stop, _log)
             stack.callback(workers.join)  # after the channels below close
             rssi = stack.enter_context(
@@ -223,9 +226,9 @@ class DroneNode:
         self,
         stop: threading.Event,
         live: zenoh.Subscriber[Any],
-        pub_state: zenoh.ext.AdvancedPublisher,
-        pub_estimate: zenoh.ext.AdvancedPublisher,
-        pub_truth: zenoh.ext.AdvancedPublisher,
+        pub_state: CachedPublisher,
+        pub_estimate: CachedPublisher,
+        pub_truth: CachedPublisher,
     ) -> None:
         # Wake a little after each tick's instant, so that the beacons' readings of
         # that instant (same grid) are in, as in one process (simulate).
@@ -398,6 +401,8 @@ class DroneNode:
             "age_p50_us": _percentile_us(stats.age_ns, 50),
             "age_p99_us": _percentile_us(stats.age_ns, 99),
             "loop": None if self.loop is None else self.loop.stats.summary(),
+            "cache_depth": {k: p.depth for k, p in self._pubs.items()},
+            "cache_resized": sum(p.resized for p in self._pubs.values()),
             "dropped": dict(sorted(self._dropped_counts().items())),
         }
 

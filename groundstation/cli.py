@@ -22,6 +22,16 @@ Exit codes: 0 success; 1 the mission ran but failed its goal (or a command was
 refused); 2 bad input (one line names the file, the key and what is wrong)."""
 
 
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"{text} is below 0")
+    return value
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from groundstation.recording.reproduce import is_mcap, recorded_mission
     from groundstation.simulate import run_simulate, run_simulate_scenario
@@ -81,6 +91,7 @@ def _record(args: argparse.Namespace) -> int:
         parent_pid=args.parent_pid,
         sink_options=sink_options_from_args(args),
         overrides=dict(parse_override(item) for item in args.override),
+        reopen_after_s=args.reopen_after or None,
     )
 
 
@@ -282,6 +293,14 @@ def _recording_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
         default=[],
         metavar="KEY=VALUE",
         help="a flag that changed the mission (e.g. strategy=paper), kept in the metadata",
+    )
+    record.add_argument(
+        "--reopen-after",
+        type=_non_negative,
+        default=10.0,
+        metavar="S",
+        help="open the Zenoh session anew once it has heard no router or peer for S"
+        " seconds (default 10; 0: never)",
     )
     add_zenoh_arguments(record)
     add_clock_arguments(record)

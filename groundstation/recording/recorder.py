@@ -26,6 +26,7 @@ write what is still queued, then the file is finished. SIGINT and SIGTERM stop
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import sys
@@ -40,10 +41,12 @@ from typing import Any
 import msgspec
 import zenoh
 import zenoh.ext
+from zenoh import Session as ZenohSession
 
 from groundstation.recording.metadata import write_header
 from groundstation.recording.reading import RECORDER_METADATA
 from groundstation.recording.sinks import SinkOptions, live_server_of, open_sink
+from groundstation.recording.supervisor import REOPEN_AFTER_S, SilenceWatch, hears_anyone
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import RecordingError, Sink
 from shared.clock import MissionClock
@@ -60,12 +63,14 @@ from shared.keys import (
 from shared.lifecycle import Workers, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.messages import Message, Truth, decode, encode
-from shared.session import ZenohOptions, open_session
+from shared.session import SessionConfigError, ZenohOptions, open_session
 
 _log = logging.getLogger("rangecover.recorder")
 
 RECORDER_ROLE = "recorder"
 DEFAULT_CAPACITY = 1 << 16
+REOPEN_RETRY_S = 0.5
+"""How often a session that could not be opened anew is tried again."""
 """Samples a FIFO channel holds before Zenoh's thread waits for the recorder."""
 
 
@@ -257,21 +262,33 @@ def run_recorder(
     ident: str = RECORDER_ROLE,
     sink_options: SinkOptions | None = None,
     overrides: Mapping[str, str] | None = None,
+    reopen_after_s: float | None = REOPEN_AFTER_S,
 ) -> int:
     """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop.
-    ``overrides``: the flags that changed the mission, kept in the metadata."""
+    ``overrides``: the flags that changed the mission, kept in the metadata.
+    ``reopen_after_s``: once the session has heard a router or peer, a silence this long
+    makes it be closed and opened anew, recording on into the same file (supervisor.py);
+    None: never."""
     check_name("mission", mission)
     clock = clock or MissionClock(time.time_ns())
     camera_fov = _camera_fov(scenario)
     stop = threading.Event()
+    watch = None if reopen_after_s is None else SilenceWatch(reopen_after_s, time.monotonic())
+    recorder: Recorder | None = None
+    reopened = 0
     with stop_on_signals(stop):
         die_with_parent(parent_pid)
-        sink_cm = open_sink(out, mission=mission, options=sink_options, camera_fov_rad=camera_fov)
-        with (
-            open_session(zenoh) as session,
-            sink_cm as sink,
-            process_logging(session, mission, RECORDER_ROLE, ident, clock) as log,
-        ):
+        # The first session before the file: a configuration that cannot work writes none.
+        session_cm = open_session(zenoh)
+        session: ZenohSession | None = session_cm.__enter__()
+        try:
+            sink_cm = open_sink(
+                out, mission=mission, options=sink_options, camera_fov_rad=camera_fov
+            )
+        except BaseException:
+            _close(session_cm)
+            raise
+        with sink_cm as sink:
             write_header(
                 sink,
                 mission,
@@ -282,23 +299,70 @@ def run_recorder(
                 log_time=time.time_ns(),
                 overrides=overrides,
             )
-            recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
-            with recorder:
-                log.info(f"recording {mission_all(mission)} to {out}")
-                if (live := live_server_of(sink)) is not None:
-                    log.info(f"serving it live to Foxglove on ws://{live[0]}:{live[1]}")
-                while not stop.wait(0.5):  # a timeout: see stop_on_signals
-                    pass
-            if recorder.failure is not None:
-                log.error(f"stopped because {recorder.failure}")
-            sink.add_metadata(
-                RECORDER_METADATA, {k: str(v) for k, v in sorted(recorder.dropped.items())}
-            )
+            while not stop.is_set():
+                if session is None:
+                    try:
+                        session_cm = open_session(zenoh)
+                        session = session_cm.__enter__()
+                    except SessionConfigError as exc:
+                        _log.warning(f"cannot open the session anew yet: {exc}")
+                        stop.wait(REOPEN_RETRY_S)
+                        continue
+                try:
+                    with process_logging(session, mission, RECORDER_ROLE, ident, clock) as log:
+                        if recorder is None:
+                            recorder = Recorder(
+                                session, mission, sink, clock, ident=ident, on_error=stop
+                            )
+                        else:
+                            recorder.session = session
+                            reopened += 1
+                            log.warning(
+                                f"session opened anew ({reopened}): no router or peer for"
+                                f" {reopen_after_s} s"
+                            )
+                        if watch is not None:
+                            watch.reopened(time.monotonic())
+                        with recorder:
+                            if reopened == 0:
+                                log.info(f"recording {mission_all(mission)} to {out}")
+                                if (live := live_server_of(sink)) is not None:
+                                    log.info(
+                                        f"serving it live to Foxglove on ws://{live[0]}:{live[1]}"
+                                    )
+                            while not stop.wait(0.5):  # a timeout: see stop_on_signals
+                                if watch is not None and watch.silent(
+                                    time.monotonic(), hears_anyone(session)
+                                ):
+                                    break
+                        if recorder.failure is not None:
+                            log.error(f"stopped because {recorder.failure}")
+                finally:
+                    session = None
+                    _close(session_cm)
+            if session is not None:  # stopped before recording began
+                _close(session_cm)
+            dropped = Counter() if recorder is None else recorder.dropped
+            sink.add_metadata(RECORDER_METADATA, {k: str(v) for k, v in sorted(dropped.items())})
     summary = msgspec.json.encode(
-        {"messages": sink.messages, "topics": len(sink.topics()), "dropped": recorder.dropped}
+        {
+            "messages": sink.messages,
+            "topics": len(sink.topics()),
+            "dropped": dropped,
+            "reopened": reopened,
+        }
     ).decode()
     print(f"recorder: finished {out}: {summary}", file=sys.stderr)
-    return 1 if recorder.failed else 0
+    return 1 if recorder is not None and recorder.failed else 0
+
+
+def _close(session_cm: contextlib.AbstractContextManager[ZenohSession]) -> None:
+    """Close a session; one whose peer is frozen may time out closing (``ZError`` after
+    10 s, measured): it is given up all the same."""
+    try:
+        session_cm.__exit__(None, None, None)
+    except zenoh.ZError as exc:
+        _log.warning(f"closing the session: {exc}")
 
 
 def _camera_fov(scenario: Path | None) -> float:
