@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,6 +29,7 @@ from shared import keys
 from shared.clock import NS_PER_S, MissionClock
 from shared.messages import DroneState, RssiSample, decode
 from shared.scenario import load_scenario
+from shared.session import ZenohOptions
 from tests.mission_harness import wait_for
 from tests.netns_harness import (
     CLIENT_RETRY,
@@ -364,6 +366,19 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     )
 
 
+def recording_or_exited(n: Netns, recorder: subprocess.Popen[bytes]) -> str | None:
+    if recorder.poll() is not None:
+        return "exited"
+    return "recording" if "recording rangecover/" in n.log("recorder") else None
+
+
+def reachable(n: Netns, device: str, address: str) -> bool:
+    """A TCP connection from ``device``'s namespace to ``address``:``PORT`` is accepted."""
+    probe = f"import socket; socket.create_connection(({address!r}, {PORT}), 1).close()"
+    run = ["ip", "netns", "exec", n.names[device], sys.executable, "-c", probe]
+    return subprocess.run(run, capture_output=True, check=False).returncode == 0
+
+
 def recorder_back(topics: dict[str, list[bytes]], after_ns: int) -> bool:
     """Whether the recorder saw its own liveliness token come back after ``after_ns``:
     its session reconnected."""
@@ -458,3 +473,65 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
         f" {len(states)} DroneStates recorded of {states[-1].seq - states[0].seq + 1};"
         f" recorder dropped {dropped}"
     )
+
+
+def test_the_recorder_opens_its_session_anew_when_zenoh_does_not_reconnect(
+    netns: Netns, tmp_path: Path
+) -> None:
+    """The recorder is a client of the drone device's relay over the backhaul, with
+    Zenoh's own reconnect pushed out to 10 minutes: after a 5 s cut (past the 3 s lease)
+    only the recorder's supervisor brings the session back (``--reopen-after 1.5``). The
+    recording goes on in the same file, and the DroneStates of the cut come from the
+    drone's cache (the new session asks the caches for what followed the last sample
+    recorded): none missing, none twice."""
+    n = netns
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(SCENARIO, encoding="utf-8")
+    endpoint = f"tcp/{n.addresses['drone']}:{PORT}"
+    clock = MissionClock.starting_in(3.0, TIME_SCALE)
+    mcap_path = tmp_path / f"{MISSION}.mcap"
+    relay = n.spawn("drone", "drone.relay", ["--listen", endpoint, *LOSSY_LINK], name="relay")
+    wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
+    assert relay.poll() is None, n.log("relay")
+    # The first connect is tried once only (below): wait until the link carries it.
+    wait_for("the backhaul", lambda: reachable(n, "gs", n.addresses["drone"]), 15)
+    client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK]
+    # Zenoh's own reconnect: one try 1 s after the session drops (the link is still
+    # down), the next a minute later.
+    never_retry = {"period_init_ms": 1000, "period_max_ms": 600_000, "period_increase_factor": 60}
+    lazy = ZenohOptions(extra={"connect/retry": never_retry}).to_argv()
+    for _ in range(3):  # its first connect (tried once) fails now and then here
+        recorder = spawn_recorder(
+            n, mcap_path, scenario, clock, [*client, *lazy, "--reopen-after", "1.5"]
+        )
+        up = wait_for("the recorder", lambda r=recorder: recording_or_exited(n, r), 15)
+        if up == "recording":
+            break
+    assert recorder.poll() is None, n.log("recorder")
+    common = ["--scenario", str(scenario), *clock.to_argv(), *client, *CLIENT_RETRY]
+    drone = n.spawn("drone", "drone", [*common, "--autostart"], name="drone")
+    live = spawn_watcher(n, [*client, *CLIENT_RETRY])
+    wait_for("the drone heard at the ground station", lambda: len(states_of(live)) > 10, 30)
+    time.sleep(1.0)
+    n.link("gs", up=False)
+    cut_ns = clock.now_ns()
+    time.sleep(CUT_S)
+    n.link("gs", up=True)
+    back_ns = clock.now_ns()
+    wait_for("the recorder's new session", lambda: "opened anew" in n.log("recorder"), 20)
+    time.sleep(2.0)
+    n.stop(drone)
+    n.stop(recorder)  # before the relay: it would open its session anew without one
+    assert recorder.returncode == 0, n.log("recorder")
+
+    topics, dropped = read_recording(mcap_path)
+    assert dropped == {}, dropped
+    seqs = [decode(DroneState, d).seq for d in topics[keys.drone_state(MISSION, "d1")]]
+    stamps = [decode(DroneState, d).stamp_ns for d in topics[keys.drone_state(MISSION, "d1")]]
+    assert min(stamps) < cut_ns, "nothing recorded before the cut"
+    assert max(stamps) > back_ns, "nothing recorded after the cut"
+    assert len(seqs) == len(set(seqs)), "a DroneState recorded twice"
+    missing = sorted(set(range(min(seqs), max(seqs) + 1)) - set(seqs))
+    assert not missing, f"{len(missing)} DroneStates missing: {missing[:3]}…{missing[-3:]}"
+    print(f"recorder reopened: {len(seqs)} DroneStates recorded, none missing")
+    print(n.log("recorder")[-300:])

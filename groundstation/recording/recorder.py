@@ -71,6 +71,9 @@ RECORDER_ROLE = "recorder"
 DEFAULT_CAPACITY = 1 << 16
 REOPEN_RETRY_S = 0.5
 """How often a session that could not be opened anew is tried again."""
+HISTORY_MARGIN_S = 1.0
+"""A session opened anew asks the caches for samples this much older than the last one
+recorded."""
 """Samples a FIFO channel holds before Zenoh's thread waits for the recorder."""
 
 
@@ -107,16 +110,33 @@ class Recorder:
         """The data, liveliness and truth threads; one that dies sets ``on_error``."""
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable[Any] | None = None
+        self._newest: dict[str, int] = {}
+        """The newest stamp recorded on each key."""
+        self._before: dict[str, int] = {}
+        """``_newest`` when the session was last opened anew: a sample of a key stamped no
+        later than this was recorded before (fetched again from a cache): skipped."""
+        self._last_sample_s = time.monotonic()
+        self.repeated = 0
+        """Samples skipped because they were recorded before a reopen (``_before``)."""
         self._last_truth: dict[str, tuple[int, bytes]] = {}
         """The newest payload recorded on each ``truth/drone/<id>`` key: a restarted
         drone asks for it (``get``) to resume from where its vehicle is."""
 
     # -- lifecycle ---------------------------------------------------------------------
     def start(self) -> None:
+        history = None
+        if self._newest:
+            # A session opened anew: its subscriber knows nothing of the cached publishers'
+            # sequences, so it asks their caches for what they published since the last
+            # sample recorded (and a second more); what was recorded already is skipped.
+            self._before = dict(self._newest)
+            age_s = time.monotonic() - self._last_sample_s + HISTORY_MARGIN_S
+            history = zenoh.ext.HistoryConfig(max_age=age_s)
         data = zenoh.ext.declare_advanced_subscriber(
             self.session,
             mission_all(self.mission),
             zenoh.handlers.FifoChannel(self.capacity),
+            history=history,
             # Samples of a cached publisher (the drone's) missed while cut off are
             # fetched from its cache once the heartbeat shows the gap.
             recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
@@ -206,6 +226,13 @@ class Recorder:
             self._drop(key, "decode", str(exc))
             return
         stamp: int = getattr(message, "stamp_ns", 0)
+        before = self._before.get(key)
+        if before is not None and stamp <= before:
+            self.repeated += 1
+            return
+        if stamp > self._newest.get(key, -1):
+            self._newest[key] = stamp
+        self._last_sample_s = time.monotonic()
         if message_type is Truth and "/truth/drone/" in key:
             # The newest by stamp: a sample recovered from the drone's cache after a cut
             # link arrives after newer ones.
@@ -350,6 +377,7 @@ def run_recorder(
             "topics": len(sink.topics()),
             "dropped": dropped,
             "reopened": reopened,
+            "repeated": 0 if recorder is None else recorder.repeated,
         }
     ).decode()
     print(f"recorder: finished {out}: {summary}", file=sys.stderr)
