@@ -16,8 +16,11 @@ business (:mod:`beacon.rssi_source`):
 
 Publishers use ``CongestionControl.BLOCK`` (the default DROP delivered 15 % of a
 flat-out stream, measured on loopback); they are not ``express``, so that the burst of
-one tick goes out in batches. Each RSSI and truth sample carries a Zenoh timestamp of
-when it was put (its ``stamp_ns`` is the time its reading is for: the tick).
+one tick goes out in batches. They are cached publishers (shared.cached), as the drone's
+are: each keeps its last ``CACHE_WALL_S`` of samples, the process's publishers together
+at most ``CACHE_BUDGET_BYTES``, so that a recorder cut off by a backhaul outage fetches
+the RSSI and truth it missed once the link is back. Each RSSI and truth sample carries a
+Zenoh timestamp of when it was put (its ``stamp_ns`` is the time its reading is for: the tick).
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import zenoh
 from beacon.line_source import LineRssiSource
 from beacon.motion import Motion, Static, motion_for
 from beacon.rssi_source import RssiSource, SimulatedRssi
+from shared.cached import CachedPublisher, full_depth
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
 from shared.errors import MessageError
 from shared.keys import alive, beacon_rssi, truth_beacon, truth_drone
@@ -42,6 +46,13 @@ from shared.session import undeclared
 _log = logging.getLogger("rangecover.beacon")
 
 MAX_EXTRAPOLATION_NS = 500_000_000
+CACHE_WALL_S = 60.0
+"""How much of its RSSI and truth each beacon keeps for a recorder that was cut off."""
+CACHE_BUDGET_BYTES = 64 << 20
+"""The most the cached publishers of one process keep, all together (an equal share
+each): one beacon keeps its full 60 s at any time scale up to 40; 200 beacons in one
+process at time scale 10 keep 4.4 s of RSSI and, static, 44 s of truth (once a
+second)."""
 EXPRESS = False
 """Let Zenoh batch a tick's burst of samples (one write for many beacons): measured
 lower delays than ``express`` with tens of beacons per process (bench zenoh)."""
@@ -53,8 +64,8 @@ class HostedBeacon:
     source: RssiSource
     motion: Motion | None
     """The true motion in simulation (its truth is published), else None."""
-    rssi: zenoh.Publisher
-    truth: zenoh.Publisher | None
+    rssi: CachedPublisher
+    truth: CachedPublisher | None
     truth_every: int = 1
     """Publish the truth every this many ticks (once a second for a static target)."""
     seq: int = 0
@@ -173,11 +184,17 @@ class BeaconNode:
         self, stack: contextlib.ExitStack, ident: str, drone_pose: DronePose | None
     ) -> HostedBeacon:
         """Beacon ``ident``'s publishers (undeclared by ``stack``) and RSSI source."""
-        block = zenoh.CongestionControl.BLOCK
-        rssi_pub = self.session.declare_publisher(
-            beacon_rssi(self.mission, ident), congestion_control=block, express=EXPRESS
-        )
-        stack.enter_context(undeclared(rssi_pub))
+        rate_hz = self.scenario.radio.rate_hz
+        share = CACHE_BUDGET_BYTES // (2 * len(self.ids))
+
+        def cached(key: str, per_mission_s: float) -> CachedPublisher:
+            depth = full_depth(CACHE_WALL_S, per_mission_s * self.clock.time_scale)
+            pub = CachedPublisher(
+                self.session, key, depth=depth, budget_bytes=share, express=EXPRESS
+            )
+            return stack.enter_context(undeclared(pub))
+
+        rssi_pub = cached(beacon_rssi(self.mission, ident), rate_hz)
         if self._sources is not None:
             return HostedBeacon(ident, self._sources[ident], None, rssi_pub, None)
         assert drone_pose is not None
@@ -186,12 +203,9 @@ class BeaconNode:
         source: RssiSource = SimulatedRssi.for_beacon(
             self.scenario.radio, self.scenario.mission.seed, index, motion, drone_pose
         )
-        truth_pub = self.session.declare_publisher(
-            truth_beacon(self.mission, ident), congestion_control=block, express=EXPRESS
-        )
-        stack.enter_context(undeclared(truth_pub))
         static = isinstance(motion, Static)
-        every = max(1, round(self.scenario.radio.rate_hz)) if static else 1
+        every = max(1, round(rate_hz)) if static else 1
+        truth_pub = cached(truth_beacon(self.mission, ident), rate_hz / every)
         return HostedBeacon(ident, source, motion, rssi_pub, truth_pub, every)
 
     def _publish(self, beacon: HostedBeacon, t_ns: int, t_s: float) -> None:

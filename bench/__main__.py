@@ -19,6 +19,7 @@ BENCHMARKS: dict[str, str] = {
     "step": "bench.step_time",
     "intake": "bench.intake",
     "strangers": "bench.strangers",
+    "faults": "bench.faults",
     "localization": "bench.localization",
     "orbit": "bench.orbit",
     "zenoh": "bench.zenoh_bench",
@@ -27,8 +28,9 @@ BENCHMARKS: dict[str, str] = {
     "live": "bench.live",
 }
 
-ON_REQUEST = ("channel",)
-"""Run only when named: ``channel`` is 1 500 missions of 400 s at its default 50 seeds."""
+ON_REQUEST = ("channel", "faults")
+"""Run only when named: ``channel`` is 1 500 missions of 400 s at its default 50 seeds;
+``faults`` needs root (network namespaces)."""
 
 
 def main(argv: list[str]) -> int:

@@ -17,7 +17,10 @@ The router's access control (``default_permission: deny``), subjects by certific
   and may put its own state, estimate, truth and logs, and answer commands; the one
   truth it may ask for is its own vehicle's (``get truth/drone/<id>``, for ``--resume``);
 - every device may be told of the mission's subscriptions, without which a declared
-  publisher never sends (Zenoh 1.x writer-side filtering).
+  publisher never sends (Zenoh 1.x writer-side filtering);
+- the drone's and each beacon's cached publishers may declare their caches, send
+  heartbeats and answer the recorder's queries on their own keys' ``…/@adv/**``, and the
+  ground station may ask there: what a cut-off recorder missed (shared.cached).
 
 The router runs on the ground station (topology b; its listen certificate is the ground
 station's) or, with ``relay=True``, on the drone device (topology c; the drone's). In (c)
@@ -36,7 +39,7 @@ import json
 import shutil
 import subprocess
 import sys
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -183,6 +186,11 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
         )
         return rule_id
 
+    # A cached publisher (shared.cached) answers a cut-off recorder's queries for what it
+    # missed on ``<key>/@adv/…`` and sends heartbeats there; ``**`` never matches the
+    # verbatim chunk ``@adv``, so those keys are named on their own.
+    adv_all = cached(mission_all(mission))
+
     # Ground station: everything of the mission (it records, queries cmd, replays).
     gs = Device("groundstation", GROUNDSTATION)
     subjects.append({"id": gs.cn, "cert_common_names": [gs.cn]})
@@ -200,7 +208,7 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
                 "declare_liveliness_subscriber",
                 "liveliness_query",
             ],
-            [mission_all(mission)],
+            [mission_all(mission), adv_all],
             both,
         )
     ]
@@ -212,7 +220,10 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
     # every device may be told of every subscription of the mission. It learns which keys
     # are listened to, nothing more: what it may put is ruled above and below.
     told_of_subscribers = allow(
-        "told-of-subscribers", ["declare_subscriber"], [mission_all(mission)], ["egress"]
+        "told-of-subscribers",
+        ["declare_subscriber"],
+        [mission_all(mission), adv_all],
+        ["egress"],
     )
 
     # Drone: hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd.
@@ -242,6 +253,7 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
         ),
         allow("drone-token", ["liveliness_token"], [alive(mission, "drone", drone)], ["ingress"]),
         allow("drone-own", ["put"], drone_puts, ["ingress"]),
+        *_cache_rules("drone", drone_puts, mission, allow),
         told_of_subscribers,
         allow("drone-cmd", ["declare_queryable", "reply"], [own], ["ingress"]),
         allow("drone-cmd-in", ["query"], [drone_cmd(mission, drone)], ["egress"]),
@@ -267,6 +279,12 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
                             log(mission, "beacon", b),
                         ],
                         ["ingress"],
+                    ),
+                    *_cache_rules(
+                        dev.cn,
+                        [beacon_all(mission, b), truth_beacon(mission, b)],
+                        mission,
+                        allow,
                     ),
                     told_of_subscribers,
                     allow(
@@ -294,6 +312,30 @@ def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
         "subjects": subjects,
         "policies": policies,
     }
+
+
+def cached(key_expr: str) -> str:
+    """The key expression of the cache and heartbeat of the cached publishers on
+    ``key_expr`` (zenoh-ext: ``<key>/@adv/…``)."""
+    return f"{key_expr}/@adv/**"
+
+
+def _cache_rules(
+    who: str,
+    keys: Sequence[str],
+    mission: str,
+    allow: Callable[[str, list[str], list[str], list[str]], str],
+) -> list[str]:
+    """What the cached publishers on ``keys`` need: declare their cache's queryable and
+    send heartbeats (ingress), be asked for what a subscriber missed (egress: the
+    recorder asks on ``<mission>/**/@adv/**``, wider than any one device's keys) and
+    answer with the samples, which carry their own keys (ingress)."""
+    adv = [cached(k) for k in keys]
+    return [
+        allow(f"{who}-cache", ["declare_queryable", "put", "reply"], adv, ["ingress"]),
+        allow(f"{who}-cache-replies", ["reply"], list(keys), ["ingress"]),
+        allow(f"{who}-cache-asked", ["query"], [cached(mission_all(mission))], ["egress"]),
+    ]
 
 
 def router_config(

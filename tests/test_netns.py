@@ -50,6 +50,9 @@ STALE_LIMIT_S = 1.0
 GROUPS = {"bcn1": ("b01", "b02"), "bcn2": ("b03", "b04")}
 """Beacon groups, each a process in its own namespace."""
 BEACONS = tuple(b for group in GROUPS.values() for b in group)
+REOPEN_AFTER = ["--reopen-after", "2"]
+"""The recorder opens its session anew 2 s after it last heard the relay: Zenoh's own
+reconnect did not bring it back after the cut in 2 of about 30 runs."""
 
 SCENARIO = f"""
 [mission]
@@ -269,7 +272,7 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
     assert relay.poll() is None, n.log("relay")
     gs = config_of(Device("groundstation", "gs"))
-    recorder = spawn_recorder(n, mcap_path, scenario, clock, gs)
+    recorder = spawn_recorder(n, mcap_path, scenario, clock, [*gs, *REOPEN_AFTER])
     live = spawn_watcher(n, gs)
     common = ["--scenario", str(scenario), *clock.to_argv()]
     for device, group in GROUPS.items():
@@ -330,10 +333,9 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
         (decode(DroneState, d) for d in topics[keys.drone_state(MISSION, "d1")]),
         key=lambda s: s.seq,
     )
-    if not any(s.stamp_ns > back_ns for s in states) and not recorder_back(topics, cut_ns):
-        # As in the plain-relay test: the recorder's client session never came back after
-        # the cut (not even its own liveliness token), so nothing after it is recorded.
-        pytest.xfail("the recorder's Zenoh session never reconnected after the cut")
+    assert any(s.stamp_ns > back_ns for s in states) or recorder_back(topics, cut_ns), (
+        "the recorder's session never came back after the cut"
+    )
     assert any(s.goal_reached and s.mode == "HOVERING" for s in states)
     assert all(s.mode != "ABORTED" for s in states)
     for b in BEACONS:
@@ -359,6 +361,12 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     gap_s = (after[0].stamp_ns - before[-1].stamp_ns) / NS_PER_S
     assert flown_m > 0.5, f"only {flown_m:.2f} m flown in {gap_s:.1f} s of backhaul cut"
     missing = after[0].seq - before[-1].seq - 1
+    lost = sorted(set(range(states[0].seq, states[-1].seq + 1)) - {s.seq for s in states})
+    rssi_lost = {
+        b: rssi_missing([decode(RssiSample, d) for d in topics[keys.beacon_rssi(MISSION, b)]])
+        for b in BEACONS
+    }
+    print(f"secure relay: {len(lost)} DroneStates and RSSI {rssi_lost} missing in the end")
     print(
         f"secure relay: up {up_s:.1f} s, goal at {goal_s:.1f} s wall; backhaul cut"
         f" {RELAY_BACKHAUL_CUT_S} s wall: {flown_m:.2f} m flown across it, {missing} DroneStates"
@@ -377,6 +385,12 @@ def reachable(n: Netns, device: str, address: str) -> bool:
     probe = f"import socket; socket.create_connection(({address!r}, {PORT}), 1).close()"
     run = ["ip", "netns", "exec", n.names[device], sys.executable, "-c", probe]
     return subprocess.run(run, capture_output=True, check=False).returncode == 0
+
+
+def rssi_missing(rssi: list[RssiSample]) -> int:
+    """Sequence numbers of one beacon (one session) missing between its first and last."""
+    seqs = {r.seq for r in rssi}
+    return max(seqs) - min(seqs) + 1 - len(seqs) if seqs else 0
 
 
 def recorder_back(topics: dict[str, list[bytes]], after_ns: int) -> bool:
@@ -406,7 +420,7 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
     assert relay.poll() is None, n.log("relay")
     client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
-    recorder = spawn_recorder(n, mcap_path, scenario, clock, client)
+    recorder = spawn_recorder(n, mcap_path, scenario, clock, [*client, *REOPEN_AFTER])
     live = spawn_watcher(n, client)
     common = ["--scenario", str(scenario), *clock.to_argv(), *client]
     for device, group in GROUPS.items():
@@ -449,11 +463,6 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     before = [s for s in states if s.stamp_ns <= cut_ns]
     after = [s for s in states if s.stamp_ns > back_ns]
     assert before, "nothing recorded before the cut"
-    if not after and not recorder_back(topics, cut_ns):
-        # Seen 2 times in about 30 runs (zenoh 1.10.2): the recorder's client session never
-        # came back — not even its own liveliness token — while the watcher's, in the
-        # same namespace with the same settings, did. Not understood; see deploy/README.
-        pytest.xfail("the recorder's Zenoh session never reconnected after the cut")
     assert after, f"nothing recorded after the cut (the watcher heard state {heard.seq})"
     assert dropped == {}, f"the recorder dropped samples: {dropped}"
     # The drone's cached publishers: what the recorder missed while cut off it fetched
@@ -465,6 +474,8 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     for b in BEACONS:
         rssi = [decode(RssiSample, d) for d in topics[keys.beacon_rssi(MISSION, b)]]
         assert any(r.stamp_ns > back_ns for r in rssi), f"no RSSI of {b} recorded after the cut"
+        # The beacons' cached publishers: their RSSI of the cut is fetched likewise.
+        assert rssi_missing(rssi) == 0, f"{rssi_missing(rssi)} RSSI samples of {b} missing"
     print(
         f"plain relay: backhaul cut {RELAY_BACKHAUL_CUT_S} s wall; watcher heard the drone"
         f" {heard_s:.2f} s wall after link-up (state {heard.seq}); first state recorded"

@@ -14,9 +14,11 @@ from typing import Any
 
 import pytest
 import zenoh
+import zenoh.ext
 
 from groundstation.secure import Device, client_config, devices, make_certs, router_config
 from shared import keys
+from shared.cached import CachedPublisher
 from shared.messages import RssiSample, Truth, encode
 from shared.session import free_loopback_port
 
@@ -271,3 +273,42 @@ def test_certs_output_is_ignored_by_git_and_a_work_tree_is_warned_of(tmp_path: P
     assert status.stdout == "", "git would add the private keys"
     outside = run_module("groundstation", "certs", str(tmp_path / "alone"), "--beacon", "b01")
     assert outside.returncode == 0 and "warning" not in outside.stderr
+
+
+def test_a_late_recorder_fetches_the_cached_publishers_history_through_the_router(
+    net: Net,
+) -> None:
+    """What a recorder cut off missed comes from the cached publishers (shared.cached) by
+    queries on ``…/@adv/**``: the rules let the ground station ask the drone's and a
+    beacon's caches and them answer, through the router with access control."""
+    gs = net.client(Device("groundstation", "gs"))
+    b01 = net.client(Device("beacon", "b01"))
+    drone_session = net.client(Device("drone", "d1"))
+    state_key, rssi_key = keys.drone_state(MISSION, "d1"), keys.beacon_rssi(MISSION, "b01")
+    pubs = [
+        CachedPublisher(drone_session, state_key, depth=50, budget_bytes=1 << 20, express=True),
+        CachedPublisher(b01, rssi_key, depth=50, budget_bytes=1 << 20, express=False),
+    ]
+    try:
+        time.sleep(SETTLE_S)
+        for i in range(20):
+            pubs[0].put(f'{{"n": {i}}}'.encode())
+            pubs[1].put(_rssi("b01"))
+        time.sleep(SETTLE_S)
+        got: list[str] = []
+        sub = zenoh.ext.declare_advanced_subscriber(
+            gs,
+            keys.mission_all(MISSION),
+            lambda s: got.append(str(s.key_expr)),
+            history=zenoh.ext.HistoryConfig(),
+        )
+        time.sleep(2 * SETTLE_S)
+        sub.undeclare()
+        assert got.count(state_key) == 20, f"{got.count(state_key)} of the drone's 20 states"
+        assert got.count(rssi_key) == 20, f"{got.count(rssi_key)} of b01's 20 RSSI samples"
+    finally:
+        for pub in pubs:
+            pub.undeclare()
+        drone_session.close()
+        b01.close()
+        gs.close()
