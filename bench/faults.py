@@ -74,7 +74,10 @@ def _args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--cut-s", type=float, default=5.0, help="length of each cut (wall)")
     parser.add_argument("--every-s", type=float, default=12.0, help="a cut every S (wall)")
     parser.add_argument("--time-scale", type=float, default=10.0)
-    args = parser.parse_args(argv)
+    parser.add_argument(
+        "--reopen-after", default="10", help="the recorder's --reopen-after (0: never)"
+    )
+    args = parser.parse_args(list(argv or []))
     if args.beacons < 2 or args.per_process < 1 or args.cuts < 0:
         parser.error("--beacons >= 2, --per-process >= 1, --cuts >= 0")
     if not 0 < args.cut_s < args.every_s:
@@ -183,7 +186,7 @@ def _run(args: argparse.Namespace, folder: Path) -> None:
                     *("--mission", MISSION, "--out", str(path), "--scenario", str(scenario)),
                     *client,
                     *clock.to_argv(),
-                    *("--reopen-after", "2"),
+                    *("--reopen-after", args.reopen_after),
                 ],
                 name=path.stem,
             )

@@ -50,8 +50,8 @@ STALE_LIMIT_S = 1.0
 GROUPS = {"bcn1": ("b01", "b02"), "bcn2": ("b03", "b04")}
 """Beacon groups, each a process in its own namespace."""
 BEACONS = tuple(b for group in GROUPS.values() for b in group)
-REOPEN_AFTER = ["--reopen-after", "2"]
-"""The recorder opens its session anew 2 s after it last heard the relay: Zenoh's own
+REOPEN_AFTER = ["--reopen-after", "5"]
+"""The recorder opens its session anew 5 s after it last heard the relay: Zenoh's own
 reconnect did not bring it back after the cut in 2 of about 30 runs."""
 
 SCENARIO = f"""
