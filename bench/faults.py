@@ -15,7 +15,7 @@ Printed: the drone's resident memory (VmRSS) every 5 s; per stream, what the rec
 seq, RSSI per beacon by its seq within each of its runs (a restart starts a new run), the
 gaps the recorder's SIGKILL and restart left counted apart; the drone's drop counts; and
 whether the goal was reached. The defaults finish in a few minutes on two cores; the
-issue's size is ``--beacons 200 --cuts 20``.
+full size is ``--beacons 200 --cuts 20``.
 """
 
 from __future__ import annotations

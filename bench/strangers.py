@@ -9,7 +9,8 @@ the worst an open network can do). Printed: the drone's resident memory (VmRSS) 
 start, at its peak and at the end of each phase, and every ``--every-s`` through it; the
 drone's counts of what it refused, and the depths its output caches ended with
 (shared.cached: bounded in bytes, so the 2 000 members' estimates keep fewer samples).
-``--phase-s`` sets how long each phase floods (default 30 s).
+``--phase-s`` sets how long each phase floods (default 30 s); ``--tokens-only`` runs the
+second phase only.
 """
 
 from __future__ import annotations
@@ -117,6 +118,9 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench strangers")
     parser.add_argument("--phase-s", type=float, default=PHASE_S, help="flood per phase")
     parser.add_argument("--every-s", type=int, default=5, help="memory printed every")
+    parser.add_argument(
+        "--tokens-only", action="store_true", help="only the phase of ids with tokens"
+    )
     args = parser.parse_args(argv or [])
     if args.phase_s <= 0 or args.every_s < 1:
         parser.error("--phase-s must be > 0 and --every-s >= 1")
@@ -136,10 +140,8 @@ def main(argv: list[str] | None = None) -> None:
             try:
                 time.sleep(4.0)
                 print(f"{'phase':<34} {'RSS start MB':>12} {'peak':>6} {'end':>6}")
-                for name, prefix in (
-                    (f"{IDS} ids, no token", "x"),
-                    (f"{IDS} ids, each with a token", "y"),
-                ):
+                phases = [(f"{IDS} ids, no token", "x"), (f"{IDS} ids, each with a token", "y")]
+                for name, prefix in phases[1:] if args.tokens_only else phases:
                     rss = _phase(session, clock, drone.pid, "strangers", prefix, args.phase_s)
                     print(f"{name:<34} {rss[0]:>12.1f} {max(rss):>6.1f} {rss[-1]:>6.1f}")
                     over = "  ".join(
