@@ -128,6 +128,10 @@ class StaticFit(SlotHistories):
         """How often the noise model changed kind (a field found or lost, its length)."""
         self.field_found = False
         """The group's residuals show a correlated field (not the prior split)."""
+        self.noise_fits = 0
+        """How many trusted fits the noise model in use was estimated from."""
+        self.field_seen = False
+        """A correlated field was found at some estimate (it may since have been lost)."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
         self._segment_m = config.segment_m
@@ -472,6 +476,8 @@ class StaticFit(SlotHistories):
         self.noise_var = (var_nu, best[1])
         self.length_m = best[2]
         self.field_found = best[1] > 0.0
+        self.noise_fits = len(good)
+        self.field_seen |= self.field_found
 
     def _reml(
         self,

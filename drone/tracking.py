@@ -152,6 +152,14 @@ class GroupTracker:
         return self._static.length_m
 
     @property
+    def readings_independent(self) -> bool:
+        """The static fit's noise model, estimated from at least ``group_min`` trusted
+        fits, has never found a correlated field: a reading is as new at one place as at
+        another."""
+        fit = self._static
+        return fit is not None and not fit.field_seen and fit.noise_fits >= fit.config.group_min
+
+    @property
     def noise_var(self) -> tuple[float, float] | None:
         """The static fit's (per-reading, per-place) noise variances in dB², if static."""
         return None if self._static is None else self._static.noise_var

@@ -77,6 +77,24 @@ def test_two_db_shadowing_converges_close_to_the_optimum(seed: int) -> None:
     assert run.result.ratio is not None and run.result.ratio <= 1.10
 
 
+def test_independent_readings_are_gathered_at_z_min_then_the_group_is_covered() -> None:
+    # σ 2 dB, i.i.d.: once the noise model (from enough fits) finds no correlated field,
+    # the drone orbits at z_min, where a reading's horizontal information is largest,
+    # and climbs to the footprint that holds every region only once it is certain.
+    scenario = static(10, 1, sigma_db=2.0, duration_s=200.0)
+    run = simulate(scenario)
+    assert run.goal_reached and run.result.covered
+    stop = run.stop_time_s
+    assert stop is not None
+    navigating = [i for i, m in enumerate(run.modes) if m == Mode.NAVIGATING.value]
+    gathered = run.poses[navigating[len(navigating) // 2] : navigating[-1], 2]
+    assert np.median(gathered) == pytest.approx(scenario.drone.z_min_m, abs=0.05)
+    # At the navigation altitude this group took 172 s (10 × the lower bound) and ended
+    # with a footprint 1.2 × its radius.
+    assert stop <= 90.0
+    assert run.result.footprint_ratio is not None and run.result.footprint_ratio <= 1.15
+
+
 # -- a moving group ------------------------------------------------------------------
 
 

@@ -239,7 +239,13 @@ class PursuitStrategy(Strategy):
         else:
             command = self._goto(view.pose, center)
         z = self._cover_altitude(snap, points, here)
-        if self._exploring(snap, r):
+        if self._tracker.readings_independent:
+            # Readings independent from place to place: each one's horizontal information
+            # grows as the altitude falls (g²/D⁴), so gather them at z_min until certain
+            # and only then climb to cover. Not on a correlated field, where readings
+            # low down left fits metres off (field preset, m = 10, seed 1: 22 m median).
+            z = self.config.drone.z_min_m
+        elif self._exploring(snap, r):
             # Stay low where the readings carry the most horizontal information
             # (∂D/∂h = h/D shrinks with altitude) until every target is placed and its
             # region is small enough to hold in a footprint of ``cover_gate``·r: wide
