@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -28,6 +29,7 @@ from shared import keys
 from shared.clock import NS_PER_S, MissionClock
 from shared.messages import DroneState, RssiSample, decode
 from shared.scenario import load_scenario
+from shared.session import ZenohOptions
 from tests.mission_harness import wait_for
 from tests.netns_harness import (
     CLIENT_RETRY,
@@ -48,6 +50,9 @@ STALE_LIMIT_S = 1.0
 GROUPS = {"bcn1": ("b01", "b02"), "bcn2": ("b03", "b04")}
 """Beacon groups, each a process in its own namespace."""
 BEACONS = tuple(b for group in GROUPS.values() for b in group)
+REOPEN_AFTER = ["--reopen-after", "5"]
+"""The recorder opens its session anew 5 s after it last heard the relay: Zenoh's own
+reconnect did not bring it back after the cut in 2 of about 30 runs."""
 
 SCENARIO = f"""
 [mission]
@@ -267,7 +272,7 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
     assert relay.poll() is None, n.log("relay")
     gs = config_of(Device("groundstation", "gs"))
-    recorder = spawn_recorder(n, mcap_path, scenario, clock, gs)
+    recorder = spawn_recorder(n, mcap_path, scenario, clock, [*gs, *REOPEN_AFTER])
     live = spawn_watcher(n, gs)
     common = ["--scenario", str(scenario), *clock.to_argv()]
     for device, group in GROUPS.items():
@@ -328,10 +333,9 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
         (decode(DroneState, d) for d in topics[keys.drone_state(MISSION, "d1")]),
         key=lambda s: s.seq,
     )
-    if not any(s.stamp_ns > back_ns for s in states) and not recorder_back(topics, cut_ns):
-        # As in the plain-relay test: the recorder's client session never came back after
-        # the cut (not even its own liveliness token), so nothing after it is recorded.
-        pytest.xfail("the recorder's Zenoh session never reconnected after the cut")
+    assert any(s.stamp_ns > back_ns for s in states) or recorder_back(topics, cut_ns), (
+        "the recorder's session never came back after the cut"
+    )
     assert any(s.goal_reached and s.mode == "HOVERING" for s in states)
     assert all(s.mode != "ABORTED" for s in states)
     for b in BEACONS:
@@ -357,11 +361,36 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     gap_s = (after[0].stamp_ns - before[-1].stamp_ns) / NS_PER_S
     assert flown_m > 0.5, f"only {flown_m:.2f} m flown in {gap_s:.1f} s of backhaul cut"
     missing = after[0].seq - before[-1].seq - 1
+    lost = sorted(set(range(states[0].seq, states[-1].seq + 1)) - {s.seq for s in states})
+    rssi_lost = {
+        b: rssi_missing([decode(RssiSample, d) for d in topics[keys.beacon_rssi(MISSION, b)]])
+        for b in BEACONS
+    }
+    print(f"secure relay: {len(lost)} DroneStates and RSSI {rssi_lost} missing in the end")
     print(
         f"secure relay: up {up_s:.1f} s, goal at {goal_s:.1f} s wall; backhaul cut"
         f" {RELAY_BACKHAUL_CUT_S} s wall: {flown_m:.2f} m flown across it, {missing} DroneStates"
         f" not recorded ({gap_s:.1f} s mission); recorder dropped {dropped}; intruder {report}"
     )
+
+
+def recording_or_exited(n: Netns, recorder: subprocess.Popen[bytes]) -> str | None:
+    if recorder.poll() is not None:
+        return "exited"
+    return "recording" if "recording rangecover/" in n.log("recorder") else None
+
+
+def reachable(n: Netns, device: str, address: str) -> bool:
+    """A TCP connection from ``device``'s namespace to ``address``:``PORT`` is accepted."""
+    probe = f"import socket; socket.create_connection(({address!r}, {PORT}), 1).close()"
+    run = ["ip", "netns", "exec", n.names[device], sys.executable, "-c", probe]
+    return subprocess.run(run, capture_output=True, check=False).returncode == 0
+
+
+def rssi_missing(rssi: list[RssiSample]) -> int:
+    """Sequence numbers of one beacon (one session) missing between its first and last."""
+    seqs = {r.seq for r in rssi}
+    return max(seqs) - min(seqs) + 1 - len(seqs) if seqs else 0
 
 
 def recorder_back(topics: dict[str, list[bytes]], after_ns: int) -> bool:
@@ -391,7 +420,7 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
     assert relay.poll() is None, n.log("relay")
     client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
-    recorder = spawn_recorder(n, mcap_path, scenario, clock, client)
+    recorder = spawn_recorder(n, mcap_path, scenario, clock, [*client, *REOPEN_AFTER])
     live = spawn_watcher(n, client)
     common = ["--scenario", str(scenario), *clock.to_argv(), *client]
     for device, group in GROUPS.items():
@@ -434,11 +463,6 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     before = [s for s in states if s.stamp_ns <= cut_ns]
     after = [s for s in states if s.stamp_ns > back_ns]
     assert before, "nothing recorded before the cut"
-    if not after and not recorder_back(topics, cut_ns):
-        # Seen 2 times in about 30 runs (zenoh 1.10.2): the recorder's client session never
-        # came back — not even its own liveliness token — while the watcher's, in the
-        # same namespace with the same settings, did. Not understood; see deploy/README.
-        pytest.xfail("the recorder's Zenoh session never reconnected after the cut")
     assert after, f"nothing recorded after the cut (the watcher heard state {heard.seq})"
     assert dropped == {}, f"the recorder dropped samples: {dropped}"
     # The drone's cached publishers: what the recorder missed while cut off it fetched
@@ -450,6 +474,8 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     for b in BEACONS:
         rssi = [decode(RssiSample, d) for d in topics[keys.beacon_rssi(MISSION, b)]]
         assert any(r.stamp_ns > back_ns for r in rssi), f"no RSSI of {b} recorded after the cut"
+        # The beacons' cached publishers: their RSSI of the cut is fetched likewise.
+        assert rssi_missing(rssi) == 0, f"{rssi_missing(rssi)} RSSI samples of {b} missing"
     print(
         f"plain relay: backhaul cut {RELAY_BACKHAUL_CUT_S} s wall; watcher heard the drone"
         f" {heard_s:.2f} s wall after link-up (state {heard.seq}); first state recorded"
@@ -458,3 +484,65 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
         f" {len(states)} DroneStates recorded of {states[-1].seq - states[0].seq + 1};"
         f" recorder dropped {dropped}"
     )
+
+
+def test_the_recorder_opens_its_session_anew_when_zenoh_does_not_reconnect(
+    netns: Netns, tmp_path: Path
+) -> None:
+    """The recorder is a client of the drone device's relay over the backhaul, with
+    Zenoh's own reconnect pushed out to 10 minutes: after a 5 s cut (past the 3 s lease)
+    only the recorder's supervisor brings the session back (``--reopen-after 1.5``). The
+    recording goes on in the same file, and the DroneStates of the cut come from the
+    drone's cache (the new session asks the caches for what followed the last sample
+    recorded): none missing, none twice."""
+    n = netns
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(SCENARIO, encoding="utf-8")
+    endpoint = f"tcp/{n.addresses['drone']}:{PORT}"
+    clock = MissionClock.starting_in(3.0, TIME_SCALE)
+    mcap_path = tmp_path / f"{MISSION}.mcap"
+    relay = n.spawn("drone", "drone.relay", ["--listen", endpoint, *LOSSY_LINK], name="relay")
+    wait_for("the relay", lambda: " up" in n.log("relay") or relay.poll() is not None, 15)
+    assert relay.poll() is None, n.log("relay")
+    # The first connect is tried once only (below): wait until the link carries it.
+    wait_for("the backhaul", lambda: reachable(n, "gs", n.addresses["drone"]), 15)
+    client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK]
+    # Zenoh's own reconnect: one try 1 s after the session drops (the link is still
+    # down), the next a minute later.
+    never_retry = {"period_init_ms": 1000, "period_max_ms": 600_000, "period_increase_factor": 60}
+    lazy = ZenohOptions(extra={"connect/retry": never_retry}).to_argv()
+    for _ in range(3):  # its first connect (tried once) fails now and then here
+        recorder = spawn_recorder(
+            n, mcap_path, scenario, clock, [*client, *lazy, "--reopen-after", "1.5"]
+        )
+        up = wait_for("the recorder", lambda r=recorder: recording_or_exited(n, r), 15)
+        if up == "recording":
+            break
+    assert recorder.poll() is None, n.log("recorder")
+    common = ["--scenario", str(scenario), *clock.to_argv(), *client, *CLIENT_RETRY]
+    drone = n.spawn("drone", "drone", [*common, "--autostart"], name="drone")
+    live = spawn_watcher(n, [*client, *CLIENT_RETRY])
+    wait_for("the drone heard at the ground station", lambda: len(states_of(live)) > 10, 30)
+    time.sleep(1.0)
+    n.link("gs", up=False)
+    cut_ns = clock.now_ns()
+    time.sleep(CUT_S)
+    n.link("gs", up=True)
+    back_ns = clock.now_ns()
+    wait_for("the recorder's new session", lambda: "opened anew" in n.log("recorder"), 20)
+    time.sleep(2.0)
+    n.stop(drone)
+    n.stop(recorder)  # before the relay: it would open its session anew without one
+    assert recorder.returncode == 0, n.log("recorder")
+
+    topics, dropped = read_recording(mcap_path)
+    assert dropped == {}, dropped
+    seqs = [decode(DroneState, d).seq for d in topics[keys.drone_state(MISSION, "d1")]]
+    stamps = [decode(DroneState, d).stamp_ns for d in topics[keys.drone_state(MISSION, "d1")]]
+    assert min(stamps) < cut_ns, "nothing recorded before the cut"
+    assert max(stamps) > back_ns, "nothing recorded after the cut"
+    assert len(seqs) == len(set(seqs)), "a DroneState recorded twice"
+    missing = sorted(set(range(min(seqs), max(seqs) + 1)) - set(seqs))
+    assert not missing, f"{len(missing)} DroneStates missing: {missing[:3]}…{missing[-3:]}"
+    print(f"recorder reopened: {len(seqs)} DroneStates recorded, none missing")
+    print(n.log("recorder")[-300:])
