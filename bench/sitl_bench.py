@@ -1,13 +1,18 @@
 """The MAVLink vehicle on ArduCopter SITL (``python -m bench sitl``; RANGECOVER_SITL).
 
-1. fig5 as ``run --vehicle sitl`` (speed-up = time scale 10): the ratio at the end, the
-   time from take-off (first LOCAL_POSITION_NED 0.1 m up) and from ``start`` to the goal
-   against the unicycle's time to converge in ``simulate``, the setpoint stream's rate and
-   gaps (the drone's log), the approach: overshoot past the centre and the time spent
-   within 0.5 m of it before the strategy declares arrival.
+1. fig5 as ``run --vehicle sitl`` (speed-up = time scale 10, then 5): the ratio at the
+   end, the time from take-off (first LOCAL_POSITION_NED 0.1 m up) and from ``start`` to
+   the goal against the unicycle's time to its goal in ``simulate`` (the same event on
+   both: the drone reports ``goal_reached``, i.e. the strategy stopped it over the centre,
+   it is at the covering altitude and, the real vehicle, back within its position
+   tolerance of that stop), the setpoint stream's rate and gaps (the drone's log: each
+   gap over 200 ms with the sender's wait for a CPU meanwhile), the approach: overshoot
+   past the centre and the time spent within 0.5 m of it before the goal.
 2. Two flights with the test harness: a 3 s link cut (a TCP proxy dropping both ways) →
    HOLDING, and link-up → NAVIGATING (the drone's DroneState stamps), then ``abort`` while
-   navigating; and ``land`` while navigating, then ``abort`` while landing. Each → the
+   navigating; and ``hold`` for ``HOLD_S`` (the position hold error: the EKF's distance
+   from the held point, the pose the drone stopped on, from ``SETTLE_S`` on), ``resume``,
+   ``land`` while navigating, then ``abort`` while landing. Each → the
    autopilot's mode (its heartbeat, 10 Hz of its time, as the drone republishes it; and
    the COMMAND_ACK in the drone's log). Times are mission seconds.
 """
@@ -23,6 +28,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import zenoh
 from mcap.reader import make_reader
@@ -39,6 +45,8 @@ UNICYCLE = ROOT / "scenarios" / "fig5.toml"
 MISSION = "fig5sitl"
 MISSION_SCALES = (10.0, 5.0)
 LATENCY_SCALE = 5.0
+HOLD_S = 12.0
+SETTLE_S = 2.0
 """The command and link flights run at speed-up 5: at 10, a 10 ms stall of a process on
 a loaded 2-core machine is already 0.1 s of mission time."""
 
@@ -74,7 +82,8 @@ def _mission(out: Path, scale: float) -> None:
                 lifted_ns = p.stamp_ns if p.z < -0.1 else None
     start = next(s.stamp_ns for s in states if s.mode != "IDLE")
     goal = next(s.stamp_ns for s in states if s.goal_reached)
-    unicycle = simulate(load_scenario(UNICYCLE)).result.time_to_converge_s or math.nan
+    reference = simulate(load_scenario(UNICYCLE)).result
+    unicycle = reference.final_time_s if reference.converged else math.nan
     centre = result["optimal_center"]
     flying = [s for s in states if start <= s.stamp_ns <= goal]
     dist = [math.dist(s.position[:2], centre) for s in flying]
@@ -84,20 +93,29 @@ def _mission(out: Path, scale: float) -> None:
     near_s = (goal - flying[near].stamp_ns) / 1e9
     (logs,) = out.glob("*.logs")
     text = (logs / "drone.log").read_text()
-    rate = re.search(r"setpoints: .*", text)
+    rate = re.search(r"setpoints: (\d+) at ([\d.]+) Hz, largest gap (\d+) ms.*?(\d+) gaps", text)
+    gaps = re.search(r"setpoint gaps > .*", text)
+    sender = re.search(r"setpoint sender at (.*)", text)
     takeoff = re.search(r"took off: .*", text)
     print(f"ratio at the end                         {result['ratio']:.4f} (target <= 1.01)")
     print(f"all targets in view                      {result['covered']}")
     if lifted_ns is not None:
         total = (goal - lifted_ns) / 1e9
         print(
-            f"take-off -> over the optimum             {total:.1f} s / unicycle {unicycle:.1f} s"
+            f"take-off -> over the optimum (goal)      {total:.1f} s / unicycle {unicycle:.1f} s"
             f" = {total / unicycle:.2f} (target <= 1.5)"
         )
     nav = (goal - start) / 1e9
     print(f"start -> over the optimum                {nav:.1f} s = {nav / unicycle:.2f}x unicycle")
     print(f"take-off                                 {takeoff.group(0) if takeoff else '-'}")
-    print(f"setpoint stream                          {rate.group(0) if rate else '-'}")
+    if rate is not None:
+        n, hz, largest, over = rate.groups()
+        print(f"setpoint stream: rate                    {hz} Hz ({n} setpoints; target >= 10)")
+        print(f"setpoint stream: largest gap             {largest} ms (mission time)")
+        print(f"setpoint stream: gaps > 200 ms           {over} (target 0)")
+    if gaps is not None:
+        print(f"  {gaps.group(0)}")
+    print(f"setpoint sender                          {sender.group(1) if sender else '-'}")
     print(f"within 0.5 m of the centre until arrival {near_s:.1f} s")
     print(f"largest distance after first within 5 cm {overshoot:.3f} m (overshoot)")
 
@@ -116,12 +134,16 @@ class _Seen:
         self.session = session
         self.states: list[tuple[int, str]] = []
         self.beats: list[tuple[int, str]] = []
+        self.held: list[tuple[int, float, float]] = []
+        """(stamp, x, y) of every HOLDING state."""
         self.lock = threading.Lock()
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         s = decode(DroneState, sample.payload.to_bytes())
         with self.lock:
             self.states.append((s.stamp_ns, s.mode))
+            if s.mode == "HOLDING":
+                self.held.append((s.stamp_ns, s.position[0], s.position[1]))
 
     def _on_beat(self, sample: zenoh.Sample) -> None:
         b = decode(AutopilotHeartbeat, sample.payload.to_bytes())
@@ -166,6 +188,8 @@ def _flight(tmp: Path, cut_link: bool, commands: tuple[str, ...]) -> dict[str, f
             f.proxy.cut_event.clear()
             f.harness.wait_state("resumed", lambda s: s.mode == "NAVIGATING")
             time.sleep(1.0 / LATENCY_SCALE)
+        else:
+            _hold(f, seen)
         previous = "GUIDED"
         for name in commands:
             asked.append((name, previous, clock.now_ns()))
@@ -182,6 +206,25 @@ def _flight(tmp: Path, cut_link: bool, commands: tuple[str, ...]) -> dict[str, f
     acks = re.findall(r"mode (\w+): acknowledged (\d+) ms", f.harness.log("drone"))
     print(f"set-mode acknowledged after (ms)         {acks}")
     return out
+
+
+def _hold(f: Any, seen: _Seen) -> None:
+    """``hold`` for ``HOLD_S``, then ``resume``; print the position hold error."""
+    f.command("hold")
+    f.harness.wait_state("held", lambda s: s.mode == "HOLDING")
+    time.sleep(HOLD_S / LATENCY_SCALE)
+    f.command("resume")
+    f.harness.wait_state("moving again", lambda s: s.mode == "NAVIGATING" and s.speed_mps > 0.3)
+    with seen.lock:
+        held = list(seen.held)
+    t0, x0, y0 = held[0]
+    error = sorted(math.dist((x, y), (x0, y0)) for t, x, y in held if t >= t0 + SETTLE_S * 1e9)
+    if error:
+        p50, p95 = error[len(error) // 2], error[min(len(error) - 1, int(0.95 * len(error)))]
+        print(
+            f"position hold: EKF from the held point   p50 {p50:.3f} m, p95 {p95:.3f} m,"
+            f" max {error[-1]:.3f} m ({len(error)} states, {SETTLE_S:g}-{HOLD_S:g} s after hold)"
+        )
 
 
 def _latencies(tmp: Path) -> None:

@@ -49,6 +49,14 @@ COORD_MAX_M = 1e7
 _VAR_MAX = 1e14
 """Covariances are clamped to the bounds of BeaconEstimate.covariance (m²)."""
 ALTITUDE_TOL_M = 1e-6
+SETTLE_S = 1.0
+"""A vehicle with a position tolerance is settled at the strategy's stop once it has
+stayed within that tolerance of it this long: braking from v̄ it flies past the stop and
+back (ArduCopter SITL: 0.12-0.26 m past, about 0.5 s after the stop), through the
+tolerance in a tick or two."""
+SETTLE_MAX_S = 10.0
+"""A vehicle not settled this long after the stop (a steady wind, a biased position
+hold) counts as settled all the same."""
 _ID = re.compile(r"^[A-Za-z0-9_\-]{1,64}$")
 COMMANDS = ("start", "hold", "resume", "land", "abort")
 _T_MAX = 1.7e308
@@ -118,13 +126,17 @@ class DroneCore:
         strategy: str | None = None,
         altitude_tol_m: float = ALTITUDE_TOL_M,
         cover_margin_m: float = 0.0,
+        position_tol_m: float = 0.0,
     ) -> None:
         """``altitude_tol_m``: how close to a goal altitude counts as there (a real
         vehicle's altitude never settles to the micrometre of the unicycle's);
         ``cover_margin_m``: climbed above the strategy's final altitude (a real vehicle's
-        position error, which the footprint must absorb)."""
+        position error, which the footprint must absorb); ``position_tol_m``: how close
+        to a goal position counts as there, for the strategy (a real vehicle's
+        position-hold error; 0: the strategy's own tolerance alone)."""
         key = "strategy" if strategy is not None else "[drone] strategy"
-        self._strategy = make_strategy(strategy or scenario.drone.strategy, scenario, key)
+        name = strategy or scenario.drone.strategy
+        self._strategy = make_strategy(name, scenario, key, position_tol_m)
         self.strategy_name = self._strategy.name
         self._drone = scenario.drone
         self._dt = scenario.mission.dt_s
@@ -136,6 +148,11 @@ class DroneCore:
         )
         self._locator = self._strategy.make_tracker()
         self._altitude_tol_m = altitude_tol_m
+        self._position_tol_m = position_tol_m
+        self._stop: tuple[float, Point] | None = None
+        """When and where the strategy stopped the drone (its goal position)."""
+        self._near_since: float | None = None
+        """Since when the drone has stayed within ``position_tol_m`` of that stop."""
         self._cover_margin_m = cover_margin_m
         self._altitude = scenario.drone.altitude_m
         self._nav_altitude = scenario.drone.altitude_m
@@ -257,6 +274,8 @@ class DroneCore:
             mode = self._mode
             if plan.converged and not self._mobile and mode != Mode.CRUISING:
                 self._stopped = True
+                self._stop = (t_s, pose.xy())
+                self._near_since = t_s
                 goal = plan.altitude_m if plan.altitude_m is not None else pose.z
                 self._goal_altitude = min(goal + self._cover_margin_m, self._drone.z_max_m)
                 self._mode = Mode.ASCENDING
@@ -264,7 +283,7 @@ class DroneCore:
         if mode == Mode.ASCENDING:
             goal = self._goal_altitude if self._goal_altitude is not None else pose.z
             command = self._vertical(pose.z, goal)
-            if command.w == 0.0:
+            if command.w == 0.0 and self._settled(t_s, pose):
                 self._mode = Mode.HOVERING
         elif mode == Mode.LANDING:
             command = self._vertical(pose.z, self._drone.z_min_m)
@@ -301,6 +320,21 @@ class DroneCore:
                 return back
             self._restore_altitude = False
         return plan.command
+
+    def _settled(self, t_s: float, pose: Pose) -> bool:
+        """Whether the drone has stayed within ``position_tol_m`` of where the strategy
+        stopped it for ``SETTLE_S`` (or ``SETTLE_MAX_S`` has passed since the stop): a
+        real vehicle brakes past that point and comes back; the unicycle stops on it (no
+        tolerance: at once)."""
+        if self._position_tol_m <= 0.0 or self._stop is None:
+            return True
+        stopped_at, where = self._stop
+        if math.dist(pose.xy(), where) > self._position_tol_m:
+            self._near_since = None
+        elif self._near_since is None:
+            self._near_since = t_s
+        near = self._near_since is not None and t_s - self._near_since >= SETTLE_S - 1e-9
+        return near or t_s - stopped_at >= SETTLE_MAX_S - 1e-9
 
     def _vertical(self, z: float, goal: float) -> VehicleCommand:
         """w that reaches ``goal`` at w̄ without overshooting within one period."""

@@ -6,7 +6,9 @@
   expect`): command acks, parameter values, the fence protocol.
 - The sender streams the current setpoint every ``SETPOINT_PERIOD_S`` and our heartbeat
   every ``HEARTBEAT_PERIOD_S``, both of mission time: the autopilot runs at the same
-  speed-up as the mission (SITL), so its failsafe timers count the same seconds.
+  speed-up as the mission (SITL), so its failsafe timers count the same seconds. It runs
+  at a real-time priority where the OS permits (``SENDER_RT_PRIORITY``), and notes each
+  gap in the stream over ``GAP_MS`` with how long it waited for a CPU (Linux).
 
 We are system 255 (ArduPilot's ``SYSID_MYGCS``): our heartbeat is what its GCS failsafe
 watches; component 191, an onboard computer.
@@ -15,6 +17,7 @@ watches; component 191, an onboard computer.
 from __future__ import annotations
 
 import logging
+import os
 import queue
 import threading
 import time
@@ -33,6 +36,13 @@ SYSTEM_ID = 255
 COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 SETPOINT_PERIOD_S = 0.05
 HEARTBEAT_PERIOD_S = 1.0
+GAP_MS = 200.0
+"""A longer gap between two setpoints (mission time) is noted in ``MavlinkLink.gaps``."""
+SENDER_RT_PRIORITY = 10
+"""SCHED_RR priority of the sender thread, where the OS permits it (root, CAP_SYS_NICE or
+an RLIMIT_RTPRIO): on a 2-core machine at load 5-7, the sender's wake-ups late by more
+than 10 ms (wall) were, by the thread's own scheduler statistics, waits for a CPU that
+other processes held. The thread sleeps between sends: it takes next to no CPU."""
 POSITION_VELOCITY_YAW_MASK = 448
 """SET_POSITION_TARGET_LOCAL_NED type mask: position, velocity, yaw and yaw rate
 (acceleration ignored: bits 6-8)."""
@@ -73,6 +83,11 @@ class MavlinkLink:
         self._setpoint: Setpoint | None = None
         self.setpoints_ns: list[int] = []
         """Mission times of the setpoints sent (for the benchmark's rate and gaps)."""
+        self.gaps: list[tuple[int, float, float | None]] = []
+        """Each gap over ``GAP_MS``: (mission ns of the setpoint ending it, its length in
+        mission ms, the wall ms the sender waited for a CPU meanwhile, None if unknown)."""
+        self.sender_realtime: bool | None = None
+        """Whether the sender got its real-time priority (None: not started)."""
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -186,27 +201,41 @@ class MavlinkLink:
         self._setpoint = setpoint
 
     def _send(self) -> None:
+        self.sender_realtime = _realtime(SENDER_RT_PRIORITY)
         period_ns = round(SETPOINT_PERIOD_S * NS_PER_S)
+        gap_ns = round(GAP_MS * 1e6)
         beat_every = round(HEARTBEAT_PERIOD_S / SETPOINT_PERIOD_S)
         clock = self.clock
         t_ns = clock.now_ns()
         index = 0
-        while clock.wait_until(t_ns, self._stop):
-            now = clock.now_ns()
-            if now - t_ns > period_ns:  # late by more than a period: back on the grid
-                t_ns += (now - t_ns) // period_ns * period_ns
-            try:
-                if index % beat_every == 0:
-                    self.send(_heartbeat)
-                setpoint = self._setpoint
-                if setpoint is not None:
-                    self._send_velocity(setpoint)
-                    if len(self.setpoints_ns) < 1_000_000:
-                        self.setpoints_ns.append(now)
-            except OSError as exc:
-                _log.warning(f"MAVLink send: {exc}")
-            index += 1
-            t_ns += period_ns
+        last: tuple[int, float | None] | None = None
+        """The newest setpoint's mission ns, and the sender's CPU wait by then."""
+        with _RunQueueWait() as waited:
+            while clock.wait_until(t_ns, self._stop):
+                now = clock.now_ns()
+                if now - t_ns > period_ns:  # late by more than a period: back on the grid
+                    t_ns += (now - t_ns) // period_ns * period_ns
+                try:
+                    if index % beat_every == 0:
+                        self.send(_heartbeat)
+                    setpoint = self._setpoint
+                    if setpoint is not None:
+                        self._send_velocity(setpoint)
+                        wait_ms = waited()
+                        if last is not None and now - last[0] > gap_ns:
+                            self._note_gap(now, last, wait_ms)
+                        last = (now, wait_ms)
+                        if len(self.setpoints_ns) < 1_000_000:
+                            self.setpoints_ns.append(now)
+                except OSError as exc:
+                    _log.warning(f"MAVLink send: {exc}")
+                index += 1
+                t_ns += period_ns
+
+    def _note_gap(self, now: int, last: tuple[int, float | None], wait_ms: float | None) -> None:
+        if len(self.gaps) < 10_000:
+            queued = None if wait_ms is None or last[1] is None else wait_ms - last[1]
+            self.gaps.append((now, (now - last[0]) / 1e6, queued))
 
     def _send_velocity(self, setpoint: Setpoint) -> None:
         target = self.target
@@ -215,6 +244,42 @@ class MavlinkLink:
             _velocity(mav, target, setpoint)
 
         self.send(send)
+
+
+def _realtime(priority: int) -> bool:
+    """Put the calling thread on SCHED_RR at ``priority``; False (logged) where the OS
+    refuses it (an unprivileged user) or has no such policy."""
+    try:
+        os.sched_setscheduler(threading.get_native_id(), os.SCHED_RR, os.sched_param(priority))
+    except (AttributeError, OSError) as exc:
+        _log.info(f"setpoint sender at normal priority (real-time refused: {exc})")
+        return False
+    _log.info(f"setpoint sender at real-time priority (SCHED_RR {priority})")
+    return True
+
+
+class _RunQueueWait:
+    """The calling thread's total wait for a CPU so far, in wall ms (Linux:
+    /proc/thread-self/schedstat, its second field); None elsewhere."""
+
+    def __enter__(self) -> Callable[[], float | None]:
+        try:
+            self._fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+        return self.read
+
+    def read(self) -> float | None:
+        if self._fd is None:
+            return None
+        try:
+            return int(os.pread(self._fd, 128, 0).split()[1]) / 1e6
+        except (OSError, IndexError, ValueError):
+            return None
+
+    def __exit__(self, *exc: object) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
 
 
 def _heartbeat(mav: Any) -> None:

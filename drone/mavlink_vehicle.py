@@ -34,7 +34,7 @@ from drone.autopilot_setup import (
 )
 from drone.core import Mode
 from drone.frames import Geodetic, MissionFrame, ned_of_geodetic, setpoint_of_command
-from drone.mavlink_link import AutopilotError, MavlinkLink, mavlink, mavutil
+from drone.mavlink_link import GAP_MS, AutopilotError, MavlinkLink, mavlink, mavutil
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.clock import NS_PER_S, MissionClock
 from shared.scenario import Scenario
@@ -44,6 +44,12 @@ LINK_TIMEOUT_S = 1.0
 ALTITUDE_TOL_M = 0.05
 """A goal altitude counts as reached within this (the EKF's altitude settles to a few
 millimetres in SITL, never to the unicycle's micrometre)."""
+POSITION_TOL_M = 0.05
+"""A goal position counts as reached within this (the strategy's arrival, and the core's
+goal once the vehicle is back at its stop): the autopilot holds a position target with
+its EKF position 0.013-0.019 m off at the median, 0.045-0.048 m at the 95th percentile,
+at most 0.05 m (SITL, 12 s of ``hold``); a 5 mm tolerance was met only by chance (6-24 s
+of small corrections near the centre)."""
 COVER_MARGIN_M = 0.1
 """Climbed above the coverage altitude: with a 90° camera it widens the footprint by
 0.1 m, beyond the EKF's horizontal error against SITL's truth (at most 0.042 m over a
@@ -73,6 +79,7 @@ _log = logging.getLogger("rangecover.drone.autopilot")
 
 class MavlinkVehicle:
     altitude_tol_m = ALTITUDE_TOL_M
+    position_tol_m = POSITION_TOL_M
     cover_margin_m = COVER_MARGIN_M
     stalls = 0
     """The autopilot holds by itself after ``GUID_TIMEOUT`` without a setpoint."""
@@ -95,6 +102,8 @@ class MavlinkVehicle:
         self.mode_name = ""
         self.armed = False
         self._core_mode: Mode | None = None
+        self._planned_on: Pose | None = None
+        """The pose of the newest ``pose_at``: the one the core planned this tick on."""
         self._hold: tuple[float, float] | None = None
         """The position kept while the core's command does not translate."""
         self._z = scenario.drone.altitude_m
@@ -242,6 +251,10 @@ class MavlinkVehicle:
 
     # -- the vehicle interface -----------------------------------------------------------
     def pose_at(self, t_ns: int) -> Pose:
+        self._planned_on = self._pose_now()
+        return self._planned_on
+
+    def _pose_now(self) -> Pose:
         position = self.link.newest.get("LOCAL_POSITION_NED")
         attitude = self.link.newest.get("ATTITUDE")
         if position is None or attitude is None:
@@ -268,6 +281,9 @@ class MavlinkVehicle:
     def fly(self, t_ns: int, cmd: VehicleCommand, mode: Mode) -> None:
         if mode != self._core_mode:
             self._core_mode = mode
+            # A new mode stops where the core planned it (the strategy's stop over the
+            # centre, a hold): not where an earlier turn on the spot began.
+            self._hold = None
             if mode in (Mode.LANDING, Mode.ABORTED):
                 self.link.stream(None)
                 wanted = "LAND" if mode == Mode.LANDING or self.home is None else "RTL"
@@ -275,12 +291,13 @@ class MavlinkVehicle:
                 _log.warning(f"{mode}: autopilot to {wanted}" + ("" if ok else " refused"))
         if mode in (Mode.LANDING, Mode.LANDED, Mode.ABORTED):
             return
-        now = self.pose_at(t_ns)
+        now = self._pose_now()
         dt = self.scenario.mission.dt_s
         d = self.scenario.drone
         then = Unicycle(now, d.v_max, d.u_max, d.w_max, d.z_min_m, d.z_max_m).predict(cmd, dt)
         if cmd.v == 0.0:  # turning on the spot, climbing or stopped: stay over the point
-            self._hold = self._hold or now.xy()
+            # the core planned the stop on that pose: it holds where the core stopped
+            self._hold = self._hold or (self._planned_on or now).xy()
         else:
             self._hold = None
         if cmd.w != 0.0:
@@ -306,12 +323,16 @@ class MavlinkVehicle:
                 f" (ending t = {stamps[at] / NS_PER_S:.1f} s), {gaps} gaps > {GAP_MS:g} ms"
                 " (mission time)"
             )
+        if self.link.gaps:
+            listed = ", ".join(
+                f"{ms:.0f} ms at t = {t / NS_PER_S:.1f} s"
+                + ("" if queued is None else f" ({queued:.0f} ms wall waiting for a CPU)")
+                for t, ms, queued in self.link.gaps[:20]
+            )
+            _log.info(f"setpoint gaps > {GAP_MS:g} ms: {listed}")
         for wanted, asked, acked in self.mode_changes:
             _log.info(f"mode {wanted}: acknowledged {(acked - asked) / 1e6:.0f} ms after asked")
         self.link.close()
-
-
-GAP_MS = 200.0
 
 
 def setpoint_rate(stamps_ns: list[int]) -> tuple[float, float, int] | None:

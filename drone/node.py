@@ -120,8 +120,9 @@ class DroneNode:
         self.vehicle = vehicle or SimulatedVehicle(
             Unicycle.for_drone(d, initial_pose), 2 * scenario.mission.dt_s
         )
+        v = self.vehicle
         self.core = DroneCore(
-            scenario, strategy, self.vehicle.altitude_tol_m, self.vehicle.cover_margin_m
+            scenario, strategy, v.altitude_tol_m, v.cover_margin_m, v.position_tol_m
         )
         if autostart:
             self.core.command("start")

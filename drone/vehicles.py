@@ -35,6 +35,9 @@ class AutopilotError(RangecoverError):
 class Vehicle(Protocol):
     altitude_tol_m: float
     """How close to a goal altitude counts as reached (drone.core)."""
+    position_tol_m: float
+    """How close to a goal position counts as reached: the vehicle's horizontal
+    position-hold error (drone.core hands it to the strategy)."""
     cover_margin_m: float
     """Climbed above the strategy's final altitude: the vehicle's position error."""
     stalls: int
@@ -67,6 +70,8 @@ class SimulatedVehicle:
     """The unicycle: the command of one tick is flown exactly until the next."""
 
     altitude_tol_m = ALTITUDE_TOL_M
+    position_tol_m = 0.0
+    """The unicycle flies exactly to a point: the strategy's own tolerance applies."""
     cover_margin_m = 0.0
 
     def __init__(self, unicycle: Unicycle, checked_s: float = math.inf) -> None:

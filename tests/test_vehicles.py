@@ -9,9 +9,10 @@ import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from drone.autopilot_telemetry import telemetry_message
-from drone.core import DroneCore, Mode
+from drone.core import SETTLE_S, Decision, DroneCore, Mode
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from drone.vehicles import LinkWatch, SimulatedVehicle
+from groundstation.simulate import simulate
 from shared.messages import (
     AUTOPILOT_MESSAGE_TYPES,
     AutopilotHeartbeat,
@@ -82,6 +83,90 @@ def test_the_core_takes_a_vehicle_altitude_tolerance_and_cover_margin() -> None:
     strict.command("start")
     strict.command("land")
     assert strict.step(0.0, Pose(0.0, 0.0, SCENARIO.drone.z_min_m + 0.04, 0.0)).mode == Mode.LANDING
+
+
+STATIC = parse_scenario(
+    {
+        "mission": {"name": "t", "duration_s": 60.0, "seed": 3, "dt_s": 0.1},
+        "drone": {"start": [0.0, 0.0], "strategy": "pursuit"},
+        "radio": {"shadowing_sigma_db": 0.0},
+        "targets": {"count": 3, "area": [0.0, 0.0, 6.0, 6.0]},
+    }
+)
+GOLDEN_RAD = math.pi * (3.0 - math.sqrt(5.0))
+
+
+class _HeldCore(DroneCore):
+    """A core that sees its pose as a position-holding vehicle reports it: within 0.5 m
+    of the centre, ``error_m`` off the unicycle's, in a direction that turns by the golden
+    angle every step (the reported pose never settles), and, from the strategy's stop,
+    ``overshoot_m`` further along +x for ``overshoot_steps`` steps (braking past the
+    point, then back)."""
+
+    def __init__(
+        self, error_m: float, overshoot_m: float, overshoot_steps: int, position_tol_m: float
+    ) -> None:
+        super().__init__(STATIC, altitude_tol_m=0.05, position_tol_m=position_tol_m)
+        self.error_m, self.overshoot_m, self.overshoot_steps = error_m, overshoot_m, overshoot_steps
+        self.steps = 0
+        self.since_stop: int | None = None
+        self.modes: list[Mode] = []
+        self.center: tuple[float, float] | None = None
+        self.stop_distance: float | None = None
+        """The reported pose's distance to the strategy's centre when it stopped."""
+
+    def step(self, t_s: float, pose: Pose) -> Decision:
+        a = GOLDEN_RAD * self.steps
+        self.steps += 1
+        x, y = pose.x, pose.y
+        if self.center is not None and math.dist(self.center, (x, y)) < 0.5:
+            x += self.error_m * math.cos(a)
+            y += self.error_m * math.sin(a)
+        if self.since_stop is not None:
+            self.since_stop += 1
+            if self.since_stop <= self.overshoot_steps:
+                x += self.overshoot_m
+        decision = super().step(t_s, Pose(x, y, pose.z, pose.heading))
+        if decision.stopped and self.since_stop is None:
+            self.since_stop = 0
+            assert decision.center is not None
+            self.stop_distance = math.dist((x, y), decision.center)
+        self.center = decision.center or self.center
+        self.modes.append(decision.mode)
+        return decision
+
+
+def _fly_held(tol: float, overshoot_steps: int = 0) -> tuple[float | None, _HeldCore]:
+    """The static mission flown with a vehicle holding to 3 cm: (stop time, its core)."""
+    made: list[_HeldCore] = []
+
+    def factory(scenario: object, strategy: str | None) -> DroneCore:
+        made.append(_HeldCore(0.03, 0.1, overshoot_steps, tol))
+        return made[0]
+
+    run = simulate(STATIC, core_factory=factory)
+    assert run.result.converged
+    return run.stop_time_s, made[0]
+
+
+def test_a_vehicle_position_tolerance_is_the_strategy_arrival() -> None:
+    strict_s, _ = _fly_held(0.0)
+    tolerant_s, core = _fly_held(0.05)
+    assert strict_s is not None and tolerant_s is not None
+    assert tolerant_s < strict_s  # within 5 mm of the centre came later, by chance
+    assert core.stop_distance is not None and 0.005 < core.stop_distance <= 0.05
+
+
+def test_the_goal_waits_until_the_vehicle_has_settled_back_at_its_stop() -> None:
+    # 10 cm past the stop for 8 steps (braking), then back within the tolerance: the goal
+    # once it has stayed there SETTLE_S (10 steps)
+    for overshoot in (0, 8):
+        _, core = _fly_held(0.05, overshoot_steps=overshoot)
+        assert core.since_stop is not None
+        after_stop = core.modes[len(core.modes) - 1 - core.since_stop :]
+        assert after_stop[-1] == Mode.HOVERING
+        assert after_stop.count(Mode.HOVERING) == 1  # the run ends at the goal
+        assert len(after_stop) - 1 >= overshoot + round(SETTLE_S / STATIC.mission.dt_s)
 
 
 def _mavlink(message: object) -> object:

@@ -27,12 +27,15 @@ class UnknownStrategyError(ScenarioError):
         super().__init__(source, key, name, f"unknown strategy (known: {', '.join(self.known)})")
 
 
-def make_strategy(name: str, scenario: Scenario, key: str = "[drone] strategy") -> Strategy:
-    """The strategy ``name`` for ``scenario``; ``key`` says where the name came from."""
+def make_strategy(
+    name: str, scenario: Scenario, key: str = "[drone] strategy", position_tol_m: float = 0.0
+) -> Strategy:
+    """The strategy ``name`` for ``scenario``; ``key`` says where the name came from;
+    ``position_tol_m``: the vehicle's position-hold error (StrategyConfig)."""
     cls = STRATEGIES.get(name)
     if cls is None:
         raise UnknownStrategyError(scenario.source, key, name)
-    return cls(StrategyConfig.from_scenario(scenario))
+    return cls(StrategyConfig.from_scenario(scenario, position_tol_m))
 
 
 __all__ = ["STRATEGIES", "Strategy", "StrategyConfig", "UnknownStrategyError", "make_strategy"]

@@ -40,15 +40,19 @@ class StrategyConfig:
     dt_s: float
     mobile: bool
     """The group is declared mobile: follow it, never stop (the paper's mobile variant)."""
+    position_tol_m: float = 0.0
+    """The vehicle's horizontal position-hold error (m): a goal position within it counts
+    as reached (0: the unicycle, which flies exactly to a point)."""
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario) -> StrategyConfig:
+    def from_scenario(cls, scenario: Scenario, position_tol_m: float = 0.0) -> StrategyConfig:
         return cls(
             drone=scenario.drone,
             navigation=scenario.navigation,
             radio=scenario.radio,
             dt_s=scenario.mission.dt_s,
             mobile=declared_mobile(scenario),
+            position_tol_m=position_tol_m,
         )
 
     @property

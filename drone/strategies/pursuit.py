@@ -226,7 +226,7 @@ class PursuitStrategy(Strategy):
         # Approach first (the straight leg already adds geometry); orbit only if the
         # drone reaches the rough centre still uncertain, until it is certain.
         self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
-        arrive = self.params.arrive_tol_m
+        arrive = max(self.params.arrive_tol_m, self.config.position_tol_m)
         if math.isfinite(uncertainty):
             arrive = max(arrive, self.params.arrive_share * uncertainty)
         if certain and not self._orbiting and distance <= arrive:
