@@ -35,10 +35,25 @@ FENCE_VERTEX = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 FENCE_MISSION = mavlink.MAV_MISSION_TYPE_FENCE
 
 
+ACCEL_Z_CMSS = 500.0
+JERK_Z_MSSS = 50.0
+"""Vertical acceleration (cm/s²) and jerk (m/s³) limits: the core sizes a climb to stop
+at its goal within one period from w̄; with ArduCopter's defaults (100, 5) the altitude
+of a fig5 mission on SITL swung 3.7-5.2 m about a 4.4 m goal for 15 s, with these
+4.2-4.8 m."""
+
+
 def vertical_params(drone: DroneConfig) -> dict[str, float]:
-    """w̄ as the autopilot's climb and descent limits (set once airborne: the take-off
-    climbs at the autopilot's own speed, the unicycle starts at altitude)."""
-    return {"WPNAV_SPEED_UP": drone.w_max * 100.0, "WPNAV_SPEED_DN": drone.w_max * 100.0}
+    """w̄ as the autopilot's climb and descent limits, and its vertical acceleration and
+    jerk (set once airborne: the take-off climbs at the autopilot's own speed, the
+    unicycle starts at altitude)."""
+    return {
+        "WPNAV_SPEED_UP": drone.w_max * 100.0,
+        "WPNAV_SPEED_DN": drone.w_max * 100.0,
+        "WPNAV_ACCEL_Z": ACCEL_Z_CMSS,
+        "PILOT_ACCEL_Z": ACCEL_Z_CMSS,
+        "PSC_JERK_Z": JERK_Z_MSSS,
+    }
 
 
 def ardupilot_params(drone: DroneConfig, fenced: bool) -> dict[str, float]:
