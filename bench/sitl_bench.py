@@ -6,8 +6,9 @@
    both: the drone reports ``goal_reached``, i.e. the strategy stopped it over the centre,
    it is at the covering altitude and, the real vehicle, back within its position
    tolerance of that stop), the setpoint stream's rate and gaps (the drone's log: each
-   gap over 200 ms with the sender's wait for a CPU meanwhile), the approach: overshoot
-   past the centre and the time spent within 0.5 m of it before the goal.
+   gap over 200 ms with the sender's wait for a CPU meanwhile), the approach: the time
+   spent within 0.5 m of the optimum before the goal, from the strategy's stop to the
+   goal, the overshoot past the stop.
 2. Two flights with the test harness: a 3 s link cut (a TCP proxy dropping both ways) →
    HOLDING, and link-up → NAVIGATING (the drone's DroneState stamps), then ``abort`` while
    navigating; and ``hold`` for ``HOLD_S`` (the position hold error: the EKF's distance
@@ -87,10 +88,13 @@ def _mission(out: Path, scale: float) -> None:
     centre = result["optimal_center"]
     flying = [s for s in states if start <= s.stamp_ns <= goal]
     dist = [math.dist(s.position[:2], centre) for s in flying]
-    near = next(i for i, d in enumerate(dist) if d <= 0.5)
-    first_in = next(i for i, d in enumerate(dist) if d <= 0.05)
-    overshoot = max(dist[first_in:]) if first_in < len(dist) else math.nan
+    near = next((i for i, d in enumerate(dist) if d <= 0.5), len(dist) - 1)
     near_s = (goal - flying[near].stamp_ns) / 1e9
+    stop = next(s for s in flying if s.mode in ("ASCENDING", "HOVERING"))
+    past = [
+        math.dist(s.position[:2], stop.position[:2]) for s in flying if s.stamp_ns >= stop.stamp_ns
+    ]
+    settle_s = (goal - stop.stamp_ns) / 1e9
     (logs,) = out.glob("*.logs")
     text = (logs / "drone.log").read_text()
     rate = re.search(r"setpoints: (\d+) at ([\d.]+) Hz, largest gap (\d+) ms.*?(\d+) gaps", text)
@@ -116,8 +120,13 @@ def _mission(out: Path, scale: float) -> None:
     if gaps is not None:
         print(f"  {gaps.group(0)}")
     print(f"setpoint sender                          {sender.group(1) if sender else '-'}")
-    print(f"within 0.5 m of the centre until arrival {near_s:.1f} s")
-    print(f"largest distance after first within 5 cm {overshoot:.3f} m (overshoot)")
+    print(f"within 0.5 m of the centre until goal    {near_s:.1f} s")
+    print(f"stop -> goal (settled at the stop)       {settle_s:.1f} s")
+    print(f"largest distance from the stop till goal {max(past):.3f} m (overshoot)")
+    print(
+        f"EKF from the optimum at the stop / goal  {math.dist(stop.position[:2], centre):.3f} m"
+        f" / {dist[-1]:.3f} m"
+    )
 
 
 def _first(stamps: list[tuple[int, str]], after_ns: int, mode: str) -> float | None:
