@@ -46,10 +46,10 @@ ALTITUDE_TOL_M = 0.05
 millimetres in SITL, never to the unicycle's micrometre)."""
 POSITION_TOL_M = 0.05
 """A goal position counts as reached within this (the strategy's arrival, and the core's
-goal once the vehicle is back at its stop): the autopilot holds a position target with
-its EKF position 0.013-0.019 m off at the median, 0.045-0.048 m at the 95th percentile,
-at most 0.05 m (SITL, 12 s of ``hold``); a 5 mm tolerance was met only by chance (6-24 s
-of small corrections near the centre)."""
+goal once the vehicle has stayed near its stop): holding a position target, the EKF's
+position is 0.024-0.032 m from it at the median and at most 0.034-0.037 m, 2-12 s after
+a ``hold`` (SITL, five flights); a 5 mm arrival is met only when that wander happens to
+come so close (6-24 s of small corrections near the centre, measured)."""
 COVER_MARGIN_M = 0.1
 """Climbed above the coverage altitude: with a 90° camera it widens the footprint by
 0.1 m, beyond the EKF's horizontal error against SITL's truth (at most 0.042 m over a
