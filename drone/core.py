@@ -287,7 +287,10 @@ class DroneCore:
                 self._mode = Mode.HOVERING
         elif mode == Mode.LANDING:
             command = self._vertical(pose.z, self._drone.z_min_m)
-            if command.w == 0.0:
+            # Below z_min is landed too: an autopilot's own LAND descends through it in a
+            # tick or two (the unicycle stops at z_min).
+            if command.w == 0.0 or pose.z < self._drone.z_min_m:
+                command = STOP
                 self._mode = Mode.LANDED
         plan = self._last_plan
         if mode not in _PLANNING:

@@ -83,6 +83,9 @@ def test_the_core_takes_a_vehicle_altitude_tolerance_and_cover_margin() -> None:
     strict.command("start")
     strict.command("land")
     assert strict.step(0.0, Pose(0.0, 0.0, SCENARIO.drone.z_min_m + 0.04, 0.0)).mode == Mode.LANDING
+    # an autopilot's LAND that went through z_min between two ticks: landed
+    below = strict.step(0.1, Pose(0.0, 0.0, SCENARIO.drone.z_min_m - 0.3, 0.0))
+    assert below.mode == Mode.LANDED and below.command.w == 0.0
 
 
 STATIC = parse_scenario(
