@@ -14,7 +14,7 @@ from groundstation.simulate import simulate
 from shared.coverage import held_from, in_view, time_to_coverage, welzl_radii
 from shared.result import ResultError, mission_result
 from shared.scenario import load_scenario
-from tests.synthetic import MISSION, write_mission
+from tests.synthetic import MISSION, NS, straight, write_mission
 
 FOV = math.pi / 2  # footprint radius = z
 TARGETS = np.array([(-1.0, 0.0), (1.0, 0.0)])  # Welzl radius 1 around the origin
@@ -122,3 +122,21 @@ def test_view_figures_count_from_the_first_full_view() -> None:
     assert top == pytest.approx(3.0)
     never = view_figures(drone[:1], targets[:1], math.pi / 2)
     assert never == (None, None, None)
+
+
+def test_a_vehicle_landed_a_few_centimetres_below_home_still_has_a_result(
+    tmp_path: Path,
+) -> None:
+    # An autopilot's truth of a landed vehicle reads a few cm below its home: that is the
+    # ground (footprint nil), not a result that cannot be made.
+    def landed(t_ns: int) -> tuple[float, float, float]:
+        x, y, _ = straight(t_ns)
+        return (x, y, 5.0 if t_ns < 1 * NS else -0.03)
+
+    path = write_mission(tmp_path / "landed.mcap", flight=landed)
+    result, _info = read_mission(
+        path, MISSION, "d1", duration_s=20.0, camera_fov_rad=FOV, strategy="pursuit"
+    )
+    assert result is not None
+    assert result.final_position[2] == 0.0
+    assert not result.covered

@@ -27,6 +27,9 @@ from shared.keys import chunks_after_prefix, drone_state, truth_drone
 from shared.messages import DroneState, RssiSample, Truth, decode
 from shared.result import MissionResult, mission_result
 
+GROUND_SLACK_M = 0.5
+"""A true altitude this little below zero is the ground (deeper is an error)."""
+
 
 @dataclass
 class RecordingFacts:
@@ -69,6 +72,10 @@ def read_mission(
     if pose is None or len(pose.position) != 3 or any(t is None for t in targets):
         return None, info
     x, y, z = pose.position
+    if -GROUND_SLACK_M <= z < 0.0:
+        # An autopilot's truth of a vehicle on the ground reads centimetres below its
+        # home: on the ground, the camera's footprint is nil either way.
+        z = 0.0
     stop = span.stop_ns
     spanned = sorted(
         (st for st in states if span.start_ns <= st.stamp_ns <= end), key=lambda st: st.stamp_ns
