@@ -154,13 +154,36 @@ def fly_checked(
 
 
 def _stays_inside(vehicle: Unicycle, cmd: VehicleCommand, dt: float, fence: Fence) -> bool:
+    """Every point of the path flown over ``dt`` is in the fence (and so is every point
+    of any shorter flight of it): each point of the path lies within one sub-step's
+    length of one of the points checked, so each must be that far inside."""
     if not (dt > 0.0 and math.isfinite(dt)):
         return True
+    step = abs(vehicle.limit(cmd).v) * dt / SUBSTEPS
     for k in range(1, SUBSTEPS + 1):
         p = vehicle.predict(cmd, dt * k / SUBSTEPS)
-        if not contains(fence, p.x, p.y):
+        if inside_by(fence, p.x, p.y) < step:
             return False
     return True
+
+
+def inside_by(fence: Fence, x: float, y: float) -> float:
+    """How far (x, y) is inside the fence: its distance to the boundary, negative outside."""
+    if not (math.isfinite(x) and math.isfinite(y)):
+        return -math.inf
+    if isinstance(fence, CircleFence):
+        return fence.r - math.hypot(x - fence.x, y - fence.y)
+    vs = fence.vertices
+    edge = min(_to_segment(x, y, vs[i - 1], vs[i]) for i in range(len(vs)))
+    return edge if in_polygon(vs, x, y) else -edge
+
+
+def _to_segment(x: float, y: float, a: tuple[float, float], b: tuple[float, float]) -> float:
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    length2 = dx * dx + dy * dy
+    t = 0.0 if length2 == 0.0 else ((x - a[0]) * dx + (y - a[1]) * dy) / length2
+    t = min(1.0, max(0.0, t))
+    return math.hypot(x - (a[0] + t * dx), y - (a[1] + t * dy))
 
 
 def _bearing_error(fence: Fence, pose: Pose) -> float:
@@ -189,6 +212,7 @@ __all__ = [
     "PolygonFence",
     "contains",
     "fence_of",
+    "inside_by",
     "inside_point",
     "limit_altitude",
     "limit_command",

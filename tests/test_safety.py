@@ -4,6 +4,7 @@ command streams, with NaN/inf/huge values), and the scenario's [geofence] sectio
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -248,3 +249,21 @@ def test_land_and_abort_are_always_obeyed(tmp_path_factory: object, names: list[
         assert not ok
     else:
         assert ok and mode == Mode.LANDING
+
+
+def test_a_flight_cut_short_between_the_checked_points_stays_in_the_fence() -> None:
+    """A tight turn checked over two long periods and flown for one: the pose it stops at
+    lies between two of the points checked, on an arc that bulges past them (found by
+    the stall property: 1.3 mm outside a circle of r 3.18)."""
+    fence = CircleFence(0.0, 0.0, 3.181640625)
+    limits = Limits(1.990234375, 1.568359375, 1.0, 0.0, 0.0)
+    vehicle = Unicycle(Pose(1.1700498795765175, 0.0, 0.0, 0.0), *dataclasses.astuple(limits))
+    period = 0.890625
+    for command in [
+        VehicleCommand(2.0, 2.0, 0.0),
+        VehicleCommand(-0.921875, 0.0, 0.0),
+        VehicleCommand(0.0234375, 1.0, 0.0),
+    ] * 2:
+        safe = limit_command(command, vehicle.pose, 2 * period, limits, fence)
+        fly_checked(vehicle, safe, period * 1.04, 2 * period)
+        assert contains(fence, *vehicle.pose.xy()), vehicle.pose
