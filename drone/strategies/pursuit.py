@@ -252,7 +252,7 @@ class PursuitStrategy(Strategy):
         # Approach first (the straight leg already adds geometry); orbit only if the
         # drone reaches the rough centre still uncertain, until it is certain.
         self._orbiting = not certain and (self._orbiting or distance < 0.25 * orbit)
-        arrive = self.params.arrive_tol_m
+        arrive = max(self.params.arrive_tol_m, self.config.position_tol_m)
         if math.isfinite(uncertainty):
             arrive = max(arrive, self.params.arrive_share * uncertainty)
         if certain and not self._orbiting and distance <= arrive:
@@ -265,7 +265,13 @@ class PursuitStrategy(Strategy):
         else:
             command = self._goto(view.pose, center)
         z = self._cover_altitude(snap, points, here)
-        if self._exploring(snap, r):
+        if self._tracker.readings_independent:
+            # Readings independent from place to place: each one's horizontal information
+            # grows as the altitude falls (g²/D⁴), so gather them at z_min until certain
+            # and only then climb to cover. Not on a correlated field, where readings
+            # low down left fits metres off (field preset, m = 10, seed 1: 22 m median).
+            z = self.config.drone.z_min_m
+        elif self._exploring(snap, r):
             # Stay low where the readings carry the most horizontal information
             # (∂D/∂h = h/D shrinks with altitude) until every target is placed and its
             # region is small enough to hold in a footprint of ``cover_gate``·r: wide

@@ -26,6 +26,7 @@ write what is still queued, then the file is finished. SIGINT and SIGTERM stop
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import sys
@@ -40,10 +41,12 @@ from typing import Any
 import msgspec
 import zenoh
 import zenoh.ext
+from zenoh import Session as ZenohSession
 
 from groundstation.recording.metadata import write_header
 from groundstation.recording.reading import RECORDER_METADATA
 from groundstation.recording.sinks import SinkOptions, live_server_of, open_sink
+from groundstation.recording.supervisor import REOPEN_AFTER_S, SilenceWatch, hears_anyone
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import RecordingError, Sink
 from shared.clock import MissionClock
@@ -60,12 +63,17 @@ from shared.keys import (
 from shared.lifecycle import Workers, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.messages import Message, Truth, decode, encode
-from shared.session import ZenohOptions, open_session
+from shared.session import SessionConfigError, ZenohOptions, open_session
 
 _log = logging.getLogger("rangecover.recorder")
 
 RECORDER_ROLE = "recorder"
 DEFAULT_CAPACITY = 1 << 16
+REOPEN_RETRY_S = 0.5
+"""How often a session that could not be opened anew is tried again."""
+HISTORY_MARGIN_S = 1.0
+"""A session opened anew asks the caches for samples this much older than the last one
+recorded."""
 """Samples a FIFO channel holds before Zenoh's thread waits for the recorder."""
 
 
@@ -102,16 +110,33 @@ class Recorder:
         """The data, liveliness and truth threads; one that dies sets ``on_error``."""
         self._token: zenoh.LivelinessToken | None = None
         self._queryable: zenoh.Queryable[Any] | None = None
+        self._newest: dict[str, int] = {}
+        """The newest stamp recorded on each key."""
+        self._before: dict[str, int] = {}
+        """``_newest`` when the session was last opened anew: a sample of a key stamped no
+        later than this was recorded before (fetched again from a cache): skipped."""
+        self._last_sample_s = time.monotonic()
+        self.repeated = 0
+        """Samples skipped because they were recorded before a reopen (``_before``)."""
         self._last_truth: dict[str, tuple[int, bytes]] = {}
         """The newest payload recorded on each ``truth/drone/<id>`` key: a restarted
         drone asks for it (``get``) to resume from where its vehicle is."""
 
     # -- lifecycle ---------------------------------------------------------------------
     def start(self) -> None:
+        history = None
+        if self._newest:
+            # A session opened anew: its subscriber knows nothing of the cached publishers'
+            # sequences, so it asks their caches for what they published since the last
+            # sample recorded (and a second more); what was recorded already is skipped.
+            self._before = dict(self._newest)
+            age_s = time.monotonic() - self._last_sample_s + HISTORY_MARGIN_S
+            history = zenoh.ext.HistoryConfig(max_age=age_s)
         data = zenoh.ext.declare_advanced_subscriber(
             self.session,
             mission_all(self.mission),
             zenoh.handlers.FifoChannel(self.capacity),
+            history=history,
             # Samples of a cached publisher (the drone's) missed while cut off are
             # fetched from its cache once the heartbeat shows the gap.
             recovery=zenoh.ext.RecoveryConfig(periodic_queries=None, heartbeat=True),
@@ -201,6 +226,13 @@ class Recorder:
             self._drop(key, "decode", str(exc))
             return
         stamp: int = getattr(message, "stamp_ns", 0)
+        before = self._before.get(key)
+        if before is not None and stamp <= before:
+            self.repeated += 1
+            return
+        if stamp > self._newest.get(key, -1):
+            self._newest[key] = stamp
+        self._last_sample_s = time.monotonic()
         if message_type is Truth and "/truth/drone/" in key:
             # The newest by stamp: a sample recovered from the drone's cache after a cut
             # link arrives after newer ones.
@@ -257,21 +289,33 @@ def run_recorder(
     ident: str = RECORDER_ROLE,
     sink_options: SinkOptions | None = None,
     overrides: Mapping[str, str] | None = None,
+    reopen_after_s: float | None = REOPEN_AFTER_S,
 ) -> int:
     """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop.
-    ``overrides``: the flags that changed the mission, kept in the metadata."""
+    ``overrides``: the flags that changed the mission, kept in the metadata.
+    ``reopen_after_s``: once the session has heard a router or peer, a silence this long
+    makes it be closed and opened anew, recording on into the same file (supervisor.py);
+    None: never."""
     check_name("mission", mission)
     clock = clock or MissionClock(time.time_ns())
     camera_fov = _camera_fov(scenario)
     stop = threading.Event()
+    watch = None if reopen_after_s is None else SilenceWatch(reopen_after_s, time.monotonic())
+    recorder: Recorder | None = None
+    reopened = 0
     with stop_on_signals(stop):
         die_with_parent(parent_pid)
-        sink_cm = open_sink(out, mission=mission, options=sink_options, camera_fov_rad=camera_fov)
-        with (
-            open_session(zenoh) as session,
-            sink_cm as sink,
-            process_logging(session, mission, RECORDER_ROLE, ident, clock) as log,
-        ):
+        # The first session before the file: a configuration that cannot work writes none.
+        session_cm = open_session(zenoh)
+        session: ZenohSession | None = session_cm.__enter__()
+        try:
+            sink_cm = open_sink(
+                out, mission=mission, options=sink_options, camera_fov_rad=camera_fov
+            )
+        except BaseException:
+            _close(session_cm)
+            raise
+        with sink_cm as sink:
             write_header(
                 sink,
                 mission,
@@ -282,23 +326,71 @@ def run_recorder(
                 log_time=time.time_ns(),
                 overrides=overrides,
             )
-            recorder = Recorder(session, mission, sink, clock, ident=ident, on_error=stop)
-            with recorder:
-                log.info(f"recording {mission_all(mission)} to {out}")
-                if (live := live_server_of(sink)) is not None:
-                    log.info(f"serving it live to Foxglove on ws://{live[0]}:{live[1]}")
-                while not stop.wait(0.5):  # a timeout: see stop_on_signals
-                    pass
-            if recorder.failure is not None:
-                log.error(f"stopped because {recorder.failure}")
-            sink.add_metadata(
-                RECORDER_METADATA, {k: str(v) for k, v in sorted(recorder.dropped.items())}
-            )
+            while not stop.is_set():
+                if session is None:
+                    try:
+                        session_cm = open_session(zenoh)
+                        session = session_cm.__enter__()
+                    except SessionConfigError as exc:
+                        _log.warning(f"cannot open the session anew yet: {exc}")
+                        stop.wait(REOPEN_RETRY_S)
+                        continue
+                try:
+                    with process_logging(session, mission, RECORDER_ROLE, ident, clock) as log:
+                        if recorder is None:
+                            recorder = Recorder(
+                                session, mission, sink, clock, ident=ident, on_error=stop
+                            )
+                        else:
+                            recorder.session = session
+                            reopened += 1
+                            log.warning(
+                                f"session opened anew ({reopened}): no router or peer for"
+                                f" {reopen_after_s} s"
+                            )
+                        if watch is not None:
+                            watch.reopened(time.monotonic())
+                        with recorder:
+                            if reopened == 0:
+                                log.info(f"recording {mission_all(mission)} to {out}")
+                                if (live := live_server_of(sink)) is not None:
+                                    log.info(
+                                        f"serving it live to Foxglove on ws://{live[0]}:{live[1]}"
+                                    )
+                            while not stop.wait(0.5):  # a timeout: see stop_on_signals
+                                if watch is not None and watch.silent(
+                                    time.monotonic(), hears_anyone(session)
+                                ):
+                                    break
+                        if recorder.failure is not None:
+                            log.error(f"stopped because {recorder.failure}")
+                finally:
+                    session = None
+                    _close(session_cm)
+            if session is not None:  # stopped before recording began
+                _close(session_cm)
+            dropped = Counter() if recorder is None else recorder.dropped
+            sink.add_metadata(RECORDER_METADATA, {k: str(v) for k, v in sorted(dropped.items())})
     summary = msgspec.json.encode(
-        {"messages": sink.messages, "topics": len(sink.topics()), "dropped": recorder.dropped}
+        {
+            "messages": sink.messages,
+            "topics": len(sink.topics()),
+            "dropped": dropped,
+            "reopened": reopened,
+            "repeated": 0 if recorder is None else recorder.repeated,
+        }
     ).decode()
     print(f"recorder: finished {out}: {summary}", file=sys.stderr)
-    return 1 if recorder.failed else 0
+    return 1 if recorder is not None and recorder.failed else 0
+
+
+def _close(session_cm: contextlib.AbstractContextManager[ZenohSession]) -> None:
+    """Close a session; one whose peer is frozen may time out closing (``ZError`` after
+    10 s, measured): it is given up all the same."""
+    try:
+        session_cm.__exit__(None, None, None)
+    except zenoh.ZError as exc:
+        _log.warning(f"closing the session: {exc}")
 
 
 def _camera_fov(scenario: Path | None) -> float:
