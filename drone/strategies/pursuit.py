@@ -12,7 +12,9 @@ drone (:mod:`drone.strategies.coverage`).
 
 - *exploring*: until every target is placed and the widest region is within
   ``cover_gate``·r, the drone stays at its navigation altitude, where readings carry the
-  most horizontal information, and heads for the estimated centre;
+  most horizontal information, and heads for the estimated centre; where the tracker
+  finds the readings independent from place to place (no correlated field), it gathers
+  them at z_min until certain instead, and covers only then;
 - *covering*: then it holds the altitude whose footprint contains every region and
   descends as they shrink;
 - both orbit the centre at ``orbit_share``·r; where the tracker finds the shadowing
