@@ -93,6 +93,9 @@ class StaticFitConfig:
     exponent_floor: float = 0.0002
     noise_group_max: int = 16
     """At most this many trusted fits feed the noise model's likelihood."""
+    field_span_m: float = 10.0
+    """Readings are taken as independent only once the path has spanned this much travel
+    (m): a field shows in readings taken further apart than its correlation length."""
     field_evidence: float = 20.0
     """A correlated field is assumed once it beats independent readings by this much
     in −2 log-likelihood (a likelihood ratio e^10)."""
@@ -129,7 +132,8 @@ class StaticFit(SlotHistories):
         self.field_found = False
         """The group's residuals show a correlated field (not the prior split)."""
         self.noise_fits = 0
-        """How many trusted fits the noise model in use was estimated from."""
+        """How many trusted fits the noise model in use was estimated from (0 while the
+        path spans less than ``field_span_m``)."""
         self.field_seen = False
         """A correlated field was found at some estimate (it may since have been lost)."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
@@ -476,7 +480,7 @@ class StaticFit(SlotHistories):
         self.noise_var = (var_nu, best[1])
         self.length_m = best[2]
         self.field_found = best[1] > 0.0
-        self.noise_fits = len(good)
+        self.noise_fits = len(good) if self._travel >= cfg.field_span_m else 0
         self.field_seen |= self.field_found
 
     def _reml(
