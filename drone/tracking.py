@@ -362,7 +362,11 @@ class GroupTracker:
         scale = np.maximum(np.nan_to_num(self._range3[slots], nan=0.0), 1.0)
         placed = placed & np.isfinite(sd)
         trusted = placed & trusted & (sd < self.config.trust_ratio * scale)
-        if self.config.detect and self._old is None:
+        # On a correlated field the walk model fits the field's trend along the path as
+        # a velocity (field preset, m = 30, seed 1: a static group declared walking at
+        # 50 s, its fixes then 58 m off): there the declaration holds.
+        field = self._static is not None and self._static.field_seen
+        if self.config.detect and self._old is None and not field:
             noise = self.model.shadowing_sigma_db**2
             if self._static is not None:
                 noise = max(noise, sum(self._static.noise_var))

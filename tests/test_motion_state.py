@@ -182,3 +182,19 @@ def test_a_static_group_under_two_db_is_never_treated_as_moving(seed: int) -> No
     decision = run.last_decision
     assert decision is not None
     assert [b.moving for b in decision.estimates] == [False] * 8
+
+
+def test_a_static_group_on_a_correlated_field_is_never_treated_as_moving() -> None:
+    # The field's trend along the path fits a walk: the field preset, 30 targets, seed 1
+    # was declared walking at 50 s when the detector ran on it.
+    data = {
+        "mission": {"name": "static", "duration_s": 70.0, "seed": 1},
+        "drone": {"start": [0.0, 0.0], "heading_rad": 4.71238898038469, "strategy": "pursuit"},
+        "radio": {"preset": "field", "rate_hz": 10.0},
+        "targets": {"count": 30, "area": [0.0, 0.0, 10.0, 10.0]},
+    }
+    run = simulate(parse_scenario(data, "static field test"), to_end=True)
+    assert "FOLLOWING" not in run.modes
+    decision = run.last_decision
+    assert decision is not None
+    assert not any(b.moving for b in decision.estimates)
