@@ -266,7 +266,6 @@ class PursuitStrategy(Strategy):
             command = self._orbit(view.pose, center, orbit)
         else:
             command = self._goto(view.pose, center)
-        z = self._cover_altitude(snap, points, here)
         if self._tracker.readings_independent:
             # Readings independent from place to place: each one's horizontal information
             # grows as the altitude falls (g²/D⁴), so gather them at z_min until certain
@@ -279,6 +278,8 @@ class PursuitStrategy(Strategy):
             # region is small enough to hold in a footprint of ``cover_gate``·r: wide
             # regions are no reason to climb away from what would narrow them.
             z = self.config.drone.altitude_m
+        else:
+            z = self._cover_altitude(snap, points, here)
         if self._orbiting:
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
