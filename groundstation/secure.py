@@ -8,25 +8,13 @@ so that it may also serve a TLS endpoint on that address.
 
 :func:`router_config` / :func:`client_config` build the JSON5 (as dicts) of the router
 (on the ground station, or the drone as relay) and of each device connecting to it.
-The router's access control (``default_permission: deny``), subjects by certificate CN:
-
-- a beacon may put only on ``beacon/<its id>/**`` (and its truth in simulation) and
-  declare only its own liveliness token ``alive/beacon/<its id>``;
-- only the ground station may query the drone's ``cmd``;
-- the drone may subscribe to the beacons' RSSI and liveliness, never to ``truth/**``,
-  and may put its own state, estimate, truth and logs, and answer commands; the one
-  truth it may ask for is its own vehicle's (``get truth/drone/<id>``, for ``--resume``);
-- every device may be told of the mission's subscriptions, without which a declared
-  publisher never sends (Zenoh 1.x writer-side filtering);
-- the drone's and each beacon's cached publishers may declare their caches, send
-  heartbeats and answer the recorder's queries on their own keys' ``…/@adv/**``, and the
-  ground station may ask there: what a cut-off recorder missed (shared.cached).
+The router's access control is :func:`groundstation.acl.access_control`.
 
 The router runs on the ground station (topology b; its listen certificate is the ground
 station's) or, with ``relay=True``, on the drone device (topology c; the drone's). In (c)
 the router is its own process, ``python -m drone.relay``, beside the flight program, which
 connects to it like every other device: a router's access control binds its remote
-sessions, not its own, so the flight program must not be the router for the rules above
+sessions, not its own, so the flight program must not be the router for the access rules
 to bind it.
 
 Zenoh drops a denied message silently (no error, no log), so nothing denied reaches the
@@ -39,29 +27,14 @@ import json
 import shutil
 import subprocess
 import sys
-from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from groundstation.acl import GROUNDSTATION, Device, access_control, devices
 from shared.errors import RangecoverError
-from shared.keys import (
-    alive,
-    all_alive_role,
-    all_beacon_rssi,
-    beacon_all,
-    drone_all,
-    drone_cmd,
-    drone_estimate,
-    drone_state,
-    log,
-    mission_all,
-    truth_beacon,
-    truth_drone,
-)
 from shared.session import LOSSY_LINK, RECONNECT_RETRY
 
-GROUNDSTATION = "gs"
 DEFAULT_ENDPOINT = "tls/127.0.0.1:7447"
 DAYS = 3650
 
@@ -69,24 +42,6 @@ DAYS = 3650
 class CertError(RangecoverError):
     def __init__(self, what: str, reason: str) -> None:
         super().__init__(f"certs: {what}: {reason}")
-
-
-@dataclass(frozen=True)
-class Device:
-    role: str
-    id: str
-
-    @property
-    def cn(self) -> str:
-        return f"{self.role}-{self.id}"
-
-
-def devices(drone: str, beacons: Iterable[str]) -> list[Device]:
-    return [
-        Device("groundstation", GROUNDSTATION),
-        Device("drone", drone),
-        *(Device("beacon", b) for b in beacons),
-    ]
 
 
 def _openssl(args: Sequence[str], cwd: Path) -> None:
@@ -168,176 +123,6 @@ def _nested(settings: Mapping[str, object]) -> dict[str, Any]:
     return out
 
 
-def _acl(mission: str, drone: str, beacons: Sequence[str]) -> dict[str, Any]:
-    rules: list[dict[str, Any]] = []
-    subjects: list[dict[str, Any]] = []
-    policies: list[dict[str, Any]] = []
-    both = ["ingress", "egress"]
-
-    def allow(rule_id: str, messages: list[str], key_exprs: list[str], flows: list[str]) -> str:
-        rules.append(
-            {
-                "id": rule_id,
-                "permission": "allow",
-                "messages": messages,
-                "flows": flows,
-                "key_exprs": key_exprs,
-            }
-        )
-        return rule_id
-
-    # A cached publisher (shared.cached) answers a cut-off recorder's queries for what it
-    # missed on ``<key>/@adv/…`` and sends heartbeats there; ``**`` never matches the
-    # verbatim chunk ``@adv``, so those keys are named on their own.
-    adv_all = cached(mission_all(mission))
-
-    # Ground station: everything of the mission (it records, queries cmd, replays).
-    gs = Device("groundstation", GROUNDSTATION)
-    subjects.append({"id": gs.cn, "cert_common_names": [gs.cn]})
-    gs_rules = [
-        allow(
-            "gs-all",
-            [
-                "put",
-                "delete",
-                "declare_subscriber",
-                "query",
-                "reply",
-                "declare_queryable",
-                "liveliness_token",
-                "declare_liveliness_subscriber",
-                "liveliness_query",
-            ],
-            [mission_all(mission), adv_all],
-            both,
-        )
-    ]
-    policies.append({"rules": gs_rules, "subjects": [gs.cn]})
-
-    # A declared publisher sends only once the router has told it of a matching subscriber
-    # (Zenoh 1.x writer-side filtering); a subscription such as the drone's
-    # ``beacon/*/rssi`` or the recorder's ``**`` is wider than any one device's keys, so
-    # every device may be told of every subscription of the mission. It learns which keys
-    # are listened to, nothing more: what it may put is ruled above and below.
-    told_of_subscribers = allow(
-        "told-of-subscribers",
-        ["declare_subscriber"],
-        [mission_all(mission), adv_all],
-        ["egress"],
-    )
-
-    # Drone: hears the beacons (RSSI, liveliness), publishes its own keys, answers cmd.
-    d = Device("drone", drone)
-    subjects.append({"id": d.cn, "cert_common_names": [d.cn]})
-    own = drone_all(mission, drone)
-    drone_puts = [
-        drone_state(mission, drone),
-        drone_estimate(mission, drone),
-        truth_drone(mission, drone),
-        log(mission, "drone", drone),
-    ]
-    drone_rules = [
-        allow("drone-hear", ["declare_subscriber"], [all_beacon_rssi(mission)], ["ingress"]),
-        allow("drone-rssi-in", ["put"], [all_beacon_rssi(mission)], ["egress"]),
-        allow(
-            "drone-live-sub",
-            ["declare_liveliness_subscriber", "liveliness_query"],
-            [all_alive_role(mission, "beacon")],
-            ["ingress"],
-        ),
-        allow(
-            "drone-live-in",
-            ["liveliness_token", "reply"],
-            [all_alive_role(mission, "beacon")],
-            ["egress"],
-        ),
-        allow("drone-token", ["liveliness_token"], [alive(mission, "drone", drone)], ["ingress"]),
-        allow("drone-own", ["put"], drone_puts, ["ingress"]),
-        *_cache_rules("drone", drone_puts, mission, allow),
-        told_of_subscribers,
-        allow("drone-cmd", ["declare_queryable", "reply"], [own], ["ingress"]),
-        allow("drone-cmd-in", ["query"], [drone_cmd(mission, drone)], ["egress"]),
-        # --resume: a restarted drone asks the recorder for its own vehicle's last pose.
-        allow("drone-resume", ["query"], [truth_drone(mission, drone)], ["ingress"]),
-        allow("drone-resume-in", ["reply"], [truth_drone(mission, drone)], ["egress"]),
-    ]
-    policies.append({"rules": drone_rules, "subjects": [d.cn]})
-
-    # Beacons: only their own keys.
-    for b in beacons:
-        dev = Device("beacon", b)
-        subjects.append({"id": dev.cn, "cert_common_names": [dev.cn]})
-        policies.append(
-            {
-                "rules": [
-                    allow(
-                        f"{dev.cn}-put",
-                        ["put"],
-                        [
-                            beacon_all(mission, b),
-                            truth_beacon(mission, b),
-                            log(mission, "beacon", b),
-                        ],
-                        ["ingress"],
-                    ),
-                    *_cache_rules(
-                        dev.cn,
-                        [beacon_all(mission, b), truth_beacon(mission, b)],
-                        mission,
-                        allow,
-                    ),
-                    told_of_subscribers,
-                    allow(
-                        f"{dev.cn}-token",
-                        ["liveliness_token"],
-                        [alive(mission, "beacon", b)],
-                        ["ingress"],
-                    ),
-                    # A beacon follows the drone's true pose in simulation.
-                    allow(
-                        f"{dev.cn}-sub",
-                        ["declare_subscriber"],
-                        [truth_drone(mission, drone)],
-                        ["ingress"],
-                    ),
-                    allow(f"{dev.cn}-in", ["put"], [truth_drone(mission, drone)], ["egress"]),
-                ],
-                "subjects": [dev.cn],
-            }
-        )
-    return {
-        "enabled": True,
-        "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
-    }
-
-
-def cached(key_expr: str) -> str:
-    """The key expression of the cache and heartbeat of the cached publishers on
-    ``key_expr`` (zenoh-ext: ``<key>/@adv/…``)."""
-    return f"{key_expr}/@adv/**"
-
-
-def _cache_rules(
-    who: str,
-    keys: Sequence[str],
-    mission: str,
-    allow: Callable[[str, list[str], list[str], list[str]], str],
-) -> list[str]:
-    """What the cached publishers on ``keys`` need: declare their cache's queryable and
-    send heartbeats (ingress), be asked for what a subscriber missed (egress: the
-    recorder asks on ``<mission>/**/@adv/**``, wider than any one device's keys) and
-    answer with the samples, which carry their own keys (ingress)."""
-    adv = [cached(k) for k in keys]
-    return [
-        allow(f"{who}-cache", ["declare_queryable", "put", "reply"], adv, ["ingress"]),
-        allow(f"{who}-cache-replies", ["reply"], list(keys), ["ingress"]),
-        allow(f"{who}-cache-asked", ["query"], [cached(mission_all(mission))], ["egress"]),
-    ]
-
-
 def router_config(
     certs: Path,
     *,
@@ -355,7 +140,7 @@ def router_config(
         "listen": {"endpoints": [listen]},
         "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}},
         "transport": {"link": _link(_tls(certs, cn, listen=True))},
-        "access_control": _acl(mission, drone, beacons),
+        "access_control": access_control(mission, drone, beacons),
     }
 
 
