@@ -28,35 +28,40 @@ from __future__ import annotations
 
 import contextlib
 import math
-import sys
 import threading
 import time
 from dataclasses import dataclass
-from datetime import UTC, datetime
 from pathlib import Path
 
 import zenoh
 
 from drone.core import Mode
 from groundstation.command import CommandError, send_command
+from groundstation.launch_io import (
+    LaunchArgumentError,
+    Say,
+    Subscriber,
+    Tokens,
+    open_hub,
+    report_dir,
+    reserve_paths,
+    status_text,
+    summary,
+)
 from groundstation.processes import Child, stop_all
-from groundstation.recording.readback import RecordingFacts, read_mission
+from groundstation.recording.readback import read_mission
 from groundstation.sitl import SitlPaths, sitl_of_flag
 from groundstation.sitl_launch import land_and_wait, start_sitl_for
 from shared.clock import MissionClock
 from shared.errors import MessageError, RangecoverError
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
-from shared.keys import alive, alive_of_key, all_alive, drone_state
+from shared.keys import alive, all_alive, drone_state
 from shared.lifecycle import stop_on_signals
 from shared.messages import DroneState, decode
 from shared.result import MissionResult, result_json
 from shared.scenario import Scenario, load_scenario
 from shared.session import (
-    SessionConfigError,
     ZenohOptions,
-    free_loopback_port,
-    loopback_endpoint,
-    open_session,
 )
 
 RECORDER_ID = "recorder"
@@ -68,13 +73,6 @@ class LaunchError(RangecoverError):
     def __init__(self, what: str, reason: str) -> None:
         self.what = what
         super().__init__(f"{what}: {reason}")
-
-
-class LaunchArgumentError(RangecoverError):
-    """A launcher argument breaks a rule (bad input: exit code 2)."""
-
-    def __init__(self, what: str, value: object, rule: str) -> None:
-        super().__init__(f"{what} = {value!r}: {rule}")
 
 
 @dataclass(frozen=True)
@@ -123,7 +121,7 @@ def run_mission(
         seed=seed,
         beacons_per_process=beacons_per_process,
         timings=timings or LaunchTimings(),
-        say=_Say(json_only),
+        say=Say(json_only),
         report=report,
     )
     if vehicle is not None:
@@ -136,40 +134,6 @@ def _check_strategy(scenario: Scenario, name: str, from_flag: bool) -> None:
     from drone.strategies import make_strategy
 
     make_strategy(name, scenario, "--strategy" if from_flag else "[drone] strategy")
-
-
-class _Say:
-    """Messages to the person at the terminal (stderr); a status line on a TTY."""
-
-    def __init__(self, quiet: bool) -> None:
-        self.quiet = quiet
-        self.tty = sys.stderr.isatty()
-        self._status = False
-
-    def _clear_status(self) -> None:
-        if self._status:
-            sys.stderr.write("\r\033[K")
-            self._status = False
-
-    def line(self, text: str) -> None:
-        self._clear_status()
-        if not self.quiet:
-            print(text, file=sys.stderr, flush=True)
-
-    def error(self, text: str) -> None:
-        self._clear_status()
-        print(f"error: {text}", file=sys.stderr, flush=True)
-
-    def status(self, text: str) -> None:
-        if self.tty and not self.quiet:
-            sys.stderr.write("\r\033[K" + text)
-            sys.stderr.flush()
-            self._status = True
-
-    def done(self) -> None:
-        if self._status:
-            sys.stderr.write("\n")
-            self._status = False
 
 
 class Launch:
@@ -186,7 +150,7 @@ class Launch:
         seed: int | None,
         beacons_per_process: int,
         timings: LaunchTimings,
-        say: _Say,
+        say: Say,
         report: bool = False,
     ) -> None:
         self.report = report
@@ -203,7 +167,7 @@ class Launch:
         ids = scenario.beacon_ids()
         k = beacons_per_process
         self.groups = [ids[i : i + k] for i in range(0, len(ids), k)]
-        self.mcap_path, self.log_dir = _reserve_paths(out_dir, self.mission)
+        self.mcap_path, self.log_dir = reserve_paths(out_dir, self.mission)
         self.children: list[Child] = []
         self.live_port: int | None = None
         """Serve the recording live to Foxglove on this loopback port (``run --live``)."""
@@ -217,7 +181,7 @@ class Launch:
         """Analyse the recording beside it; a failed analysis is said, not fatal."""
         from groundstation.analysis.analyze import REPORT_FILE, analyze_file
 
-        out = _report_dir(self.mcap_path)
+        out = report_dir(self.mcap_path)
         try:
             analyze_file(self.mcap_path, out)
         except RangecoverError as exc:
@@ -237,7 +201,7 @@ class Launch:
         with stop_on_signals(self.stop), contextlib.ExitStack() as stack:
             stack.callback(self.say.done)
             stack.callback(self._stop_children)  # also if the hub cannot be opened
-            session, hub = _open_hub(stack)
+            session, hub = open_hub(stack)
             if self.sitl is not None:  # stopped after the drone
                 self.drone_extra = self._start_sitl(stack)
             # Children stop while the hub is still up (the stack unwinds in reverse).
@@ -250,31 +214,28 @@ class Launch:
         return self._report(code, json_only)
 
     def _supervise(self, session: zenoh.Session, clock: MissionClock, zargs: list[str]) -> int:
-        live = session.liveliness().declare_subscriber(
-            all_alive(self.mission), zenoh.handlers.FifoChannel(1 << 14), history=True
-        )
-        states = session.declare_subscriber(
-            drone_state(self.mission, self.drone), zenoh.handlers.RingChannel(16)
-        )
-        try:
-            return self._mission(session, clock, zargs, live, states)
-        finally:
-            live.undeclare()
-            states.undeclare()
+        with (
+            session.liveliness().declare_subscriber(
+                all_alive(self.mission), zenoh.handlers.FifoChannel(1 << 14), history=True
+            ) as live,
+            session.declare_subscriber(
+                drone_state(self.mission, self.drone), zenoh.handlers.RingChannel(16)
+            ) as states,
+        ):
+            return self._mission(session, clock, zargs, Tokens(self.mission, live), states)
 
     def _mission(
         self,
         session: zenoh.Session,
         clock: MissionClock,
         zargs: list[str],
-        live: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
-        states: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
+        tokens: Tokens,
+        states: Subscriber,
     ) -> int:
         common = [*clock.to_argv(), *zargs]
         scenario_args = ["--scenario", str(self.scenario_path)]
         if self.seed is not None:
             scenario_args += ["--seed", str(self.seed)]
-        alive_now: set[str] = set()
         t0 = time.monotonic()
 
         record = ["record", "--mission", self.mission, "--out", str(self.mcap_path)]
@@ -284,7 +245,7 @@ class Launch:
             record += ["--live", str(self.live_port)]
             self.say.line(f"Foxglove live: ws://127.0.0.1:{self.live_port}")
         self._spawn("recorder", "groundstation", [*record, *scenario_args[:2], *common])
-        if not self._wait_tokens(live, alive_now, {alive(self.mission, "recorder", RECORDER_ID)}):
+        if not self._wait_tokens(tokens, {alive(self.mission, "recorder", RECORDER_ID)}):
             return EXIT_GOAL_FAILED
         expected = {alive(self.mission, "drone", self.drone)}
         for group in self.groups:
@@ -296,7 +257,7 @@ class Launch:
             drone_args += ["--strategy", self.strategy]
         drone_args += self.drone_extra
         self._spawn("drone", "drone", drone_args)
-        if not self._wait_tokens(live, alive_now, expected):
+        if not self._wait_tokens(tokens, expected):
             return EXIT_GOAL_FAILED
         ready_s = time.monotonic() - t0
         self.say.line(
@@ -315,16 +276,9 @@ class Launch:
         late = clock.now_s()
         if late > 0:
             self.say.line(f"start reached the drone {late:.2f} s after mission time 0")
-        return self._follow(session, clock, live, alive_now, states)
+        return self._follow(session, tokens, states)
 
-    def _follow(
-        self,
-        session: zenoh.Session,
-        clock: MissionClock,
-        live: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
-        alive_now: set[str],
-        states: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
-    ) -> int:
+    def _follow(self, session: zenoh.Session, tokens: Tokens, states: Subscriber) -> int:
         duration_ns = round(self.scenario.mission.duration_s * 1e9)
         half_fov_tan = math.tan(self.scenario.drone.camera_fov_rad / 2)
         start_ns: int | None = None
@@ -333,7 +287,7 @@ class Launch:
         while not self.stop.wait(0.05):
             if self._child_died():
                 return EXIT_GOAL_FAILED
-            self._drain_liveliness(live, alive_now)
+            tokens.drain()
             newest: DroneState | None = None
             while (sample := states.try_recv()) is not None:
                 try:
@@ -355,7 +309,7 @@ class Launch:
             if newest.mode != last_mode:
                 self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
                 last_mode = newest.mode
-            self.say.status(_status_text(newest, half_fov_tan))
+            self.say.status(status_text(newest, half_fov_tan))
             if newest.goal_reached:
                 return self._land_sitl(session) if self.sitl is not None else EXIT_OK
             if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
@@ -424,18 +378,13 @@ class Launch:
         time.sleep(0.2)
         stop_all(recorder, max(self.timings.stop_timeout_s, 10.0))
 
-    def _wait_tokens(
-        self,
-        live: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]],
-        alive_now: set[str],
-        expected: set[str],
-    ) -> bool:
+    def _wait_tokens(self, tokens: Tokens, expected: set[str]) -> bool:
         deadline = time.monotonic() + self.timings.ready_timeout_s
-        while not expected <= alive_now:
+        while not expected <= tokens.alive:
             if self._child_died():
                 return False
             if time.monotonic() > deadline:
-                missing = sorted("/".join(k.rsplit("/", 2)[-2:]) for k in expected - alive_now)
+                missing = sorted("/".join(k.rsplit("/", 2)[-2:]) for k in expected - tokens.alive)
                 shown = ", ".join(missing[:20]) + (" …" if len(missing) > 20 else "")
                 self.failure = (
                     f"not up after {self.timings.ready_timeout_s:g} s: {shown}"
@@ -445,20 +394,8 @@ class Launch:
             if self.stop.wait(0.02):
                 self.failure = "interrupted"
                 return False
-            self._drain_liveliness(live, alive_now)
+            tokens.drain()
         return True
-
-    def _drain_liveliness(
-        self, live: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]], alive_now: set[str]
-    ) -> None:
-        while (sample := live.try_recv()) is not None:
-            key = str(sample.key_expr)
-            if alive_of_key(self.mission, key) is None:
-                continue
-            if sample.kind == zenoh.SampleKind.PUT:
-                alive_now.add(key)
-            else:
-                alive_now.discard(key)
 
     # -- the result ----------------------------------------------------------------------
     def _report(self, code: int, json_only: bool) -> int:
@@ -484,7 +421,7 @@ class Launch:
         if json_only:
             print(result_json(result))
         else:
-            print(_summary(self.mission, result, info, self.mcap_path, self.log_dir))
+            print(summary(self.mission, result, info, self.mcap_path, self.log_dir))
         if self.report:
             self._write_report(json_only)
         if self.failure is not None:
@@ -498,86 +435,3 @@ class Launch:
             )
             return EXIT_GOAL_FAILED
         return code
-
-
-def _report_dir(mcap: Path) -> Path:
-    return mcap.with_name(f"{mcap.stem}-report")
-
-
-def _status_text(state: DroneState, half_fov_tan: float) -> str:
-    """One line: mission time, mode, farthest beacon, max range and coverage: the camera
-    footprint radius z·tan(φ/2) at the current altitude, and whether the estimated
-    farthest range fits in it."""
-    far = state.farthest or "-"
-    footprint = state.position[2] * half_fov_tan
-    rng = "-" if state.max_range_m is None else f"{state.max_range_m:5.2f} m"
-    cover = "-"
-    if state.max_range_m is not None:
-        cover = "all" if state.max_range_m <= footprint else "not all"
-    return (
-        f"t {state.stamp_ns / 1e9:7.1f} s | {state.mode:<10} | farthest {far:<6} | max range"
-        f" {rng} | footprint {footprint:4.2f} m at z {state.position[2]:4.1f} m: {cover} in"
-        f" view | beacons {state.beacons}"
-    )
-
-
-def _summary(mission: str, r: MissionResult, info: RecordingFacts, mcap: Path, logs: Path) -> str:
-    x, y, z = r.final_position
-    cx, cy = r.optimal_center
-    lost = sum(info.seq_gaps.values())
-    conv = f"{r.time_to_converge_s:.1f} s" if r.time_to_converge_s is not None else "-"
-    return "\n".join(
-        [
-            f"mission {mission} (strategy {r.strategy}): goal reached"
-            f" {'yes' if r.converged else 'no'}; converged after {conv};"
-            f" ended at {r.final_time_s:.1f} s in mode {info.last_mode}",
-            f"  drone at ({x:.2f}, {y:.2f}, {z:.2f}) m; largest distance to a target"
-            f" {r.radius_m:.3f} m",
-            f"  optimum (Welzl): centre ({cx:.2f}, {cy:.2f}), radius {r.optimal_radius_m:.3f} m;"
-            f" ratio {r.ratio if r.ratio is None else round(r.ratio, 4)};"
-            f" all targets in view: {'yes' if r.covered else 'no'}",
-            f"  recording: {mcap} ({info.messages} messages on {len(info.topics)} topics,"
-            f" {lost} RSSI samples missing by seq)",
-            f"  process logs: {logs}",
-        ]
-    )
-
-
-def _open_hub(stack: contextlib.ExitStack) -> tuple[zenoh.Session, str]:
-    """The launcher's session, listening on a free loopback port (retried: another
-    program may take the port between the check and the listen)."""
-    for attempt in range(5):
-        hub = loopback_endpoint(free_loopback_port())
-        try:
-            session = stack.enter_context(open_session(ZenohOptions(listen=(hub,))))
-        except SessionConfigError:
-            if attempt == 4:
-                raise
-            continue
-        return session, hub
-    raise AssertionError("unreachable")
-
-
-def _reserve_paths(out_dir: Path, mission: str) -> tuple[Path, Path]:
-    """``<out>/<mission>-<UTC stamp>.mcap`` and a folder for the process logs beside it;
-    the folder is made atomically, so two launches never share a name."""
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise LaunchArgumentError(
-            "--out", str(out_dir), f"cannot be made: {exc.strerror}"
-        ) from None
-    stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    for n in range(1, 1000):
-        base = f"{mission}-{stamp}" if n == 1 else f"{mission}-{stamp}-{n}"
-        log_dir = out_dir / f"{base}.logs"
-        try:
-            log_dir.mkdir()
-        except FileExistsError:
-            continue
-        except OSError as exc:
-            raise LaunchArgumentError(
-                "--out", str(out_dir), f"not writable: {exc.strerror}"
-            ) from None
-        return out_dir / f"{base}.mcap", log_dir
-    raise LaunchArgumentError("--out", str(out_dir), "no free file name for this mission")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation.launcher import Launch, LaunchTimings, _Say
+from groundstation.launcher import Launch, LaunchTimings, Say
 from groundstation.recording.sinks import open_sink
 from shared import keys
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
@@ -28,7 +28,7 @@ def launch_with_recording(tmp_path: Path, modes: list[str], goal_at: int | None)
         seed=None,
         beacons_per_process=1,
         timings=LaunchTimings(),
-        say=_Say(True),
+        say=Say(True),
     )
     mission = scenario.mission.name
     with open_sink(launch.mcap_path, mission=mission) as sink:
