@@ -301,8 +301,6 @@ def run_recorder(
     camera_fov = _camera_fov(scenario)
     stop = threading.Event()
     watch = None if reopen_after_s is None else SilenceWatch(reopen_after_s, time.monotonic())
-    recorder: Recorder | None = None
-    reopened = 0
     with stop_on_signals(stop):
         die_with_parent(parent_pid)
         # The first session before the file: a configuration that cannot work writes none.
@@ -326,62 +324,108 @@ def run_recorder(
                 log_time=time.time_ns(),
                 overrides=overrides,
             )
-            while not stop.is_set():
-                if session is None:
-                    try:
-                        session_cm = open_session(zenoh)
-                        session = session_cm.__enter__()
-                    except SessionConfigError as exc:
-                        _log.warning(f"cannot open the session anew yet: {exc}")
-                        stop.wait(REOPEN_RETRY_S)
-                        continue
-                try:
-                    with process_logging(session, mission, RECORDER_ROLE, ident, clock) as log:
-                        if recorder is None:
-                            recorder = Recorder(
-                                session, mission, sink, clock, ident=ident, on_error=stop
-                            )
-                        else:
-                            recorder.session = session
-                            reopened += 1
-                            log.warning(
-                                f"session opened anew ({reopened}): no router or peer for"
-                                f" {reopen_after_s} s"
-                            )
-                        if watch is not None:
-                            watch.reopened(time.monotonic())
-                        with recorder:
-                            if reopened == 0:
-                                log.info(f"recording {mission_all(mission)} to {out}")
-                                if (live := live_server_of(sink)) is not None:
-                                    log.info(
-                                        f"serving it live to Foxglove on ws://{live[0]}:{live[1]}"
-                                    )
-                            while not stop.wait(0.5):  # a timeout: see stop_on_signals
-                                if watch is not None and watch.silent(
-                                    time.monotonic(), hears_anyone(session)
-                                ):
-                                    break
-                        if recorder.failure is not None:
-                            log.error(f"stopped because {recorder.failure}")
-                finally:
-                    session = None
-                    _close(session_cm)
-            if session is not None:  # stopped before recording began
-                _close(session_cm)
-            dropped = Counter() if recorder is None else recorder.dropped
+            rounds = _Sessions(mission, out, sink, clock, ident, stop, watch)
+            rounds.run(zenoh, session_cm, session)
+            dropped = rounds.dropped()
             sink.add_metadata(RECORDER_METADATA, {k: str(v) for k, v in sorted(dropped.items())})
-    summary = msgspec.json.encode(
-        {
-            "messages": sink.messages,
-            "topics": len(sink.topics()),
-            "dropped": dropped,
-            "reopened": reopened,
-            "repeated": 0 if recorder is None else recorder.repeated,
-        }
-    ).decode()
-    print(f"recorder: finished {out}: {summary}", file=sys.stderr)
+    print(f"recorder: finished {out}: {rounds.summary()}", file=sys.stderr)
+    recorder = rounds.recorder
     return 1 if recorder is not None and recorder.failed else 0
+
+
+class _Sessions:
+    """The sessions of one recording, one after the other, and the one recorder that
+    writes what each of them hears into the sink."""
+
+    def __init__(
+        self,
+        mission: str,
+        out: Path,
+        sink: Sink,
+        clock: MissionClock,
+        ident: str,
+        stop: threading.Event,
+        watch: SilenceWatch | None,
+    ) -> None:
+        self.mission, self.out, self.sink, self.clock = mission, out, sink, clock
+        self.ident, self.stop, self.watch = ident, stop, watch
+        self.recorder: Recorder | None = None
+        self.reopened = 0
+
+    def run(
+        self,
+        zenoh: ZenohOptions,
+        session_cm: contextlib.AbstractContextManager[ZenohSession],
+        session: ZenohSession | None,
+    ) -> None:
+        """Record on ``session`` (opened by ``session_cm``), then on a session opened anew
+        after each silence, until the stop."""
+        while not self.stop.is_set():
+            if session is None:
+                try:
+                    session_cm = open_session(zenoh)
+                    session = session_cm.__enter__()
+                except SessionConfigError as exc:
+                    _log.warning(f"cannot open the session anew yet: {exc}")
+                    self.stop.wait(REOPEN_RETRY_S)
+                    continue
+            try:
+                self.record(session)
+            finally:
+                session = None
+                _close(session_cm)
+        if session is not None:  # stopped before recording began
+            _close(session_cm)
+
+    def dropped(self) -> Counter[str]:
+        return Counter() if self.recorder is None else self.recorder.dropped
+
+    def summary(self) -> str:
+        """The figures of the recording, as one line of JSON (once the sink is closed)."""
+        recorder = self.recorder
+        return msgspec.json.encode(
+            {
+                "messages": self.sink.messages,
+                "topics": len(self.sink.topics()),
+                "dropped": self.dropped(),
+                "reopened": self.reopened,
+                "repeated": 0 if recorder is None else recorder.repeated,
+            }
+        ).decode()
+
+    def record(self, session: ZenohSession) -> None:
+        """Record on ``session`` until the stop, or until the watch finds it silent."""
+        with process_logging(session, self.mission, RECORDER_ROLE, self.ident, self.clock) as log:
+            recorder = self._recorder_on(session, log)
+            with recorder:
+                if self.reopened == 0:
+                    log.info(f"recording {mission_all(self.mission)} to {self.out}")
+                    if (live := live_server_of(self.sink)) is not None:
+                        log.info(f"serving it live to Foxglove on ws://{live[0]}:{live[1]}")
+                while not self.stop.wait(0.5):  # a timeout: see stop_on_signals
+                    if self.watch is not None and self.watch.silent(
+                        time.monotonic(), hears_anyone(session)
+                    ):
+                        break
+            if recorder.failure is not None:
+                log.error(f"stopped because {recorder.failure}")
+
+    def _recorder_on(self, session: ZenohSession, log: logging.Logger) -> Recorder:
+        if self.recorder is None:
+            self.recorder = Recorder(
+                session, self.mission, self.sink, self.clock, ident=self.ident, on_error=self.stop
+            )
+        else:
+            self.recorder.session = session
+            self.reopened += 1
+            assert self.watch is not None
+            log.warning(
+                f"session opened anew ({self.reopened}): no router or peer for"
+                f" {self.watch.after_s} s"
+            )
+        if self.watch is not None:
+            self.watch.reopened(time.monotonic())
+        return self.recorder
 
 
 def _close(session_cm: contextlib.AbstractContextManager[ZenohSession]) -> None:
