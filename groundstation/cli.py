@@ -277,7 +277,7 @@ def _mission_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -
     run.set_defaults(func=_run)
 
 
-def _recording_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+def _record_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from groundstation.recording.sinks import add_sink_arguments
     from shared.clock import add_clock_arguments
     from shared.lifecycle import add_lifecycle_arguments
@@ -308,6 +308,11 @@ def _recording_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser])
     add_sink_arguments(record)
     record.set_defaults(func=_record)
 
+
+def _recording_parsers(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    from shared.session import add_zenoh_arguments
+
+    _record_parser(sub)
     replay = sub.add_parser("replay", help="republish a recording over Zenoh")
     replay.add_argument("file", type=Path, help="MCAP recording")
     replay.add_argument(

@@ -17,7 +17,7 @@ The default size is small (3 seeds per configuration); ``--seeds 50`` is the ful
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 from groundstation.experiments.common import (
@@ -152,79 +152,68 @@ def _ratio(values: list[float | None]) -> str:
     return f"{num(mean(got), 3)} (max {num(max(got), 3)})" if got else "–"
 
 
+_HEADER = [
+    "strategy",
+    "stop → converged, noise-free",
+    f"at {SIGMA_DB:g} dB",
+    "walk → following, noise-free",
+    f"at {SIGMA_DB:g} dB",
+    "false detections",
+    "fig7 in view",
+    "fig7 footprint ratio",
+    "straggler in view",
+    "straggler footprint ratio",
+]
+
+
+def _row(data: MotionData, s: str) -> list[object]:
+    """One strategy's row of the table."""
+    sg0, sg2 = data.of(STOP_AND_GO, s, False), data.of(STOP_AND_GO, s, True)
+    static = data.of("static", s, True)
+    false = sum(o.treated_moving for o in static)
+    row: list[object] = [
+        s,
+        _times([o.stop_to_hover_s for o in sg0]),
+        _times([o.stop_to_hover_s for o in sg2]),
+        _times([o.start_to_follow_s for o in sg0]),
+        _times([o.start_to_follow_s for o in sg2]),
+        f"{false} of {len(static)}",
+    ]
+    for case in (FIG7, STRAGGLER):
+        c0, c2 = data.of(case, s, False), data.of(case, s, True)
+        row += [
+            _share([o.in_view_share for o in c0]) + " / " + _share([o.in_view_share for o in c2]),
+            _ratio([o.footprint_ratio_mean for o in c0])
+            + " / "
+            + _ratio([o.footprint_ratio_mean for o in c2]),
+        ]
+    return row
+
+
+def _run_json(o: MotionOutcome) -> dict[str, Any]:
+    """One run in the section's data: its task, then its figures."""
+    task = {"case": o.task.case, "sigma_db": o.task.sigma_db, "seed": o.task.seed}
+    return task | {f.name: getattr(o, f.name) for f in fields(o) if f.name != "task"}
+
+
 def render(data: MotionData, figures: Figures) -> Section:
     p = data.plan
-    rows = []
-    runs: dict[str, Any] = {}
-    for s in p.strategies:
-        sg0, sg2 = data.of(STOP_AND_GO, s, False), data.of(STOP_AND_GO, s, True)
-        static = data.of("static", s, True)
-        false = sum(o.treated_moving for o in static)
-        row: list[object] = [
-            s,
-            _times([o.stop_to_hover_s for o in sg0]),
-            _times([o.stop_to_hover_s for o in sg2]),
-            _times([o.start_to_follow_s for o in sg0]),
-            _times([o.start_to_follow_s for o in sg2]),
-            f"{false} of {len(static)}",
-        ]
-        for case in (FIG7, STRAGGLER):
-            c0, c2 = data.of(case, s, False), data.of(case, s, True)
-            row += [
-                _share([o.in_view_share for o in c0])
-                + " / "
-                + _share([o.in_view_share for o in c2]),
-                _ratio([o.footprint_ratio_mean for o in c0])
-                + " / "
-                + _ratio([o.footprint_ratio_mean for o in c2]),
-            ]
-        rows.append(row)
-        runs[s] = [
-            {
-                "case": o.task.case,
-                "sigma_db": o.task.sigma_db,
-                "seed": o.task.seed,
-                "in_view_share": o.in_view_share,
-                "footprint_ratio_mean": o.footprint_ratio_mean,
-                "stop_to_hover_s": o.stop_to_hover_s,
-                "start_to_follow_s": o.start_to_follow_s,
-                "treated_moving": o.treated_moving,
-            }
-            for o in data.outcomes
-            if o.task.strategy == s
-        ]
-    text = "\n".join(
-        [
-            "Motion found from the RSSI alone (the scenario's declaration is the detector's"
-            " initial state only). Stop-and-go: `scenarios/stop_and_go.toml` (the Fig. 7"
-            " group walks 40 s, stops 40 s, walks 40 s); stop → converged: from the group"
-            " stopping (truth) to the drone HOVERING over it; walk → following: from its"
-            " walking again to the drone FOLLOWING (or CRUISING). False detections: random"
-            f" static groups (m = 10, σ = {SIGMA_DB:g} dB, 120 s, hovering on to the end),"
-            " runs in which the drone ever treated the group as moving. In view: the share"
-            " of time with every true target in the footprint after the first full view;"
-            " footprint ratio: footprint / the true group's Welzl radius, mean over those"
-            f" steps (noise-free / σ = {SIGMA_DB:g} dB, noise seeds 1…{p.seeds}; mean, and"
-            " the worst run). `never`: the event did not happen before the group changed"
-            " again or the mission ended.",
-            "",
-            md_table(
-                [
-                    "strategy",
-                    "stop → converged, noise-free",
-                    f"at {SIGMA_DB:g} dB",
-                    "walk → following, noise-free",
-                    f"at {SIGMA_DB:g} dB",
-                    "false detections",
-                    "fig7 in view",
-                    "fig7 footprint ratio",
-                    "straggler in view",
-                    "straggler footprint ratio",
-                ],
-                rows,
-            ),
-        ]
-    )
+    rows = [_row(data, s) for s in p.strategies]
+    runs = {s: [_run_json(o) for o in data.outcomes if o.task.strategy == s] for s in p.strategies}
+    text = (
+        "Motion found from the RSSI alone (the scenario's declaration is the detector's"
+        " initial state only). Stop-and-go: `scenarios/stop_and_go.toml` (the Fig. 7"
+        " group walks 40 s, stops 40 s, walks 40 s); stop → converged: from the group"
+        " stopping (truth) to the drone HOVERING over it; walk → following: from its"
+        " walking again to the drone FOLLOWING (or CRUISING). False detections: random"
+        f" static groups (m = 10, σ = {SIGMA_DB:g} dB, 120 s, hovering on to the end),"
+        " runs in which the drone ever treated the group as moving. In view: the share"
+        " of time with every true target in the footprint after the first full view;"
+        " footprint ratio: footprint / the true group's Welzl radius, mean over those"
+        f" steps (noise-free / σ = {SIGMA_DB:g} dB, noise seeds 1…{p.seeds}; mean, and"
+        " the worst run). `never`: the event did not happen before the group changed"
+        " again or the mission ended.\n\n"
+    ) + md_table(_HEADER, rows)
     return Section(
         "motion",
         "Motion detected, not declared — stop, walk, straggle",
