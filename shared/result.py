@@ -77,13 +77,13 @@ class MissionResult(msgspec.Struct, frozen=True, forbid_unknown_fields=False):
     footprint_ratio_mean: float | None = None
     """Over those steps, the footprint radius / the true group's Welzl radius: mean…"""
     footprint_ratio_max: float | None = None
+    """…and largest."""
     stop_to_hover_s: float | None = None
     """From the group's first stop (truth) to the drone HOVERING over it (s); None: the
     group never stopped, or the drone did not hover before it walked again."""
     start_to_follow_s: float | None = None
     """From the group walking again after that stop (truth) to the drone FOLLOWING (or
     CRUISING) (s); None: it never walked again, or the drone never followed."""
-    """…and largest."""
 
 
 def mission_result(
@@ -105,14 +105,7 @@ def mission_result(
     Raises :class:`ResultError` naming the field for a non-finite or out-of-range value,
     an empty target list or an empty strategy name.
     """
-    if not isinstance(converged, bool):
-        raise ResultError("converged", converged, "must be a bool")
-    if time_to_converge_s is not None:
-        _nonneg("time_to_converge_s", time_to_converge_s)
-    if time_to_coverage_s is not None:
-        _nonneg("time_to_coverage_s", time_to_coverage_s)
-    if confidence is not None and not 0.0 <= _finite("confidence", confidence) <= 1.0:
-        raise ResultError("confidence", confidence, "must be in [0, 1]")
+    _check_scalars(converged, time_to_converge_s, time_to_coverage_s, confidence)
     _nonneg("final_time_s", final_time_s)
     x, y, z = _position(final_position)
     fov = _finite("camera_fov_rad", camera_fov_rad)
@@ -129,7 +122,7 @@ def mission_result(
     covered = radius <= footprint * (1.0 + COVER_REL_TOL)
     return MissionResult(
         converged=converged,
-        time_to_converge_s=None if time_to_converge_s is None else _round(time_to_converge_s),
+        time_to_converge_s=_maybe(time_to_converge_s),
         final_time_s=_round(final_time_s),
         final_position=(_round(x), _round(y), _round(z)),
         final_targets=tuple((_round(tx), _round(ty)) for tx, ty in targets),
@@ -140,7 +133,7 @@ def mission_result(
         covered=covered,
         strategy=strategy,
         footprint_radius_m=_round(footprint),
-        time_to_coverage_s=None if time_to_coverage_s is None else _round(time_to_coverage_s),
+        time_to_coverage_s=_maybe(time_to_coverage_s),
         footprint_ratio=_round(footprint / optimum.r) if optimum.r > 0 else None,
         confidence=None if confidence is None else _round(float(confidence)),
         in_view_share=_maybe(view[0]),
@@ -149,6 +142,22 @@ def mission_result(
         stop_to_hover_s=_maybe(motion[0]),
         start_to_follow_s=_maybe(motion[1]),
     )
+
+
+def _check_scalars(
+    converged: bool,
+    time_to_converge_s: float | None,
+    time_to_coverage_s: float | None,
+    confidence: float | None,
+) -> None:
+    if not isinstance(converged, bool):
+        raise ResultError("converged", converged, "must be a bool")
+    if time_to_converge_s is not None:
+        _nonneg("time_to_converge_s", time_to_converge_s)
+    if time_to_coverage_s is not None:
+        _nonneg("time_to_coverage_s", time_to_coverage_s)
+    if confidence is not None and not 0.0 <= _finite("confidence", confidence) <= 1.0:
+        raise ResultError("confidence", confidence, "must be in [0, 1]")
 
 
 def _position(final_position: Sequence[float]) -> tuple[float, float, float]:
