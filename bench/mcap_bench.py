@@ -242,6 +242,39 @@ def rss_mb(field: str = "VmRSS") -> float:
     return float("nan")
 
 
+def _drone_messages(
+    ids: list[str], positions: np.ndarray, tick: int, t: int
+) -> tuple[DroneState, DroneEstimate]:
+    """The drone's state and estimate of one tick, hovering over every beacon."""
+    state = DroneState(
+        drone="d1",
+        seq=tick,
+        stamp_ns=t,
+        position=(50.0, 50.0, 20.0),
+        heading_rad=0.0,
+        speed_mps=0.0,
+        mode="HOVERING",
+        beacons=len(ids),
+    )
+    estimate = DroneEstimate(
+        drone="d1",
+        seq=tick,
+        stamp_ns=t,
+        beacons=tuple(
+            BeaconEstimate(
+                beacon=b,
+                range_m=10.0,
+                range_rate_mps=0.0,
+                position=(float(positions[k, 0]), float(positions[k, 1])),
+            )
+            for k, b in enumerate(ids)
+        ),
+        center=(50.0, 50.0),
+        radius_m=70.0,
+    )
+    return state, estimate
+
+
 def memory_run(path: Path, n: int) -> tuple[list[tuple[int, float]], float, float]:
     """RSS samples (messages, MB), peak RSS (MB) and rate while recording ``n`` samples."""
     ids = [f"b{i:04d}" for i in range(BEACONS)]
@@ -265,32 +298,7 @@ def memory_run(path: Path, n: int) -> tuple[list[tuple[int, float]], float, floa
             with lock:
                 sink.write(rssi_topics[b], RssiSample, payload, t, message.stamp_ns)
             if b == BEACONS - 1:  # once per tick: the drone's state and estimate
-                state = DroneState(
-                    drone="d1",
-                    seq=tick,
-                    stamp_ns=t,
-                    position=(50.0, 50.0, 20.0),
-                    heading_rad=0.0,
-                    speed_mps=0.0,
-                    mode="HOVERING",
-                    beacons=BEACONS,
-                )
-                estimate = DroneEstimate(
-                    drone="d1",
-                    seq=tick,
-                    stamp_ns=t,
-                    beacons=tuple(
-                        BeaconEstimate(
-                            beacon=ids[k],
-                            range_m=10.0,
-                            range_rate_mps=0.0,
-                            position=(float(positions[k, 0]), float(positions[k, 1])),
-                        )
-                        for k in range(BEACONS)
-                    ),
-                    center=(50.0, 50.0),
-                    radius_m=70.0,
-                )
+                state, estimate = _drone_messages(ids, positions, tick, t)
                 with lock:
                     sink.write(keys.drone_state(MISSION, "d1"), DroneState, encode(state), t, t)
                     sink.write(

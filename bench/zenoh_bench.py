@@ -241,7 +241,39 @@ def run_group(beacons: int, per_process: int, seconds: float, work: Path) -> Mis
 
     folder = work / f"g{beacons}"
     folder.mkdir()
-    scenario = folder / "bench.toml"
+    scenario = _write_scenario(folder / "bench.toml", beacons, seconds)
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = run_mission(
+            scenario,
+            time_scale=1.0,
+            out_dir=folder,
+            json_only=True,
+            beacons_per_process=per_process,
+        )
+    mcap = next(folder.glob("*.mcap"))
+    drone, published, dropped = _from_logs(mcap.with_suffix(".logs"))
+    _, info = read_mission(
+        mcap,
+        f"bench{beacons}",
+        "d1",
+        duration_s=seconds,
+        camera_fov_rad=1.57,
+        strategy="paper",
+    )
+    recorded = sum(n for topic, n in info.topics.items() if topic.endswith("/rssi"))
+    return Mission(
+        beacons=beacons,
+        seconds=seconds,
+        drone=drone,
+        published=published,
+        recorded=recorded,
+        recorder_gaps=sum(info.seq_gaps.values()),
+        recorder_dropped=dropped,
+        exit_code=code,
+    )
+
+
+def _write_scenario(scenario: Path, beacons: int, seconds: float) -> Path:
     side = max(10.0, (beacons / 10) ** 0.5 * 10)
     scenario.write_text(
         f"""[mission]
@@ -259,45 +291,20 @@ area = [0.0, 0.0, {side:.1f}, {side:.1f}]
 """,
         encoding="utf-8",
     )
-    with contextlib.redirect_stdout(io.StringIO()):
-        code = run_mission(
-            scenario,
-            time_scale=1.0,
-            out_dir=folder,
-            json_only=True,
-            beacons_per_process=per_process,
-        )
-    mcap = next(folder.glob("*.mcap"))
-    logs = mcap.with_suffix(".logs")
-    drone_text = (logs / "drone.log").read_text()
-    found = re.findall(r"drone: stats (\{.*\})", drone_text)
-    drone = json.loads(found[-1]) if found else {}
+    return scenario
+
+
+def _from_logs(logs: Path) -> tuple[dict[str, object], int, str]:
+    """From a mission's process logs: the drone's last stats, the samples the beacons
+    published and the recorder's last count of drops."""
+    found = re.findall(r"drone: stats (\{.*\})", (logs / "drone.log").read_text())
     published = sum(
         int(m)
         for log in logs.glob("beacon*.log")
         for m in re.findall(r'"published": (\d+)', log.read_text())
     )
-    recorder_text = (logs / "recorder.log").read_text()
-    dropped = re.findall(r'"dropped":(\{[^}]*\})', recorder_text)
-    _, info = read_mission(
-        mcap,
-        f"bench{beacons}",
-        "d1",
-        duration_s=seconds,
-        camera_fov_rad=1.57,
-        strategy="paper",
-    )
-    recorded = sum(n for topic, n in info.topics.items() if topic.endswith("/rssi"))
-    return Mission(
-        beacons=beacons,
-        seconds=seconds,
-        drone=drone,
-        published=published,
-        recorded=recorded,
-        recorder_gaps=sum(info.seq_gaps.values()),
-        recorder_dropped=dropped[-1] if dropped else "?",
-        exit_code=code,
-    )
+    dropped = re.findall(r'"dropped":(\{[^}]*\})', (logs / "recorder.log").read_text())
+    return json.loads(found[-1]) if found else {}, published, dropped[-1] if dropped else "?"
 
 
 def _load() -> str:
@@ -315,69 +322,76 @@ def main() -> None:
     print(f"cpus: {os.cpu_count()}, python {sys.version.split()[0]}, {_load()}")
     with tempfile.TemporaryDirectory(prefix="rangecover-bench-") as tmp:
         work = Path(tmp)
-
-        # 1 + 2: 60 beacons at 10 Hz.
-        raw = raw_pub_sub(DELAY_BEACONS, RATE_HZ, DELAY_SECONDS)
-        loop = _spawn("raw-loop", str(DELAY_SECONDS + 6), str(period_ms / 1000))
-        ours = run_group(DELAY_BEACONS, 10, DELAY_SECONDS, work)
-        raw_loop = _result(loop, 60)
-        print()
-        print(f"{'figure':<52} {'rangecover':>16} {'raw zenoh-python':>18}   target")
-        print(
-            f"{'delay publish→drone p50 / p99 (ms), 60 beacons × 10 Hz':<52}"
-            f" {_ms(ours.drone.get('delay_p50_us')):>7} / {_ms(ours.drone.get('delay_p99_us')):<6}"
-            f" {_ms(raw.get('p50_us')):>9} / {_ms(raw.get('p99_us')):<6}   p99 ≤ 1 ms"
-        )
-        print(
-            f"{'control tick jitter p50 / p99 (ms), 10 Hz':<52}"
-            f" {_ms(ours.loop.get('late_p50_us')):>7} / {_ms(ours.loop.get('late_p99_us')):<6}"
-            f" {_ms(raw_loop.get('p50_us')):>9} / {_ms(raw_loop.get('p99_us')):<6}   p99 ≤ 2 ms"
-        )
-        print(
-            f"{'control tick work p99 (ms), 60 beacons':<52}"
-            f" {_ms(ours.loop.get('work_p99_us')):>16} {'-':>18}"
-        )
-        print(
-            f"{'age of a sample on receipt p50 / p99 (ms)':<52}"
-            f" {_ms(ours.drone.get('age_p50_us')):>7} / {_ms(ours.drone.get('age_p99_us')):<6}"
-            f" {'-':>18}"
-        )
-        print(
-            f"{'samples lost (drone seq gaps / raw seq gaps)':<52}"
-            f" {ours.lost_at_drone:>16} {raw.get('lost', '-')!s:>18}"
-        )
-
-        # 3: the largest group kept up with.
-        print()
-        print(
-            f"{'beacons':>7} {'procs':>5} {'published':>9} {'recorded':>9} {'lost@drone':>10}"
-            f" {'gaps@mcap':>9} {'skipped':>7} {'late p99 ms':>11} {'work p99 ms':>11}"
-            f" {'kept up':>7}"
-            f" | {'raw sent':>9} {'raw lost':>8} {'raw p99 ms':>10}"
-        )
-        largest = 0
-        for size in SIZES:
-            per_process = 100 if size <= 500 else 200
-            mission = run_group(size, per_process, STEP_SECONDS, work)
-            raw_step = raw_pub_sub(size, RATE_HZ, STEP_SECONDS)
-            ok = mission.kept_up(period_ms)
-            procs = -(-size // per_process)
-            print(
-                f"{size:>7} {procs:>5} {mission.published:>9} {mission.recorded:>9}"
-                f" {mission.lost_at_drone:>10} {mission.recorder_gaps:>9}"
-                f" {mission.loop.get('skipped', '-')!s:>7}"
-                f" {_ms(mission.loop.get('late_p99_us')):>11}"
-                f" {_ms(mission.loop.get('work_p99_us')):>11} {'yes' if ok else 'NO':>7}"
-                f" | {raw_step.get('sent', '-')!s:>9} {raw_step.get('lost', '-')!s:>8}"
-                f" {_ms(raw_step.get('p99_us')):>10}",
-                flush=True,
-            )
-            if not ok:
-                break
-            largest = size
+        _delay_table(work, period_ms)
+        largest = _size_table(work, period_ms)
         print()
         print(f"largest group kept up at {RATE_HZ:g} Hz: {largest} beacons (target ≥ 1000)")
         print(f"at the end: {_load()}")
+
+
+def _delay_table(work: Path, period_ms: float) -> None:
+    """Delay, jitter, work, age and loss: 60 beacons at 10 Hz, ours beside raw Zenoh."""
+    raw = raw_pub_sub(DELAY_BEACONS, RATE_HZ, DELAY_SECONDS)
+    loop = _spawn("raw-loop", str(DELAY_SECONDS + 6), str(period_ms / 1000))
+    ours = run_group(DELAY_BEACONS, 10, DELAY_SECONDS, work)
+    raw_loop = _result(loop, 60)
+    print()
+    print(f"{'figure':<52} {'rangecover':>16} {'raw zenoh-python':>18}   target")
+    print(
+        f"{'delay publish→drone p50 / p99 (ms), 60 beacons × 10 Hz':<52}"
+        f" {_ms(ours.drone.get('delay_p50_us')):>7} / {_ms(ours.drone.get('delay_p99_us')):<6}"
+        f" {_ms(raw.get('p50_us')):>9} / {_ms(raw.get('p99_us')):<6}   p99 ≤ 1 ms"
+    )
+    print(
+        f"{'control tick jitter p50 / p99 (ms), 10 Hz':<52}"
+        f" {_ms(ours.loop.get('late_p50_us')):>7} / {_ms(ours.loop.get('late_p99_us')):<6}"
+        f" {_ms(raw_loop.get('p50_us')):>9} / {_ms(raw_loop.get('p99_us')):<6}   p99 ≤ 2 ms"
+    )
+    print(
+        f"{'control tick work p99 (ms), 60 beacons':<52}"
+        f" {_ms(ours.loop.get('work_p99_us')):>16} {'-':>18}"
+    )
+    print(
+        f"{'age of a sample on receipt p50 / p99 (ms)':<52}"
+        f" {_ms(ours.drone.get('age_p50_us')):>7} / {_ms(ours.drone.get('age_p99_us')):<6}"
+        f" {'-':>18}"
+    )
+    print(
+        f"{'samples lost (drone seq gaps / raw seq gaps)':<52}"
+        f" {ours.lost_at_drone:>16} {raw.get('lost', '-')!s:>18}"
+    )
+
+
+def _size_table(work: Path, period_ms: float) -> int:
+    """Ever larger groups until one is not kept up with; the largest that was."""
+    print()
+    print(
+        f"{'beacons':>7} {'procs':>5} {'published':>9} {'recorded':>9} {'lost@drone':>10}"
+        f" {'gaps@mcap':>9} {'skipped':>7} {'late p99 ms':>11} {'work p99 ms':>11}"
+        f" {'kept up':>7}"
+        f" | {'raw sent':>9} {'raw lost':>8} {'raw p99 ms':>10}"
+    )
+    largest = 0
+    for size in SIZES:
+        per_process = 100 if size <= 500 else 200
+        mission = run_group(size, per_process, STEP_SECONDS, work)
+        raw_step = raw_pub_sub(size, RATE_HZ, STEP_SECONDS)
+        ok = mission.kept_up(period_ms)
+        procs = -(-size // per_process)
+        print(
+            f"{size:>7} {procs:>5} {mission.published:>9} {mission.recorded:>9}"
+            f" {mission.lost_at_drone:>10} {mission.recorder_gaps:>9}"
+            f" {mission.loop.get('skipped', '-')!s:>7}"
+            f" {_ms(mission.loop.get('late_p99_us')):>11}"
+            f" {_ms(mission.loop.get('work_p99_us')):>11} {'yes' if ok else 'NO':>7}"
+            f" | {raw_step.get('sent', '-')!s:>9} {raw_step.get('lost', '-')!s:>8}"
+            f" {_ms(raw_step.get('p99_us')):>10}",
+            flush=True,
+        )
+        if not ok:
+            break
+        largest = size
+    return largest
 
 
 def _cli(argv: list[str]) -> None:
