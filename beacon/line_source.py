@@ -23,11 +23,11 @@ import threading
 from collections import Counter, deque
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
-from types import TracebackType
 from typing import IO
 
 from beacon.rssi_source import RssiSourceError
 from shared.keys import is_name
+from shared.lifecycle import ClosedOnExit
 from shared.radio import RSSI_MAX_DBM, RSSI_MIN_DBM
 
 LINE_REASONS = (
@@ -53,7 +53,7 @@ class Reading:
     stamp_ns: int | None = None
 
 
-class LineRssiFeed:
+class LineRssiFeed(ClosedOnExit):
     """Parses ``<beacon-id> <rssi_dbm> [<stamp_s>]`` lines from one stream for many beacons.
 
     Every line is one reading. Readings are queued per beacon in the order of the lines;
@@ -218,17 +218,6 @@ class LineRssiFeed:
         if self._thread is not None:
             self._thread.join(timeout_s)
 
-    def __enter__(self) -> LineRssiFeed:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     def wait_finished(self, timeout_s: float | None = None) -> bool:
         """Wait until the stream given to :meth:`start` or :meth:`pump` has ended."""
         return self._finished.wait(timeout_s)
@@ -331,7 +320,7 @@ FOLLOW_POLL_S = 0.1
 """With ``follow``: how often the end of a file is looked past."""
 
 
-class LineRssiSource:
+class LineRssiSource(ClosedOnExit):
     """One beacon's readings from a line stream (see :class:`LineRssiFeed`).
 
     ``LineRssiSource(beacon_id, stream)`` reads a stream of its own in a reader thread
@@ -377,14 +366,3 @@ class LineRssiSource:
         to its owner)."""
         if self._owns_feed:
             self.feed.close()
-
-    def __enter__(self) -> LineRssiSource:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -7,6 +7,8 @@ not closed can keep the process from exiting, and Ctrl-C then hangs too).
 ``Workers`` runs a process's long-lived threads so that one that dies stops the process
 (non-zero exit) instead of leaving it running without it.
 
+``ClosedOnExit``: ``with thing:`` closes ``thing`` however the block ends.
+
 ``die_with_parent(pid)`` asks Linux to send SIGTERM to this process when the launcher
 that started it dies (even by SIGKILL), so a mission never leaves orphans behind.
 """
@@ -26,8 +28,22 @@ import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
+from typing import Self
 
 _PR_SET_PDEATHSIG = 1
+
+
+class ClosedOnExit:
+    """``with thing:`` returns ``thing`` and calls its ``close()`` however the block ends."""
+
+    def close(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
 
 
 _STOP_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})

@@ -24,10 +24,10 @@ import sys
 import time
 from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
-from types import TracebackType
 from typing import Any, TypeVar
 
 from groundstation.experiments.common import ExperimentError
+from shared.lifecycle import ClosedOnExit
 
 T = TypeVar("T", bound=Hashable)
 R = TypeVar("R")
@@ -41,7 +41,7 @@ def default_workers() -> int:
     return max(1, min(DEFAULT_WORKERS, os.cpu_count() or 1))
 
 
-class Runner:
+class Runner(ClosedOnExit):
     """Runs measurements over tasks, in parallel, with a progress bar; use as a context."""
 
     def __init__(
@@ -77,17 +77,6 @@ class Runner:
         self.workers = max(1, sum(self._client.nthreads().values()))
         executor: Executor = self._client.get_executor(pure=False)
         return executor
-
-    def __enter__(self) -> Runner:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     def close(self) -> None:
         if self._client is not None:
