@@ -34,6 +34,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
@@ -333,24 +334,20 @@ def run_recorder(
     return 1 if recorder is not None and recorder.failed else 0
 
 
+@dataclass
 class _Sessions:
     """The sessions of one recording, one after the other, and the one recorder that
     writes what each of them hears into the sink."""
 
-    def __init__(
-        self,
-        mission: str,
-        out: Path,
-        sink: Sink,
-        clock: MissionClock,
-        ident: str,
-        stop: threading.Event,
-        watch: SilenceWatch | None,
-    ) -> None:
-        self.mission, self.out, self.sink, self.clock = mission, out, sink, clock
-        self.ident, self.stop, self.watch = ident, stop, watch
-        self.recorder: Recorder | None = None
-        self.reopened = 0
+    mission: str
+    out: Path
+    sink: Sink
+    clock: MissionClock
+    ident: str
+    stop: threading.Event
+    watch: SilenceWatch | None
+    recorder: Recorder | None = None
+    reopened: int = 0
 
     def run(
         self,
