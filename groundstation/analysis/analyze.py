@@ -45,25 +45,13 @@ PROGRESS_MIN = 100_000
 """Files with fewer messages read too fast to need a bar."""
 
 
-def _bar(desc: str) -> Any:
-    def factory(total: int) -> Progress | None:
-        if total < PROGRESS_MIN or not sys.stderr.isatty():
-            return None
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="msg", desc=desc, file=sys.stderr, leave=False)
-        return bar.update
-
-    return factory
-
-
-def _steps_bar(total: int) -> Progress | None:
-    if total < PROGRESS_MIN // 10 or not sys.stderr.isatty():
+def _bar(total: int, unit: str, desc: str, minimum: int = PROGRESS_MIN) -> Progress | None:
+    """A progress bar on stderr for ``total`` units (None: too few, or not a terminal)."""
+    if total < minimum or not sys.stderr.isatty():
         return None
     from tqdm import tqdm
 
-    bar = tqdm(total=total, unit="step", desc="rerun", file=sys.stderr, leave=False)
-    update: Progress = bar.update
+    update: Progress = tqdm(total=total, unit=unit, desc=desc, file=sys.stderr, leave=False).update
     return update
 
 
@@ -73,7 +61,7 @@ def analyze_file(
     """Analyse one recording (one file, or the parts of a split one in order) into
     ``out_dir``; returns its metrics."""
     first = path if isinstance(path, Path) else path[0]
-    data = load_mission(path, _bar(f"read {first.name}"))
+    data = load_mission(path, lambda total: _bar(total, "msg", f"read {first.name}"))
     span = mission_span(data)
     tl = build_timeline(data, span)
     metrics = compute_metrics(data, span, tl)
@@ -101,7 +89,9 @@ def _rerun(
         return []
     from groundstation.analysis.rerun import rerun
 
-    result = rerun(data, data.scenario, progress=_steps_bar(len(data.state_t)))
+    result = rerun(
+        data, data.scenario, progress=_bar(len(data.state_t), "step", "rerun", PROGRESS_MIN // 10)
+    )
     metrics["rerun"] = result.summary()
     errors = {"rerun (current estimator)": _clip(span, result.t, result.mean_error)}
     if len(result.recorded_t):
