@@ -37,7 +37,7 @@ from shared.keys import (
     rssi_key_reader,
 )
 from shared.lifecycle import stop_on_signals
-from shared.messages import DroneEstimate, DroneState, RssiSample, decode
+from shared.messages import DroneEstimate, DroneState, M, RssiSample, decode
 from shared.session import ZenohOptions, open_session
 
 SETTLE_S = 0.5
@@ -69,23 +69,23 @@ class StatusBoard:
     def beacon(self, ident: str) -> BeaconView:
         return self.beacons.setdefault(ident, BeaconView())
 
-    def on_state(self, payload: bytes, now: float) -> None:
+    def _decoded(self, kind: type[M], payload: bytes) -> M | None:
         try:
-            self.state, self.state_at = decode(DroneState, payload), now
+            return decode(kind, payload)
         except MessageError:
             self.bad += 1
+            return None
+
+    def on_state(self, payload: bytes, now: float) -> None:
+        if (state := self._decoded(DroneState, payload)) is not None:
+            self.state, self.state_at = state, now
 
     def on_estimate(self, payload: bytes, now: float) -> None:
-        try:
-            self.estimate = decode(DroneEstimate, payload)
-        except MessageError:
-            self.bad += 1
+        if (estimate := self._decoded(DroneEstimate, payload)) is not None:
+            self.estimate = estimate
 
     def on_rssi(self, ident: str, payload: bytes, now: float) -> None:
-        try:
-            sample = decode(RssiSample, payload)
-        except MessageError:
-            self.bad += 1
+        if (sample := self._decoded(RssiSample, payload)) is None:
             return
         view = self.beacon(ident)
         view.last_rssi_s, view.rssi_dbm = now, sample.rssi_dbm
