@@ -166,17 +166,15 @@ def write_secure_profile(
 ) -> list[Path]:
     """``router.json5`` and ``<cn>.json5`` per device in ``out`` (JSON is JSON5)."""
     out.mkdir(parents=True, exist_ok=True)
-    written = [out / "router.json5"]
-    config = router_config(
-        certs, mission=mission, drone=drone, beacons=beacons, listen=endpoint, relay=relay
-    )
-    written[0].write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
-    for device in devices(drone, beacons):
-        config = client_config(certs, device, endpoint)
-        path = out / f"{device.cn}.json5"
-        path.write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
-        written.append(path)
-    return written
+    configs = {
+        "router": router_config(
+            certs, mission=mission, drone=drone, beacons=beacons, listen=endpoint, relay=relay
+        )
+    }
+    configs |= {d.cn: client_config(certs, d, endpoint) for d in devices(drone, beacons)}
+    for name, config in configs.items():
+        (out / f"{name}.json5").write_text(json.dumps(config, indent=2) + "\n", encoding="utf-8")
+    return [out / f"{name}.json5" for name in configs]
 
 
 def run_certs(
