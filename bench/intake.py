@@ -19,6 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.groups import group_scenario
 from drone.intake import Raw
 from drone.node import DroneNode
 from shared import keys
@@ -34,28 +35,6 @@ WARMUP = 20
 PERIOD_NS = NS_PER_S // 10
 
 
-def _scenario(m: int, folder: Path) -> Path:
-    side = max(10.0, (m / 10) ** 0.5 * 10)
-    path = folder / f"intake{m}.toml"
-    path.write_text(
-        f"""[mission]
-name = "intake{m}"
-duration_s = 600.0
-seed = 1
-dt_s = 0.1
-[drone]
-max_beacons = {max(m, 2000)}
-[radio]
-rate_hz = 10.0
-[targets]
-count = {m}
-area = [0.0, 0.0, {side:.1f}, {side:.1f}]
-""",
-        encoding="utf-8",
-    )
-    return path
-
-
 def _p99(values: list[float]) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, round(0.99 * len(ordered)))]
@@ -63,7 +42,9 @@ def _p99(values: list[float]) -> float:
 
 def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
     """(fold, whole tick) wall seconds per tick after the warm-up."""
-    scenario = load_scenario(_scenario(m, folder))
+    scenario = load_scenario(
+        group_scenario(folder / f"intake{m}.toml", f"intake{m}", m, 600.0, 10.0)
+    )
     model = RadioModel.from_config(scenario.radio)
     mission = scenario.mission.name
     beacons = [(b.id, b.position, keys.beacon_rssi(mission, b.id)) for b in scenario.beacons]

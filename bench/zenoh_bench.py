@@ -41,6 +41,8 @@ from pathlib import Path
 
 import zenoh
 
+from bench.groups import group_scenario
+
 SIZES = (100, 250, 500, 1000, 2000)
 DELAY_BEACONS = 60
 RATE_HZ = 10.0
@@ -241,7 +243,7 @@ def run_group(beacons: int, per_process: int, seconds: float, work: Path) -> Mis
 
     folder = work / f"g{beacons}"
     folder.mkdir()
-    scenario = _write_scenario(folder / "bench.toml", beacons, seconds)
+    scenario = group_scenario(folder / "bench.toml", f"bench{beacons}", beacons, seconds, RATE_HZ)
     with contextlib.redirect_stdout(io.StringIO()):
         code = run_mission(
             scenario,
@@ -271,27 +273,6 @@ def run_group(beacons: int, per_process: int, seconds: float, work: Path) -> Mis
         recorder_dropped=dropped,
         exit_code=code,
     )
-
-
-def _write_scenario(scenario: Path, beacons: int, seconds: float) -> Path:
-    side = max(10.0, (beacons / 10) ** 0.5 * 10)
-    scenario.write_text(
-        f"""[mission]
-name = "bench{beacons}"
-duration_s = {seconds}
-seed = 1
-dt_s = 0.1
-[drone]
-max_beacons = {max(beacons, 2000)}
-[radio]
-rate_hz = {RATE_HZ}
-[targets]
-count = {beacons}
-area = [0.0, 0.0, {side:.1f}, {side:.1f}]
-""",
-        encoding="utf-8",
-    )
-    return scenario
 
 
 def _from_logs(logs: Path) -> tuple[dict[str, object], int, str]:
