@@ -32,13 +32,14 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any, Protocol, Self
+from typing import IO, Any, Protocol
 
 import msgspec
 from mcap.writer import CompressionType
 
 from groundstation.recording.mcap_writer import StreamingWriter
 from shared.errors import RangecoverError
+from shared.lifecycle import ClosedOnExit
 
 PROFILE = ""
 """MCAP profile: none of the well-known ones (ros1/ros2) fits JSON messages."""
@@ -109,17 +110,14 @@ def schema_name_and_data(schema: SchemaSource) -> tuple[str, str, bytes]:
     return schema.__name__, SCHEMA_ENCODING, json.dumps(doc, sort_keys=True).encode()
 
 
-class FinishOnExit:
+class FinishOnExit(ClosedOnExit):
     """``with sink:`` finishes the sink however the block ends (every sink's
     ``finish()`` is idempotent)."""
 
     def finish(self) -> None:
         raise NotImplementedError
 
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(self, *exc_info: object) -> None:
+    def close(self) -> None:
         self.finish()
 
 
