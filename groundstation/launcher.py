@@ -60,9 +60,7 @@ from shared.lifecycle import stop_on_signals
 from shared.messages import DroneState, decode
 from shared.result import MissionResult, result_json
 from shared.scenario import Scenario, load_scenario
-from shared.session import (
-    ZenohOptions,
-)
+from shared.session import ZenohOptions
 
 RECORDER_ID = "recorder"
 
