@@ -14,7 +14,6 @@ adds to this is the transport and the other processes on the same cores.
 
 from __future__ import annotations
 
-import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -28,16 +27,12 @@ from shared.messages import RssiSample, encode
 from shared.radio import RadioModel
 from shared.scenario import load_scenario
 from shared.session import ZenohOptions, open_session
+from shared.stats import percentile
 
 SIZES = (60, 1000)
 TICKS = 150
 WARMUP = 20
 PERIOD_NS = NS_PER_S // 10
-
-
-def _p99(values: list[float]) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, round(0.99 * len(ordered)))]
 
 
 def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
@@ -82,10 +77,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-intake-") as tmp:
         for m in SIZES:
             folds, ticks = run(m, Path(tmp))
-            fold = statistics.median(folds)
+            fold, fold99 = percentile(folds, 50), percentile(folds, 99)
+            tick, tick99 = percentile(ticks, 50), percentile(ticks, 99)
             print(
-                f"{m:>7} {fold * 1e3:>11.2f} {_p99(folds) * 1e3:>6.2f} {fold / m * 1e6:>9.1f}"
-                f" {statistics.median(ticks) * 1e3:>11.2f} {_p99(ticks) * 1e3:>6.2f}"
+                f"{m:>7} {fold * 1e3:>11.2f} {fold99 * 1e3:>6.2f} {fold / m * 1e6:>9.1f}"
+                f" {tick * 1e3:>11.2f} {tick99 * 1e3:>6.2f}"
             )
     print(f"(control period {PERIOD_NS / 1e6:.0f} ms; one sample per beacon per tick)")
 

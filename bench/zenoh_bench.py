@@ -42,6 +42,7 @@ from pathlib import Path
 import zenoh
 
 from bench.groups import group_scenario
+from shared.clock import percentile_us
 
 SIZES = (100, 250, 500, 1000, 2000)
 DELAY_BEACONS = 60
@@ -147,14 +148,8 @@ def _raw_loop(seconds: float, period_s: float) -> None:
 
 
 def _percentiles(values_ns: list[int]) -> dict[str, float | None]:
-    if not values_ns:
-        return {"p50_us": None, "p99_us": None}
-    ordered = sorted(values_ns)
-
-    def at(q: float) -> float:
-        return round(ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1000, 1)
-
-    return {"p50_us": at(0.50), "p99_us": at(0.99)}
+    """p50 and p99 in µs, counted as the drone counts its own (shared.clock)."""
+    return {"p50_us": percentile_us(values_ns, 50), "p99_us": percentile_us(values_ns, 99)}
 
 
 # -- helpers ----------------------------------------------------------------------------------

@@ -156,16 +156,13 @@ class LoopStats:
         return percentile(self.lateness_ns if of is None else of, q)
 
     def summary(self) -> dict[str, object]:
-        p50 = self.percentile_ns(50)
-        p99 = self.percentile_ns(99)
-        work = self.percentile_ns(99, self.work_ns)
         return {
-            "work_p99_us": None if work is None else round(work / 1000, 1),
+            "work_p99_us": percentile_us(self.work_ns, 99),
             "ticks": self.ticks,
             "overruns": self.overruns,
             "skipped": self.skipped,
-            "late_p50_us": None if p50 is None else round(p50 / 1000, 1),
-            "late_p99_us": None if p99 is None else round(p99 / 1000, 1),
+            "late_p50_us": percentile_us(self.lateness_ns, 50),
+            "late_p99_us": percentile_us(self.lateness_ns, 99),
             "late_max_us": round(max(self.lateness_ns) / 1000, 1) if self.lateness_ns else None,
         }
 
@@ -176,6 +173,13 @@ def percentile(values: list[int], q: float) -> int | None:
     if not values:
         return None
     return round(stats.percentile(values, q))
+
+
+def percentile_us(values: list[int], q: float) -> float | None:
+    """The q-th percentile (0-100) of nanosecond ``values`` in microseconds to 0.1,
+    None if empty."""
+    ns = percentile(values, q)
+    return None if ns is None else round(ns / 1000, 1)
 
 
 def append_bounded(values: list[int], value: int, keep: int) -> None:
