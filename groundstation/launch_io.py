@@ -1,5 +1,6 @@
 """What a launch shows and keeps: messages and the status line on the terminal, the
-mission's summary, the launcher's hub session and the files of one mission."""
+mission's summary, the launcher's hub session, the liveliness tokens it waits for and the
+files of one mission."""
 
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from shared.session import (
 )
 
 Subscriber = zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]
+"""A subscriber whose samples are taken with ``try_recv`` (a FIFO or ring channel)."""
 
 
 class Tokens:
@@ -35,6 +37,7 @@ class Tokens:
         self.alive: set[str] = set()
 
     def drain(self) -> None:
+        """Take every liveliness change waiting (put: up, delete: down)."""
         while (sample := self.live.try_recv()) is not None:
             key = str(sample.key_expr)
             if alive_of_key(self.mission, key) is None:
