@@ -14,11 +14,11 @@ adds to this is the transport and the other processes on the same cores.
 
 from __future__ import annotations
 
-import statistics
 import tempfile
 import time
 from pathlib import Path
 
+from bench.groups import group_scenario
 from drone.intake import Raw
 from drone.node import DroneNode
 from shared import keys
@@ -27,6 +27,7 @@ from shared.messages import RssiSample, encode
 from shared.radio import RadioModel
 from shared.scenario import load_scenario
 from shared.session import ZenohOptions, open_session
+from shared.stats import percentile
 
 SIZES = (60, 1000)
 TICKS = 150
@@ -34,36 +35,11 @@ WARMUP = 20
 PERIOD_NS = NS_PER_S // 10
 
 
-def _scenario(m: int, folder: Path) -> Path:
-    side = max(10.0, (m / 10) ** 0.5 * 10)
-    path = folder / f"intake{m}.toml"
-    path.write_text(
-        f"""[mission]
-name = "intake{m}"
-duration_s = 600.0
-seed = 1
-dt_s = 0.1
-[drone]
-max_beacons = {max(m, 2000)}
-[radio]
-rate_hz = 10.0
-[targets]
-count = {m}
-area = [0.0, 0.0, {side:.1f}, {side:.1f}]
-""",
-        encoding="utf-8",
-    )
-    return path
-
-
-def _p99(values: list[float]) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, round(0.99 * len(ordered)))]
-
-
 def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
     """(fold, whole tick) wall seconds per tick after the warm-up."""
-    scenario = load_scenario(_scenario(m, folder))
+    scenario = load_scenario(
+        group_scenario(folder / f"intake{m}.toml", f"intake{m}", m, 600.0, 10.0)
+    )
     model = RadioModel.from_config(scenario.radio)
     mission = scenario.mission.name
     beacons = [(b.id, b.position, keys.beacon_rssi(mission, b.id)) for b in scenario.beacons]
@@ -101,10 +77,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-intake-") as tmp:
         for m in SIZES:
             folds, ticks = run(m, Path(tmp))
-            fold = statistics.median(folds)
+            fold, fold99 = percentile(folds, 50), percentile(folds, 99)
+            tick, tick99 = percentile(ticks, 50), percentile(ticks, 99)
             print(
-                f"{m:>7} {fold * 1e3:>11.2f} {_p99(folds) * 1e3:>6.2f} {fold / m * 1e6:>9.1f}"
-                f" {statistics.median(ticks) * 1e3:>11.2f} {_p99(ticks) * 1e3:>6.2f}"
+                f"{m:>7} {fold * 1e3:>11.2f} {fold99 * 1e3:>6.2f} {fold / m * 1e6:>9.1f}"
+                f" {tick * 1e3:>11.2f} {tick99 * 1e3:>6.2f}"
             )
     print(f"(control period {PERIOD_NS / 1e6:.0f} ms; one sample per beacon per tick)")
 

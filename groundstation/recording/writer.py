@@ -32,14 +32,14 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
-from typing import IO, Any, Protocol, Self
+from typing import IO, Any, Protocol
 
 import msgspec
 from mcap.writer import CompressionType
 
 from groundstation.recording.mcap_writer import StreamingWriter
 from shared.errors import RangecoverError
+from shared.lifecycle import ClosedOnExit
 
 PROFILE = ""
 """MCAP profile: none of the well-known ones (ros1/ros2) fits JSON messages."""
@@ -99,12 +99,7 @@ class Sink(Protocol):
 
     def __enter__(self) -> Sink: ...
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None: ...
+    def __exit__(self, *exc_info: object) -> None: ...
 
 
 def schema_name_and_data(schema: SchemaSource) -> tuple[str, str, bytes]:
@@ -115,22 +110,14 @@ def schema_name_and_data(schema: SchemaSource) -> tuple[str, str, bytes]:
     return schema.__name__, SCHEMA_ENCODING, json.dumps(doc, sort_keys=True).encode()
 
 
-class FinishOnExit:
+class FinishOnExit(ClosedOnExit):
     """``with sink:`` finishes the sink however the block ends (every sink's
     ``finish()`` is idempotent)."""
 
     def finish(self) -> None:
         raise NotImplementedError
 
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def close(self) -> None:
         self.finish()
 
 
