@@ -1,14 +1,18 @@
-"""The MAVLink connection to a flight controller: one receiver thread, one sender thread.
+"""The MAVLink connection to a flight controller: a receiver thread, a heartbeat thread,
+and the setpoint stream in a process of its own (drone.setpoint_sender).
 
 - The receiver keeps the newest message of each type (with its receipt time on the
   mission clock), hands the autopilot's telemetry to ``on_message`` (the drone
   republishes it on Zenoh) and wakes whoever waits for an answer (:meth:`MavlinkLink.
   expect`): command acks, parameter values, the fence protocol.
-- The sender streams the current setpoint every ``SETPOINT_PERIOD_S`` and our heartbeat
-  every ``HEARTBEAT_PERIOD_S``, both of mission time: the autopilot runs at the same
-  speed-up as the mission (SITL), so its failsafe timers count the same seconds. It runs
-  at a real-time priority where the OS permits (``SENDER_RT_PRIORITY``), and notes each
-  gap in the stream over ``GAP_MS`` with how long it waited for a CPU (Linux).
+- The heartbeat thread sends ours every ``HEARTBEAT_PERIOD_S`` of mission time: the
+  autopilot runs at the same speed-up as the mission (SITL), so its failsafe timers
+  count the same seconds.
+- The setpoint sender streams the current setpoint every ``SETPOINT_PERIOD_S`` of
+  mission time, out of reach of the drone's interpreter lock. When it has died,
+  :attr:`MavlinkLink.sender_ok` is false (the vehicle reports the link lost, and the
+  drone holds) and :meth:`MavlinkLink.stream` sends each setpoint it is given from this
+  process, once.
 
 We are system 255 (ArduPilot's ``SYSID_MYGCS``): our heartbeat is what its GCS failsafe
 watches; component 191, an onboard computer.
@@ -17,7 +21,6 @@ watches; component 191, an onboard computer.
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import threading
 import time
@@ -27,6 +30,14 @@ from typing import Any
 from pymavlink import mavutil
 
 from drone.frames import Setpoint
+from drone.setpoint_sender import (
+    GAP_MS,
+    POSITION_VELOCITY_YAW_MASK,
+    SETPOINT_PERIOD_S,
+    SenderError,
+    SenderReport,
+    SetpointSender,
+)
 from drone.vehicles import AutopilotError
 from shared.clock import NS_PER_S, MissionClock
 from shared.vehicle_config import Endpoint
@@ -34,18 +45,8 @@ from shared.vehicle_config import Endpoint
 mavlink = mavutil.mavlink
 SYSTEM_ID = 255
 COMPONENT_ID = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
-SETPOINT_PERIOD_S = 0.05
 HEARTBEAT_PERIOD_S = 1.0
-GAP_MS = 200.0
-"""A longer gap between two setpoints (mission time) is noted in ``MavlinkLink.gaps``."""
-SENDER_RT_PRIORITY = 10
-"""SCHED_RR priority of the sender thread, where the OS permits it (root, CAP_SYS_NICE or
-an RLIMIT_RTPRIO): on a 2-core machine at load 5-7, the sender's wake-ups late by more
-than 10 ms (wall) were, by the thread's own scheduler statistics, waits for a CPU that
-other processes held. The thread sleeps between sends: it takes next to no CPU."""
-POSITION_VELOCITY_YAW_MASK = 448
-"""SET_POSITION_TARGET_LOCAL_NED type mask: position, velocity, yaw and yaw rate
-(acceleration ignored: bits 6-8)."""
+__all__ = ["GAP_MS", "SETPOINT_PERIOD_S", "MavlinkLink", "mavlink", "mavutil"]
 AUTOPILOTS = {
     mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ArduPilot",
     mavlink.MAV_AUTOPILOT_PX4: "PX4",
@@ -81,13 +82,17 @@ class MavlinkLink:
         self._waiters: list[tuple[Callable[[Any], bool], queue.SimpleQueue[Any]]] = []
         self._waiters_lock = threading.Lock()
         self._setpoint: Setpoint | None = None
+        self.sender: SetpointSender | None = None
+        self.sender_failed = False
+        """The sender process died (or could not start) while the link was open."""
         self.setpoints_ns: list[int] = []
         """Mission times of the setpoints sent (for the benchmark's rate and gaps)."""
         self.gaps: list[tuple[int, float, float | None]] = []
         """Each gap over ``GAP_MS``: (mission ns of the setpoint ending it, its length in
         mission ms, the wall ms the sender waited for a CPU meanwhile, None if unknown)."""
         self.sender_realtime: bool | None = None
-        """Whether the sender got its real-time priority (None: not started)."""
+        """Whether the sender got its real-time priority (None: not known)."""
+        self.sender_report: SenderReport | None = None
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
 
@@ -112,15 +117,55 @@ class MavlinkLink:
         raise AutopilotError("heartbeat", f"none within {timeout_s:g} s (wall)")
 
     def start(self) -> None:
-        for target, name in ((self._receive, "mavlink-rx"), (self._send, "mavlink-tx")):
+        """The receiver, the heartbeat and the setpoint sender (after the first heartbeat:
+        the sender addresses the autopilot it names, in the MAVLink version it speaks)."""
+        for target, name in ((self._receive, "mavlink-rx"), (self._beat, "mavlink-hb")):
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
+        self.sender = SetpointSender(self.conn, self.target, self.clock)
+        try:
+            self.sender.start()
+        except SenderError as exc:
+            self.sender = None
+            self.sender_failed = True
+            raise AutopilotError("setpoint sender", str(exc)) from None
+
+    @property
+    def sender_ok(self) -> bool:
+        """False once the setpoint sender has died (logged once)."""
+        if self.sender_failed:
+            return False
+        if self.sender is not None and not self.sender.alive():
+            self.sender_failed = True
+            code = self.sender.process.returncode if self.sender.process else None
+            _log.error(
+                f"setpoint sender died (exit {code}): holding; setpoints sent from the drone"
+            )
+            return False
+        return True
 
     def close(self) -> None:
         self._stop.set()
         for thread in self._threads:
             thread.join(timeout=2.0)
+        if self.sender is not None:
+            report = self.sender.close()
+            self.sender_report = report
+            self.setpoints_ns[:0] = report.setpoints_ns
+            self.gaps[:0] = report.gaps
+            self.sender_realtime = report.realtime
+            how = (
+                "real-time priority (SCHED_RR)"
+                if report.realtime
+                else "normal priority (real-time refused)"
+                if report.realtime is False
+                else "an unknown priority (no report)"
+            )
+            _log.info(
+                f"setpoint sender at {how}, in its own process"
+                f" ({report.send_errors} send errors, {self.sender.dropped} setpoints dropped)"
+            )
         self.conn.close()
 
     # -- receiving -----------------------------------------------------------------------
@@ -197,45 +242,29 @@ class MavlinkLink:
         self.send(lambda mav: mav.command_long_send(*self.target, command, 0, *values))
 
     def stream(self, setpoint: Setpoint | None) -> None:
-        """Stream ``setpoint`` from now on (None: stop streaming)."""
+        """Stream ``setpoint`` from now on (None: stop streaming). Without a sender
+        process (it died), ``setpoint`` is sent once, now."""
         self._setpoint = setpoint
+        if self.sender is not None and self.sender_ok and self.sender.stream(setpoint):
+            return
+        if setpoint is not None and self.sender_failed:
+            try:
+                self._send_velocity(setpoint)
+            except OSError as exc:
+                _log.warning(f"MAVLink send: {exc}")
+            if len(self.setpoints_ns) < 1_000_000:
+                self.setpoints_ns.append(self.clock.now_ns())
 
-    def _send(self) -> None:
-        self.sender_realtime = _realtime(SENDER_RT_PRIORITY)
-        period_ns = round(SETPOINT_PERIOD_S * NS_PER_S)
-        gap_ns = round(GAP_MS * 1e6)
-        beat_every = round(HEARTBEAT_PERIOD_S / SETPOINT_PERIOD_S)
+    def _beat(self) -> None:
         clock = self.clock
+        period_ns = round(HEARTBEAT_PERIOD_S * NS_PER_S)
         t_ns = clock.now_ns()
-        index = 0
-        last: tuple[int, float | None] | None = None
-        """The newest setpoint's mission ns, and the sender's CPU wait by then."""
-        with _RunQueueWait() as waited:
-            while clock.wait_until(t_ns, self._stop):
-                now = clock.now_ns()
-                if now - t_ns > period_ns:  # late by more than a period: back on the grid
-                    t_ns += (now - t_ns) // period_ns * period_ns
-                try:
-                    if index % beat_every == 0:
-                        self.send(_heartbeat)
-                    setpoint = self._setpoint
-                    if setpoint is not None:
-                        self._send_velocity(setpoint)
-                        wait_ms = waited()
-                        if last is not None and now - last[0] > gap_ns:
-                            self._note_gap(now, last, wait_ms)
-                        last = (now, wait_ms)
-                        if len(self.setpoints_ns) < 1_000_000:
-                            self.setpoints_ns.append(now)
-                except OSError as exc:
-                    _log.warning(f"MAVLink send: {exc}")
-                index += 1
-                t_ns += period_ns
-
-    def _note_gap(self, now: int, last: tuple[int, float | None], wait_ms: float | None) -> None:
-        if len(self.gaps) < 10_000:
-            queued = None if wait_ms is None or last[1] is None else wait_ms - last[1]
-            self.gaps.append((now, (now - last[0]) / 1e6, queued))
+        while clock.wait_until(t_ns, self._stop):
+            try:
+                self.send(_heartbeat)
+            except OSError as exc:
+                _log.warning(f"MAVLink send: {exc}")
+            t_ns = max(t_ns + period_ns, clock.now_ns())
 
     def _send_velocity(self, setpoint: Setpoint) -> None:
         target = self.target
@@ -244,42 +273,6 @@ class MavlinkLink:
             _velocity(mav, target, setpoint)
 
         self.send(send)
-
-
-def _realtime(priority: int) -> bool:
-    """Put the calling thread on SCHED_RR at ``priority``; False (logged) where the OS
-    refuses it (an unprivileged user) or has no such policy."""
-    try:
-        os.sched_setscheduler(threading.get_native_id(), os.SCHED_RR, os.sched_param(priority))
-    except (AttributeError, OSError) as exc:
-        _log.info(f"setpoint sender at normal priority (real-time refused: {exc})")
-        return False
-    _log.info(f"setpoint sender at real-time priority (SCHED_RR {priority})")
-    return True
-
-
-class _RunQueueWait:
-    """The calling thread's total wait for a CPU so far, in wall ms (Linux:
-    /proc/thread-self/schedstat, its second field); None elsewhere."""
-
-    def __enter__(self) -> Callable[[], float | None]:
-        try:
-            self._fd: int | None = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
-        except OSError:
-            self._fd = None
-        return self.read
-
-    def read(self) -> float | None:
-        if self._fd is None:
-            return None
-        try:
-            return int(os.pread(self._fd, 128, 0).split()[1]) / 1e6
-        except (OSError, IndexError, ValueError):
-            return None
-
-    def __exit__(self, *exc: object) -> None:
-        if self._fd is not None:
-            os.close(self._fd)
 
 
 def _heartbeat(mav: Any) -> None:

@@ -11,7 +11,8 @@ unicycle's, integrated from the commands, which the autopilot's yaw follows), th
 from SIMSTATE (a simulator only), and the core's command streamed as a velocity + yaw-
 rate setpoint (drone.frames maps it). The core's mode picks the autopilot's: LANDING →
 LAND, ABORTED → RTL (LAND when no home is known), HOLDING → zero velocity (the core
-commands STOP). ``link_ok`` is false when nothing was heard for ``LINK_TIMEOUT_S``.
+commands STOP). ``link_ok`` is false when nothing was heard for ``LINK_TIMEOUT_S``, or
+when the setpoint sender process has died.
 """
 
 from __future__ import annotations
@@ -308,11 +309,14 @@ class MavlinkVehicle:
         self.link.stream(setpoint)
 
     def link_ok(self, t_ns: int) -> bool:
+        """Heard within ``LINK_TIMEOUT_S``, and the setpoint sender alive."""
         heard = self.link.heard_ns
-        return heard is not None and self.clock.now_ns() - heard <= LINK_TIMEOUT_S * NS_PER_S
+        fresh = heard is not None and self.clock.now_ns() - heard <= LINK_TIMEOUT_S * NS_PER_S
+        return fresh and self.link.sender_ok
 
     def close(self) -> None:
         self.link.stream(None)
+        self.link.close()
         stamps = self.link.setpoints_ns
         rate = setpoint_rate(stamps)
         if rate is not None:
@@ -332,7 +336,6 @@ class MavlinkVehicle:
             _log.info(f"setpoint gaps > {GAP_MS:g} ms: {listed}")
         for wanted, asked, acked in self.mode_changes:
             _log.info(f"mode {wanted}: acknowledged {(acked - asked) / 1e6:.0f} ms after asked")
-        self.link.close()
 
 
 def setpoint_rate(stamps_ns: list[int]) -> tuple[float, float, int] | None:
