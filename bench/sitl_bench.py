@@ -8,7 +8,13 @@
    tolerance of that stop), the setpoint stream's rate and gaps (the drone's log: each
    gap over 200 ms with the sender's wait for a CPU meanwhile), the approach: the time
    spent within 0.5 m of the optimum before the goal, from the strategy's stop to the
-   goal, the overshoot past the stop.
+   goal, the overshoot past the stop. Where the time goes: take-off → start, start →
+   the strategy's stop, stop → goal (with the last time the vehicle was beyond its
+   position tolerance of the stop, and beyond its altitude tolerance of the goal
+   altitude), SITL's own clock against the mission clock (LOCAL_POSITION_NED's
+   ``time_boot_ms``: below 1, SITL did not keep the speed-up), and the share of the
+   control ticks the drone ran (below 1, its loop did not keep the time scale).
+   ``--runs N`` flies N missions per speed-up and prints the medians.
 2. Two flights with the test harness: a 3 s link cut (a TCP proxy dropping both ways) →
    HOLDING, and link-up → NAVIGATING (the drone's DroneState stamps), then ``abort`` while
    navigating; and ``hold`` for ``HOLD_S`` (the position hold error: the EKF's distance
@@ -20,6 +26,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import math
 import re
@@ -34,6 +41,7 @@ from typing import Any
 import zenoh
 from mcap.reader import make_reader
 
+from drone.mavlink_vehicle import ALTITUDE_TOL_M, POSITION_TOL_M
 from groundstation.simulate import simulate
 from groundstation.sitl import HOW_TO_BUILD, sitl_paths
 from shared import keys
@@ -45,6 +53,8 @@ SCENARIO = ROOT / "scenarios" / "fig5_sitl.toml"
 UNICYCLE = ROOT / "scenarios" / "fig5.toml"
 MISSION = "fig5sitl"
 MISSION_SCALES = (10.0, 5.0)
+DT_S = 0.1
+"""fig5_sitl.toml's control period (mission s)."""
 LATENCY_SCALE = 5.0
 HOLD_S = 12.0
 SETTLE_S = 2.0
@@ -52,7 +62,8 @@ SETTLE_S = 2.0
 a loaded 2-core machine is already 0.1 s of mission time."""
 
 
-def _mission(out: Path, scale: float) -> None:
+def _mission(out: Path, scale: float) -> dict[str, float] | None:
+    """One fig5 mission at speed-up ``scale``; its figures, printed and returned."""
     print(f"(fig5 at speed-up {scale:g})")
     done = subprocess.run(
         [
@@ -65,22 +76,24 @@ def _mission(out: Path, scale: float) -> None:
         timeout=300,
         check=False,
     )
+    logs = next(out.glob("*.logs"), None)
+    text = (logs / "drone.log").read_text() if logs is not None else ""
+    loop = re.search(r'"loop": (\{[^}]*\})', text)
     if done.returncode != 0:
         print(f"mission failed ({done.returncode}):\n{done.stderr[-2000:]}")
-        return
+        print(f"  the drone's control loop: {loop.group(1) if loop else '-'}")
+        return None
     result = json.loads(done.stdout)
     (mcap,) = out.glob("*.mcap")
     states: list[DroneState] = []
-    lifted_ns: int | None = None
+    positions: list[AutopilotLocalPosition] = []
     with open(mcap, "rb") as stream:
         for _s, channel, message in make_reader(stream).iter_messages():
             if channel.topic == keys.drone_state(MISSION, "d1"):
                 states.append(decode(DroneState, message.data))
-            elif lifted_ns is None and channel.topic == keys.drone_autopilot(
-                MISSION, "d1", "local_position_ned"
-            ):
-                p = decode(AutopilotLocalPosition, message.data)
-                lifted_ns = p.stamp_ns if p.z < -0.1 else None
+            elif channel.topic == keys.drone_autopilot(MISSION, "d1", "local_position_ned"):
+                positions.append(decode(AutopilotLocalPosition, message.data))
+    lifted_ns = next((p.stamp_ns for p in positions if p.z < -0.1), None)
     start = next(s.stamp_ns for s in states if s.mode != "IDLE")
     goal = next(s.stamp_ns for s in states if s.goal_reached)
     reference = simulate(load_scenario(UNICYCLE)).result
@@ -91,29 +104,62 @@ def _mission(out: Path, scale: float) -> None:
     near = next((i for i, d in enumerate(dist) if d <= 0.5), len(dist) - 1)
     near_s = (goal - flying[near].stamp_ns) / 1e9
     stop = next(s for s in flying if s.mode in ("ASCENDING", "HOVERING"))
-    past = [
-        math.dist(s.position[:2], stop.position[:2]) for s in flying if s.stamp_ns >= stop.stamp_ns
-    ]
+    after = [s for s in flying if s.stamp_ns >= stop.stamp_ns]
+    past = [math.dist(s.position[:2], stop.position[:2]) for s in after]
     settle_s = (goal - stop.stamp_ns) / 1e9
-    (logs,) = out.glob("*.logs")
-    text = (logs / "drone.log").read_text()
+    last_out = max(
+        (s.stamp_ns for s, d in zip(after, past, strict=True) if d > POSITION_TOL_M),
+        default=stop.stamp_ns,
+    )
+    z_goal = flying[-1].position[2]
+    last_off = max(
+        (s.stamp_ns for s in after if abs(s.position[2] - z_goal) > ALTITUDE_TOL_M),
+        default=stop.stamp_ns,
+    )
     rate = re.search(r"setpoints: (\d+) at ([\d.]+) Hz, largest gap (\d+) ms.*?(\d+) gaps", text)
     gaps = re.search(r"setpoint gaps > .*", text)
     sender = re.search(r"setpoint sender at (.*)", text)
     takeoff = re.search(r"took off: .*", text)
+    figures: dict[str, float] = {"ratio": result["ratio"]}
     print(f"ratio at the end                         {result['ratio']:.4f} (target <= 1.01)")
     print(f"all targets in view                      {result['covered']}")
     if lifted_ns is not None:
         total = (goal - lifted_ns) / 1e9
+        figures["takeoff_to_goal"] = total / unicycle
         print(
             f"take-off -> over the optimum (goal)      {total:.1f} s / unicycle {unicycle:.1f} s"
             f" = {total / unicycle:.2f} (target <= 1.5)"
         )
+        sitl_s = _sitl_seconds(positions, lifted_ns, goal)
+        if sitl_s is not None:
+            figures["sitl_clock"] = sitl_s / total
+            print(
+                f"  the same on SITL's clock               {sitl_s:.1f} s = {sitl_s / unicycle:.2f}"
+                f" (SITL ran at {sitl_s / total:.2f} of the mission clock)"
+            )
+        print(f"  take-off (0.1 m up) -> start           {(start - lifted_ns) / 1e9:.1f} s")
     nav = (goal - start) / 1e9
     print(f"start -> over the optimum                {nav:.1f} s = {nav / unicycle:.2f}x unicycle")
+    print(
+        f"  start -> the strategy's stop           {(stop.stamp_ns - start) / 1e9:.1f} s"
+        f" (unicycle {reference.time_to_converge_s or math.nan:.1f} s)"
+    )
+    print(
+        f"  stop -> goal                           {settle_s:.1f} s: last beyond"
+        f" {POSITION_TOL_M:g} m of the stop {(last_out - stop.stamp_ns) / 1e9:.1f} s,"
+        f" last beyond {ALTITUDE_TOL_M:g} m of the goal altitude"
+        f" {(last_off - stop.stamp_ns) / 1e9:.1f} s after the stop"
+    )
+    ticks_due = (goal - start) / 1e9 / DT_S
+    figures["ticks_run"] = len(flying) / ticks_due
+    print(
+        f"  control ticks run, start -> goal       {len(flying)} of {ticks_due:.0f} due"
+        f" ({len(flying) / ticks_due:.0%}); the loop: {loop.group(1) if loop else '-'}"
+    )
     print(f"take-off                                 {takeoff.group(0) if takeoff else '-'}")
     if rate is not None:
         n, hz, largest, over = rate.groups()
+        figures["gaps"] = float(over)
         print(f"setpoint stream: rate                    {hz} Hz ({n} setpoints; target >= 10)")
         print(f"setpoint stream: largest gap             {largest} ms (mission time)")
         print(f"setpoint stream: gaps > 200 ms           {over} (target 0)")
@@ -121,12 +167,26 @@ def _mission(out: Path, scale: float) -> None:
         print(f"  {gaps.group(0)}")
     print(f"setpoint sender                          {sender.group(1) if sender else '-'}")
     print(f"within 0.5 m of the centre until goal    {near_s:.1f} s")
-    print(f"stop -> goal (settled at the stop)       {settle_s:.1f} s")
     print(f"largest distance from the stop till goal {max(past):.3f} m (overshoot)")
     print(
         f"EKF from the optimum at the stop / goal  {math.dist(stop.position[:2], centre):.3f} m"
         f" / {dist[-1]:.3f} m"
     )
+    return figures
+
+
+def _sitl_seconds(
+    positions: list[AutopilotLocalPosition], from_ns: int, to_ns: int
+) -> float | None:
+    """SITL's own seconds (LOCAL_POSITION_NED's time_boot_ms) between two mission times."""
+    inside = [p for p in positions if from_ns <= p.stamp_ns <= to_ns]
+    if len(inside) < 2:
+        return None
+    span_ns = inside[-1].stamp_ns - inside[0].stamp_ns
+    if span_ns <= 0:
+        return None
+    rate = (inside[-1].time_boot_ms - inside[0].time_boot_ms) / 1e3 / (span_ns / 1e9)
+    return rate * (to_ns - from_ns) / 1e9
 
 
 def _first(stamps: list[tuple[int, str]], after_ns: int, mode: str) -> float | None:
@@ -254,13 +314,49 @@ def _latencies(tmp: Path) -> None:
     print(f"link up  -> NAVIGATING                   {fmt(figures.get('resumed'))} (target <= 1 s)")
 
 
-def main() -> None:
+def _median(values: list[float]) -> float:
+    ordered = sorted(values)
+    n = len(ordered)
+    return ordered[n // 2] if n % 2 else (ordered[n // 2 - 1] + ordered[n // 2]) / 2
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m bench sitl")
+    parser.add_argument("--runs", type=int, default=1, help="missions per speed-up (default 1)")
+    parser.add_argument(
+        "--scales",
+        default=",".join(f"{s:g}" for s in MISSION_SCALES),
+        help="speed-ups of the missions, comma-separated (default 10,5)",
+    )
+    parser.add_argument("--missions-only", action="store_true", help="no command and link flights")
+    args = parser.parse_args(argv or [])
     if sitl_paths() is None:
         print(f"skipped: {HOW_TO_BUILD}")
         return
-    for scale in MISSION_SCALES:
-        with tempfile.TemporaryDirectory() as out:
-            _mission(Path(out), scale)
+    try:
+        scales = [float(s) for s in args.scales.split(",")]
+    except ValueError:
+        parser.error(f"--scales {args.scales!r}: not a comma-separated list of numbers")
+    if args.runs < 1 or not all(math.isfinite(s) and s > 0 for s in scales):
+        parser.error("--runs must be >= 1 and each speed-up > 0")
+    for scale in scales:
+        runs: list[dict[str, float]] = []
+        for _ in range(args.runs):
+            with tempfile.TemporaryDirectory() as out:
+                figures = _mission(Path(out), scale)
+            if figures is not None:
+                runs.append(figures)
+        if args.runs > 1:
+            print(f"(speed-up {scale:g}: {len(runs)} of {args.runs} missions ended)")
+            for key in ("takeoff_to_goal", "ratio", "gaps", "sitl_clock", "ticks_run"):
+                values = [r[key] for r in runs if key in r]
+                if values:
+                    print(
+                        f"  {key:<16} median {_median(values):.3f}"
+                        f" (min {min(values):.3f}, max {max(values):.3f})"
+                    )
+    if args.missions_only:
+        return
     with tempfile.TemporaryDirectory() as tmp:
         for name in ("a", "b"):
             (Path(tmp) / name).mkdir()
