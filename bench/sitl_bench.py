@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -62,26 +63,116 @@ SETTLE_S = 2.0
 a loaded 2-core machine is already 0.1 s of mission time."""
 
 
+class _CpuWatch:
+    """CPU seconds of the mission's processes, sampled every ``every_s`` (Linux /proc):
+    the drone's main thread (its control loop), the whole drone, SITL, the setpoint
+    sender; each sample stamped on the wall clock (Unix ns). Empty elsewhere."""
+
+    def __init__(self, root: int, every_s: float = 0.25) -> None:
+        self.root = root
+        self.every_s = every_s
+        self.samples: list[tuple[int, dict[str, float]]] = []
+        self.epoch_ns: int | None = None
+        self._stop = threading.Event()
+        self._tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _cpu(self, path: str) -> float:
+        fields = Path(path).read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / self._tick
+
+    def _descendants(self) -> dict[int, list[str]]:
+        parent: dict[int, int] = {}
+        argv: dict[int, list[str]] = {}
+        for entry in Path("/proc").iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                parent[int(entry.name)] = int(
+                    (entry / "stat").read_text().rsplit(")", 1)[1].split()[1]
+                )
+                argv[int(entry.name)] = (entry / "cmdline").read_bytes().decode().split("\0")
+            except (OSError, ValueError, IndexError):
+                continue
+        mine = {self.root}
+        grew = True
+        while grew:
+            grew = False
+            for pid, ppid in parent.items():
+                if ppid in mine and pid not in mine:
+                    mine.add(pid)
+                    grew = True
+        return {pid: argv[pid] for pid in mine if pid in argv}
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.every_s):
+            try:
+                found = self._descendants()
+            except OSError:
+                return
+            sample: dict[str, float] = {}
+            for pid, args in found.items():
+                try:
+                    if args[1:3] == ["-m", "drone"]:
+                        sample["drone"] = self._cpu(f"/proc/{pid}/stat")
+                        sample["drone main thread"] = self._cpu(f"/proc/{pid}/task/{pid}/stat")
+                        if self.epoch_ns is None and "--epoch-ns" in args:
+                            self.epoch_ns = int(args[args.index("--epoch-ns") + 1])
+                    elif "drone.setpoint_sender" in args:
+                        sample["setpoint sender"] = self._cpu(f"/proc/{pid}/stat")
+                    elif args[0].endswith("arducopter"):
+                        sample["SITL"] = self._cpu(f"/proc/{pid}/stat")
+                except (OSError, ValueError, IndexError):
+                    continue
+            if sample:
+                self.samples.append((time.time_ns(), sample))
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def used(self, name: str, from_ns: int, to_ns: int) -> float | None:
+        """CPU seconds ``name`` used between two wall instants (the nearest samples)."""
+        have = [(t, s[name]) for t, s in self.samples if name in s]
+        if len(have) < 2:
+            return None
+        first = min(have, key=lambda h: abs(h[0] - from_ns))
+        last = min(have, key=lambda h: abs(h[0] - to_ns))
+        return last[1] - first[1] if last[0] > first[0] else None
+
+
 def _mission(out: Path, scale: float) -> dict[str, float] | None:
     """One fig5 mission at speed-up ``scale``; its figures, printed and returned."""
     print(f"(fig5 at speed-up {scale:g})")
-    done = subprocess.run(
-        [
-            *(sys.executable, "-m", "groundstation", "run", str(SCENARIO), "--vehicle", "sitl"),
-            *("--time-scale", f"{scale:g}", "--out", str(out), "--json", "--no-report"),
-        ],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        check=False,
-    )
+    argv = [
+        *(sys.executable, "-m", "groundstation", "run", str(SCENARIO), "--vehicle", "sitl"),
+        *("--time-scale", f"{scale:g}", "--out", str(out), "--json", "--no-report"),
+    ]
+    with subprocess.Popen(
+        argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    ) as launcher:
+        watch = _CpuWatch(launcher.pid)
+        try:
+            stdout, stderr = launcher.communicate(timeout=300)
+        except subprocess.TimeoutExpired:
+            launcher.kill()
+            stdout, stderr = launcher.communicate()
+        finally:
+            watch.close()
+    done = subprocess.CompletedProcess(argv, launcher.returncode, stdout, stderr)
     logs = next(out.glob("*.logs"), None)
     text = (logs / "drone.log").read_text() if logs is not None else ""
     loop = re.search(r'"loop": (\{[^}]*\})', text)
     if done.returncode != 0:
         print(f"mission failed ({done.returncode}):\n{done.stderr[-2000:]}")
         print(f"  the drone's control loop: {loop.group(1) if loop else '-'}")
+        _cpu_failed(watch, loop.group(1) if loop else None)
+        states_of_failed = _states(out)
+        moving = [s for s in states_of_failed if s.mode != "IDLE"]
+        if len(moving) > 1:
+            print(f"  from start to the last state ({moving[-1].mode}):")
+            _cpu(watch, scale, moving[0].stamp_ns, moving[-1].stamp_ns, len(moving))
         return None
     result = json.loads(done.stdout)
     (mcap,) = out.glob("*.mcap")
@@ -156,6 +247,7 @@ def _mission(out: Path, scale: float) -> dict[str, float] | None:
         f"  control ticks run, start -> goal       {len(flying)} of {ticks_due:.0f} due"
         f" ({len(flying) / ticks_due:.0%}); the loop: {loop.group(1) if loop else '-'}"
     )
+    _cpu(watch, scale, start, goal, len(flying))
     print(f"take-off                                 {takeoff.group(0) if takeoff else '-'}")
     if rate is not None:
         n, hz, largest, over = rate.groups()
@@ -173,6 +265,57 @@ def _mission(out: Path, scale: float) -> dict[str, float] | None:
         f" / {dist[-1]:.3f} m"
     )
     return figures
+
+
+def _cpu(watch: _CpuWatch, scale: float, start_ns: int, goal_ns: int, ticks: int) -> None:
+    """CPU used from start to goal: the drone's loop per tick, and in cores."""
+    if watch.epoch_ns is None:
+        return
+    wall_from = watch.epoch_ns + round(start_ns / scale)
+    wall_to = watch.epoch_ns + round(goal_ns / scale)
+    wall_s = (wall_to - wall_from) / 1e9
+    parts = []
+    for name in ("drone main thread", "drone", "setpoint sender", "SITL"):
+        used = watch.used(name, wall_from, wall_to)
+        if used is not None and wall_s > 0:
+            parts.append(f"{name} {used / wall_s:.2f}")
+    main = watch.used("drone main thread", wall_from, wall_to)
+    if main is not None and ticks > 0:
+        per_tick_ms = main / ticks * 1e3
+        need = per_tick_ms / 1e3 * scale / DT_S
+        print(
+            f"  the drone's loop: {per_tick_ms:.1f} ms CPU per tick run: all ticks at speed-up"
+            f" {scale:g} need {need:.2f} of a core for it alone"
+        )
+    if parts:
+        print(f"  CPU (cores) start -> goal: {', '.join(parts)}")
+
+
+def _states(out: Path) -> list[DroneState]:
+    states: list[DroneState] = []
+    for mcap in out.glob("*.mcap"):
+        with open(mcap, "rb") as stream:
+            for _s, channel, message in make_reader(stream).iter_messages():
+                if channel.topic == keys.drone_state(MISSION, "d1"):
+                    states.append(decode(DroneState, message.data))
+    return states
+
+
+def _cpu_failed(watch: _CpuWatch, loop: str | None) -> None:
+    """A mission that did not end: the CPU its processes used over their whole lives."""
+    if not watch.samples:
+        return
+    last: dict[str, float] = {}
+    for _t, sample in watch.samples:
+        last |= sample
+    used = ", ".join(f"{name} {cpu:.1f} s" for name, cpu in last.items())
+    print(f"  CPU used (whole run): {used}")
+    ticks = json.loads(loop)["ticks"] if loop else 0
+    if ticks and "drone main thread" in last:
+        print(
+            f"  at most {last['drone main thread'] / ticks * 1e3:.0f} ms CPU per tick run"
+            " (the drone's main thread, its start-up included)"
+        )
 
 
 def _sitl_seconds(
