@@ -1,6 +1,6 @@
 """The MAVLink vehicle on ArduCopter SITL (``python -m bench sitl``; RANGECOVER_SITL).
 
-1. fig5 as ``run --vehicle sitl`` (speed-up = time scale 10, then 5): the ratio at the
+1. fig5 as ``run --vehicle sitl`` (speed-up = time scale 10, 5, then 2): the ratio at the
    end, the time from take-off (first LOCAL_POSITION_NED 0.1 m up) and from ``start`` to
    the goal against the unicycle's time to its goal in ``simulate`` (the same event on
    both: the drone reports ``goal_reached``, i.e. the strategy stopped it over the centre,
@@ -53,7 +53,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SCENARIO = ROOT / "scenarios" / "fig5_sitl.toml"
 UNICYCLE = ROOT / "scenarios" / "fig5.toml"
 MISSION = "fig5sitl"
-MISSION_SCALES = (10.0, 5.0)
+MISSION_SCALES = (10.0, 5.0, 2.0)
 DT_S = 0.1
 """fig5_sitl.toml's control period (mission s)."""
 LATENCY_SCALE = 5.0
@@ -167,6 +167,8 @@ def _mission(out: Path, scale: float) -> dict[str, float] | None:
     if done.returncode != 0:
         print(f"mission failed ({done.returncode}):\n{done.stderr[-2000:]}")
         print(f"  the drone's control loop: {loop.group(1) if loop else '-'}")
+        streamed = re.search(r"setpoints: .*", text)
+        print(f"  {streamed.group(0) if streamed else 'no setpoint stream summary'}")
         _cpu_failed(watch, loop.group(1) if loop else None)
         states_of_failed = _states(out)
         moving = [s for s in states_of_failed if s.mode != "IDLE"]
@@ -469,7 +471,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--scales",
         default=",".join(f"{s:g}" for s in MISSION_SCALES),
-        help="speed-ups of the missions, comma-separated (default 10,5)",
+        help="speed-ups of the missions, comma-separated (default 10,5,2)",
     )
     parser.add_argument("--missions-only", action="store_true", help="no command and link flights")
     args = parser.parse_args(argv or [])

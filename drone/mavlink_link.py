@@ -85,6 +85,8 @@ class MavlinkLink:
         self.sender: SetpointSender | None = None
         self.sender_failed = False
         """The sender process died (or could not start) while the link was open."""
+        self._direct = False
+        """Setpoints sent from this process: the connection was re-opened."""
         self.setpoints_ns: list[int] = []
         """Mission times of the setpoints sent (for the benchmark's rate and gaps)."""
         self.gaps: list[tuple[int, float, float | None]] = []
@@ -136,7 +138,7 @@ class MavlinkLink:
         """False once the setpoint sender has died (logged once)."""
         if self.sender_failed:
             return False
-        if self.sender is not None and not self.sender.alive():
+        if self.sender is not None and self.sender.report is None and not self.sender.alive():
             self.sender_failed = True
             code = self.sender.process.returncode if self.sender.process else None
             _log.error(
@@ -149,7 +151,11 @@ class MavlinkLink:
         self._stop.set()
         for thread in self._threads:
             thread.join(timeout=2.0)
-        if self.sender is not None:
+        self._close_sender()
+        self.conn.close()
+
+    def _close_sender(self) -> None:
+        if self.sender is not None and self.sender.report is None:
             report = self.sender.close()
             self.sender_report = report
             self.setpoints_ns[:0] = report.setpoints_ns
@@ -166,7 +172,6 @@ class MavlinkLink:
                 f"setpoint sender at {how}, in its own process"
                 f" ({report.send_errors} send errors, {self.sender.dropped} setpoints dropped)"
             )
-        self.conn.close()
 
     # -- receiving -----------------------------------------------------------------------
     def _receive(self) -> None:
@@ -243,11 +248,17 @@ class MavlinkLink:
 
     def stream(self, setpoint: Setpoint | None) -> None:
         """Stream ``setpoint`` from now on (None: stop streaming). Without a sender
-        process (it died), ``setpoint`` is sent once, now."""
+        process (it died, or the connection was re-opened on another descriptor),
+        ``setpoint`` is sent once, now."""
         self._setpoint = setpoint
-        if self.sender is not None and self.sender_ok and self.sender.stream(setpoint):
+        sender = self.sender
+        if sender is not None and sender.report is None and not sender.serves(self.conn):
+            _log.warning("MAVLink connection re-opened: setpoints sent from the drone's process")
+            self._direct = True
+            self._close_sender()
+        if sender is not None and self.sender_ok and sender.stream(setpoint):
             return
-        if setpoint is not None and self.sender_failed:
+        if setpoint is not None and (self.sender_failed or self._direct):
             try:
                 self._send_velocity(setpoint)
             except OSError as exc:

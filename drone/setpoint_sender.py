@@ -126,11 +126,14 @@ class SetpointSender:
         self.dropped = 0
         """Setpoints not handed over: the pipe to the sender was full."""
         self.report: SenderReport | None = None
+        self.fd: int | None = None
+        """The connection's descriptor the process sends on."""
         self._to_child: int | None = None
         self._from_child: int | None = None
 
     def start(self) -> None:
         fd, kind, destinations = _descriptor(self.conn)
+        self.fd = fd
         down_r, down_w = os.pipe()
         up_r, up_w = os.pipe()
         os.set_blocking(down_w, False)
@@ -162,6 +165,15 @@ class SetpointSender:
         if ready != b"ready\n":
             self.close()
             raise SenderError(f"the setpoint sender did not start (it said {ready!r})")
+
+    def serves(self, conn: Any) -> bool:
+        """Whether the process sends on ``conn``'s descriptor (pymavlink re-opens a TCP
+        link that the autopilot closed, on a new one)."""
+        port = getattr(conn, "port", None)
+        try:
+            return port is not None and port.fileno() == self.fd
+        except (OSError, ValueError):
+            return False
 
     def alive(self) -> bool:
         """False once the process has exited (it only exits when told, or when killed)."""

@@ -244,3 +244,22 @@ def test_the_sender_never_outlives_the_drone(autopilot: FakeAutopilot) -> None:
             drone.wait()
         if drone.stdout is not None:
             drone.stdout.close()
+
+
+def test_a_reopened_connection_is_served_from_the_drone(autopilot: FakeAutopilot) -> None:
+    link = _link(autopilot)
+    link.start()
+    try:
+        assert link.sender is not None and link.sender.serves(link.conn)
+        old = link.conn.port
+        # pymavlink re-opens a closed TCP link on a new descriptor: here, a duplicate
+        link.conn.port = socket.socket(fileno=os.dup(old.fileno()))
+        old.close()
+        before = autopilot.count()
+        link.stream(SETPOINT)
+        assert link.sender_report is not None and link.sender_report.complete
+        assert not link.sender.alive() and link.sender_ok  # stopped, not failed
+        wait_for("the setpoint", lambda: autopilot.count() > before, timeout_s=10.0)
+        assert _values(autopilot.newest()) == pytest.approx(_values_of(SETPOINT), abs=1e-6)
+    finally:
+        link.close()
