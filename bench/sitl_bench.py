@@ -467,7 +467,9 @@ def _median(values: list[float]) -> float:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m bench sitl")
-    parser.add_argument("--runs", type=int, default=1, help="missions per speed-up (default 1)")
+    parser.add_argument(
+        "--runs", type=int, default=1, help="missions per speed-up (default 1; 0: none)"
+    )
     parser.add_argument(
         "--scales",
         default=",".join(f"{s:g}" for s in MISSION_SCALES),
@@ -482,8 +484,8 @@ def main(argv: list[str] | None = None) -> None:
         scales = [float(s) for s in args.scales.split(",")]
     except ValueError:
         parser.error(f"--scales {args.scales!r}: not a comma-separated list of numbers")
-    if args.runs < 1 or not all(math.isfinite(s) and s > 0 for s in scales):
-        parser.error("--runs must be >= 1 and each speed-up > 0")
+    if args.runs < 0 or not all(math.isfinite(s) and s > 0 for s in scales):
+        parser.error("--runs must be >= 0 and each speed-up > 0")
     for scale in scales:
         runs: list[dict[str, float]] = []
         for _ in range(args.runs):
@@ -491,7 +493,7 @@ def main(argv: list[str] | None = None) -> None:
                 figures = _mission(Path(out), scale)
             if figures is not None:
                 runs.append(figures)
-        if args.runs > 1:
+        if args.runs > 1:  # the medians
             print(f"(speed-up {scale:g}: {len(runs)} of {args.runs} missions ended)")
             for key in ("takeoff_to_goal", "ratio", "gaps", "sitl_clock", "ticks_run"):
                 values = [r[key] for r in runs if key in r]
