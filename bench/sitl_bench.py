@@ -187,8 +187,18 @@ def _mission(out: Path, scale: float) -> dict[str, float] | None:
             elif channel.topic == keys.drone_autopilot(MISSION, "d1", "local_position_ned"):
                 positions.append(decode(AutopilotLocalPosition, message.data))
     lifted_ns = next((p.stamp_ns for p in positions if p.z < -0.1), None)
-    start = next(s.stamp_ns for s in states if s.mode != "IDLE")
-    goal = next(s.stamp_ns for s in states if s.goal_reached)
+    start = next((s.stamp_ns for s in states if s.mode != "IDLE"), None)
+    goal = next((s.stamp_ns for s in states if s.goal_reached), None)
+    if start is None or goal is None:
+        print(
+            f"no goal reached (converged {result['converged']}, ratio {result['ratio']:.4f},"
+            f" ended at {result['final_time_s']} s)"
+        )
+        print(f"  the drone's control loop: {loop.group(1) if loop else '-'}")
+        moving = [s for s in states if s.mode != "IDLE"]
+        if len(moving) > 1:
+            _cpu(watch, scale, moving[0].stamp_ns, moving[-1].stamp_ns, len(moving))
+        return None
     reference = simulate(load_scenario(UNICYCLE)).result
     unicycle = reference.final_time_s if reference.converged else math.nan
     centre = result["optimal_center"]
