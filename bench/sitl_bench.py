@@ -169,6 +169,9 @@ def _mission(out: Path, scale: float) -> dict[str, float] | None:
         print(f"  the drone's control loop: {loop.group(1) if loop else '-'}")
         streamed = re.search(r"setpoints: .*", text)
         print(f"  {streamed.group(0) if streamed else 'no setpoint stream summary'}")
+        listed = re.search(r"setpoint gaps > .*", text)
+        if listed is not None:
+            print(f"  {listed.group(0)}")
         _cpu_failed(watch, loop.group(1) if loop else None)
         states_of_failed = _states(out)
         moving = [s for s in states_of_failed if s.mode != "IDLE"]
