@@ -18,6 +18,7 @@ BENCHMARKS: dict[str, str] = {
     "strategies": "bench.strategies",
     "channel": "bench.channel",
     "coverage_limit": "bench.coverage_limit",
+    "field_paths": "bench.field_paths",
     "step": "bench.step_time",
     "intake": "bench.intake",
     "strangers": "bench.strangers",

@@ -1,7 +1,11 @@
-"""``python -m bench``: options after one name go to it; bad ones are refused (exit 2)."""
+"""``python -m bench``: options after one name go to it; bad ones are refused (exit 2); the
+field-paths benchmark's paths and judging."""
 
 from __future__ import annotations
 
+import math
+
+import numpy as np
 import pytest
 
 from bench.__main__ import main
@@ -35,3 +39,28 @@ def test_a_benchmark_named_alone_parses_no_option(monkeypatch: pytest.MonkeyPatc
 def test_options_to_a_benchmark_without_any_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["welzl", "--seeds", "2"]) == 2
     assert "takes no options" in capsys.readouterr().err
+
+
+def test_field_paths_spiral_sweeps_the_circle_with_laps_two_metres_apart() -> None:
+    from bench.field_paths import LAP_GAP_M, SPEED_MPS, _spiral
+
+    path = _spiral(4.0, 2.0)
+    points = np.array([path(0.1 * k) for k in range(6000)])
+    rho = np.hypot(points[:, 0], points[:, 1])
+    assert rho.min() == pytest.approx(1.0, abs=0.05) and rho.max() == pytest.approx(5.0, abs=0.05)
+    assert np.all(points[:, 2] == 2.0)
+    step = np.hypot(*np.diff(points[:, :2], axis=0).T)
+    assert np.median(step) == pytest.approx(0.1 * SPEED_MPS, rel=0.02)
+    # one lap outward grows the radius by the lap gap
+    angle = np.unwrap(np.arctan2(points[:, 1], points[:, 0]))
+    at = int(np.argmin(np.abs(rho[:1000] - 2.0)))
+    later = int(np.argmin(np.abs(angle - angle[at] - 2.0 * math.pi)))
+    assert rho[later] - rho[at] == pytest.approx(LAP_GAP_M, rel=0.05)
+
+
+def test_field_paths_judges_every_target_of_the_group() -> None:
+    from bench.field_paths import PathTask, run_path
+
+    out = run_path(PathTask("spiral 2 m", 4, 1, 30.0))
+    assert out.errors_m.shape == (4,) and np.isfinite(out.errors_m).all()
+    assert np.isfinite(out.mahalanobis2).all() and (out.mahalanobis2 >= 0).all()
