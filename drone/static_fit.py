@@ -13,25 +13,23 @@ the drone comes back — and ν, noise of the *reading* (fast fading, quantisati
 independent, variance σ_ν². Readings a metre apart under a 5 m correlation are nearly
 one reading; counting them as independent is what made a tracker certain of wrong fixes.
 
-**Segments.** The drone's path is cut into segments of ``segment_m`` of travel (3D);
-each beacon's readings are summed per segment (residual and Jacobian means, counts), so
-a segment's mean carries σ_ν²/n of reading noise and the field's value there. Between
-segments the field's covariance is the kernel at their centres' distance — Euclidean,
-so an orbit that comes back over the same ground gains little, as it should. The fit is
-generalised least squares on the segment means with C = K + diag(σ_ν²/n), one small
-matrix per beacon, inverted once per refit (it does not depend on θ). When the path
-grows past ``segments_max`` segments, neighbours are merged (the segment doubles).
+**Segments** (:mod:`drone.segments`): each beacon's readings are summed per segment of
+the drone's path (residual and Jacobian means, counts), so a segment's mean carries
+σ_ν²/n of reading noise and the field's value there; between segments the field's
+covariance is the kernel at their centres' distance (an orbit that comes back over the
+same ground gains little, as it should). The fit is generalised least squares on the
+segment means with C = K + diag(σ_ν²/n), one small matrix per beacon, inverted once per
+refit (it does not depend on θ).
 
-**Noise learned from the group.** σ_ν² is the spread of readings within segments,
-pooled over the trusted fits. σ_u² and L maximise the Gaussian likelihood of the trusted
-fits' segment residuals over a grid (L from ``lengths``, σ_u² a share of their mean
-square, none included; restricted likelihood, so the fits' own parameters do not
-hide the field): the paper's i.i.d. radio comes out as σ_u² = 0 and every segment
-counts fully. When the field is found, σ_u² is at least the told σ² (the scenario's
-``shadowing_sigma_db`` states the shadowing; the likelihood's value errs low because a
-fit absorbs part of a field). Until enough fits are trusted, the told σ is split
-between the two at the first grid length (a radio told noise-free: all to the readings,
-which are then independent and the start's arc places every target).
+**Noise learned from the group** (:mod:`drone.static_noise`). σ_ν² is the spread of
+readings within segments, pooled over the trusted fits; σ_u² and L maximise the
+restricted likelihood of their segment residuals over a grid: the paper's i.i.d. radio
+comes out as σ_u² = 0 and every segment counts fully. When the field is found, σ_u² is
+at least the told σ² (the scenario's ``shadowing_sigma_db`` states the shadowing; the
+likelihood's value errs low because a fit absorbs part of a field). Until enough fits
+are trusted, the told σ is split between the two at the first grid length (a radio told
+noise-free: all to the readings, which are then independent and the start's arc places
+every target).
 
 **The fit** is Levenberg–Marquardt every ``refit_s``; found, and re-checked every
 ``scan_s``, by a multi-start scan (a ring of starts round the drone at the measured
@@ -51,55 +49,12 @@ import numpy as np
 
 from drone.history import SlotHistories, thin, window
 from drone.lm import RIDGE, levenberg_marquardt
+from drone.segments import PathSegments
+from drone.static_fit_config import StaticFitConfig
+from drone.static_noise import UNSEEN, field_on_grid, population_prior, reml
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
-_UNSEEN = 1e12
-"""Variance given to a segment in which a beacon has no reading (it then weighs 0)."""
-
-
-@dataclass(frozen=True)
-class StaticFitConfig:
-    offset_prior_db: float = 3.0
-    """Standard deviation of the prior on each beacon's p_t offset (dB), before the
-    group's own spread is learned."""
-    exponent_prior: float = 0.2
-    """Standard deviation of the prior on each beacon's ε offset, likewise."""
-    segment_m: float = 2.0
-    """Travel (m) per segment of the path, before merging."""
-    segments_max: int = 48
-    lengths: tuple[float, ...] = (5.0, 2.5, 10.0, 20.0)
-    """Correlation lengths (m) tried for the shadowing field; the first is the default."""
-    noise_floor_db: float = 0.01
-    """The per-reading noise never goes below this (dB): a noise-free radio stays
-    well posed."""
-    min_readings: int = 8
-    refit_s: float = 0.5
-    noise_s: float = 5.0
-    """How often the noise model is re-estimated (s)."""
-    scan_s: float = 3.0
-    """A fit is re-checked by a scan this often (s); an untrusted one twice as often."""
-    scan_starts: int = 12
-    scan_steps: int = 8
-    scan_budget: int = 6
-    scan_points: int = 160
-    margin_min: float = 16.0
-    """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
-    history_max: int = 512
-    merge_max: int = 8
-    group_min: int = 4
-    """The offsets' prior is learned from the group once this many fits are informed."""
-    group_inflation: float = 2.0
-    offset_floor_db: float = 0.002
-    exponent_floor: float = 0.0002
-    noise_group_max: int = 16
-    """At most this many trusted fits feed the noise model's likelihood."""
-    field_span_m: float = 10.0
-    """Readings are taken as independent only once the path has spanned this much travel
-    (m): a field shows in readings taken further apart than its correlation length."""
-    field_evidence: float = 20.0
-    """A correlated field is assumed once it beats independent readings by this much
-    in −2 log-likelihood (a likelihood ratio e^10)."""
 
 
 @dataclass(frozen=True)
@@ -142,11 +97,7 @@ class StaticFit(SlotHistories):
         """A correlated field was found at some estimate (it may since have been lost)."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
-        self._segment_m = config.segment_m
-        self._travel = 0.0
-        self._last: np.ndarray | None = None
-        self._centres = np.zeros((0, 4))
-        """Per segment: Σx, Σy, Σz, count of the readings' drone positions."""
+        self._path = PathSegments(config.segment_m, config.segments_max)
         self._refit_t = -math.inf
         self._noise_t = -math.inf
         self._t = 0.0
@@ -189,35 +140,12 @@ class StaticFit(SlotHistories):
         self._scanned[slot] = -np.inf
         self._rival[slot] = np.nan
 
-    def _segment(self, where: np.ndarray) -> int:
-        """The segment of readings taken at ``where`` (the drone's mean position)."""
-        if self._last is not None:
-            self._travel += float(np.linalg.norm(where - self._last))
-        self._last = where
-        seg = int(self._travel // self._segment_m)
-        if seg >= len(self._centres):
-            grow = np.zeros((seg + 1 - len(self._centres), 4))
-            self._centres = np.vstack([self._centres, grow])
-        if len(self._centres) > self.config.segments_max:
-            self._coarsen()
-            seg = int(self._travel // self._segment_m)
-        self._centres[seg, 0:3] += where
-        self._centres[seg, 3] += 1.0
-        return seg
-
-    def _coarsen(self) -> None:
-        """Merge neighbouring segments: the segment length doubles."""
-        self._segment_m *= 2.0
-        n = len(self._centres)
-        merged = np.zeros(((n + 1) // 2, 4))
-        np.add.at(merged, np.arange(n) // 2, self._centres)
-        self._centres = merged
-        self._data[5] = np.floor(self._data[5] / 2.0)
-
     def append(self, slots: np.ndarray, values: np.ndarray) -> None:
         """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
         self._make_room(slots, self.config.history_max)
-        seg = self._segment(values[:, 1:4].mean(axis=0))
+        seg, merged = self._path.add(values[:, 1:4].mean(axis=0))
+        if merged:
+            self._data[5] = np.floor(self._data[5] / 2.0)
         at = self._n[slots]
         self._data[0:4, slots, at] = values[:, 1:5].T
         self._data[4, slots, at] = 1.0
@@ -268,7 +196,7 @@ class StaticFit(SlotHistories):
         their segment's mean, which the field (one value per segment) does not touch."""
         x, y, z, p, w, seg = self._window(slots, stride)
         k = len(slots)
-        segs = max(len(self._centres), 1)
+        segs = max(len(self._path), 1)
         eps = self.model.path_loss_exponent + theta[:, 3:4]
         dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
         rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
@@ -295,16 +223,10 @@ class StaticFit(SlotHistories):
         sq_in = (w * e * e).sum(axis=1) - (n * mean_e * mean_e).sum(axis=1)
         return n, mean_e, mean_j, a_in, b_in, sq_in
 
-    def _kernel(self, var_u: float, length: float) -> np.ndarray:
-        c = self._centres
-        centre = c[:, 0:3] / np.maximum(c[:, 3:4], 1.0)
-        d = np.sqrt(((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2))
-        return var_u * np.exp(-d / max(length, 1e-9))
-
     def _inverse(self, n: np.ndarray, var_nu: float, var_u: float, length: float) -> np.ndarray:
         """(k, S, S): C⁻¹ of each slot's segment means (unseen segments weigh 0)."""
-        kern = self._kernel(var_u, length)
-        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), _UNSEEN)
+        kern = self._path.kernel(var_u, length)
+        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), UNSEEN)
         c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
         return np.linalg.inv(c)
 
@@ -354,7 +276,7 @@ class StaticFit(SlotHistories):
         self._lam[slots] = lam
         self._cost[slots] = cost
         if self.noise_var[1] > 0.0:
-            seen = np.abs(np.diagonal(cinv, axis1=1, axis2=2)) > 1.0 / _UNSEEN
+            seen = np.abs(np.diagonal(cinv, axis1=1, axis2=2)) > 1.0 / UNSEEN
             dof = np.maximum(seen.sum(axis=1) - 2.0, 1.0)
         else:
             dof = np.maximum(self._n[slots] - 2.0, 1.0)
@@ -368,10 +290,11 @@ class StaticFit(SlotHistories):
         )
         self._store(slots, theta, lam, cost, chi, a, cinv)
 
-    def _scan(self, slots: np.ndarray) -> None:
-        cfg = self.config
-        k, ring = len(slots), cfg.scan_starts
-        rows = np.arange(k)
+    def _starts(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(k, ring + 1, 4) starts of the scan: a ring round the drone's last place at
+        the ground range of the beacon's recent median reading, and the incumbent; with
+        that place (k, 2) and ground range (k,)."""
+        ring = self.config.scan_starts
         last = self._n[slots] - 1
         recent = np.clip(last[:, None] - np.arange(10)[None, :], 0, None)
         d3_sq = self.model.median_distance_sq(
@@ -380,11 +303,18 @@ class StaticFit(SlotHistories):
         px, py, pz = (self._data[i, slots, last] for i in (0, 1, 2))
         ground = np.sqrt(np.maximum(d3_sq - pz**2, 0.25))
         angles = 2.0 * math.pi * np.arange(ring) / ring
-        starts = np.zeros((k, ring + 1, 4))
+        starts = np.zeros((len(slots), ring + 1, 4))
         starts[:, :ring, 0] = px[:, None] + ground[:, None] * np.cos(angles)[None, :]
         starts[:, :ring, 1] = py[:, None] + ground[:, None] * np.sin(angles)[None, :]
-        fitted = self._fitted[slots]
         starts[:, ring] = self._theta[slots]
+        return starts, np.stack([px, py], axis=1), ground
+
+    def _scan(self, slots: np.ndarray) -> None:
+        cfg = self.config
+        k, ring = len(slots), cfg.scan_starts
+        rows = np.arange(k)
+        starts, place, ground = self._starts(slots)
+        fitted = self._fitted[slots]
         cinv = self._weights(slots)
         many = np.repeat(slots, ring + 1)
         # The starts run on a thinned history (every stride-th reading, weighted
@@ -404,15 +334,9 @@ class StaticFit(SlotHistories):
         best = np.argmin(cost, axis=1)
         theta3 = theta.reshape(k, ring + 1, 4)
         win0 = theta3[rows, best]
-        # A start that ended elsewhere is a rival basin only if it is far in the
-        # winner's own units (5 σ: a start that stopped short on the winner's slope
-        # costs at least 25 more) and a metre or more away.
-        gap = theta3[:, :, 0:2] - win0[:, None, 0:2]
-        apart = np.hypot(gap[:, :, 0], gap[:, :, 1])
         with np.errstate(all="ignore"):
             info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + RIDGE * np.eye(2))
-        far = np.einsum("kni,kij,knj->kn", gap, info, gap)
-        distinct = (apart > 1.0) & ~(far <= 25.0)
+        distinct = _distinct(theta3[:, :, 0:2] - win0[:, None, 0:2], info[:, None])
         rival_cost = np.where(distinct, cost, np.inf)
         rival = np.argmin(rival_cost, axis=1)
         # The winner and the best distinct start, refined together on the whole
@@ -429,22 +353,23 @@ class StaticFit(SlotHistories):
         win, other = both[:k], both[k:]
         cost_win, other_cost = cost_both[:k], cost_both[k:]
         self._store(slots, win, lam_both[:k], cost_win, chi_both[:k], a_both[:k], cinv)
-        gap2 = other[:, 0:2] - win[:, 0:2]
-        still = (np.hypot(gap2[:, 0], gap2[:, 1]) > 1.0) & ~(
-            np.einsum("ki,kij,kj->k", gap2, info, gap2) <= 25.0
-        )
-        # …and only where its beacon's measured range allows it (the readings' spread
-        # and the offsets' at 2 σ, plus 1 m): a far basin that mimics a near target
-        # only through an extreme offset is not where the target can be.
-        log_sd = math.sqrt(sum(self.noise_var) + self.offset_prior_var) * _LN10
-        log_sd /= 10.0 * self.model.path_loss_exponent
-        out = np.hypot(other[:, 0] - px, other[:, 1] - py)
-        allowed = out <= ground * math.exp(2.0 * log_sd) + 1.0
+        still = _distinct(other[:, 0:2] - win[:, 0:2], info)
+        allowed = self._within_range(other[:, 0:2], place, ground)
         open_ = np.isfinite(rival_cost[rows, rival]) & still & np.isfinite(other_cost) & allowed
         self._margin[slots] = np.where(open_, other_cost - cost_win, np.inf)
         self._rival[slots] = np.where(open_[:, None], other[:, 0:2], np.nan)
         self._fitted[slots] = np.isfinite(cost_win)
         self._scanned[slots] = self._t
+
+    def _within_range(self, where: np.ndarray, place: np.ndarray, ground: np.ndarray) -> np.ndarray:
+        """Whether a basin at ``where`` (k, 2) is where its beacon's measured ground range
+        from ``place`` allows (the readings' spread and the offsets' at 2 σ, plus 1 m): a
+        far basin that mimics a near target only through an extreme offset is not where
+        the target can be."""
+        log_sd = math.sqrt(sum(self.noise_var) + self.offset_prior_var) * _LN10
+        log_sd /= 10.0 * self.model.path_loss_exponent
+        out = np.hypot(where[:, 0] - place[:, 0], where[:, 1] - place[:, 1])
+        return out <= ground * math.exp(2.0 * log_sd) + 1.0
 
     def _estimate_noise(self, slots: np.ndarray) -> None:
         """σ_ν² from the spread within segments; σ_u² and L by the likelihood of the
@@ -463,52 +388,21 @@ class StaticFit(SlotHistories):
         seen = n > 0
         mean_sq = float((e[seen] ** 2).mean()) if seen.any() else self._told
         fixed = a_in / var_nu + np.diag(self._prior)[None]
-        iid = self._reml(n, e, jac, fixed, var_nu, 0.0, self.length_m)
-        best = (math.inf, 0.0, self.length_m)
-        for length in cfg.lengths:
-            for share in (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5):
-                var_u = share * mean_sq
-                cost = self._reml(n, e, jac, fixed, var_nu, var_u, length)
-                if cost < best[0]:
-                    best = (cost, var_u, length)
-        if iid - best[0] < cfg.field_evidence:
-            # No clear evidence of a field: the readings are independent (the paper).
-            best = (iid, 0.0, self.length_m)
-        elif best[1] < self._told:
-            # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb
-            # part of a field, so the likelihood's σ_u² errs low; never below the told.
-            best = (best[0], self._told, best[2])
-        correlated = (best[1] > 0.0, best[2] if best[1] > 0.0 else 0.0)
+
+        def cost(var_u: float, length: float) -> float:
+            return reml(self._path.kernel(var_u, length), n, e, jac, fixed, var_nu)
+
+        var_u, length = field_on_grid(
+            cost, mean_sq, cfg.lengths, self.length_m, self._told, cfg.field_evidence
+        )
+        correlated = (var_u > 0.0, length if var_u > 0.0 else 0.0)
         if correlated != (self.noise_var[1] > 0.0, self.length_m if self.noise_var[1] > 0 else 0.0):
             self.model_changes += 1
-        self.noise_var = (var_nu, best[1])
-        self.length_m = best[2]
-        self.field_found = best[1] > 0.0
-        self.noise_fits = len(good) if self._travel >= cfg.field_span_m else 0
+        self.noise_var = (var_nu, var_u)
+        self.length_m = length
+        self.field_found = var_u > 0.0
+        self.noise_fits = len(good) if self._path.travel_m >= cfg.field_span_m else 0
         self.field_seen |= self.field_found
-
-    def _reml(
-        self,
-        n: np.ndarray,
-        e: np.ndarray,
-        jac: np.ndarray,
-        fixed: np.ndarray,
-        var_nu: float,
-        var_u: float,
-        length: float,
-    ) -> float:
-        """−2 restricted log-likelihood of the segment residuals ``e`` (counts ``n``,
-        mean Jacobians ``jac``; ``fixed``, the information that does not depend on the
-        field): the fits' own parameters absorb some of the field, and the term
-        log det(JᵀC⁻¹J) puts that back, or σ_u² would come out too small."""
-        kern = self._kernel(var_u, length)
-        diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), _UNSEEN)
-        c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
-        cinv = np.linalg.inv(c)
-        logdet = np.linalg.slogdet(c)[1] - (n <= 0).sum(axis=1) * math.log(_UNSEEN)
-        quad = np.einsum("ks,kst,kt->k", e, cinv, e)
-        info = jac.transpose(0, 2, 1) @ cinv @ jac + fixed
-        return float((logdet + quad + np.linalg.slogdet(info)[1]).sum())
 
     def _group_prior(self, slots: np.ndarray) -> None:
         """The offsets' prior from the group itself (empirical Bayes): the beacons'
@@ -529,11 +423,9 @@ class StaticFit(SlotHistories):
             return
         theta, cov = self._theta[good], self._cov[good]
         for i, floor in ((2, cfg.offset_floor_db), (3, cfg.exponent_floor)):
-            values, own = theta[:, i], float(np.median(cov[:, i, i]))
-            # A robust spread (1.4826 MAD): a fit in a wrong basin does not widen it.
-            mad = 1.4826 * float(np.median(np.abs(values - np.median(values))))
-            var = cfg.group_inflation * max(mad * mad - own, 0.0) + floor**2
-            self._prior[i] = max(1.0 / var, wide[i - 2])
+            self._prior[i] = population_prior(
+                theta[:, i], cov[:, i, i], wide[i - 2], floor, cfg.group_inflation
+            )
 
     def _trusted(self, slots: np.ndarray) -> np.ndarray:
         cov = self._cov[slots]
@@ -548,3 +440,11 @@ class StaticFit(SlotHistories):
         trusted = self._trusted(slots)
         rivals = np.where(trusted[:, None], np.nan, self._rival[slots])
         return StaticFitResult(positions, cov, offsets, trusted, rivals)
+
+
+def _distinct(gap: np.ndarray, info: np.ndarray) -> np.ndarray:
+    """Whether a basin ``gap`` (…, 2) from the winner is another one: a metre or more away
+    and far in the winner's own units ``info`` (…, 2, 2) — 5 σ: a start that stopped short
+    on the winner's slope costs at least 25 more."""
+    far = np.einsum("...i,...ij,...j->...", gap, info, gap)
+    return (np.hypot(gap[..., 0], gap[..., 1]) > 1.0) & ~(far <= 25.0)

@@ -35,7 +35,8 @@ import numpy as np
 from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.motion_state import MotionDetector, MotionStateConfig
 from drone.ranging import Range, rounds, without_slot
-from drone.static_fit import StaticFit, StaticFitConfig
+from drone.static_fit import StaticFit
+from drone.static_fit_config import StaticFitConfig
 from drone.vehicle import Pose
 from shared.geometry import Point
 from shared.radio import RadioModel

@@ -1,0 +1,79 @@
+"""The static fit's noise model and offsets' prior, learned from the group (pure).
+
+Used by :mod:`drone.static_fit`: the shadowing field's variance σ_u² and correlation
+length L by the restricted likelihood of the trusted fits' segment residuals over a
+grid, and the p_t / ε offsets' prior from the spread of the fits' own offsets
+(empirical Bayes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+UNSEEN = 1e12
+"""Variance given to a segment in which a beacon has no reading (it then weighs 0)."""
+SHARES = (0.0625, 0.125, 0.25, 0.5, 0.75, 1.0, 1.5)
+"""σ_u² tried, as shares of the residuals' mean square."""
+
+
+def reml(
+    kern: np.ndarray,
+    n: np.ndarray,
+    e: np.ndarray,
+    jac: np.ndarray,
+    fixed: np.ndarray,
+    var_nu: float,
+) -> float:
+    """−2 restricted log-likelihood of the segment residuals ``e`` (counts ``n``, mean
+    Jacobians ``jac``; ``kern`` the field's covariance between the segments; ``fixed``,
+    the information that does not depend on the field): the fits' own parameters absorb
+    some of the field, and the term log det(JᵀC⁻¹J) puts that back, or σ_u² would come
+    out too small."""
+    diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), UNSEEN)
+    c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
+    cinv = np.linalg.inv(c)
+    logdet = np.linalg.slogdet(c)[1] - (n <= 0).sum(axis=1) * math.log(UNSEEN)
+    quad = np.einsum("ks,kst,kt->k", e, cinv, e)
+    info = jac.transpose(0, 2, 1) @ cinv @ jac + fixed
+    return float((logdet + quad + np.linalg.slogdet(info)[1]).sum())
+
+
+def field_on_grid(
+    cost: Callable[[float, float], float],
+    mean_sq: float,
+    lengths: Sequence[float],
+    length_now: float,
+    told: float,
+    evidence: float,
+) -> tuple[float, float]:
+    """(σ_u², L) of the least ``cost(σ_u², L)`` over the grid; (0, ``length_now``) — the
+    readings independent — unless that beats independence by ``evidence``; a field found
+    has σ_u² at least ``told``."""
+    iid = cost(0.0, length_now)
+    best = (math.inf, 0.0, length_now)
+    for length in lengths:
+        for share in SHARES:
+            value = cost(share * mean_sq, length)
+            if value < best[0]:
+                best = (value, share * mean_sq, length)
+    if iid - best[0] < evidence:
+        # No clear evidence of a field: the readings are independent (the paper).
+        return 0.0, length_now
+    # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb part
+    # of a field, so the likelihood's σ_u² errs low; never below the told.
+    return max(best[1], told), best[2]
+
+
+def population_prior(
+    values: np.ndarray, own_var: np.ndarray, wide: float, floor: float, inflation: float
+) -> float:
+    """The precision of one offset's prior from the group: the robust spread (1.4826
+    MAD: a fit in a wrong basin does not widen it) of the fits' ``values`` less their
+    median own variance, times ``inflation``, plus ``floor``²; never wider than
+    ``wide`` (a precision)."""
+    mad = 1.4826 * float(np.median(np.abs(values - np.median(values))))
+    var = inflation * max(mad * mad - float(np.median(own_var)), 0.0) + floor**2
+    return max(1.0 / var, wide)
