@@ -24,8 +24,16 @@ forgotten, ``rssi/session_evicted``). Within one session a seq that does not gro
 
 Other drops: ``rssi/key`` (not a beacon RSSI key), ``rssi/decode``, ``rssi/mismatch``
 (the beacon field disagrees with the key), ``rssi/future`` (stamped more than
-:data:`FUTURE_LIMIT_NS` after the tick), ``rssi/overflow`` (the queue was full),
-``rssi/superseded`` (a late tick folds only the newest sample of each beacon).
+:data:`FUTURE_LIMIT_NS` after the tick), ``rssi/oversize`` (a payload longer than
+:data:`MAX_PAYLOAD_BYTES`, refused before it is copied out of Zenoh), ``rssi/overflow``
+(the queue holds :data:`INTAKE_BUDGET_BYTES`), ``rssi/superseded`` (a late tick folds
+only the newest sample of each beacon).
+
+Memory: what waits between two ticks is bounded in bytes, whatever the ids and payloads
+that arrive: at most :data:`INTAKE_BUDGET_BYTES` queued (each sample counted as its
+payload, its key and :data:`RAW_OVERHEAD_BYTES`), every payload at most
+:data:`MAX_PAYLOAD_BYTES`; the tables grow only with the members (at most ``max_beacons``,
+:data:`SESSIONS_PER_BEACON` sessions each).
 """
 
 from __future__ import annotations
@@ -40,8 +48,17 @@ from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.messages import RssiSample, decode
 
-INTAKE_CAPACITY = 1 << 18
-"""Samples queued between two ticks before new ones are dropped (``rssi/overflow``)."""
+INTAKE_BUDGET_BYTES = 16 << 20
+"""What the samples queued between two ticks may hold before new ones are dropped
+(``rssi/overflow``): ≈ 37 000 samples of ≈ 450 bytes each, 1.8 s of 200 beacons at
+10 Hz and time scale 10."""
+RAW_OVERHEAD_BYTES = 384
+"""What a queued sample costs besides its payload and key: the tuple, the strings' and
+ints' headers, the receipt time, the delay and the session id (≈ 330 bytes measured with
+tracemalloc for an 80-byte payload)."""
+MAX_PAYLOAD_BYTES = 1024
+"""The longest RSSI payload taken in: an :class:`~shared.messages.RssiSample` encodes to
+≈ 80 bytes, its largest valid one to well under this."""
 DELAY_KEEP = 200_000
 FUTURE_LIMIT_NS = 2 * NS_PER_S
 """A sample stamped more than this (mission time) after the current tick is dropped
@@ -102,8 +119,15 @@ class RssiIntake:
         self._time_scale = time_scale
         self._seq_rate_per_ns = SEQ_RATE_MARGIN * rate_hz / NS_PER_S
         self._queue: deque[Raw] = deque()
+        self._pushed_bytes = 0
+        """Bytes (:meth:`cost`) ever queued; written by the pushing thread only."""
+        self._taken_bytes = 0
+        """Bytes ever taken out of the queue; written by the tick only."""
         self.overflow = 0
         """Samples refused by a full queue; written by the pushing thread only."""
+        self.oversize = 0
+        """Payloads refused as longer than :data:`MAX_PAYLOAD_BYTES`; written by the
+        pushing thread only."""
         self.members: dict[str, dict[str | None, tuple[int, int]]] = {}
         """Per member beacon, per session: (seq, stamp_ns) of its newest sample."""
         self.refused = 0
@@ -114,12 +138,30 @@ class RssiIntake:
         self.stats = IntakeStats()
 
     # -- the intake thread's side --------------------------------------------------------
+    def fits(self, payload_bytes: int) -> bool:
+        """Whether a payload of this length is taken in (the pusher asks before copying
+        it); one that is not is counted (``rssi/oversize``)."""
+        if payload_bytes <= MAX_PAYLOAD_BYTES:
+            return True
+        self.oversize += 1
+        return False
+
     def push(self, raw: Raw) -> None:
-        """Queue one raw sample (any thread; one pusher)."""
-        if len(self._queue) >= INTAKE_CAPACITY:
+        """Queue one raw sample (any thread; one pusher), unless the queue holds
+        :data:`INTAKE_BUDGET_BYTES` or the payload is too long (both counted)."""
+        if not self.fits(len(raw.payload)):
+            return
+        cost = _cost(raw)
+        if self._pushed_bytes - self._taken_bytes + cost > INTAKE_BUDGET_BYTES:
             self.overflow += 1
             return
+        self._pushed_bytes += cost
         self._queue.append(raw)
+
+    @property
+    def queued_bytes(self) -> int:
+        """What the queue holds now (:data:`RAW_OVERHEAD_BYTES` per sample included)."""
+        return self._pushed_bytes - self._taken_bytes
 
     # -- membership ----------------------------------------------------------------------
     def admit(self, beacon: str) -> bool:
@@ -145,10 +187,14 @@ class RssiIntake:
         only the newest of each beacon, the others counted as ``rssi/superseded``."""
         accepted, self._held = self._held, []
         queue = self._queue
+        taken = 0
         for _ in range(len(queue)):
-            sample = self._check(queue.popleft(), t_ns)
+            raw = queue.popleft()
+            taken += _cost(raw)
+            sample = self._check(raw, t_ns)
             if sample is not None:
                 accepted.append((sample.beacon, sample))
+        self._taken_bytes += taken
         members = self.members
         due = [(b, s) for b, s in accepted if s.stamp_ns <= t_ns]
         self._held = [(b, s) for b, s in accepted if s.stamp_ns > t_ns]
@@ -218,4 +264,11 @@ class RssiIntake:
         dropped = Counter(dict(self.dropped))  # dict(): one C-level copy
         if self.overflow:
             dropped["rssi/overflow"] += self.overflow
+        if self.oversize:
+            dropped["rssi/oversize"] += self.oversize
         return dropped
+
+
+def _cost(raw: Raw) -> int:
+    """What ``raw`` counts against :data:`INTAKE_BUDGET_BYTES`."""
+    return len(raw.payload) + len(raw.key) + RAW_OVERHEAD_BYTES

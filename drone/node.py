@@ -41,6 +41,7 @@ import zenoh
 
 from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
 from drone.intake import Raw, RssiIntake
+from drone.resume import resume_pose
 from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from drone.vehicles import LinkWatch, SimulatedVehicle, Vehicle
@@ -74,13 +75,13 @@ from shared.session import undeclared
 
 _log = logging.getLogger("rangecover.drone")
 
-RSSI_CHANNEL_CAPACITY = 1 << 16
+RSSI_CHANNEL_CAPACITY = 1 << 12
+"""Samples Zenoh's RSSI channel holds before its receiving thread waits. Each holds a
+share of Zenoh's receive buffers (≈ 14 KB under a stranger's flood: 65 536 held 0.9 GB),
+so the channel is short, emptied in bursts (``_take_rssi``) into the intake's queue."""
 WAKE_AFTER_SHARE = 0.25
 WAKE_AFTER_MAX_NS = 5_000_000
 """The control tick wakes min(¼ period, 5 ms) of wall time after its instant."""
-RESUME_TIMEOUT_S = 1.0
-"""How long a restarted drone waits for the recorder's newest truth of its vehicle."""
-RESUME_RETRY_S = 0.05
 CACHE_WALL_S = 60.0
 """How much of its own output (state, estimate, truth) the drone keeps for a recorder
 that was cut off, in wall seconds: a backhaul outage up to this long loses nothing while
@@ -267,21 +268,27 @@ class DroneNode:
 
     # -- inputs --------------------------------------------------------------------------
     def _take_rssi(self, handler: Any) -> None:
-        """Intake thread: note the receipt time and the publisher, queue the raw bytes."""
-        clock = self.clock
-        push = self.intake.push
+        """Intake thread: note the receipt time and the publisher, copy the bytes out,
+        queue them. The channel is emptied in bursts (``try_recv`` while samples wait):
+        a sample in it holds a share of Zenoh's receive buffer (≈ 14 KB each measured
+        under a flood of small samples), so it must stay short."""
+        now_ns, intake = self.clock.now_ns, self.intake
         while True:
             try:
                 sample = handler.recv()
+                while sample is not None:
+                    payload = sample.payload
+                    if intake.fits(len(payload)):
+                        stamp = sample.timestamp
+                        delay = source = None
+                        if stamp is not None:
+                            delay = time.time_ns() - stamp.get_time_as_ntp64().as_nanos()
+                            source = str(stamp.get_id())
+                        key = str(sample.key_expr)
+                        intake.push(Raw(key, payload.to_bytes(), now_ns(), delay, source))
+                    sample = handler.try_recv()
             except zenoh.ZError:
                 return  # undeclared and empty
-            now = clock.now_ns()
-            stamp = sample.timestamp
-            delay = source = None
-            if stamp is not None:
-                delay = time.time_ns() - stamp.get_time_as_ntp64().as_nanos()
-                source = str(stamp.get_id())
-            push(Raw(str(sample.key_expr), sample.payload.to_bytes(), now, delay, source))
 
     def _take_liveliness(self, live: zenoh.Subscriber[Any]) -> None:
         while (sample := live.try_recv()) is not None:
@@ -415,37 +422,6 @@ class DroneNode:
             dropped.update(self._cmd_dropped)
             dropped.update(self.core.dropped)
         return dict(dropped)
-
-
-def resume_pose(
-    session: zenoh.Session, mission: str, ident: str, timeout_s: float = RESUME_TIMEOUT_S
-) -> Pose | None:
-    """The vehicle's last known pose after a restart: a ``get`` on our own
-    ``truth/drone/<id>``, answered by the ground station's recorder with the newest truth
-    it recorded; None if nothing valid answers within ``timeout_s``."""
-    newest: Truth | None = None
-    deadline = time.monotonic() + timeout_s
-    # Asked again until the deadline: a session just opened may not know the recorder's
-    # queryable yet, and then the get ends at once with no reply.
-    while newest is None and (left := deadline - time.monotonic()) > 0:
-        asked = time.monotonic()
-        for reply in session.get(truth_drone(mission, ident), timeout=left):
-            if reply.ok is None:
-                continue
-            try:
-                truth = decode(Truth, reply.ok.payload.to_bytes())
-            except MessageError:
-                continue
-            if truth.id != ident or len(truth.position) != 3:
-                continue
-            if newest is None or truth.stamp_ns > newest.stamp_ns:
-                newest = truth
-        if newest is None:
-            time.sleep(max(0.0, min(RESUME_RETRY_S - (time.monotonic() - asked), left)))
-    if newest is None:
-        return None
-    x, y, z = newest.position
-    return Pose(x, y, z, newest.heading_rad or 0.0)
 
 
 def _truth(ident: str, t_ns: int, pose: Pose) -> Truth:

@@ -21,7 +21,14 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from drone.intake import FUTURE_LIMIT_NS, SESSIONS_PER_BEACON, Raw, RssiIntake
+from drone.intake import (
+    FUTURE_LIMIT_NS,
+    INTAKE_BUDGET_BYTES,
+    MAX_PAYLOAD_BYTES,
+    SESSIONS_PER_BEACON,
+    Raw,
+    RssiIntake,
+)
 from drone.node import DroneNode
 from drone.vehicle import VehicleCommand
 from shared import keys
@@ -209,6 +216,82 @@ def test_a_stranger_without_a_token_never_joins_and_allocates_nothing() -> None:
     assert [b for b, _ in due] == ["b01"]
     assert set(intake.members) == set(BEACONS)
     assert intake.dropped["rssi/not_member"] == 10_000
+
+
+def test_the_queue_between_two_ticks_is_bounded_in_bytes_and_its_refusals_counted() -> None:
+    intake = make_intake()
+    pushed = 0
+    while intake.overflow < 1000:
+        _push(intake, pushed, NS_PER_S, b=f"y{pushed % 10_000:05d}")
+        pushed += 1
+        assert intake.queued_bytes <= INTAKE_BUDGET_BYTES
+    kept = pushed - intake.overflow
+    assert 20_000 < kept < 60_000  # ≈ 450 bytes a sample
+    intake.take(NS_PER_S)
+    assert intake.queued_bytes == 0
+    assert intake.counts()["rssi/overflow"] == 1000
+    assert intake.dropped["rssi/not_member"] == kept
+    _push(intake, 0, NS_PER_S)  # room again once the tick took the queue
+    assert [b for b, _ in intake.take(NS_PER_S)] == ["b01"]
+
+
+def test_a_payload_too_long_is_refused_before_it_is_queued_and_counted() -> None:
+    intake = make_intake()
+    key = keys.beacon_rssi(MISSION, "b01")
+    intake.push(raw(key, b" " * (MAX_PAYLOAD_BYTES + 1), NS_PER_S))
+    assert not intake.fits(100 << 20)
+    assert intake.queued_bytes == 0
+    assert intake.counts()["rssi/oversize"] == 2
+    _push(intake, 0, NS_PER_S)
+    assert [b for b, _ in intake.take(NS_PER_S)] == ["b01"]
+
+
+class _Sample:
+    """What the intake thread reads of a Zenoh sample."""
+
+    def __init__(self, key: str, payload: bytes) -> None:
+        self.key_expr = key
+        self.payload = zenoh.ZBytes(payload)
+        self.timestamp = None
+
+
+class _Channel:
+    """A Zenoh FIFO channel's handler: ``recv`` blocks (here: gives the next burst's
+    first sample), ``try_recv`` gives what else waits, then None; undeclared: ZError."""
+
+    def __init__(self, bursts: list[list[_Sample]]) -> None:
+        self.bursts = bursts
+        self.waiting: list[_Sample] = []
+        self.recvs = 0
+
+    def recv(self) -> _Sample:
+        if not self.bursts:
+            raise zenoh.ZError("Undeclared subscriber")
+        self.recvs += 1
+        self.waiting = self.bursts.pop(0)
+        return self.waiting.pop(0)
+
+    def try_recv(self) -> _Sample | None:
+        return self.waiting.pop(0) if self.waiting else None
+
+
+def test_the_intake_thread_empties_the_channel_in_bursts(
+    session: zenoh.Session, tmp_path: Path
+) -> None:
+    node = make_node(session, tmp_path)
+    key = keys.beacon_rssi(MISSION, "b01")
+    bursts = [
+        [_Sample(key, encode(RssiSample(beacon="b01", seq=100 * b + i, stamp_ns=0,
+                                         rssi_dbm=-50.0))) for i in range(100)]
+        for b in range(3)
+    ]  # fmt: skip
+    bursts[1][5] = _Sample(key, b"[" * (MAX_PAYLOAD_BYTES + 1))
+    channel = _Channel(bursts)
+    node._take_rssi(channel)
+    assert channel.recvs == 3  # one wait per burst, the rest taken without waiting
+    assert node.intake.oversize == 1
+    due = node.intake.take(NS_PER_S)
+    assert len(due) == 299 and node.intake.counts()["rssi/oversize"] == 1
 
 
 def test_max_beacons_is_enforced_on_tokens_and_a_gone_beacon_is_dropped() -> None:
