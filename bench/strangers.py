@@ -6,7 +6,8 @@ session on the same port puts well-formed RSSI samples of 10 000 made-up ids, 50
 50 ms: first without liveliness tokens (they must never join), then with a token for
 each of 10 000 more made-up ids (at most ``[drone] max_beacons`` = 2 000 of them may join:
 the worst an open network can do). Printed: the drone's resident memory (VmRSS) at the
-start, at its peak and at the end of each phase, and every ``--every-s`` through it; the
+start, its median over the phase, its peak and at the end of each phase, and every
+``--every-s`` through it; the
 drone's counts of what it refused, and the depths its output caches ended with
 (shared.cached: bounded in bytes, so the 2 000 members' estimates keep fewer samples).
 ``--phase-s`` sets how long each phase floods (default 30 s); ``--tokens-only`` runs the
@@ -20,6 +21,7 @@ import contextlib
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -139,11 +141,15 @@ def main(argv: list[str] | None = None) -> None:
             )
             try:
                 time.sleep(4.0)
-                print(f"{'phase':<34} {'RSS start MB':>12} {'peak':>6} {'end':>6}")
+                print(f"{'phase':<34} {'RSS start MB':>12} {'median':>6} {'peak':>6} {'end':>6}")
                 phases = [(f"{IDS} ids, no token", "x"), (f"{IDS} ids, each with a token", "y")]
                 for name, prefix in phases[1:] if args.tokens_only else phases:
                     rss = _phase(session, clock, drone.pid, "strangers", prefix, args.phase_s)
-                    print(f"{name:<34} {rss[0]:>12.1f} {max(rss):>6.1f} {rss[-1]:>6.1f}")
+                    median = statistics.median(rss)
+                    print(
+                        f"{name:<34} {rss[0]:>12.1f} {median:>6.1f} {max(rss):>6.1f}"
+                        f" {rss[-1]:>6.1f}"
+                    )
                     over = "  ".join(
                         f"{t}s {mb:.0f}" for t, mb in enumerate(rss) if t % args.every_s == 0
                     )
@@ -161,7 +167,8 @@ def main(argv: list[str] | None = None) -> None:
             f" refused, rssi/not_member {dropped.get('rssi/not_member', 0)},"
             f" beacon/overflow {dropped.get('beacon/overflow', 0)},"
             f" rssi/overflow {dropped.get('rssi/overflow', 0)},"
-            f" rssi/superseded {dropped.get('rssi/superseded', 0)};"
+            f" rssi/superseded {dropped.get('rssi/superseded', 0)},"
+            f" rssi/oversize {dropped.get('rssi/oversize', 0)};"
             f" output cache depths {stats['cache_depth']}, declared anew"
             f" {stats['cache_resized']} times"
         )

@@ -81,7 +81,10 @@ def run_drone(
     vehicle: str | None = None,
 ) -> int:
     """Run the drone until SIGINT/SIGTERM; prints its statistics as JSON on stderr."""
+    from drone.heap import bound_heap
     from drone.node import DroneNode, resume_pose
+
+    bound_heap()  # before Zenoh's threads start (drone/heap.py)
 
     scenario = load_scenario(scenario_path, seed)
     scenario = replace(scenario, vehicle=vehicle_from_flag(scenario.vehicle, vehicle))

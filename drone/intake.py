@@ -33,7 +33,10 @@ Memory: what waits between two ticks is bounded in bytes, whatever the ids and p
 that arrive: at most :data:`INTAKE_BUDGET_BYTES` queued (each sample counted as its
 payload, its key and :data:`RAW_OVERHEAD_BYTES`), every payload at most
 :data:`MAX_PAYLOAD_BYTES`; the tables grow only with the members (at most ``max_beacons``,
-:data:`SESSIONS_PER_BEACON` sessions each).
+:data:`SESSIONS_PER_BEACON` sessions each). Once the queue holds half its budget (a
+flood, or ticks that fall behind) the pushing thread sheds the samples of non-members
+and bad keys itself (counted as ``rssi/not_member``, ``rssi/key``), keeping the rest of
+the room for the members.
 """
 
 from __future__ import annotations
@@ -128,6 +131,9 @@ class RssiIntake:
         self.oversize = 0
         """Payloads refused as longer than :data:`MAX_PAYLOAD_BYTES`; written by the
         pushing thread only."""
+        self.shed: Counter[str] = Counter()
+        """Samples the pushing thread dropped by reason (a queue half full: non-members,
+        bad keys); written by the pushing thread only."""
         self.members: dict[str, dict[str | None, tuple[int, int]]] = {}
         """Per member beacon, per session: (seq, stamp_ns) of its newest sample."""
         self.refused = 0
@@ -152,9 +158,15 @@ class RssiIntake:
         if not self.fits(len(raw.payload)):
             return
         cost = _cost(raw)
-        if self._pushed_bytes - self._taken_bytes + cost > INTAKE_BUDGET_BYTES:
+        queued = self._pushed_bytes - self._taken_bytes
+        if queued + cost > INTAKE_BUDGET_BYTES:
             self.overflow += 1
             return
+        if 2 * queued > INTAKE_BUDGET_BYTES:
+            beacon = self._beacon_of_key(raw.key)
+            if beacon is None or beacon not in self.members:
+                self.shed["rssi/key" if beacon is None else "rssi/not_member"] += 1
+                return
         self._pushed_bytes += cost
         self._queue.append(raw)
 
@@ -262,6 +274,7 @@ class RssiIntake:
     def counts(self) -> Counter[str]:
         """Every drop so far by reason, the queue's overflow included."""
         dropped = Counter(dict(self.dropped))  # dict(): one C-level copy
+        dropped.update(dict(self.shed))
         if self.overflow:
             dropped["rssi/overflow"] += self.overflow
         if self.oversize:

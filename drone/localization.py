@@ -24,13 +24,16 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-from filterpy.kalman import ExtendedKalmanFilter
 
 from drone.ranging import Range
 from drone.vehicle import Pose
 from shared.geometry import Point
+
+if TYPE_CHECKING:  # filterpy (scipy.stats) is 47 MB resident: imported where refined
+    from filterpy.kalman import ExtendedKalmanFilter
 
 
 @dataclass(frozen=True)
@@ -95,6 +98,8 @@ class Localizer:
             self._refine(np.array([px, py]), ranges)
 
     def _refine(self, p: np.ndarray, ranges: Mapping[str, Range]) -> None:
+        from filterpy.kalman import ExtendedKalmanFilter
+
         for beacon, rng in ranges.items():
             target = self._targets[beacon]
             if target.ekf is None:

@@ -75,7 +75,7 @@ from shared.session import undeclared
 
 _log = logging.getLogger("rangecover.drone")
 
-RSSI_CHANNEL_CAPACITY = 1 << 12
+RSSI_CHANNEL_CAPACITY = 1 << 11
 """Samples Zenoh's RSSI channel holds before its receiving thread waits. Each holds a
 share of Zenoh's receive buffers (≈ 14 KB under a stranger's flood: 65 536 held 0.9 GB),
 so the channel is short, emptied in bursts (``_take_rssi``) into the intake's queue."""

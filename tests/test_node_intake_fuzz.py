@@ -222,17 +222,35 @@ def test_the_queue_between_two_ticks_is_bounded_in_bytes_and_its_refusals_counte
     intake = make_intake()
     pushed = 0
     while intake.overflow < 1000:
-        _push(intake, pushed, NS_PER_S, b=f"y{pushed % 10_000:05d}")
+        _push(intake, pushed // 3, NS_PER_S, b=BEACONS[pushed % 3])
         pushed += 1
         assert intake.queued_bytes <= INTAKE_BUDGET_BYTES
     kept = pushed - intake.overflow
     assert 20_000 < kept < 60_000  # ≈ 450 bytes a sample
-    intake.take(NS_PER_S)
+    assert len(intake.take(NS_PER_S)) == kept
     assert intake.queued_bytes == 0
     assert intake.counts()["rssi/overflow"] == 1000
-    assert intake.dropped["rssi/not_member"] == kept
-    _push(intake, 0, NS_PER_S)  # room again once the tick took the queue
+    last_seq, _ = intake.members["b01"]["s1"]
+    _push(intake, last_seq + 1, NS_PER_S)  # room again once the tick took the queue
     assert [b for b, _ in intake.take(NS_PER_S)] == ["b01"]
+
+
+def test_a_queue_half_full_sheds_strangers_and_keeps_room_for_the_members() -> None:
+    intake = make_intake()
+    strangers = 0
+    while intake.queued_bytes * 2 <= INTAKE_BUDGET_BYTES:  # a flood of made-up ids
+        _push(intake, 0, NS_PER_S, b=f"x{strangers % 10_000:05d}")
+        strangers += 1
+    for n in range(100_000):
+        _push(intake, 0, NS_PER_S, b=f"x{n % 10_000:05d}")
+        intake.push(raw(f"rangecover/{MISSION}/beacon/x/y/rssi", b"{}", NS_PER_S))
+    for seq in range(100):
+        _push(intake, seq, NS_PER_S)
+    assert intake.overflow == 0
+    assert intake.counts()["rssi/not_member"] == 100_000
+    assert intake.counts()["rssi/key"] == 100_000
+    assert len(intake.take(NS_PER_S)) == 100
+    assert intake.counts()["rssi/not_member"] == 100_000 + strangers
 
 
 def test_a_payload_too_long_is_refused_before_it_is_queued_and_counted() -> None:

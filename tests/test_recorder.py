@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh
 from mcap.reader import make_reader
@@ -14,6 +15,7 @@ from groundstation.recording.recorder import Recorder
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import McapSink
 from shared import keys
+from shared.cached import CachedPublisher
 from shared.clock import MissionClock
 from shared.messages import DroneEstimate, DroneState, RssiSample, Truth, decode, encode
 from shared.session import ZenohOptions, free_loopback_port, loopback_endpoint, open_session
@@ -87,3 +89,50 @@ def test_the_recorder_writes_every_valid_sample_with_its_stamp(tmp_path: Path) -
     ]
     assert [c.alive for c in changes] == [True, False]
     assert all(c.role == "beacon" and c.id == "b1" for c in changes)
+
+
+def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) -> None:
+    """A recorder started again on a new file (after a crash) records what the cached
+    publishers published before it, as far back as their caches hold: the first
+    heartbeat of each shows it the gap, and it fetches the gap from the cache."""
+    endpoint = loopback_endpoint(free_loopback_port())
+    clock = MissionClock(time.time_ns())
+    out = tmp_path / "late.mcap"
+    rssi_key, state_key = keys.beacon_rssi("m", "b1"), keys.drone_state("m", "d1")
+    state = DroneState(
+        drone="d1", seq=0, stamp_ns=0, position=(0.0, 0.0, 1.0), heading_rad=0.0,
+        speed_mps=0.0, mode="IDLE",
+    )  # fmt: skip
+    with (
+        open_session(ZenohOptions(listen=(endpoint,))) as pub_session,
+        open_session(ZenohOptions(connect=(endpoint,))) as rec_session,
+    ):
+        rssi = CachedPublisher(pub_session, rssi_key, depth=100, budget_bytes=1 << 20,
+                               express=False)  # fmt: skip
+        states = CachedPublisher(pub_session, state_key, depth=100, budget_bytes=1 << 20,
+                                 express=True)  # fmt: skip
+
+        def put_rssi(seq: int) -> None:
+            sample = RssiSample(beacon="b1", seq=seq, stamp_ns=seq, rssi_dbm=-60.0)
+            rssi.put(encode(sample), timestamp=pub_session.new_timestamp())
+
+        try:
+            for seq in range(10):
+                put_rssi(seq)
+                states.put(encode(msgspec.structs.replace(state, seq=seq)))
+            time.sleep(2.0)
+            for seq in range(10, 20):
+                put_rssi(seq)
+            with (
+                McapSink(out) as sink,
+                Recorder(rec_session, "m", sink, clock),
+            ):
+                wait_for("the cached samples", lambda: sink.messages >= 30, 10)
+                time.sleep(0.5)  # nothing more comes after them
+        finally:
+            rssi.undeclare()
+            states.undeclare()
+    with open(out, "rb") as stream:
+        rows = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages()]
+    assert [decode(RssiSample, d).seq for t, d in rows if t == rssi_key] == list(range(20))
+    assert [decode(DroneState, d).seq for t, d in rows if t == state_key] == list(range(10))

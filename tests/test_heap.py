@@ -1,0 +1,12 @@
+"""drone/heap.py: glibc's malloc told to give back what the drone frees (its effect on
+the drone's memory is measured in bench/strangers.py, not here)."""
+
+from __future__ import annotations
+
+import platform
+
+from drone.heap import bound_heap
+
+
+def test_the_heap_is_bounded_where_glibc_runs_the_drone_and_left_alone_elsewhere() -> None:
+    assert bound_heap() is (platform.libc_ver()[0] == "glibc")
