@@ -6,8 +6,9 @@ numpy arrays of megabytes) from several threads (Zenoh's runtime and the Python 
 By default glibc raises its mmap threshold to the largest block freed (up to 32 MiB),
 after which such blocks come from the heaps and stay resident, and it gives each thread
 contending for a heap one of up to 8 × cores arenas. Under a stranger's flood
-(``python -m bench strangers --tokens-only``) the drone's resident memory then grew with
-time; with :func:`bound_heap` it held about 60 MB less (figures in bench/strangers.py).
+(``python -m bench strangers --tokens-only --phase-s 240``) the same settings given
+through ``GLIBC_TUNABLES`` held the drone at a median of 271 MB (peak 343), against
+305 MB (peak 381, over 150 s) without them.
 """
 
 from __future__ import annotations
