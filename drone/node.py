@@ -77,8 +77,8 @@ _log = logging.getLogger("rangecover.drone")
 
 RSSI_CHANNEL_CAPACITY = 1 << 11
 """Samples Zenoh's RSSI channel holds before its receiving thread waits. Each holds a
-share of Zenoh's receive buffers (≈ 14 KB under a stranger's flood: 65 536 held 0.9 GB),
-so the channel is short, emptied in bursts (``_take_rssi``) into the intake's queue."""
+share of Zenoh's receive buffers (under a stranger's flood 65 536 held 0.9 GB, in a drone
+slowed by tracemalloc): the channel is short, emptied in bursts (``_take_rssi``)."""
 WAKE_AFTER_SHARE = 0.25
 WAKE_AFTER_MAX_NS = 5_000_000
 """The control tick wakes min(¼ period, 5 ms) of wall time after its instant."""
@@ -270,8 +270,8 @@ class DroneNode:
     def _take_rssi(self, handler: Any) -> None:
         """Intake thread: note the receipt time and the publisher, copy the bytes out,
         queue them. The channel is emptied in bursts (``try_recv`` while samples wait):
-        a sample in it holds a share of Zenoh's receive buffer (≈ 14 KB each measured
-        under a flood of small samples), so it must stay short."""
+        a sample in it holds a share of Zenoh's receive buffers (≈ 14 KB under a flood
+        of small samples), so it must stay short."""
         now_ns, intake = self.clock.now_ns, self.intake
         while True:
             try:
