@@ -59,9 +59,10 @@ RAW_OVERHEAD_BYTES = 384
 """What a queued sample costs besides its payload and key: the tuple, the strings' and
 ints' headers, the receipt time, the delay and the session id (≈ 330 bytes measured with
 tracemalloc for an 80-byte payload)."""
-MAX_PAYLOAD_BYTES = 1024
+MAX_PAYLOAD_BYTES = 8 << 10
 """The longest RSSI payload taken in: an :class:`~shared.messages.RssiSample` encodes to
-≈ 80 bytes, its largest valid one to well under this."""
+≈ 80 bytes, its largest valid one to well under 1 KB; a bad one up to this long is decoded
+and counted by what is wrong with it (``rssi/decode``)."""
 DELAY_KEEP = 200_000
 FUTURE_LIMIT_NS = 2 * NS_PER_S
 """A sample stamped more than this (mission time) after the current tick is dropped
