@@ -3,8 +3,8 @@
 - a beacon frozen with SIGSTOP: its liveliness token drops after the (short) lease, the
   drone forgets it within 2 s, and the mission reaches its goal with the others;
 - the recorder SIGKILLed and restarted on a new file: the old file recovers, the new one
-  holds every beacon's RSSI after the restart, the mission reaches its goal; the RSSI
-  samples missing between the two files are counted from the beacons' seq numbers;
+  asks the beacons' caches for their history, and the two files together miss none of
+  any beacon's RSSI (by the beacons' seq numbers); the mission reaches its goal;
 - the drone SIGKILLed and restarted with ``--resume``: it starts from the vehicle's last
   pose (the recorder answers a ``get`` on ``truth/drone/<id>`` with the newest truth it
   recorded), not from the scenario's start, and the mission reaches its goal.
@@ -172,13 +172,17 @@ def test_recorder_killed_and_restarted(harness: FaultHarness) -> None:
     for b in BEACONS:
         before, after = np.asarray(old.beacons[b].seq), np.asarray(new.beacons[b].seq)
         assert len(before) and len(after)
-        assert after.min() > before.max()  # the new file continues where the old one ended
-        missing[b] = int(after.min() - before.max() - 1)
+        # The new recorder asked the caches for their history: it reaches back over the
+        # old file's end, and the two files together miss nothing.
+        assert after.min() <= before.max() + 1
+        both = set(before.tolist()) | set(after.tolist())
+        missing[b] = max(both) - min(both) + 1 - len(both)
     total = sum(missing.values())
     print(
         f"\nfaults: recorder kill/restart: {total} RSSI samples missing between the files"
         f" ({missing}); old file {old_stats['received']}, new file {new_stats['received']}"
     )
+    assert total == 0, missing
 
 
 def test_drone_killed_and_restarted_resumes_from_the_vehicle(harness: FaultHarness) -> None:

@@ -93,8 +93,8 @@ def test_the_recorder_writes_every_valid_sample_with_its_stamp(tmp_path: Path) -
 
 def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) -> None:
     """A recorder started again on a new file (after a crash) records what the cached
-    publishers published before it, as far back as their caches hold: the first
-    heartbeat of each shows it the gap, and it fetches the gap from the cache."""
+    publishers published before it, also of a publisher that goes on publishing (whose
+    live samples, without a history query, would show the new subscriber no gap)."""
     endpoint = loopback_endpoint(free_loopback_port())
     clock = MissionClock(time.time_ns())
     out = tmp_path / "late.mcap"
@@ -107,32 +107,31 @@ def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) ->
         open_session(ZenohOptions(listen=(endpoint,))) as pub_session,
         open_session(ZenohOptions(connect=(endpoint,))) as rec_session,
     ):
-        rssi = CachedPublisher(pub_session, rssi_key, depth=100, budget_bytes=1 << 20,
+        rssi = CachedPublisher(pub_session, rssi_key, depth=1000, budget_bytes=1 << 20,
                                express=False)  # fmt: skip
-        states = CachedPublisher(pub_session, state_key, depth=100, budget_bytes=1 << 20,
+        states = CachedPublisher(pub_session, state_key, depth=1000, budget_bytes=1 << 20,
                                  express=True)  # fmt: skip
 
-        def put_rssi(seq: int) -> None:
+        def put(seq: int) -> None:
             sample = RssiSample(beacon="b1", seq=seq, stamp_ns=seq, rssi_dbm=-60.0)
             rssi.put(encode(sample), timestamp=pub_session.new_timestamp())
+            states.put(encode(msgspec.structs.replace(state, seq=seq)))
 
         try:
-            for seq in range(10):
-                put_rssi(seq)
-                states.put(encode(msgspec.structs.replace(state, seq=seq)))
-            time.sleep(2.0)
-            for seq in range(10, 20):
-                put_rssi(seq)
-            with (
-                McapSink(out) as sink,
-                Recorder(rec_session, "m", sink, clock),
-            ):
-                wait_for("the cached samples", lambda: sink.messages >= 30, 10)
-                time.sleep(0.5)  # nothing more comes after them
+            for seq in range(50):
+                put(seq)
+            with McapSink(out) as sink, Recorder(rec_session, "m", sink, clock):
+                for seq in range(50, 100):  # live, every 10 ms
+                    put(seq)
+                    time.sleep(0.01)
+                wait_for("200 samples", lambda: sink.messages >= 200, 10)
+                time.sleep(0.5)
         finally:
             rssi.undeclare()
             states.undeclare()
     with open(out, "rb") as stream:
         rows = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages()]
-    assert [decode(RssiSample, d).seq for t, d in rows if t == rssi_key] == list(range(20))
-    assert [decode(DroneState, d).seq for t, d in rows if t == state_key] == list(range(10))
+    got_rssi = [decode(RssiSample, d).seq for t, d in rows if t == rssi_key]
+    got_states = [decode(DroneState, d).seq for t, d in rows if t == state_key]
+    assert sorted(got_rssi) == list(range(100)), f"{100 - len(set(got_rssi))} RSSI missing"
+    assert sorted(got_states) == list(range(100)), f"{100 - len(set(got_states))} missing"

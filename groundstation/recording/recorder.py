@@ -124,7 +124,10 @@ class Recorder:
 
     # -- lifecycle ---------------------------------------------------------------------
     def start(self) -> None:
-        history = None
+        # A recorder on a new file (started again after a crash, or late) asks the cached
+        # publishers for all they hold (≤ 60 s wall, bounded in bytes: shared.cached): a
+        # publisher that goes on publishing would otherwise show no gap to recover.
+        history = zenoh.ext.HistoryConfig()
         if self._newest:
             # A session opened anew: its subscriber knows nothing of the cached publishers'
             # sequences, so it asks their caches for what they published since the last
