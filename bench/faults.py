@@ -98,6 +98,8 @@ def _read(path: Path) -> dict[str, list[bytes]]:
     complete chunks: StreamReader stops at the truncated end)."""
     topics: dict[str, list[bytes]] = {}
     channels: dict[int, str] = {}
+    if not path.exists():  # a recorder that never opened its session writes no file
+        return topics
     with path.open("rb") as f, contextlib.suppress(Exception):
         for record in StreamReader(f, skip_magic=False).records:
             if isinstance(record, Channel):
@@ -311,8 +313,9 @@ def _report(
         f" {sum(missing.values())} missing within runs{f' (most: {worst})' if worst else ''}"
     )
     for path in files:
-        tail = n.log(path.stem).strip().splitlines()[-1:] or ["(no log)"]
-        print(f"{path.name}: {tail[0][:300]}")
+        tail = n.log(path.stem).strip().splitlines()[-3:] or ["(no log)"]
+        state = "" if path.exists() else " (no file)"
+        print(f"{path.name}{state}: " + " | ".join(line[:300] for line in tail))
     drone_log = n.log("drone")
     if "drone: stats " in drone_log:
         stats = json.loads(drone_log.split("drone: stats ")[1].splitlines()[0])
