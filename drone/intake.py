@@ -124,7 +124,7 @@ class RssiIntake:
         self._seq_rate_per_ns = SEQ_RATE_MARGIN * rate_hz / NS_PER_S
         self._queue: deque[Raw] = deque()
         self._pushed_bytes = 0
-        """Bytes (:meth:`cost`) ever queued; written by the pushing thread only."""
+        """Bytes (:func:`_cost`) ever queued; written by the pushing thread only."""
         self._taken_bytes = 0
         """Bytes ever taken out of the queue; written by the tick only."""
         self.overflow = 0
