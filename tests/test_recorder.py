@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh
 from mcap.reader import make_reader
@@ -14,6 +15,7 @@ from groundstation.recording.recorder import Recorder
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import McapSink
 from shared import keys
+from shared.cached import CachedPublisher
 from shared.clock import MissionClock
 from shared.messages import DroneEstimate, DroneState, RssiSample, Truth, decode, encode
 from shared.session import ZenohOptions, free_loopback_port, loopback_endpoint, open_session
@@ -87,3 +89,49 @@ def test_the_recorder_writes_every_valid_sample_with_its_stamp(tmp_path: Path) -
     ]
     assert [c.alive for c in changes] == [True, False]
     assert all(c.role == "beacon" and c.id == "b1" for c in changes)
+
+
+def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) -> None:
+    """A recorder started again on a new file (after a crash) records what the cached
+    publishers published before it, also of a publisher that goes on publishing (whose
+    live samples, without a history query, would show the new subscriber no gap)."""
+    endpoint = loopback_endpoint(free_loopback_port())
+    clock = MissionClock(time.time_ns())
+    out = tmp_path / "late.mcap"
+    rssi_key, state_key = keys.beacon_rssi("m", "b1"), keys.drone_state("m", "d1")
+    state = DroneState(
+        drone="d1", seq=0, stamp_ns=0, position=(0.0, 0.0, 1.0), heading_rad=0.0,
+        speed_mps=0.0, mode="IDLE",
+    )  # fmt: skip
+    with (
+        open_session(ZenohOptions(listen=(endpoint,))) as pub_session,
+        open_session(ZenohOptions(connect=(endpoint,))) as rec_session,
+    ):
+        rssi = CachedPublisher(pub_session, rssi_key, depth=1000, budget_bytes=1 << 20,
+                               express=False)  # fmt: skip
+        states = CachedPublisher(pub_session, state_key, depth=1000, budget_bytes=1 << 20,
+                                 express=True)  # fmt: skip
+
+        def put(seq: int) -> None:
+            sample = RssiSample(beacon="b1", seq=seq, stamp_ns=seq, rssi_dbm=-60.0)
+            rssi.put(encode(sample), timestamp=pub_session.new_timestamp())
+            states.put(encode(msgspec.structs.replace(state, seq=seq)))
+
+        try:
+            for seq in range(50):
+                put(seq)
+            with McapSink(out) as sink, Recorder(rec_session, "m", sink, clock):
+                for seq in range(50, 100):  # live, every 10 ms
+                    put(seq)
+                    time.sleep(0.01)
+                wait_for("200 samples", lambda: sink.messages >= 200, 10)
+                time.sleep(0.5)
+        finally:
+            rssi.undeclare()
+            states.undeclare()
+    with open(out, "rb") as stream:
+        rows = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages()]
+    got_rssi = [decode(RssiSample, d).seq for t, d in rows if t == rssi_key]
+    got_states = [decode(DroneState, d).seq for t, d in rows if t == state_key]
+    assert sorted(got_rssi) == list(range(100)), f"{100 - len(set(got_rssi))} RSSI missing"
+    assert sorted(got_states) == list(range(100)), f"{100 - len(set(got_states))} missing"
