@@ -103,6 +103,10 @@ class PursuitConfig:
     this share over the last ``plateau_s`` (more readings would not tell more)."""
     mobile_certainty: float = 0.04
     """A moving group is followed once the deciding fixes' spread is below this share of r."""
+    follow_gate: float = 0.1
+    """A moving group is held in view once the deciding fixes' spread is below this
+    share of r (or once they are followed); until then the drone gathers readings at the
+    navigation altitude."""
     mobile_orbit_m: float = 2.5
     """Radius of the information-gathering orbit about a moving centre (m)."""
     mobile_budget_s: float = 45.0
@@ -112,6 +116,10 @@ class PursuitConfig:
     fixless_grace_s: float = 10.0
     """A beacon still without a fix this long after the start is left out of the circle
     (and keeps the drone from counting as certain) rather than stalling the mission."""
+    follow_sigmas: float = 3.0
+    """Following, the camera reaches this many radial standard deviations past each fix
+    (the moving fits' spread along the line from the drone is about 1.6 times what
+    their covariance says: fig7 at 2 dB, seed 1)."""
     gate_sigmas: float = 4.0
     """A fix farther than this many standard deviations from its measured range is not used."""
 
@@ -142,6 +150,7 @@ class PursuitStrategy(Strategy):
         self._uncertainties: deque[tuple[float, float]] = deque()
         self._covering = False
         self._held_z: float | None = None
+        self._following_view = False
         self._noise_changes = 0
         self._motion_changes = 0
         self.budget_spent = False
@@ -174,6 +183,7 @@ class PursuitStrategy(Strategy):
         self._committed = self._orbiting = self._covering = False
         self._uncertainties.clear()
         self._held_z = None
+        self._following_view = False
         self.plateaued = self.budget_spent = False
 
     def plan(self, view: View) -> Plan:
@@ -432,7 +442,15 @@ class PursuitStrategy(Strategy):
         else:
             plan = self._follow(view.pose, velocity, center, base)
         here = view.pose.xy()
-        z = self._camera_altitude(snap, points, here)
+        gate = self.params.follow_gate * max(r, 1.0)
+        self._following_view = self._following_view or self._committed or uncertainty <= gate
+        if self._following_view:
+            z = self._camera_altitude(snap, points, here)
+        else:
+            # Gather readings at the navigation altitude, where they carry the most
+            # horizontal information, until the fixes are good enough to hold in view
+            # from a footprint little wider than the circle.
+            z = self.config.drone.altitude_m
         confident = self._confidence(snap, points, here, view.pose.z)
         return replace(plan, altitude_m=z, confidence=confident)
 
@@ -441,15 +459,28 @@ class PursuitStrategy(Strategy):
         (the navigation altitude until every target is placed), climbing at once when
         more is needed and descending only past ``descend_hold_m`` (no pumping)."""
         drone = self.config.drone
-        if snap.placed.all():
-            target = min(self._cover_altitude(snap, points, here), drone.z_max_m)
-        else:
-            target = drone.altitude_m
+        need = float(self._follow_reach(snap, points, here).max()) + self.params.cover_floor_m
+        target = min(self.config.altitude_for(need), drone.z_max_m)
         held = self._held_z
         if held is None or target > held or target < held - self.params.descend_hold_m:
             held = target
         self._held_z = held
         return held
+
+    def _follow_reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
+        """Per target, how far from ``here`` the camera must reach to hold it while
+        following: every fitted target (trusted or not) at its distance plus
+        ``follow_sigmas`` standard deviations of its fit along the line from the drone;
+        a target without a fit at its measured range (:func:`reach`)."""
+        rel = points - np.asarray(here)
+        distance = np.hypot(rel[:, 0], rel[:, 1])
+        u = rel / np.maximum(distance, 1e-9)[:, None]
+        radial = np.einsum("ki,kij,kj->k", u, snap.cov, u)
+        lam = (region_radius(snap.cov) / K95) ** 2
+        var = np.where(distance > 1e-6, radial, lam)
+        fitted = np.isfinite(var) & np.isfinite(distance)
+        fit_reach = distance + self.params.follow_sigmas * np.sqrt(np.maximum(var, 0.0))
+        return np.where(fitted, fit_reach, self._reach(snap, points, here))
 
     def _center_velocity(self, snap: Snapshot, points: np.ndarray, center: Point) -> Point:
         """Velocity of the Welzl centre: the centre of the estimates one second on."""
@@ -486,7 +517,7 @@ class PursuitStrategy(Strategy):
         rel = pos - here
         norm = np.hypot(rel[:, 0], rel[:, 1])
         tol = self.params.gate_sigmas * np.sqrt(np.nan_to_num(var, posinf=1e12)) + 0.5
-        agree = np.abs(norm - d) <= tol
+        agree = snap.trusted | (np.abs(norm - d) <= tol)
         scaled = here + rel * (d / np.maximum(norm, 1e-9))[:, None]
         return np.where(agree[:, None], pos, scaled)
 
