@@ -11,12 +11,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drone.core import Decision, DroneCore, Mode
+from drone.ranging import Range
 from drone.strategies import make_strategy
+from drone.strategies.base import StrategyConfig, View
 from drone.strategies.estimates import WarmCircle
 from drone.strategies.pursuit import PursuitConfig, PursuitStrategy
+from drone.tracking import Snapshot
 from drone.vehicle import Pose, Unicycle
+from groundstation.experiments.runs import CaseTask, case_scenario
 from groundstation.simulate import simulate
-from shared.geometry import smallest_enclosing_circle
+from shared.geometry import Point, smallest_enclosing_circle
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
 
@@ -135,6 +139,49 @@ def test_moving_group_under_two_db_stays_close_and_never_flies_off() -> None:
     # The goal is always within the largest filtered range (plus its noise): no estimate
     # can send the drone away from the group.
     assert all(d <= r + 3.0 for d, r in cores[0].goals)
+
+
+def test_a_moving_group_under_two_db_is_kept_in_view() -> None:
+    # The Fig. 7 group at 2 dB: every fit (trusted or not) is held with its spread along
+    # the line from the drone. Holding the navigation altitude while a fit was untrusted
+    # (the margin over a mirror basin comes and goes as the drone follows a straight
+    # track) kept every target in view 35 % of the time for this seed.
+    scenario = case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, 1))
+    run = simulate(scenario, to_end=True)
+    share, ratio = run.result.in_view_share, run.result.footprint_ratio_mean
+    assert share is not None and share >= 0.97
+    assert ratio is not None and ratio <= 1.2
+
+
+def snapshot_of(positions: list[Point], trusted: list[bool], sd: float = 0.3) -> Snapshot:
+    k = len(positions)
+    pos = np.array(positions, dtype=np.float64)
+    cov = np.repeat((sd * sd * np.eye(2))[None], k, axis=0)
+    nan = np.full((k, 2), np.nan)
+    ranges = np.hypot(pos[:, 0], pos[:, 1])
+    return Snapshot(0.0, tuple(f"b{i}" for i in range(k)), pos, np.zeros((k, 2)),
+                    np.full(k, sd * math.sqrt(2.0)), np.array(trusted), np.array(trusted),
+                    nan, ranges, cov, nan)  # fmt: skip
+
+
+def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
+    # At altitude the filtered 2D range is wide (√(D² − z²) of a noisy D): a good fix
+    # moved out to it sent the circle and the camera up (fig7, 2 dB, seed 4: 27 m).
+    strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
+    snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, False])
+    far = Range(18.0, 0.0, 0.01)
+    view = View(0.0, Pose(0.0, 0.0, 20.0, 0.0), [("b0", far), ("b1", far)], strategy.make_tracker())
+    points = strategy._points_gated(snap, view)
+    np.testing.assert_allclose(points[0], (6.0, 0.0))  # trusted: as it is
+    np.testing.assert_allclose(points[1], (0.0, 18.0))  # untrusted: at its range
+
+
+def test_an_untrusted_moving_fix_is_held_in_view_by_its_spread() -> None:
+    strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
+    snap = snapshot_of([(6.0, 0.0), (0.0, 8.0)], [True, False], sd=0.5)
+    reach = strategy._follow_reach(snap, snap.positions, (0.0, 0.0))
+    k = PursuitConfig().follow_sigmas
+    np.testing.assert_allclose(reach, [6.0 + k * 0.5, 8.0 + k * 0.5])
 
 
 # -- cruising --------------------------------------------------------------------------
