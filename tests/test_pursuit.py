@@ -15,6 +15,7 @@ from drone.ranging import Range
 from drone.strategies import make_strategy
 from drone.strategies.base import StrategyConfig, View
 from drone.strategies.estimates import WarmCircle
+from drone.strategies.fixes import gated
 from drone.strategies.pursuit import PursuitConfig, PursuitStrategy
 from drone.tracking import Snapshot
 from drone.vehicle import Pose, Unicycle
@@ -171,7 +172,7 @@ def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
     snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, False])
     far = Range(18.0, 0.0, 0.01)
     view = View(0.0, Pose(0.0, 0.0, 20.0, 0.0), [("b0", far), ("b1", far)], strategy.make_tracker())
-    points = strategy._points_gated(snap, view)
+    points = gated(snap, view, PursuitConfig().gate_sigmas)
     np.testing.assert_allclose(points[0], (6.0, 0.0))  # trusted: as it is
     np.testing.assert_allclose(points[1], (0.0, 18.0))  # untrusted: at its range
 
@@ -276,9 +277,9 @@ def test_cruising_ends_and_the_drone_descends_when_the_group_fits_again() -> Non
     strategy = make_strategy("pursuit", sc)
     assert isinstance(strategy, PursuitStrategy)
     cover = strategy.config.max_footprint_m
-    assert strategy._too_spread(1.01 * cover, 0.0)
-    assert strategy._too_spread(0.95 * cover, 0.0)  # hysteresis
-    assert not strategy._too_spread(0.85 * cover, 0.0)
+    assert strategy._cruise.too_spread(1.01 * cover, 0.0)
+    assert strategy._cruise.too_spread(0.95 * cover, 0.0)  # hysteresis
+    assert not strategy._cruise.too_spread(0.85 * cover, 0.0)
 
 
 # -- the warm-started circle -----------------------------------------------------------

@@ -39,9 +39,7 @@ follows the centre with its velocity as feed-forward. Every fix is gated against
 beacon's filtered range, so the goal is never farther than the largest range.
 
 **Too spread** (the circle plus its margin wider than the footprint at z_max): cruise
-(Mode CRUISING in the core) — climb to z_max and orbit the (moving) centre on the
-ring(s) that sweep the footprint over the whole circle; every target is in view at
-least once per ``Plan.revisit_s``.
+(:mod:`drone.strategies.cruise`).
 
 Before the first fix (the first few tenths of a second) the drone turns at ū while
 moving at v̄: the arc gives the fits their first geometry. Inputs are the tracker's
@@ -52,76 +50,20 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
+from drone.strategies.cruise import Cruise
 from drone.strategies.estimates import BeliefMap, PointMap, WarmCircle
-from drone.strategies.steering import goto, orbit, wrap
+from drone.strategies.fixes import deciding_sd, gated, range_checked
+from drone.strategies.pursuit_config import PursuitConfig
+from drone.strategies.steering import follow, goto, orbit
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.radio import RadioModel
-
-
-@dataclass(frozen=True)
-class PursuitConfig:
-    certainty: float = 0.04
-    """Stop only once the deciding fixes' standard deviation is below this share of r."""
-    orbit_share: float = 0.5
-    """Radius of the information-gathering orbit, as a share of the circle's radius."""
-    min_orbit_m: float = 1.0
-    max_orbit_m: float = 5.0
-    """The orbit is never wider (an early circle of wild fixes is much too large)."""
-    arrive_tol_m: float = 0.005
-    """Distance to the centre at which the drone counts as arrived (m)…"""
-    arrive_share: float = 0.1
-    """…or this share of the centre's uncertainty, if larger."""
-    cover_sigmas: float = 2.0
-    """Margin of the final altitude: the circle's radius plus this many standard deviations…"""
-    cover_floor_m: float = 0.01
-    """…plus the drone's offset from the centre and at least this (m): even a noise-free
-    estimate of the circle is a fraction of a millimetre small, and the footprint must
-    hold the true one."""
-    follow_time_s: float = 0.5
-    """Time constant of the follow mode's position loop (s)."""
-    release: float = 1.5
-    """Once certain, the drone stays committed until the uncertainty exceeds this many
-    times the threshold (hysteresis: no dithering between orbit and approach)."""
-    explore_budget_s: float = 240.0
-    """After this long uncertain, commit to the best estimate anyway (and say so)."""
-    cover_gate: float = 1.0
-    """The drone holds every target's region in view once the widest region's radius is
-    at most this many times the circle's; until then it explores low."""
-    descend_hold_m: float = 0.5
-    """Following, the drone descends only once the altitude it needs is this much lower
-    than the one it holds (it climbs at once)."""
-    plateau_s: float = 60.0
-    plateau_gain: float = 0.05
-    """The deciding fixes count as settled once their spread has improved by less than
-    this share over the last ``plateau_s`` (more readings would not tell more)."""
-    mobile_certainty: float = 0.04
-    """A moving group is followed once the deciding fixes' spread is below this share of r."""
-    follow_gate: float = 0.1
-    """A moving group is held in view once the deciding fixes' spread is below this
-    share of r (or once they are followed); until then the drone gathers readings at the
-    navigation altitude."""
-    mobile_orbit_m: float = 2.5
-    """Radius of the information-gathering orbit about a moving centre (m)."""
-    mobile_budget_s: float = 45.0
-    """After this long uncertain, follow a moving group anyway."""
-    cruise_release: float = 0.9
-    """Cruising ends once the circle (plus margin) fits this share of the footprint."""
-    fixless_grace_s: float = 10.0
-    """A beacon still without a fix this long after the start is left out of the circle
-    (and keeps the drone from counting as certain) rather than stalling the mission."""
-    follow_sigmas: float = 3.0
-    """Following, the camera reaches this many radial standard deviations past each fix
-    (the moving fits' spread along the line from the drone is about 1.6 times what
-    their covariance says: fig7 at 2 dB, seed 1)."""
-    gate_sigmas: float = 4.0
-    """A fix farther than this many standard deviations from its measured range is not used."""
 
 
 class PursuitStrategy(Strategy):
@@ -141,10 +83,7 @@ class PursuitStrategy(Strategy):
         self._ahead = WarmCircle()
         self._committed = False
         self._orbiting = False
-        self._cruising = False
-        self._ring = 0
-        self._swept = 0.0
-        self._bearing: float | None = None
+        self._cruise = Cruise(config, self.params)
         self._start_s: float | None = None
         self._first_s: float | None = None
         self._uncertainties: deque[tuple[float, float]] = deque()
@@ -205,9 +144,9 @@ class PursuitStrategy(Strategy):
             self._restart(view.t_s)
         moving = self._tracker.moving
         if moving:
-            points = self._points_gated(snap, view)
+            points = gated(snap, view, self.params.gate_sigmas)
         else:
-            points = self._points(snap, view.pose, self._tracker.range_log_sd())
+            points = range_checked(snap, view.pose, self._tracker.range_log_sd())
         have = np.isfinite(points).all(axis=1)
         missing = not have.all()
         if self._first_s is None:
@@ -249,13 +188,13 @@ class PursuitStrategy(Strategy):
         assert base.center is not None
         self._t0(view)  # the budget and the orbit's phases count from the first plan
         center = base.center
-        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r, True)
+        uncertainty = math.inf if missing else deciding_sd(snap, points, center, r, True)
         certain = self._certain(view.t_s, uncertainty, r)
         # Too spread is known before the fixes are certain once even the circle less
         # the deciding fixes' 95 % spread is wider than the footprint at z_max.
         surely = r - K95 * uncertainty > self.config.max_footprint_m
-        if (surely or self._cruising) and self._too_spread(r, uncertainty):
-            return self._cruise(view.pose, center, r, uncertainty, (0.0, 0.0), base)
+        if (surely or self._cruise.active) and self._cruise.too_spread(r, uncertainty):
+            return self._cruise.plan(view.pose, center, r, uncertainty, (0.0, 0.0), base)
         here = view.pose.xy()
         if certain and self._cover_need(snap, points, center) > self.config.max_footprint_m:
             return self._hold_wide(view, snap, points, center, base)
@@ -399,7 +338,7 @@ class PursuitStrategy(Strategy):
             snap = self._tracker.snapshot()
             if not snap.ids:
                 return None
-            points = self._points(snap, pose, self._tracker.range_log_sd())
+            points = range_checked(snap, pose, self._tracker.range_log_sd())
             return self._confidence(snap, points, pose.xy(), pose.z)
 
     def _confidence(
@@ -425,22 +364,24 @@ class PursuitStrategy(Strategy):
         then follow it."""
         assert base.center is not None
         center = base.center
-        uncertainty = math.inf if missing else self._uncertainty(snap, points, center, r)
+        uncertainty = math.inf if missing else deciding_sd(snap, points, center, r)
         threshold = self.params.mobile_certainty * max(r, 1.0)
         limit = threshold * (self.params.release if self._committed else 1.0)
         self._committed = uncertainty < limit
         if view.t_s - self._t0(view) >= self.params.mobile_budget_s:
             self._committed = True
         velocity = self._center_velocity(snap, points, center)
-        if (self._committed or self._cruising) and self._too_spread(r, uncertainty):
-            return self._cruise(view.pose, center, r, uncertainty, velocity, base)
+        if (self._committed or self._cruise.active) and self._cruise.too_spread(r, uncertainty):
+            return self._cruise.plan(view.pose, center, r, uncertainty, velocity, base)
         orbit = self.params.mobile_orbit_m
         distance = math.dist(view.pose.xy(), center)
         self._orbiting = not self._committed and (self._orbiting or distance < 0.5 * orbit)
         if self._orbiting:
             plan = replace(base, command=self._orbit(view.pose, center, orbit, velocity))
         else:
-            plan = self._follow(view.pose, velocity, center, base)
+            tau = self.params.follow_time_s
+            command = follow(self.config.drone, self.config.dt_s, view.pose, center, velocity, tau)
+            plan = replace(base, command=command)
         here = view.pose.xy()
         gate = self.params.follow_gate * max(r, 1.0)
         self._following_view = self._following_view or self._committed or uncertainty <= gate
@@ -487,130 +428,13 @@ class PursuitStrategy(Strategy):
         ahead = self._ahead(points + snap.velocities * snap.trusted[:, None])
         return (ahead.x - center[0], ahead.y - center[1])
 
-    @staticmethod
-    def _points(snap: Snapshot, pose: Pose, log_sd: float) -> np.ndarray:
-        """Placed fixes no farther than their beacon's measured range allows (times
-        exp(2·``log_sd``), the readings' and offsets' spread, plus 1 m) as they are;
-        any other keeps its bearing and is put at the measured range (the range is
-        known far better than the bearing early on, and a wild fit must not send the
-        drone off). NaN rows for beacons without a fix."""
-        pos = snap.positions
-        here = np.array(pose.xy())
-        rel = pos - here
-        norm = np.hypot(rel[:, 0], rel[:, 1])
-        ranges = np.nan_to_num(snap.ranges, nan=0.0)
-        factor = math.exp(2.0 * log_sd)
-        agree = norm <= ranges * factor + 1.0
-        scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
-        return np.where((snap.placed & agree)[:, None], pos, scaled)
-
-    def _points_gated(self, snap: Snapshot, view: View) -> np.ndarray:
-        """Every fix that agrees with its beacon's filtered range (within ``gate_sigmas``
-        of the range's spread, plus 0.5 m) as it is; any other keeps its bearing and is
-        put at the filtered range. So no estimate is farther than its range says, and the
-        centre of the points is never farther from the drone than the largest range (it
-        lies in their convex hull): the drone cannot be sent off by a wild fit. NaN rows
-        for beacons without a fix."""
-        pos = snap.positions
-        d, var = self._filtered(snap, view)
-        here = np.array(view.pose.xy())
-        rel = pos - here
-        norm = np.hypot(rel[:, 0], rel[:, 1])
-        tol = self.params.gate_sigmas * np.sqrt(np.nan_to_num(var, posinf=1e12)) + 0.5
-        agree = snap.trusted | (np.abs(norm - d) <= tol)
-        scaled = here + rel * (d / np.maximum(norm, 1e-9))[:, None]
-        return np.where(agree[:, None], pos, scaled)
-
-    @staticmethod
-    def _filtered(snap: Snapshot, view: View) -> tuple[np.ndarray, np.ndarray]:
-        """Each beacon's filtered range and its variance, in the snapshot's order (the
-        newest raw range where the filter has none)."""
-        table = view.table
-        if table is not None:
-            rows = [table.position(b) for b in snap.ids]
-            if all(r is not None for r in rows):
-                idx = np.array(rows, dtype=np.int64)
-                return table.d[idx], table.var[idx]
-        filtered = dict(view.ranges)
-        d = np.array([filtered[b].d if b in filtered else np.nan for b in snap.ids])
-        var = np.array([filtered[b].var if b in filtered else np.inf for b in snap.ids])
-        return np.where(np.isfinite(d), d, np.nan_to_num(snap.ranges, nan=0.0)), var
-
-    @staticmethod
-    def _uncertainty(
-        snap: Snapshot, points: np.ndarray, center: Point, r: float, placed: bool = False
-    ) -> float:
-        """The largest standard deviation among the fixes that may decide the circle
-        (inf while one is not trusted — or, with ``placed``, not placed)."""
-        if not (snap.placed if placed else snap.trusted).all():
-            return math.inf
-        gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
-        deciding = gap >= r - 3.0 * snap.sd - 0.05
-        return float(snap.sd[deciding].max()) if deciding.any() else 0.0
-
-    # -- cruising ------------------------------------------------------------------
-
-    def _need(self, r: float, uncertainty: float) -> float:
-        """The radius the camera must cover: the circle's plus ``cover_sigmas`` times the
-        uncertainty (none while it is unknown)."""
-        return r + self.params.cover_sigmas * (uncertainty if math.isfinite(uncertainty) else 0.0)
-
-    def _too_spread(self, r: float, uncertainty: float) -> bool:
-        """Whether the circle, with its margin, is wider than the footprint at z_max
-        (with hysteresis: once cruising, until it fits ``cruise_release`` of it)."""
-        need = self._need(r, uncertainty)
-        cover = self.config.max_footprint_m
-        self._cruising = need > cover * (self.params.cruise_release if self._cruising else 1.0)
-        if not self._cruising:
-            self._ring, self._swept, self._bearing = 0, 0.0, None
-        return self._cruising
-
     def rings(self, need_m: float) -> list[float]:
-        """Orbit radii that sweep the footprint (radius R at z_max) over a circle of
-        radius ``need_m``. While need ≤ 1.8 R one ring covers the whole disc (the
-        footprint reaches from past the rim to past the centre): at need − R plus a
-        quarter of the spare width 2R − need, so the rim is not just grazed. A wider
-        group takes concentric rings 1.8 R apart (10 % overlap), outermost first."""
-        cover = self.config.max_footprint_m
-        least = max(self.params.min_orbit_m, self.config.drone.v_max / self.config.drone.u_max)
-        width = 1.8 * cover
-        count = max(1, math.ceil(need_m / width - 1e-9))
-        if count == 1:
-            return [max(need_m - cover + 0.25 * (2.0 * cover - need_m), least)]
-        return [max(need_m - 0.9 * cover - width * i, least) for i in range(count)]
+        """The cruising rings over a circle of radius ``need_m`` (:meth:`Cruise.rings`)."""
+        return self._cruise.rings(need_m)
 
     def revisit_s(self, need_m: float, drift_mps: float = 0.0) -> float:
-        """Longest time between two views of any target while cruising: one cycle of
-        the rings (laps, and the radial moves between them) at the speed the drone has
-        over a centre drifting at ``drift_mps``."""
-        rings = self.rings(need_m)
-        cover = self.config.max_footprint_m
-        path = sum(2.0 * math.pi * rho for rho in rings) + 2.0 * (len(rings) - 1) * 1.8 * cover
-        return path / max(self.config.drone.v_max - drift_mps, 1e-3)
-
-    def _cruise(
-        self, pose: Pose, center: Point, r: float, uncertainty: float, drift: Point, base: Plan
-    ) -> Plan:
-        """The paper's cruising mode: orbit the centre at z_max on the current ring."""
-        need = self._need(r, uncertainty)
-        rings = self.rings(need)
-        self._ring %= len(rings)
-        rho = rings[self._ring]
-        bearing = math.atan2(pose.y - center[1], pose.x - center[0])
-        on_ring = abs(math.dist(pose.xy(), center) - rho) < 0.25 * self.config.max_footprint_m
-        if on_ring and self._bearing is not None:
-            self._swept += abs(wrap(bearing - self._bearing))
-            if self._swept >= 2.0 * math.pi:
-                self._ring, self._swept = (self._ring + 1) % len(rings), 0.0
-        self._bearing = bearing if on_ring else None
-        command = self._orbit(pose, center, rho, drift)
-        return replace(
-            base,
-            command=command,
-            cruising=True,
-            altitude_m=self.config.drone.z_max_m,
-            revisit_s=self.revisit_s(need, math.hypot(*drift)),
-        )
+        """The cruising revisit time (:meth:`Cruise.revisit_s`)."""
+        return self._cruise.revisit_s(need_m, drift_mps)
 
     # -- steering ------------------------------------------------------------------
 
@@ -621,17 +445,3 @@ class PursuitStrategy(Strategy):
         self, pose: Pose, center: Point, radius: float, drift: Point = (0.0, 0.0)
     ) -> VehicleCommand:
         return orbit(self.config.drone, self.config.dt_s, pose, center, radius, drift)
-
-    def _follow(self, pose: Pose, velocity: Point, center: Point, base: Plan) -> Plan:
-        """Track the moving centre: its velocity as feed-forward plus a position loop."""
-        drone, dt = self.config.drone, self.config.dt_s
-        tau = self.params.follow_time_s
-        vx = velocity[0] + (center[0] - pose.x) / tau
-        vy = velocity[1] + (center[1] - pose.y) / tau
-        speed = math.hypot(vx, vy)
-        if speed < 1e-9:
-            return replace(base, command=STOP)
-        error = wrap(math.atan2(vy, vx) - pose.heading)
-        u = max(-drone.u_max, min(drone.u_max, error / dt))
-        v = min(drone.v_max, speed) * max(0.0, math.cos(error))
-        return replace(base, command=VehicleCommand(u, v, 0.0))

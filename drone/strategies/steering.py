@@ -1,4 +1,4 @@
-"""Steering of the pursuit strategy: go to a point, circle a (moving) point.
+"""Steering of the pursuit strategy: go to a point, circle a (moving) point, follow one.
 
 Pure functions of the drone's limits (``[drone]``), the control period and the pose: the
 unicycle of eq. (1) turned toward a heading at up to ū, at up to v̄.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from drone.vehicle import Pose, VehicleCommand
+from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.geometry import Point
 from shared.scenario import DroneConfig
 
@@ -61,3 +61,19 @@ def orbit(
     heading = math.atan2(drift[1] + a * uy, drift[0] + a * ux)
     error = wrap(heading - pose.heading)
     return VehicleCommand(max(-drone.u_max, min(drone.u_max, error / dt)), drone.v_max, 0.0)
+
+
+def follow(
+    drone: DroneConfig, dt: float, pose: Pose, center: Point, velocity: Point, tau: float
+) -> VehicleCommand:
+    """Track a moving ``center``: its ``velocity`` as feed-forward plus a position loop
+    of time constant ``tau``."""
+    vx = velocity[0] + (center[0] - pose.x) / tau
+    vy = velocity[1] + (center[1] - pose.y) / tau
+    speed = math.hypot(vx, vy)
+    if speed < 1e-9:
+        return STOP
+    error = wrap(math.atan2(vy, vx) - pose.heading)
+    u = max(-drone.u_max, min(drone.u_max, error / dt))
+    v = min(drone.v_max, speed) * max(0.0, math.cos(error))
+    return VehicleCommand(u, v, 0.0)
