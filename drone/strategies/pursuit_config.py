@@ -56,9 +56,11 @@ class PursuitConfig:
     fixless_grace_s: float = 10.0
     """A beacon still without a fix this long after the start is left out of the circle
     (and keeps the drone from counting as certain) rather than stalling the mission."""
-    follow_sigmas: float = 3.0
-    """Following, the camera reaches this many radial standard deviations past each fix
-    (the moving fits' spread along the line from the drone is about 1.6 times what
-    their covariance says: fig7 at 2 dB, seed 1)."""
+    follow_sigmas: float = 3.5
+    """Following, the camera reaches this many radial standard deviations past each fix:
+    the moving fits' spread along the line from the drone is about 1.6 times what their
+    covariance says (fig7 at 2 dB, seed 1). Fig7 at 2 dB, noise seeds 1–10: every target
+    in view 99.5 % of the time after the first full view at 3.5 (97.9 % at 3.0), mean
+    footprint ratio 1.14 (1.12)."""
     gate_sigmas: float = 4.0
     """A fix farther than this many standard deviations from its measured range is not used."""
