@@ -154,13 +154,20 @@ def test_a_moving_group_under_two_db_is_kept_in_view() -> None:
     assert ratio is not None and ratio <= 1.2
 
 
-def snapshot_of(positions: list[Point], trusted: list[bool], sd: float = 0.3) -> Snapshot:
+def snapshot_of(
+    positions: list[Point],
+    trusted: list[bool],
+    sd: float = 0.3,
+    velocities: list[Point] | None = None,
+    t_s: float = 0.0,
+) -> Snapshot:
     k = len(positions)
     pos = np.array(positions, dtype=np.float64)
+    vel = np.full((k, 2), 0.1) if velocities is None else np.array(velocities, dtype=np.float64)
     cov = np.repeat((sd * sd * np.eye(2))[None], k, axis=0)
     nan = np.full((k, 2), np.nan)
     ranges = np.hypot(pos[:, 0], pos[:, 1])
-    return Snapshot(0.0, tuple(f"b{i}" for i in range(k)), pos, np.zeros((k, 2)),
+    return Snapshot(t_s, tuple(f"b{i}" for i in range(k)), pos, vel,
                     np.full(k, sd * math.sqrt(2.0)), np.array(trusted), np.array(trusted),
                     nan, ranges, cov, nan)  # fmt: skip
 
@@ -172,7 +179,7 @@ def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
     snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, False])
     far = Range(18.0, 0.0, 0.01)
     view = View(0.0, Pose(0.0, 0.0, 20.0, 0.0), [("b0", far), ("b1", far)], strategy.make_tracker())
-    points = gated(snap, view, PursuitConfig().gate_sigmas)
+    points = gated(snap, view, PursuitConfig().gate_sigmas, snap.trusted)
     np.testing.assert_allclose(points[0], (6.0, 0.0))  # trusted: as it is
     np.testing.assert_allclose(points[1], (0.0, 18.0))  # untrusted: at its range
 
@@ -183,6 +190,20 @@ def test_an_untrusted_moving_fix_is_held_in_view_by_its_spread() -> None:
     reach = strategy._follow_reach(snap, snap.positions, (0.0, 0.0))
     k = PursuitConfig().follow_sigmas
     np.testing.assert_allclose(reach, [6.0 + k * 0.5, 8.0 + k * 0.5])
+
+
+def test_a_static_fix_standing_in_for_a_target_that_walks_on_moves_with_the_group() -> None:
+    # After the group walks on, the tracker's old static fit stands in for a target the
+    # new moving fit has not placed yet: it is carried at the group's velocity, and its
+    # spread grows with the time since (fed to the camera).
+    strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
+    strategy._start_s = 0.0
+    snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, True], velocities=[(0.1, 0.0), (0.0, 0.0)],
+                       t_s=10.0)  # fmt: skip
+    shift, var = strategy._walked(snap)
+    np.testing.assert_allclose(shift, [(0.0, 0.0), (1.0, 0.0)])
+    floor = PursuitConfig().walk_floor_mps
+    np.testing.assert_allclose(var, [0.0, (floor * 10.0) ** 2])
 
 
 # -- cruising --------------------------------------------------------------------------

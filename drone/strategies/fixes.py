@@ -30,20 +30,23 @@ def range_checked(snap: Snapshot, pose: Pose, log_sd: float) -> np.ndarray:
     return np.where((snap.placed & agree)[:, None], pos, scaled)
 
 
-def gated(snap: Snapshot, view: View, gate_sigmas: float) -> np.ndarray:
-    """Every fix that agrees with its beacon's filtered range (within ``gate_sigmas``
-    of the range's spread, plus 0.5 m) as it is; any other keeps its bearing and is
-    put at the filtered range. So no estimate is farther than its range says, and the
-    centre of the points is never farther from the drone than the largest range (it
-    lies in their convex hull): the drone cannot be sent off by a wild fit. NaN rows
-    for beacons without a fix."""
+def gated(snap: Snapshot, view: View, gate_sigmas: float, kept: np.ndarray) -> np.ndarray:
+    """The ``kept`` fixes (a moving group's trusted fits) and every fix that agrees with
+    its beacon's filtered range (within ``gate_sigmas`` of the range's spread, plus
+    0.5 m) as they are; any other keeps its bearing and is put at the filtered range.
+    So no estimate is farther than its range says, and the centre of the points is
+    never farther from the drone than the largest range (it lies in their convex
+    hull): the drone cannot be sent off by a wild fit. A trusted fit stays where it is:
+    at altitude the filtered 2D range (√(D² − z²) of a noisy D) is wide, and good fixes
+    moved out to it sent the circle and the camera up (fig7 at 2 dB, seed 4: 27 m).
+    NaN rows for beacons without a fix."""
     pos = snap.positions
     d, var = filtered_ranges(snap, view)
     here = np.array(view.pose.xy())
     rel = pos - here
     norm = np.hypot(rel[:, 0], rel[:, 1])
     tol = gate_sigmas * np.sqrt(np.nan_to_num(var, posinf=1e12)) + 0.5
-    agree = snap.trusted | (np.abs(norm - d) <= tol)
+    agree = kept | (np.abs(norm - d) <= tol)
     scaled = here + rel * (d / np.maximum(norm, 1e-9))[:, None]
     return np.where(agree[:, None], pos, scaled)
 
@@ -73,3 +76,9 @@ def deciding_sd(
     gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
     deciding = gap >= r - 3.0 * snap.sd - 0.05
     return float(snap.sd[deciding].max()) if deciding.any() else 0.0
+
+
+def stand_ins(snap: Snapshot) -> np.ndarray:
+    """(m,) the rows of a moving group that a static fit stands in for (the tracker's
+    handover after the group walked on): a position with a velocity of exactly zero."""
+    return np.isfinite(snap.positions).all(axis=1) & (snap.velocities == 0.0).all(axis=1)

@@ -58,7 +58,7 @@ from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
 from drone.strategies.cruise import Cruise
 from drone.strategies.estimates import BeliefMap, PointMap, WarmCircle
-from drone.strategies.fixes import deciding_sd, gated, range_checked
+from drone.strategies.fixes import deciding_sd, gated, range_checked, stand_ins
 from drone.strategies.pursuit_config import PursuitConfig
 from drone.strategies.steering import follow, goto, orbit
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
@@ -89,7 +89,9 @@ class PursuitStrategy(Strategy):
         self._uncertainties: deque[tuple[float, float]] = deque()
         self._covering = False
         self._held_z: float | None = None
-        self._following_view = False
+        self._holding_view = False
+        """The drone has held the group in view (covering it, or following it with the
+        camera): from then on a group that stops or walks on stays in view."""
         self._noise_changes = 0
         self._motion_changes = 0
         self.budget_spent = False
@@ -122,7 +124,6 @@ class PursuitStrategy(Strategy):
         self._committed = self._orbiting = self._covering = False
         self._uncertainties.clear()
         self._held_z = None
-        self._following_view = False
         self.plateaued = self.budget_spent = False
 
     def plan(self, view: View) -> Plan:
@@ -144,7 +145,8 @@ class PursuitStrategy(Strategy):
             self._restart(view.t_s)
         moving = self._tracker.moving
         if moving:
-            points = gated(snap, view, self.params.gate_sigmas)
+            points = gated(snap, view, self.params.gate_sigmas, snap.trusted & ~stand_ins(snap))
+            points = points + self._walked(snap)[0]
         else:
             points = range_checked(snap, view.pose, self._tracker.range_log_sd())
         have = np.isfinite(points).all(axis=1)
@@ -209,6 +211,7 @@ class PursuitStrategy(Strategy):
         if certain and not self._orbiting and distance <= arrive:
             # The footprint is centred under the drone, not on the estimated centre.
             z = self._cover_altitude(snap, points, here)
+            self._holding_view = True
             plan = replace(base, converged=True, altitude_m=z)
             return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
         if self._orbiting:
@@ -229,6 +232,7 @@ class PursuitStrategy(Strategy):
             z = self.config.drone.altitude_m
         else:
             z = self._cover_altitude(snap, points, here)
+            self._holding_view = True
         if self._orbiting:
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
@@ -384,8 +388,8 @@ class PursuitStrategy(Strategy):
             plan = replace(base, command=command)
         here = view.pose.xy()
         gate = self.params.follow_gate * max(r, 1.0)
-        self._following_view = self._following_view or self._committed or uncertainty <= gate
-        if self._following_view:
+        self._holding_view = self._holding_view or self._committed or uncertainty <= gate
+        if self._holding_view:
             z = self._camera_altitude(snap, points, here)
         else:
             # Gather readings at the navigation altitude, where they carry the most
@@ -411,17 +415,42 @@ class PursuitStrategy(Strategy):
     def _follow_reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
         """Per target, how far from ``here`` the camera must reach to hold it while
         following: every fitted target (trusted or not) at its distance plus
-        ``follow_sigmas`` standard deviations of its fit along the line from the drone;
-        a target without a fit at its measured range (:func:`reach`)."""
+        ``follow_sigmas`` standard deviations of its fit along the line from the drone
+        (a stand-in static fix's grown by the walk since the group walked on); a target
+        without a fit at its measured range (:func:`reach`)."""
         rel = points - np.asarray(here)
         distance = np.hypot(rel[:, 0], rel[:, 1])
         u = rel / np.maximum(distance, 1e-9)[:, None]
         radial = np.einsum("ki,kij,kj->k", u, snap.cov, u)
         lam = (region_radius(snap.cov) / K95) ** 2
         var = np.where(distance > 1e-6, radial, lam)
+        var = var + self._walked(snap)[1]
         fitted = np.isfinite(var) & np.isfinite(distance)
         fit_reach = distance + self.params.follow_sigmas * np.sqrt(np.maximum(var, 0.0))
         return np.where(fitted, fit_reach, self._reach(snap, points, here))
+
+    def _walked(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray]:
+        """Per row, how far a static fix standing in for a target that walks on has
+        moved since the group walked on, and the variance that adds (zero for the
+        others): the group's velocity (the median of its trusted moving fits) and the
+        scatter of their velocities (at least ``walk_floor_mps``; the walk model's prior
+        while none is trusted), times the time since."""
+        stale = stand_ins(snap)
+        k = len(stale)
+        if not stale.any():
+            return np.zeros((k, 2)), np.zeros(k)
+        age = max(snap.t_s - (self._start_s if self._start_s is not None else snap.t_s), 0.0)
+        movers = snap.trusted & ~stale
+        if movers.any():
+            v = snap.velocities[movers]
+            centre = np.median(v, axis=0)
+            scatter2 = float(np.mean(np.sum((v - centre) ** 2, axis=1))) / 2.0
+            scatter2 = max(scatter2, self.params.walk_floor_mps**2)
+        else:
+            centre = np.zeros(2)
+            scatter2 = self._tracker.config.motion.speed_prior_mps**2
+        shift = np.where(stale[:, None], centre * age, 0.0)
+        return shift, np.where(stale, scatter2 * age * age, 0.0)
 
     def _center_velocity(self, snap: Snapshot, points: np.ndarray, center: Point) -> Point:
         """Velocity of the Welzl centre: the centre of the estimates one second on."""

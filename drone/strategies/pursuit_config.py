@@ -62,5 +62,8 @@ class PursuitConfig:
     covariance says (fig7 at 2 dB, seed 1). Fig7 at 2 dB, noise seeds 1–10: every target
     in view 99.5 % of the time after the first full view at 3.5 (97.9 % at 3.0), mean
     footprint ratio 1.14 (1.12)."""
+    walk_floor_mps: float = 0.02
+    """The least velocity scatter a stand-in static fix of a group that walks on is
+    given (m/s)."""
     gate_sigmas: float = 4.0
     """A fix farther than this many standard deviations from its measured range is not used."""
