@@ -144,9 +144,9 @@ def test_moving_group_under_two_db_stays_close_and_never_flies_off() -> None:
 
 def test_a_moving_group_under_two_db_is_kept_in_view() -> None:
     # The Fig. 7 group at 2 dB: every fit (trusted or not) is held with its spread along
-    # the line from the drone. Holding the navigation altitude while a fit was untrusted
+    # the line from the drone. Holding the navigation altitude while any fit is untrusted
     # (the margin over a mirror basin comes and goes as the drone follows a straight
-    # track) kept every target in view 35 % of the time for this seed.
+    # track) keeps every target in view 35 % of the time for this seed.
     scenario = case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, 1))
     run = simulate(scenario, to_end=True)
     share, ratio = run.result.in_view_share, run.result.footprint_ratio_mean
@@ -173,8 +173,8 @@ def snapshot_of(
 
 
 def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
-    # At altitude the filtered 2D range is wide (√(D² − z²) of a noisy D): a good fix
-    # moved out to it sent the circle and the camera up (fig7, 2 dB, seed 4: 27 m).
+    # At altitude the filtered 2D range is wide (√(D² − z²) of a noisy D): moving a good
+    # fix out to it sends the circle and the camera up (fig7, 2 dB, seed 4: to 27 m).
     strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
     snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, False])
     far = Range(18.0, 0.0, 0.01)

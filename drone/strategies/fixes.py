@@ -37,8 +37,8 @@ def gated(snap: Snapshot, view: View, gate_sigmas: float, kept: np.ndarray) -> n
     So no estimate is farther than its range says, and the centre of the points is
     never farther from the drone than the largest range (it lies in their convex
     hull): the drone cannot be sent off by a wild fit. A trusted fit stays where it is:
-    at altitude the filtered 2D range (√(D² − z²) of a noisy D) is wide, and good fixes
-    moved out to it sent the circle and the camera up (fig7 at 2 dB, seed 4: 27 m).
+    at altitude the filtered 2D range (√(D² − z²) of a noisy D) is wide, and moving good
+    fixes out to it sends the circle and the camera up (fig7 at 2 dB, seed 4: to 27 m).
     NaN rows for beacons without a fix."""
     pos = snap.positions
     d, var = filtered_ranges(snap, view)
@@ -76,9 +76,3 @@ def deciding_sd(
     gap = np.hypot(points[:, 0] - center[0], points[:, 1] - center[1])
     deciding = gap >= r - 3.0 * snap.sd - 0.05
     return float(snap.sd[deciding].max()) if deciding.any() else 0.0
-
-
-def stand_ins(snap: Snapshot) -> np.ndarray:
-    """(m,) the rows of a moving group that a static fit stands in for (the tracker's
-    handover after the group walked on): a position with a velocity of exactly zero."""
-    return np.isfinite(snap.positions).all(axis=1) & (snap.velocities == 0.0).all(axis=1)

@@ -28,15 +28,15 @@ drone (:mod:`drone.strategies.coverage`).
   target is in that footprint.
 
 **A moving group** (the tracker's detector finds one walking, :mod:`drone.motion_state`;
-the declaration is its initial state): never stop; the altitude holds every target's
-95 % region in the footprint as the group walks (climbing at once, descending only
-``descend_hold_m`` below). Each target is fitted with a constant-velocity model by
-maximum likelihood (:mod:`drone.motion_fit`). While the fixes are uncertain (or for at
-most ``mobile_budget_s``) the drone approaches the moving centre and orbits it at
-``mobile_orbit_m`` in the centre's moving frame (feed-forward of the centre's
-velocity), which gives every target the bearings a straight follow would not; then it
-follows the centre with its velocity as feed-forward. Every fix is gated against its
-beacon's filtered range, so the goal is never farther than the largest range.
+the declaration is its initial state): never stop. Each target is fitted with a
+constant-velocity model by maximum likelihood (:mod:`drone.motion_fit`). While the fixes
+are uncertain (or for at most ``mobile_budget_s``) the drone orbits the moving centre at
+``mobile_orbit_m`` in its moving frame (the bearings a straight follow would not give),
+at the navigation altitude until the deciding fixes' spread is below ``follow_gate``·r;
+then, and once it has held the group in view, the footprint holds every fit at
+``follow_sigmas`` of its spread along the line from the drone
+(:mod:`drone.strategies.following`; climbing at once, descending only past
+``descend_hold_m``), and the drone follows the centre with its velocity as feed-forward.
 
 **Too spread** (the circle plus its margin wider than the footprint at z_max): cruise
 (:mod:`drone.strategies.cruise`).
@@ -58,7 +58,8 @@ from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
 from drone.strategies.coverage import K95, confidence, reach, region_radius
 from drone.strategies.cruise import Cruise
 from drone.strategies.estimates import BeliefMap, PointMap, WarmCircle
-from drone.strategies.fixes import deciding_sd, gated, range_checked, stand_ins
+from drone.strategies.fixes import deciding_sd, gated, range_checked
+from drone.strategies.following import radial_reach, stand_ins, walked_on
 from drone.strategies.pursuit_config import PursuitConfig
 from drone.strategies.steering import follow, goto, orbit
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
@@ -413,44 +414,17 @@ class PursuitStrategy(Strategy):
         return held
 
     def _follow_reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
-        """Per target, how far from ``here`` the camera must reach to hold it while
-        following: every fitted target (trusted or not) at its distance plus
-        ``follow_sigmas`` standard deviations of its fit along the line from the drone
-        (a stand-in static fix's grown by the walk since the group walked on); a target
-        without a fit at its measured range (:func:`reach`)."""
-        rel = points - np.asarray(here)
-        distance = np.hypot(rel[:, 0], rel[:, 1])
-        u = rel / np.maximum(distance, 1e-9)[:, None]
-        radial = np.einsum("ki,kij,kj->k", u, snap.cov, u)
-        lam = (region_radius(snap.cov) / K95) ** 2
-        var = np.where(distance > 1e-6, radial, lam)
-        var = var + self._walked(snap)[1]
-        fitted = np.isfinite(var) & np.isfinite(distance)
-        fit_reach = distance + self.params.follow_sigmas * np.sqrt(np.maximum(var, 0.0))
-        return np.where(fitted, fit_reach, self._reach(snap, points, here))
+        """Per target, the camera's reach from ``here`` while following
+        (:func:`radial_reach`; without a fit, at its measured range: :func:`reach`)."""
+        extra = self._walked(snap)[1]
+        fit_reach = radial_reach(points, snap.cov, here, self.params.follow_sigmas, extra)
+        return np.where(np.isfinite(fit_reach), fit_reach, self._reach(snap, points, here))
 
     def _walked(self, snap: Snapshot) -> tuple[np.ndarray, np.ndarray]:
-        """Per row, how far a static fix standing in for a target that walks on has
-        moved since the group walked on, and the variance that adds (zero for the
-        others): the group's velocity (the median of its trusted moving fits) and the
-        scatter of their velocities (at least ``walk_floor_mps``; the walk model's prior
-        while none is trusted), times the time since."""
-        stale = stand_ins(snap)
-        k = len(stale)
-        if not stale.any():
-            return np.zeros((k, 2)), np.zeros(k)
+        """:func:`walked_on` since the group's state last changed."""
         age = max(snap.t_s - (self._start_s if self._start_s is not None else snap.t_s), 0.0)
-        movers = snap.trusted & ~stale
-        if movers.any():
-            v = snap.velocities[movers]
-            centre = np.median(v, axis=0)
-            scatter2 = float(np.mean(np.sum((v - centre) ** 2, axis=1))) / 2.0
-            scatter2 = max(scatter2, self.params.walk_floor_mps**2)
-        else:
-            centre = np.zeros(2)
-            scatter2 = self._tracker.config.motion.speed_prior_mps**2
-        shift = np.where(stale[:, None], centre * age, 0.0)
-        return shift, np.where(stale, scatter2 * age * age, 0.0)
+        prior = self._tracker.config.motion.speed_prior_mps
+        return walked_on(snap, age, self.params.walk_floor_mps, prior)
 
     def _center_velocity(self, snap: Snapshot, points: np.ndarray, center: Point) -> Point:
         """Velocity of the Welzl centre: the centre of the estimates one second on."""
