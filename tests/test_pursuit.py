@@ -11,13 +11,17 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from drone.core import Decision, DroneCore, Mode
+from drone.ranging import Range
 from drone.strategies import make_strategy
+from drone.strategies.base import StrategyConfig, View
 from drone.strategies.estimates import WarmCircle
+from drone.strategies.fixes import gated
 from drone.strategies.pursuit import PursuitConfig, PursuitStrategy
+from drone.tracking import Snapshot
 from drone.vehicle import Pose, Unicycle
-from groundstation.experiments.runs import lower_bound_s
+from groundstation.experiments.runs import CaseTask, case_scenario, lower_bound_s
 from groundstation.simulate import simulate
-from shared.geometry import smallest_enclosing_circle
+from shared.geometry import Point, smallest_enclosing_circle
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
 
@@ -153,6 +157,70 @@ def test_moving_group_under_two_db_stays_close_and_never_flies_off() -> None:
     assert all(d <= r + 3.0 for d, r in cores[0].goals)
 
 
+def test_a_moving_group_under_two_db_is_kept_in_view() -> None:
+    # The Fig. 7 group at 2 dB: every fit (trusted or not) is held with its spread along
+    # the line from the drone. Holding the navigation altitude while any fit is untrusted
+    # (the margin over a mirror basin comes and goes as the drone follows a straight
+    # track) keeps every target in view 35 % of the time for this seed.
+    scenario = case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, 1))
+    run = simulate(scenario, to_end=True)
+    share, ratio = run.result.in_view_share, run.result.footprint_ratio_mean
+    assert share is not None and share >= 0.97
+    assert ratio is not None and ratio <= 1.2
+
+
+def snapshot_of(
+    positions: list[Point],
+    trusted: list[bool],
+    sd: float = 0.3,
+    velocities: list[Point] | None = None,
+    t_s: float = 0.0,
+) -> Snapshot:
+    k = len(positions)
+    pos = np.array(positions, dtype=np.float64)
+    vel = np.full((k, 2), 0.1) if velocities is None else np.array(velocities, dtype=np.float64)
+    cov = np.repeat((sd * sd * np.eye(2))[None], k, axis=0)
+    nan = np.full((k, 2), np.nan)
+    ranges = np.hypot(pos[:, 0], pos[:, 1])
+    return Snapshot(t_s, tuple(f"b{i}" for i in range(k)), pos, vel,
+                    np.full(k, sd * math.sqrt(2.0)), np.array(trusted), np.array(trusted),
+                    nan, ranges, cov, nan)  # fmt: skip
+
+
+def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
+    # At altitude the filtered 2D range is wide (√(D² − z²) of a noisy D): moving a good
+    # fix out to it sends the circle and the camera up (fig7, 2 dB, seed 4: to 27 m).
+    strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
+    snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, False])
+    far = Range(18.0, 0.0, 0.01)
+    view = View(0.0, Pose(0.0, 0.0, 20.0, 0.0), [("b0", far), ("b1", far)], strategy.make_tracker())
+    points = gated(snap, view, PursuitConfig().gate_sigmas, snap.trusted)
+    np.testing.assert_allclose(points[0], (6.0, 0.0))  # trusted: as it is
+    np.testing.assert_allclose(points[1], (0.0, 18.0))  # untrusted: at its range
+
+
+def test_an_untrusted_moving_fix_is_held_in_view_by_its_spread() -> None:
+    strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
+    snap = snapshot_of([(6.0, 0.0), (0.0, 8.0)], [True, False], sd=0.5)
+    reach = strategy._follow_reach(snap, snap.positions, (0.0, 0.0))
+    k = PursuitConfig().follow_sigmas
+    np.testing.assert_allclose(reach, [6.0 + k * 0.5, 8.0 + k * 0.5])
+
+
+def test_a_static_fix_standing_in_for_a_target_that_walks_on_moves_with_the_group() -> None:
+    # After the group walks on, the tracker's old static fit stands in for a target the
+    # new moving fit has not placed yet: it is carried at the group's velocity, and its
+    # spread grows with the time since (fed to the camera).
+    strategy = PursuitStrategy(StrategyConfig.from_scenario(mobile(1)))
+    strategy._start_s = 0.0
+    snap = snapshot_of([(6.0, 0.0), (0.0, 6.0)], [True, True], velocities=[(0.1, 0.0), (0.0, 0.0)],
+                       t_s=10.0)  # fmt: skip
+    shift, var = strategy._walked(snap)
+    np.testing.assert_allclose(shift, [(0.0, 0.0), (1.0, 0.0)])
+    floor = PursuitConfig().walk_floor_mps
+    np.testing.assert_allclose(var, [0.0, (floor * 10.0) ** 2])
+
+
 # -- cruising --------------------------------------------------------------------------
 
 SPREAD = [(-40.0, 0.0), (40.0, 0.0), (0.0, 15.0), (5.0, -20.0)]
@@ -245,9 +313,9 @@ def test_cruising_ends_and_the_drone_descends_when_the_group_fits_again() -> Non
     strategy = make_strategy("pursuit", sc)
     assert isinstance(strategy, PursuitStrategy)
     cover = strategy.config.max_footprint_m
-    assert strategy._too_spread(1.01 * cover, 0.0)
-    assert strategy._too_spread(0.95 * cover, 0.0)  # hysteresis
-    assert not strategy._too_spread(0.85 * cover, 0.0)
+    assert strategy._cruise.too_spread(1.01 * cover, 0.0)
+    assert strategy._cruise.too_spread(0.95 * cover, 0.0)  # hysteresis
+    assert not strategy._cruise.too_spread(0.85 * cover, 0.0)
 
 
 # -- the warm-started circle -----------------------------------------------------------
