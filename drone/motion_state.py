@@ -221,8 +221,14 @@ class MotionDetector:
         if len(r.made) < len(r.windows):
             return False
         self._round = None
-        tested, held, made = r.tested, r.held, r.made
-        tests = [x for x in made if x is not None]
+        return self._decide(t_s, r.tested, r.held, [x for x in r.made if x is not None])
+
+    def _decide(
+        self, t_s: float, tested: np.ndarray, held: np.ndarray, tests: list[WindowTest]
+    ) -> bool:
+        """The round's verdict from its window tests: the beacons' votes, then the group's
+        state (changed only after ``confirm`` rounds that agree); True when it changed."""
+        cfg = self.config
         if not tests:
             return False
         self.tests += 1
