@@ -229,6 +229,8 @@ prefix, ``…/alive/beacon/b01/rssi`` — until the session settles; it drops an
 SETTLE_AFTER_CUT_S = 3.0
 """Wait this long after the backhaul returns before the intruder starts, so that the
 recording would show whatever of it got through."""
+GOAL_SETTLE_S = 3.0
+"""Wall seconds the secure relay mission flies on after the goal before it is stopped."""
 
 
 def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_intruders(
@@ -322,6 +324,11 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     assert report["rogue_connected"] is False, "a certificate of another CA got in"
     assert report["replies"] == 0, "the drone answered a beacon's command"
     assert report["heard_truth"] > 0, "control: the intruder's session did not work at all"
+    # The recorder may be opening its session anew when the goal comes (its supervisor
+    # reopens after 10 s without a router or peer, then asks the caches for what it
+    # missed): stopped at once, it had not yet taken in the goal's states in 1 of 3
+    # full-suite runs. The hovering drone keeps publishing them meanwhile.
+    time.sleep(GOAL_SETTLE_S)
     n.stop_all(last=recorder)
     assert recorder.returncode == 0, n.log("recorder")
 
