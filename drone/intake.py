@@ -159,7 +159,7 @@ class RssiIntake:
         if not self.fits(len(raw.payload)):
             return
         cost = _cost(raw)
-        queued = self._pushed_bytes - self._taken_bytes
+        queued = self.queued_bytes
         if queued + cost > INTAKE_BUDGET_BYTES:
             self.overflow += 1
             return

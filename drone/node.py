@@ -46,7 +46,7 @@ from drone.safety import fence_of, limit_command, limits_of
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 from drone.vehicles import LinkWatch, SimulatedVehicle, Vehicle
 from shared.cached import CachedPublisher, full_depth
-from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, percentile
+from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, percentile_us
 from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.keys import (
@@ -91,11 +91,6 @@ CACHE_BUDGET_BYTES = 32 << 20
 (≈ 0.1 KB) keeps its full ``CACHE_WALL_S`` at any time scale up to 40; an estimate grows
 by ≈ 193 bytes per member beacon, so the cache keeps the full 60 s at time scale 10 up
 to about 20 beacons, 5 s with 200 and 0.6 s with 2 000 (``max_beacons``)."""
-
-
-def _percentile_us(values: list[int], q: float) -> float | None:
-    ns = percentile(values, q)
-    return None if ns is None else round(ns / 1000, 1)
 
 
 class DroneNode:
@@ -404,10 +399,10 @@ class DroneNode:
             "beacons": len(self.intake.members),
             "beacons_admitted": self.intake.admitted,
             "beacons_refused": self.intake.refused,
-            "delay_p50_us": _percentile_us(stats.delays_ns, 50),
-            "delay_p99_us": _percentile_us(stats.delays_ns, 99),
-            "age_p50_us": _percentile_us(stats.age_ns, 50),
-            "age_p99_us": _percentile_us(stats.age_ns, 99),
+            "delay_p50_us": percentile_us(stats.delays_ns, 50),
+            "delay_p99_us": percentile_us(stats.delays_ns, 99),
+            "age_p50_us": percentile_us(stats.age_ns, 50),
+            "age_p99_us": percentile_us(stats.age_ns, 99),
             "loop": None if self.loop is None else self.loop.stats.summary(),
             "cache_depth": {k: p.depth for k, p in self._pubs.items()},
             "cache_resized": sum(p.resized for p in self._pubs.values()),
