@@ -133,16 +133,18 @@ class DroneCore:
         altitude_tol_m: float = ALTITUDE_TOL_M,
         cover_margin_m: float = 0.0,
         position_tol_m: float = 0.0,
+        position_sd_m: float = 0.0,
     ) -> None:
         """``altitude_tol_m``: how close to a goal altitude counts as there (a real
         vehicle's altitude never settles to the micrometre of the unicycle's);
         ``cover_margin_m``: climbed above the strategy's final altitude (a real vehicle's
         position error, which the footprint must absorb); ``position_tol_m``: how close
         to a goal position counts as there, for the strategy (a real vehicle's
-        position-hold error; 0: the strategy's own tolerance alone)."""
+        position-hold error; 0: the strategy's own tolerance alone); ``position_sd_m``:
+        the error of the vehicle's reported position (0: exact)."""
         key = "strategy" if strategy is not None else "[drone] strategy"
         name = strategy or scenario.drone.strategy
-        self._strategy = make_strategy(name, scenario, key, position_tol_m)
+        self._strategy = make_strategy(name, scenario, key, position_tol_m, position_sd_m)
         self.strategy_name = self._strategy.name
         self._drone = scenario.drone
         self._dt = scenario.mission.dt_s

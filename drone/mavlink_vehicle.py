@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import itertools
 import logging
+import threading
 import time
 from collections.abc import Callable
 from typing import Any
@@ -55,6 +56,10 @@ COVER_MARGIN_M = 0.1
 """Climbed above the coverage altitude: with a 90° camera it widens the footprint by
 0.1 m, beyond the EKF's horizontal error against SITL's truth (at most 0.042 m over a
 fig5 mission, 0.01-0.03 m typically)."""
+POSITION_SD_M = 0.05
+"""The EKF's horizontal position against SITL's truth while flying a fig5 mission: 0.018-
+0.026 m at the median, 0.028-0.054 m at the 90th percentile, mostly a lag of 34-58 ms
+along the track (four flights at time scales 5 and 10)."""
 TAKEOFF_TOLERANCE_M = 0.1
 HANDOVER_ABOVE_MIN_M = 0.5
 STREAMS_HZ = {
@@ -82,6 +87,7 @@ class MavlinkVehicle:
     altitude_tol_m = ALTITUDE_TOL_M
     position_tol_m = POSITION_TOL_M
     cover_margin_m = COVER_MARGIN_M
+    position_sd_m = POSITION_SD_M
     stalls = 0
     """The autopilot holds by itself after ``GUID_TIMEOUT`` without a setpoint."""
 
@@ -119,6 +125,12 @@ class MavlinkVehicle:
         """The altitude kept while the core's command does not climb."""
         self.mode_changes: list[tuple[str, int, int]] = []
         """(autopilot mode asked for, mission ns asked, mission ns acknowledged)"""
+        self._truth_lock = threading.Lock()
+        self._truth_sink: Callable[[int, Pose], None] | None = None
+        self._truth_every_ns = 0
+        self._truth_sent_ns: int | None = None
+        self.truth_failures = 0
+        """Truth samples the sink raised on (logged once)."""
 
     # -- before the mission --------------------------------------------------------------
     def prepare(self, timeout_s: float = 120.0) -> None:
@@ -247,8 +259,26 @@ class MavlinkVehicle:
                 logging.WARNING if msg.severity <= mavlink.MAV_SEVERITY_WARNING else logging.INFO
             )
             _log.log(level, f"autopilot says: {msg.text}")
+        elif kind == "SIMSTATE":
+            self._hand_truth(t_ns)
         if self._forward is not None:
             self._forward(msg, t_ns)
+
+    def _hand_truth(self, t_ns: int) -> None:
+        with self._truth_lock:
+            sink, sent = self._truth_sink, self._truth_sent_ns
+            if sink is None or (sent is not None and t_ns - sent < self._truth_every_ns):
+                return
+            truth = self.truth_at(t_ns)
+            if truth is None:
+                return
+            self._truth_sent_ns = t_ns
+            try:
+                sink(t_ns, truth)
+            except Exception as exc:  # the receiving thread must live on
+                if self.truth_failures == 0:
+                    _log.warning(f"true pose not handed on: {exc}")
+                self.truth_failures += 1
 
     # -- the vehicle interface -----------------------------------------------------------
     def pose_at(self, t_ns: int) -> Pose:
@@ -275,6 +305,16 @@ class MavlinkVehicle:
         s = sim[0]
         north, east, _ = ned_of_geodetic(self.home, Geodetic(s.lat / 1e7, s.lng / 1e7))
         return self.frame.pose_of_ned(north, east, position[0].z, s.yaw)
+
+    def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
+        """SITL's truth as each SIMSTATE comes in (stamped with its receipt): a simulated
+        radio that hears the drone where SITL has it, whether or not the control loop
+        keeps up (a loop stalled 2 s left the beacons' RSSI 2 s behind the drone). Once
+        this returns with None, the sink is not called again."""
+        with self._truth_lock:
+            self._truth_sink, self._truth_every_ns = sink, every_ns
+            self._truth_sent_ns = None
+        return True
 
     def limit(self, cmd: VehicleCommand) -> VehicleCommand:
         return self._limits.limit(cmd)

@@ -95,6 +95,7 @@ class _Round:
     held: np.ndarray
     windows: list[float]
     noise_db2: float
+    pose_var_m2: float
     made: list[WindowTest | None]
 
 
@@ -190,18 +191,22 @@ class MotionDetector:
         offsets: np.ndarray,
         trusted: np.ndarray,
         noise_db2: float,
+        pose_var_m2: float = 0.0,
     ) -> bool:
         """Test the slots (every ``every_s``) against the tracker's estimates of them
         (rows in the order of ``slots``; ``offsets`` NaN where not estimated; those
-        trusted within ``trust_hold_s``) with the ranging noise ``noise_db2`` (dB²); True
-        when the group's state changed."""
+        trusted within ``trust_hold_s``) with the ranging noise ``noise_db2`` (dB²) and
+        the variance ``pose_var_m2`` (m²) of the drone positions the readings are tagged
+        with; True when the group's state changed."""
         cfg = self.config
         self._trusted_t[slots[trusted]] = t_s
         if self._round is None:
             if t_s - self._test_t < cfg.every_s - 1e-9:
                 return False
             self._test_t = t_s
-            self._round = self._new_round(t_s, slots, positions, velocities, offsets, noise_db2)
+            self._round = self._new_round(
+                t_s, slots, positions, velocities, offsets, noise_db2, pose_var_m2
+            )
             if self._round is None:
                 return False
         # One window per control step: a round of tests spreads over as many steps.
@@ -216,6 +221,7 @@ class MotionDetector:
                     r.start,
                     r.held,
                     r.noise_db2,
+                    r.pose_var_m2,
                 )
             )
         if len(r.made) < len(r.windows):
@@ -261,6 +267,7 @@ class MotionDetector:
         velocities: np.ndarray,
         offsets: np.ndarray,
         noise_db2: float,
+        pose_var_m2: float,
     ) -> _Round | None:
         """The beacons to test and what to test them against (None: none to test)."""
         cfg = self.config
@@ -281,7 +288,7 @@ class MotionDetector:
         # to the other state.
         span = t_s - self.since_s
         windows = sorted({min(w, span) for w in cfg.windows_s})
-        return _Round(tested, start, held, windows, noise_db2, [])
+        return _Round(tested, start, held, windows, noise_db2, pose_var_m2, [])
 
     def _speeds_ok(self, x: WindowTest) -> np.ndarray:
         return np.hypot(x.velocity[:, 0], x.velocity[:, 1]) > self.config.min_speed_mps

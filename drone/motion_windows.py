@@ -79,10 +79,13 @@ class WindowTester:
         start: np.ndarray,
         held: np.ndarray,
         noise_db2: float,
+        pose_var_m2: float = 0.0,
     ) -> WindowTest | None:
         """The three fits of ``slots`` over the last ``window_s`` of their ``ring``
         (:meth:`MotionDetector._ring`) and their likelihood ratios (None: no beacon
-        has ``min_readings`` there)."""
+        has ``min_readings`` there). ``pose_var_m2``: the variance of the drone
+        positions the readings are tagged with, which adds (g·σ)² of reading noise at
+        the RSSI gradient g = 10ε / (ln 10 · d)."""
         cfg = self.config
         window = window_data(ring, t_s, window_s, cfg.min_readings)
         if window is None:
@@ -94,7 +97,15 @@ class WindowTester:
         prior = np.diag([ip, ip, iv, iv, 1.0 / cfg.offset_prior_db**2])
         centre = start.copy()
         centre[:, 2:5] = 0.0
-        floor = max(noise_db2, cfg.noise_floor_db**2)
+        x, y, z = data[1:4]
+        floor = np.full(len(w), max(noise_db2, cfg.noise_floor_db**2))
+        if pose_var_m2 > 0.0:
+            # A position error σ along the beacon's direction moves the reading's distance
+            # d by up to σ: (g σ)² of noise, g² = gain² / d² averaged over the window.
+            dx, dy = x - start[:, 0:1], y - start[:, 1:2]
+            inv_rho = w / np.maximum(dx * dx + dy * dy + z * z, 1e-6)
+            mean_inv = inv_rho.sum(axis=1) / np.maximum(n, 1.0)
+            floor = floor + self._gain**2 * pose_var_m2 * mean_inv
         # The walk: v free, and the noise level s² it leaves.
         theta, cost, a, s2, e = self._fit(data, start, prior, centre, floor, None)
         inflation = self._inflation(t, w, e)
@@ -185,17 +196,17 @@ class WindowTester:
         start: np.ndarray,
         prior: np.ndarray,
         centre: np.ndarray,
-        floor: float,
+        floor: np.ndarray,
         s2_fixed: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Gauss–Newton steps from ``start``: (θ, cost, normal matrix, s², residuals).
         The cost is the χ² of the data at s² plus the prior's quadratic term; s² is the
-        residual mean square (at least ``floor``) unless ``s2_fixed``."""
+        residual mean square (at least ``floor``, per beacon) unless ``s2_fixed``."""
         cfg = self.config
         tau, x, y, z, p, w = data
         n = w.sum(axis=1)
         theta = start.copy()
-        s2 = np.full(len(theta), floor) if s2_fixed is None else s2_fixed
+        s2 = floor.copy() if s2_fixed is None else s2_fixed
         a = np.zeros((len(theta), 5, 5))
         best = np.full(len(theta), np.inf)
         for step_no in range(cfg.steps + 1):

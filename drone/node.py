@@ -121,7 +121,12 @@ class DroneNode:
         )
         v = self.vehicle
         self.core = DroneCore(
-            scenario, strategy, v.altitude_tol_m, v.cover_margin_m, v.position_tol_m
+            scenario,
+            strategy,
+            v.altitude_tol_m,
+            v.cover_margin_m,
+            v.position_tol_m,
+            v.position_sd_m,
         )
         if autostart:
             self.core.command("start")
@@ -238,28 +243,37 @@ class DroneNode:
         # tick plans afresh from where it is.
         horizon_s = 2 * self.period_ns / NS_PER_S
         coalesce_after_ns = wall_period_ns / 2
+        streamed = self.publish_truth and self.vehicle.stream_truth(
+            lambda t_ns, pose: pub_truth.put(encode(_truth(self.ident, t_ns, pose))),
+            self.period_ns,
+        )
         stalls = 0
-        for tick in self.loop:
-            pose = self.vehicle.pose_at(tick.t_ns)
-            if self.vehicle.stalls != stalls:
-                self.dropped["tick/stall"] += self.vehicle.stalls - stalls
-                stalls = self.vehicle.stalls
-            truth = self.vehicle.truth_at(tick.t_ns) if self.publish_truth else None
-            if truth is not None:
-                pub_truth.put(encode(_truth(self.ident, tick.t_ns, truth)))
-            with self._core_lock:
-                self.link_watch.update(self.vehicle.link_ok(tick.t_ns), tick.t_ns, self.core)
-            self._take_liveliness(live)
-            self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > coalesce_after_ns)
-            with self._core_lock:
-                decision = self.core.step(tick.t_ns / NS_PER_S, pose)
-            wanted = self._unless_stale(tick.t_ns, decision.command)
-            safe = limit_command(wanted, pose, horizon_s, self.limits, self.fence)
-            flown = self.vehicle.limit(safe)
-            state, estimate = self._messages(tick.t_ns, pose, flown, decision)
-            pub_state.put(encode(state))
-            pub_estimate.put(encode(estimate))
-            self.vehicle.fly(tick.t_ns, flown, decision.mode)
+        try:
+            for tick in self.loop:
+                pose = self.vehicle.pose_at(tick.t_ns)
+                if self.vehicle.stalls != stalls:
+                    self.dropped["tick/stall"] += self.vehicle.stalls - stalls
+                    stalls = self.vehicle.stalls
+                if self.publish_truth and not streamed:
+                    truth = self.vehicle.truth_at(tick.t_ns)
+                    if truth is not None:
+                        pub_truth.put(encode(_truth(self.ident, tick.t_ns, truth)))
+                with self._core_lock:
+                    self.link_watch.update(self.vehicle.link_ok(tick.t_ns), tick.t_ns, self.core)
+                self._take_liveliness(live)
+                self._fold_rssi(tick.t_ns, coalesce=tick.late_ns > coalesce_after_ns)
+                with self._core_lock:
+                    decision = self.core.step(tick.t_ns / NS_PER_S, pose)
+                wanted = self._unless_stale(tick.t_ns, decision.command)
+                safe = limit_command(wanted, pose, horizon_s, self.limits, self.fence)
+                flown = self.vehicle.limit(safe)
+                state, estimate = self._messages(tick.t_ns, pose, flown, decision)
+                pub_state.put(encode(state))
+                pub_estimate.put(encode(estimate))
+                self.vehicle.fly(tick.t_ns, flown, decision.mode)
+        finally:
+            if streamed:
+                self.vehicle.stream_truth(None, 0)
 
     # -- inputs --------------------------------------------------------------------------
     def _take_rssi(self, handler: Any) -> None:

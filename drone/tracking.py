@@ -53,6 +53,9 @@ class TrackerConfig:
     """Decide from the readings whether the group moves (False: the declaration holds)."""
     handover_max_s: float = 30.0
     """The old fit stands in for the new one's missing fixes at most this long (s)."""
+    position_sd_m: float = 0.0
+    """The error of the drone's reported horizontal position (m), which the readings are
+    tagged with: reading noise to the motion detector."""
     trust_ratio: float = 0.3
     """A fix is trusted when its standard deviation is below this share of its 3D range."""
     static: StaticFitConfig = field(default_factory=StaticFitConfig)
@@ -82,6 +85,9 @@ class Snapshot:
     """(m, 2) a second place the data do not rule out (NaN: none)."""
     ranges: np.ndarray
     """(m,) the 2D range of each beacon (m), from its readings smoothed in dB."""
+    ranges3: np.ndarray
+    """(m,) the 3D range of each beacon (m), from the same readings (the 2D range is
+    √(D² − z²): within a few metres of overhead it is 0 for any D ≤ z, this one is not)."""
     cov: np.ndarray
     """(m, 2, 2) covariance of the position (inf where there is no estimate)."""
     offsets: np.ndarray
@@ -108,6 +114,7 @@ class Snapshot:
             self.placed[keep],
             self.rivals[keep],
             self.ranges[keep],
+            self.ranges3[keep],
             self.cov[keep],
             self.offsets[keep],
             self.version,
@@ -339,7 +346,8 @@ class GroupTracker:
             empty = np.zeros((0, 2))
             none = np.zeros(0, bool)
             return Snapshot(self._t, ids, empty, empty, np.zeros(0), none, none, empty,
-                            np.zeros(0), np.zeros((0, 2, 2)), empty, self._version)  # fmt: skip
+                            np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), empty,
+                            self._version)  # fmt: skip
         positions, velocities, cov, trusted, offsets, rivals, placed = self._fit_rows(
             self._moving if self._moving is not None else self._static, slots
         )
@@ -372,10 +380,13 @@ class GroupTracker:
             if self._static is not None:
                 noise = max(noise, sum(self._static.noise_var))
             offset = offsets[:, 0] if self._static is not None else np.zeros(len(ids))
-            if self._detector.update(self._t, slots, positions, velocities, offset, trusted, noise):
+            pose_var = self.config.position_sd_m**2
+            if self._detector.update(
+                self._t, slots, positions, velocities, offset, trusted, noise, pose_var
+            ):
                 self._switch(slots)
         return Snapshot(self._t, ids, positions, velocities, sd, trusted, placed, rivals,
-                        self._range[slots], cov, offsets, self._version,
+                        self._range[slots], self._range3[slots], cov, offsets, self._version,
                         self._detector.beacon_moving(slots))  # fmt: skip
 
     def _fit_rows(

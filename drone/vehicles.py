@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable
 from typing import Protocol
 
 from drone.core import ALTITUDE_TOL_M, DroneCore, Mode
@@ -40,6 +41,10 @@ class Vehicle(Protocol):
     position-hold error (drone.core hands it to the strategy)."""
     cover_margin_m: float
     """Climbed above the strategy's final altitude: the vehicle's position error."""
+    position_sd_m: float
+    """Standard deviation of the vehicle's reported horizontal position against the
+    place the radio heard it from (m): each reading is tagged with that position, so the
+    motion detector counts this error as reading noise."""
     stalls: int
     """Ticks after which the vehicle had held because the control loop stalled."""
 
@@ -49,6 +54,12 @@ class Vehicle(Protocol):
 
     def truth_at(self, t_ns: int) -> Pose | None:
         """The simulator's true pose, or None where there is no simulator."""
+        ...
+
+    def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
+        """Hand the simulator's true pose to ``sink`` as the simulator reports it, at most
+        once every ``every_ns`` of mission time, from the vehicle's own thread (None: no
+        more); False where the truth is only had by :meth:`truth_at`."""
         ...
 
     def limit(self, cmd: VehicleCommand) -> VehicleCommand:
@@ -73,6 +84,8 @@ class SimulatedVehicle:
     position_tol_m = 0.0
     """The unicycle flies exactly to a point: the strategy's own tolerance applies."""
     cover_margin_m = 0.0
+    position_sd_m = 0.0
+    """The unicycle's pose is exact."""
 
     def __init__(self, unicycle: Unicycle, checked_s: float = math.inf) -> None:
         """``checked_s``: a command is flown for at most this long (the span the safety
@@ -97,6 +110,9 @@ class SimulatedVehicle:
 
     def truth_at(self, t_ns: int) -> Pose | None:
         return self.pose_at(t_ns)
+
+    def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
+        return False  # the unicycle moves only when flown: its truth is the tick's pose
 
     def limit(self, cmd: VehicleCommand) -> VehicleCommand:
         return self.unicycle.limit(cmd)

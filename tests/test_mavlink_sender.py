@@ -36,10 +36,12 @@ class _Writer:
 
 
 class FakeAutopilot:
-    """Accepts one connection; heartbeats as system 1 every 0.1 s; keeps every
+    """Accepts one connection; heartbeats as system 1 every 0.1 s (with ``simulator``,
+    also a simulator's SIMSTATE and LOCAL_POSITION_NED every 0.02 s, at home); keeps every
     SET_POSITION_TARGET_LOCAL_NED it decodes."""
 
-    def __init__(self) -> None:
+    def __init__(self, simulator: bool = False) -> None:
+        self.simulator = simulator
         self.server = socket.create_server(("127.0.0.1", 0))
         self.port = self.server.getsockname()[1]
         self.setpoints: list[object] = []
@@ -62,13 +64,17 @@ class FakeAutopilot:
         mav = mavlink.MAVLink(_Writer(client), srcSystem=1, srcComponent=1)
         parser = mavlink.MAVLink(None)
         parser.robust_parsing = True
-        beat = 0.0
+        beat = told = 0.0
         while not self.stop.is_set():
             if time.monotonic() - beat > 0.1:
                 beat = time.monotonic()
                 mav.heartbeat_send(
                     mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0
                 )
+            if self.simulator and time.monotonic() - told > 0.02:
+                told = time.monotonic()
+                mav.local_position_ned_send(0, 0.0, 0.0, -5.0, 0.0, 0.0, 0.0)
+                mav.simstate_send(0, 0, 0, 0, 0, 0, 0, 0, 0, 350000000, 1490000000)
             try:
                 data = client.recv(65536)
             except TimeoutError:
@@ -200,6 +206,41 @@ def test_a_dead_sender_makes_the_vehicle_link_lost(
         assert vehicle.link.heard_ns is not None  # the autopilot is still heard
     finally:
         vehicle.close()
+
+
+def test_the_simulator_truth_is_handed_on_as_it_comes_without_a_control_loop(
+    tmp_path: Path,
+) -> None:
+    # Nobody asks for a pose: the truth comes from the receiving thread, at most once per
+    # period of mission time, and not once the sink is taken back.
+    from drone.frames import Geodetic
+    from drone.mavlink_vehicle import MavlinkVehicle
+    from shared.scenario import load_scenario
+
+    fake = FakeAutopilot(simulator=True)
+    text = (ROOT / "scenarios" / "fig5_sitl.toml").read_text()
+    path = tmp_path / "s.toml"
+    path.write_text(text.replace("tcp:127.0.0.1:5760", f"tcp:127.0.0.1:{fake.port}"))
+    clock = MissionClock.starting_in()
+    vehicle = MavlinkVehicle(load_scenario(path), clock)
+    got: list[tuple[int, tuple[float, float, float]]] = []
+    try:
+        vehicle.link.wait_heartbeat(10.0)
+        vehicle.link.start()
+        vehicle.home = Geodetic(35.0, 149.0)
+        period_ns = 100_000_000
+        assert vehicle.stream_truth(lambda t, pose: got.append((t, pose.xyz())), period_ns)
+        wait_for("10 truths", lambda: len(got) >= 10, timeout_s=20.0)
+        assert vehicle.stream_truth(None, 0)
+        taken = len(got)
+        time.sleep(0.3)
+        assert len(got) == taken
+        stamps = [t for t, _ in got]
+        assert min(b - a for a, b in zip(stamps, stamps[1:])) >= period_ns
+        assert all(abs(x) < 1e-6 and abs(y) < 1e-6 and z == 5.0 for _, (x, y, z) in got)
+    finally:
+        vehicle.close()
+        fake.close()
 
 
 _DRONE = """

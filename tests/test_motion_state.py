@@ -4,6 +4,7 @@ steering the mission (stop and go, a static group never treated as moving)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import pytest
@@ -20,6 +21,18 @@ Z = 5.0
 DT = 0.1
 
 
+def orbit(t: float) -> tuple[float, float]:
+    """A circle of 3 m round (5, 5) at 0.5 m/s."""
+    angle = 0.5 * t / 3.0
+    return 5.0 + 3.0 * math.cos(angle), 5.0 + 3.0 * math.sin(angle)
+
+
+def figure_eight(t: float) -> tuple[float, float]:
+    """A figure-eight round (5, 5): the speed and direction change all the time."""
+    w = 0.5 / 3.0
+    return 5.0 + 3.0 * math.sin(w * t), 5.0 + 1.5 * math.sin(2.0 * w * t)
+
+
 def drive(
     detector: MotionDetector,
     velocities: np.ndarray,
@@ -30,27 +43,33 @@ def drive(
     start: np.ndarray | None = None,
     tell_velocity: bool = True,
     held: np.ndarray | None = None,
+    tag_lag_s: float = 0.0,
+    pose_var_m2: float = 0.0,
+    path: Callable[[float], tuple[float, float]] = orbit,
 ) -> tuple[list[float], np.ndarray]:
     """Readings of the targets (walking at ``velocities`` from ``start``) from a drone
-    orbiting (5, 5) at 3 m; the tracker's estimate handed to the detector is the truth
+    on ``path`` (orbiting (5, 5) at 3 m); the tracker's estimate handed to the detector is the truth
     (and, with ``tell_velocity``, the true velocity, or ``held``: a tracker that still
-    holds a walk). The times the state changed, and where the targets ended."""
+    holds a walk). ``tag_lag_s``: the readings are tagged with where the drone was that
+    long before (an autopilot's pose lags its flight), and the detector is told the
+    tagged positions' variance ``pose_var_m2``. The times the state changed, and where
+    the targets ended."""
     rng = np.random.default_rng(seed)
     where = (TARGETS if start is None else start).copy()
     slots = np.arange(len(where))
     changes = []
     for i in range(round(seconds / DT)):
         t = t0 + i * DT
-        angle = 0.5 * t / 3.0
-        x, y = 5.0 + 3.0 * math.cos(angle), 5.0 + 3.0 * math.sin(angle)
+        x, y = path(t)
         where = where + velocities * DT
         d2 = ((where - (x, y)) ** 2).sum(axis=1) + Z * Z
         rssi = MODEL.mean_rssi(d2) + rng.normal(0.0, sigma_db, len(d2))
+        tag_x, tag_y = path(t - tag_lag_s)
         values = np.column_stack(
             [
                 np.full(len(d2), t),
-                np.full(len(d2), x),
-                np.full(len(d2), y),
+                np.full(len(d2), tag_x),
+                np.full(len(d2), tag_y),
                 np.full(len(d2), Z),
                 rssi,
             ]
@@ -61,7 +80,7 @@ def drive(
             told = held
         offsets = np.zeros(len(where))
         trusted = np.ones(len(where), dtype=bool)
-        if detector.update(t, slots, where, told, offsets, trusted, sigma_db**2):
+        if detector.update(t, slots, where, told, offsets, trusted, sigma_db**2, pose_var_m2):
             changes.append(t)
     return changes, where
 
@@ -73,6 +92,33 @@ def test_a_static_group_under_two_db_is_never_called_moving(seed: int) -> None:
     assert changes == []
     assert detector.tests > 60  # it did test, every second
     assert not detector.beacon_moving(np.arange(4)).any()
+
+
+@pytest.mark.parametrize("told_m", [0.0, 0.05])
+def test_a_noise_free_static_group_read_from_a_lagging_pose_is_still_only_when_told(
+    told_m: float,
+) -> None:
+    # Readings tagged with the drone's place 0.1 s before on a figure-eight (an
+    # autopilot's pose lags its flight; 0.034-0.058 s measured on SITL, more behind a
+    # slow link): a detector that takes the tags as exact sees the lag's error turn and
+    # change with the path and calls the static group walking; told the tags' 5 cm
+    # error, it keeps the group still.
+    detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=False)
+    still = np.zeros_like(TARGETS)
+    changes, _ = drive(
+        detector, still, 90.0, 0.0, 1, tag_lag_s=0.1, pose_var_m2=told_m**2, path=figure_eight
+    )
+    assert detector.tests > 60
+    assert (changes == []) == (told_m > 0.0)
+
+
+def test_a_noise_free_walk_is_found_through_a_5_cm_pose_error() -> None:
+    detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=False)
+    walk = np.tile([0.15, 0.05], (4, 1))
+    changes, _ = drive(
+        detector, walk, 30.0, 0.0, 1, tag_lag_s=0.1, pose_var_m2=0.05**2, path=figure_eight
+    )
+    assert changes and changes[0] < 15.0
 
 
 def test_a_group_that_starts_walking_is_found_moving_and_one_that_stops_standing() -> None:

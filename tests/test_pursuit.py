@@ -15,7 +15,7 @@ from drone.ranging import Range
 from drone.strategies import make_strategy
 from drone.strategies.base import StrategyConfig, View
 from drone.strategies.estimates import WarmCircle
-from drone.strategies.fixes import gated
+from drone.strategies.fixes import gated, range_checked
 from drone.strategies.pursuit import PursuitConfig, PursuitStrategy
 from drone.tracking import Snapshot
 from drone.vehicle import Pose, Unicycle
@@ -169,7 +169,7 @@ def snapshot_of(
     ranges = np.hypot(pos[:, 0], pos[:, 1])
     return Snapshot(t_s, tuple(f"b{i}" for i in range(k)), pos, vel,
                     np.full(k, sd * math.sqrt(2.0)), np.array(trusted), np.array(trusted),
-                    nan, ranges, cov, nan)  # fmt: skip
+                    nan, ranges, ranges, cov, nan)  # fmt: skip
 
 
 def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
@@ -182,6 +182,20 @@ def test_a_trusted_moving_fix_is_not_moved_to_its_filtered_range() -> None:
     points = gated(snap, view, PursuitConfig().gate_sigmas, snap.trusted)
     np.testing.assert_allclose(points[0], (6.0, 0.0))  # trusted: as it is
     np.testing.assert_allclose(points[1], (0.0, 18.0))  # untrusted: at its range
+
+
+def test_a_fix_near_overhead_is_checked_against_the_3d_range() -> None:
+    # The drone at 4.5 m, a target 1.3 m off (3D range 4.68 m): its smoothed reading
+    # says 4.45 m, so the 2D range √(D² − z²) is 0. The fix agrees with the 3D range and
+    # stays where it is; one 9 m off does not, and is put at the 2D range on its bearing.
+    snap = snapshot_of([(1.3, 0.0), (0.0, 9.0)], [True, True])
+    d3 = np.array([4.45, 4.45])
+    snap = Snapshot(snap.t_s, snap.ids, snap.positions, snap.velocities, snap.sd,
+                    snap.trusted, snap.placed, snap.rivals, np.zeros(2), d3, snap.cov,
+                    snap.offsets)  # fmt: skip
+    points = range_checked(snap, Pose(0.0, 0.0, 4.5, 0.0), log_sd=0.01)
+    np.testing.assert_allclose(points[0], (1.3, 0.0))
+    np.testing.assert_allclose(points[1], (0.0, 0.0), atol=1e-9)
 
 
 def test_an_untrusted_moving_fix_is_held_in_view_by_its_spread() -> None:

@@ -28,14 +28,19 @@ class UnknownStrategyError(ScenarioError):
 
 
 def make_strategy(
-    name: str, scenario: Scenario, key: str = "[drone] strategy", position_tol_m: float = 0.0
+    name: str,
+    scenario: Scenario,
+    key: str = "[drone] strategy",
+    position_tol_m: float = 0.0,
+    position_sd_m: float = 0.0,
 ) -> Strategy:
     """The strategy ``name`` for ``scenario``; ``key`` says where the name came from;
-    ``position_tol_m``: the vehicle's position-hold error (StrategyConfig)."""
+    ``position_tol_m``, ``position_sd_m``: the vehicle's position-hold error and the
+    error of its reported position (StrategyConfig)."""
     cls = STRATEGIES.get(name)
     if cls is None:
         raise UnknownStrategyError(scenario.source, key, name)
-    return cls(StrategyConfig.from_scenario(scenario, position_tol_m))
+    return cls(StrategyConfig.from_scenario(scenario, position_tol_m, position_sd_m))
 
 
 __all__ = ["STRATEGIES", "Strategy", "StrategyConfig", "UnknownStrategyError", "make_strategy"]

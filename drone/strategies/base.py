@@ -43,9 +43,13 @@ class StrategyConfig:
     position_tol_m: float = 0.0
     """The vehicle's horizontal position-hold error (m): a goal position within it counts
     as reached (0: the unicycle, which flies exactly to a point)."""
+    position_sd_m: float = 0.0
+    """The error of the vehicle's reported horizontal position (m; 0: the unicycle)."""
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, position_tol_m: float = 0.0) -> StrategyConfig:
+    def from_scenario(
+        cls, scenario: Scenario, position_tol_m: float = 0.0, position_sd_m: float = 0.0
+    ) -> StrategyConfig:
         return cls(
             drone=scenario.drone,
             navigation=scenario.navigation,
@@ -53,6 +57,7 @@ class StrategyConfig:
             dt_s=scenario.mission.dt_s,
             mobile=declared_mobile(scenario),
             position_tol_m=position_tol_m,
+            position_sd_m=position_sd_m,
         )
 
     @property

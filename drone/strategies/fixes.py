@@ -14,18 +14,22 @@ from drone.vehicle import Pose
 
 
 def range_checked(snap: Snapshot, pose: Pose, log_sd: float) -> np.ndarray:
-    """Placed fixes no farther than their beacon's measured range allows (times
-    exp(2·``log_sd``), the readings' and offsets' spread, plus 1 m) as they are;
-    any other keeps its bearing and is put at the measured range (the range is
-    known far better than the bearing early on, and a wild fit must not send the
-    drone off). NaN rows for beacons without a fix."""
+    """Placed fixes no farther from the drone in 3D than their beacon's measured range
+    allows (times exp(2·``log_sd``), the readings' and offsets' spread, plus 1 m) as
+    they are; any other keeps its bearing and is put at the measured 2D range (the
+    range is known far better than the bearing early on, and a wild fit must not send
+    the drone off). The test is on the 3D distance, which is what a reading measures:
+    near overhead the 2D range √(D² − z²) is 0 for any D ≤ z, and a 2D test would pull
+    a good fix 1.3 m off under the drone at 4.5 m onto the drone's own position. NaN
+    rows for beacons without a fix."""
     pos = snap.positions
     here = np.array(pose.xy())
     rel = pos - here
     norm = np.hypot(rel[:, 0], rel[:, 1])
     ranges = np.nan_to_num(snap.ranges, nan=0.0)
+    ranges3 = np.nan_to_num(snap.ranges3, nan=0.0)
     factor = math.exp(2.0 * log_sd)
-    agree = norm <= ranges * factor + 1.0
+    agree = np.hypot(norm, pose.z) <= ranges3 * factor + 1.0
     scaled = here + rel * (ranges / np.maximum(norm, 1e-9))[:, None]
     return np.where((snap.placed & agree)[:, None], pos, scaled)
 

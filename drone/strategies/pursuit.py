@@ -78,7 +78,8 @@ class PursuitStrategy(Strategy):
         super().__init__(config)
         self.params = params or PursuitConfig()
         self._tracker = GroupTracker(
-            RadioModel.from_config(config.radio), TrackerConfig(mobile=config.mobile)
+            RadioModel.from_config(config.radio),
+            TrackerConfig(mobile=config.mobile, position_sd_m=config.position_sd_m),
         )
         self._circle = WarmCircle()
         self._ahead = WarmCircle()
