@@ -307,10 +307,11 @@ class MavlinkVehicle:
         return self.frame.pose_of_ned(north, east, position[0].z, s.yaw)
 
     def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
-        """SITL's truth as each SIMSTATE comes in (stamped with its receipt): a simulated
-        radio that hears the drone where SITL has it, whether or not the control loop
-        keeps up (a loop stalled 2 s left the beacons' RSSI 2 s behind the drone). Once
-        this returns with None, the sink is not called again."""
+        """SITL's truth as each SIMSTATE comes in (stamped with its receipt): the simulated
+        radio hears the drone where SITL has it, whether or not the control loop keeps up
+        (a truth published by the loop is as late as the loop: on 2 cores at speed-up 10
+        its ticks came up to 2.3 s apart). Once this returns with None, the sink is not
+        called again."""
         with self._truth_lock:
             self._truth_sink, self._truth_every_ns = sink, every_ns
             self._truth_sent_ns = None

@@ -3,6 +3,7 @@ server on loopback that sends ArduPilot heartbeats and decodes what it is sent."
 
 from __future__ import annotations
 
+import itertools
 import os
 import signal
 import socket
@@ -236,7 +237,7 @@ def test_the_simulator_truth_is_handed_on_as_it_comes_without_a_control_loop(
         time.sleep(0.3)
         assert len(got) == taken
         stamps = [t for t, _ in got]
-        assert min(b - a for a, b in zip(stamps, stamps[1:])) >= period_ns
+        assert min(b - a for a, b in itertools.pairwise(stamps)) >= period_ns
         assert all(abs(x) < 1e-6 and abs(y) < 1e-6 and z == 5.0 for _, (x, y, z) in got)
     finally:
         vehicle.close()
