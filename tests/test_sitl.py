@@ -46,8 +46,8 @@ def test_fig5_mission_on_sitl_ends_over_the_optimum_covering_every_target(
     result = json.loads(done.stdout)
     assert result["converged"] and result["covered"]
     # Over the optimum: within 0.09 m of the centre of a 4.29 m circle. The EKF's own
-    # position differs from SITL's truth by 0.01-0.04 m, so the ratio measured 1.002-1.011
-    # over seven runs (the target figure, <= 1.01, is python -m bench sitl's).
+    # position differs from SITL's truth by 0.01-0.05 m, so the ratio measured 1.007-1.013
+    # over six runs on 2 cores (the target figure, <= 1.01, is python -m bench sitl's).
     assert result["ratio"] <= 1.02
     (mcap,) = tmp_path.glob("*.mcap")
     schemas: dict[str, str] = {}
