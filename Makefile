@@ -41,8 +41,12 @@ lint: $(STAMP)
 	$(PY) -m ruff format --check .
 	$(PY) -m mypy
 
+# The pure tests (computation alone) on every core, a file per worker; then the tests of
+# the running system (processes, Zenoh, SITL, deadline loops) one at a time, each with
+# the machine to itself as a mission would have it.
 unit: $(STAMP) $(JS_STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -m pure -n auto --dist loadfile
+	$(PY) -m pytest -q -m "not pure"
 
 test: lint unit
 

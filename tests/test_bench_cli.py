@@ -10,6 +10,8 @@ import pytest
 
 from bench.__main__ import main
 
+pytestmark = pytest.mark.pure
+
 
 def test_options_need_exactly_one_benchmark(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["channel", "welzl", "--seeds", "2"]) == 2

@@ -17,6 +17,8 @@ from shared.errors import ScenarioError
 from shared.radio import RadioModel
 from shared.scenario import RADIO_PRESETS, RadioConfig, parse_scenario
 
+pytestmark = pytest.mark.pure
+
 FIELD = replace(RadioConfig(), preset="field", **RADIO_PRESETS["field"])
 
 

@@ -21,6 +21,8 @@ from groundstation.experiments.channel_runs import (
     run_channel,
 )
 
+pytestmark = pytest.mark.pure
+
 
 def _circle(n: int, radius: float = 4.0, z: float = 5.0) -> np.ndarray:
     a = np.linspace(0.0, 2.0 * math.pi, n, endpoint=False)

@@ -13,6 +13,8 @@ from drone.vehicle import Pose, Unicycle, VehicleCommand
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
 
+pytestmark = pytest.mark.pure
+
 TARGETS = [(-3.0, 0.0), (3.0, 0.0), (0.0, 1.0)]
 
 

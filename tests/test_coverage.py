@@ -16,6 +16,8 @@ from shared.result import ResultError, mission_result
 from shared.scenario import load_scenario
 from tests.synthetic import MISSION, NS, straight, write_mission
 
+pytestmark = pytest.mark.pure
+
 FOV = math.pi / 2  # footprint radius = z
 TARGETS = np.array([(-1.0, 0.0), (1.0, 0.0)])  # Welzl radius 1 around the origin
 

@@ -9,6 +9,8 @@ import pytest
 
 from drone.strategies.coverage import K95, confidence, reach, region_radius
 
+pytestmark = pytest.mark.pure
+
 
 def test_the_region_is_the_95_percent_ellipse_and_reaches_past_the_estimate() -> None:
     cov = np.array([[[4.0, 0.0], [0.0, 1.0]]])  # σ 2 m along x, 1 m along y

@@ -6,6 +6,8 @@ import pytest
 
 from shared.drops import MAX_KINDS_LOGGED, DropLog
 
+pytestmark = pytest.mark.pure
+
 
 def test_counts_every_drop_and_logs_each_kind_once(caplog: pytest.LogCaptureFixture) -> None:
     drops = DropLog(logging.getLogger("rangecover.test"))

@@ -29,6 +29,8 @@ from shared.stats import percentile
 from tests.mission_harness import run_module
 from tests.test_plots import assert_png_with_content
 
+pytestmark = pytest.mark.pure
+
 SECTION_TITLES = {
     "table3": "Table 3",
     "fig4": "Fig. 4",

@@ -18,6 +18,8 @@ from groundstation.simulate import simulate
 from shared.coverage import in_view
 from shared.scenario import Scenario, load_scenario
 
+pytestmark = pytest.mark.pure
+
 
 def field(seed: int, duration_s: float = 300.0) -> Scenario:
     sc = load_scenario("scenarios/fig5_field.toml", seed)

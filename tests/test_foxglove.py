@@ -20,6 +20,8 @@ from shared.geometry import smallest_enclosing_circle
 from shared.messages import DroneState, LogRecord, RssiSample, Truth, encode
 from tests.synthetic import write_mission
 
+pytestmark = pytest.mark.pure
+
 ROOT = Path(__file__).resolve().parent.parent
 SCHEMA_DIR = ROOT / "groundstation" / "recording" / "foxglove_schemas"
 LAYOUT = ROOT / "foxglove" / "rangecover-layout.json"

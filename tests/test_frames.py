@@ -19,6 +19,8 @@ from drone.frames import (
 )
 from drone.vehicle import Pose, Unicycle, VehicleCommand
 
+pytestmark = pytest.mark.pure
+
 FRAME = MissionFrame(2.0, -1.0)
 HOME = Geodetic(35.0, 149.0, 584.0)
 LIMITS = (1.0, 1.0)  # ū, w̄

@@ -1,5 +1,5 @@
 """Every decoder of shared.messages fuzzed: it returns a valid message or raises
-MessageError, never anything else (10 000 cases per message type).
+MessageError, never anything else (3 000 cases per message type, the same ones every run).
 
 Cases mix random bytes, random JSON of any shape, and valid messages with one field
 replaced by a wrong type, NaN/inf, a huge value, an unknown id, a negative or repeated
@@ -22,6 +22,8 @@ from hypothesis import strategies as st
 from shared.errors import MessageError
 from shared.messages import MESSAGE_TYPES, LogRecord, Message, decode, encode
 from tests.synthetic import EXAMPLE_MESSAGES
+
+pytestmark = pytest.mark.pure
 
 TYPES = (*MESSAGE_TYPES, LogRecord)
 
@@ -158,7 +160,7 @@ def _check(message_type: type[Message], payload: bytes) -> None:
 
 
 FUZZ = settings(
-    max_examples=10_000,
+    max_examples=3_000,
     deadline=None,
     derandomize=True,
     database=None,

@@ -22,6 +22,8 @@ from shared.geometry import (
     smallest_enclosing_circle,
 )
 
+pytestmark = pytest.mark.pure
+
 Pt = tuple[float, float]
 
 

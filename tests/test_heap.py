@@ -5,7 +5,11 @@ from __future__ import annotations
 
 import platform
 
+import pytest
+
 from drone.heap import bound_heap
+
+pytestmark = pytest.mark.pure
 
 
 def test_the_heap_is_bounded_where_glibc_runs_the_drone_and_left_alone_elsewhere() -> None:

@@ -7,6 +7,8 @@ from hypothesis import strategies as st
 from shared import keys
 from shared.errors import KeyNameError
 
+pytestmark = pytest.mark.pure
+
 
 def test_every_key_lives_under_the_mission_prefix() -> None:
     built = [

@@ -14,6 +14,8 @@ from beacon.line_source import LINE_REASONS, LineRssiFeed, LineRssiSource, Readi
 from beacon.rssi_source import RssiSource, RssiSourceError
 from shared.errors import RangecoverError
 
+pytestmark = pytest.mark.pure
+
 
 def test_every_line_is_one_reading_in_order() -> None:
     feed = LineRssiFeed(["b01", "b02"])

@@ -11,6 +11,8 @@ from drone.localization import Localizer, LocalizerConfig
 from drone.ranging import Range
 from drone.vehicle import Pose
 
+pytestmark = pytest.mark.pure
+
 TARGETS = {"a": (3.0, 7.0), "b": (-2.0, 4.0), "c": (8.0, -1.0)}
 
 

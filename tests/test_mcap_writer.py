@@ -15,6 +15,8 @@ from mcap.writer import CompressionType, Writer
 
 from groundstation.recording.mcap_writer import StreamingWriter
 
+pytestmark = pytest.mark.pure
+
 
 def write(writer: Any, n: int = 3000, channels: int = 7) -> None:
     writer.start(profile="", library="test")

@@ -23,6 +23,8 @@ from shared.messages import (
 )
 from tests.synthetic import EXAMPLE_MESSAGES
 
+pytestmark = pytest.mark.pure
+
 EXAMPLES = list(EXAMPLE_MESSAGES.values())
 
 

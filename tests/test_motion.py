@@ -13,6 +13,8 @@ from beacon.motion import ConstantVelocity, MotionError, Static, motion_for
 from shared.errors import RangecoverError
 from shared.scenario import BeaconSpec, load_scenario
 
+pytestmark = pytest.mark.pure
+
 ROOT = Path(__file__).resolve().parent.parent
 values = st.floats(-1e3, 1e3)
 times = st.floats(0.0, 1e4)

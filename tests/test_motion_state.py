@@ -15,6 +15,8 @@ from shared.coverage import group_walks, motion_figures
 from shared.radio import RadioModel
 from shared.scenario import parse_scenario
 
+pytestmark = pytest.mark.pure
+
 MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0, shadowing_sigma_db=2.0)
 TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
 Z = 5.0

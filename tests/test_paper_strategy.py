@@ -22,6 +22,8 @@ from drone.vehicle import Pose
 from shared.errors import RangecoverError
 from shared.scenario import Scenario, parse_scenario
 
+pytestmark = pytest.mark.pure
+
 Point = tuple[float, float]
 
 

@@ -12,6 +12,8 @@ from PIL import Image
 
 from groundstation.analysis import plots
 
+pytestmark = pytest.mark.pure
+
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 

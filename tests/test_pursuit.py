@@ -25,6 +25,8 @@ from shared.geometry import Point, smallest_enclosing_circle
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
 
+pytestmark = pytest.mark.pure
+
 
 def static(m: int, seed: int, sigma_db: float = 0.0, duration_s: float = 120.0) -> Scenario:
     return parse_scenario(

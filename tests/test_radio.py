@@ -13,6 +13,8 @@ from shared.errors import RangecoverError
 from shared.radio import MIN_DISTANCE_M, RSSI_MAX_DBM, RSSI_MIN_DBM, RadioError, RadioModel
 from shared.scenario import RadioConfig
 
+pytestmark = pytest.mark.pure
+
 distances = st.floats(MIN_DISTANCE_M, 1e5)
 powers = st.floats(-100.0, 0.0)
 exponents = st.floats(1.0, 6.0)

@@ -10,6 +10,8 @@ import pytest
 from drone.ranging import RangeBank, RangeFilterConfig
 from shared.radio import RadioModel
 
+pytestmark = pytest.mark.pure
+
 MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0)
 
 

@@ -14,6 +14,8 @@ from hypothesis import strategies as st
 from shared.errors import MessageError, RangecoverError
 from shared.result import MissionResult, ResultError, mission_result, parse_result, result_json
 
+pytestmark = pytest.mark.pure
+
 SQUARE = [(0.0, 0.0), (4.0, 0.0), (4.0, 4.0), (0.0, 4.0), (2.0, 1.0)]
 FOV = math.pi / 2  # footprint radius = z
 

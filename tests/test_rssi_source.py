@@ -11,6 +11,8 @@ from beacon.motion import ConstantVelocity, Static
 from beacon.rssi_source import SimulatedRssi
 from shared.radio import RadioModel
 
+pytestmark = pytest.mark.pure
+
 # --- SimulatedRssi -------------------------------------------------------------------
 
 

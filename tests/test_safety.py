@@ -30,6 +30,8 @@ from shared.errors import ScenarioError
 from shared.scenario import load_scenario
 from tests.mission_harness import SMALL_SCENARIO
 
+pytestmark = pytest.mark.pure
+
 PROPERTY = settings(max_examples=150, deadline=None, derandomize=True, database=None)
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True) | st.floats(-5.0, 5.0)

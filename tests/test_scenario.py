@@ -8,6 +8,8 @@ import pytest
 from shared.errors import ScenarioError
 from shared.scenario import load_scenario
 
+pytestmark = pytest.mark.pure
+
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = sorted((REPO / "scenarios").glob("*.toml"))
 

@@ -23,6 +23,8 @@ from shared.result import parse_result, result_json
 from shared.scenario import Scenario, load_scenario, parse_scenario
 from tests.mission_harness import run_module
 
+pytestmark = pytest.mark.pure
+
 REPO = Path(__file__).resolve().parent.parent
 FIG5 = REPO / "scenarios" / "fig5.toml"
 FIG7 = REPO / "scenarios" / "fig7.toml"

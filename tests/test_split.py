@@ -21,6 +21,8 @@ from groundstation.recording.sinks import (
 from groundstation.recording.split import SplittingSink, part_path
 from shared.messages import RssiSample, decode, encode
 
+pytestmark = pytest.mark.pure
+
 TOPICS = [f"rangecover/m/beacon/b{i}/rssi" for i in range(3)]
 NS = 1_000_000_000
 

@@ -6,6 +6,8 @@ import pytest
 
 from groundstation.recording.supervisor import SilenceWatch
 
+pytestmark = pytest.mark.pure
+
 
 def test_a_session_that_never_heard_anyone_is_never_reopened() -> None:
     watch = SilenceWatch(2.0, now_s=0.0)

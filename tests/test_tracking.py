@@ -11,6 +11,8 @@ from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
 from shared.radio import RadioModel
 
+pytestmark = pytest.mark.pure
+
 TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
 Z = 5.0
 

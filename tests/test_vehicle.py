@@ -10,6 +10,8 @@ from hypothesis import strategies as st
 
 from drone.vehicle import Pose, Unicycle, VehicleCommand, wrap_angle
 
+pytestmark = pytest.mark.pure
+
 LIMITS = {"v_max": 0.5, "u_max": 1.0, "w_max": 1.0, "z_min": 2.0, "z_max": 30.0}
 
 

@@ -14,6 +14,8 @@ from shared.vehicle_config import (
     vehicle_from_flag,
 )
 
+pytestmark = pytest.mark.pure
+
 BASE = {"targets": {"count": 3}}
 
 

@@ -22,6 +22,8 @@ from shared.messages import (
 )
 from shared.scenario import parse_scenario
 
+pytestmark = pytest.mark.pure
+
 SCENARIO = parse_scenario({"targets": {"count": 3}})
 
 
