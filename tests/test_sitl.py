@@ -1,5 +1,6 @@
 """Flights on ArduCopter SITL: ArduPilot's own flight code (EKF, GUIDED, failsafes,
-fences) with its simulated physics, at speed-up 10 (the mission's time scale).
+fences) with its simulated physics, at speed-up 10 (the mission's time scale); the
+whole fig5 mission, whose result depends on the drone's control loop keeping up, at 5.
 
 Skipped unless ``RANGECOVER_SITL`` names an ArduCopter SITL binary."""
 
@@ -20,6 +21,12 @@ from shared.messages import AUTOPILOT_MESSAGE_TYPES
 from tests.mission_harness import run_module, wait_for
 from tests.sitl_harness import MISSION, SCENARIO, TIME_SCALE, flight
 
+QUALITY_TIME_SCALE = 5.0
+"""The fig5 mission's speed-up: at 10, on 2 cores beside SITL, ten beacon processes and
+the recorder, the drone's loop made 89 of ~1 200 ticks in one run of the full suite (its
+work p99 0.41 s wall against 0.01 s per tick) and missed the goal; at 5 it overran
+20-43 of ~290 ticks in eight runs."""
+
 PATHS = sitl_paths()
 if PATHS is None:
     pytest.skip(HOW_TO_BUILD, allow_module_level=True)
@@ -35,7 +42,7 @@ def test_fig5_mission_on_sitl_ends_over_the_optimum_covering_every_target(
         "--vehicle",
         "sitl",
         "--time-scale",
-        f"{TIME_SCALE:g}",
+        f"{QUALITY_TIME_SCALE:g}",
         "--out",
         str(tmp_path),
         "--json",
@@ -46,8 +53,8 @@ def test_fig5_mission_on_sitl_ends_over_the_optimum_covering_every_target(
     result = json.loads(done.stdout)
     assert result["converged"] and result["covered"]
     # Over the optimum: within 0.09 m of the centre of a 4.29 m circle. The EKF's own
-    # position differs from SITL's truth by 0.01-0.05 m, so the ratio measured 1.007-1.013
-    # over six runs on 2 cores (the target figure, <= 1.01, is python -m bench sitl's).
+    # position differs from SITL's truth by 0.01-0.05 m, so the ratio measured 1.001-1.015
+    # over seven runs on 2 cores (the target figure, <= 1.01, is python -m bench sitl's).
     assert result["ratio"] <= 1.02
     (mcap,) = tmp_path.glob("*.mcap")
     schemas: dict[str, str] = {}
