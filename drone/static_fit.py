@@ -27,7 +27,9 @@ restricted likelihood of their segment residuals over a grid: the paper's i.i.d.
 comes out as σ_u² = 0 and every segment counts fully. When the field is found, σ_u² is
 at least the told σ² (the scenario's ``shadowing_sigma_db`` states the shadowing; the
 likelihood's value errs low because a fit absorbs part of a field). Until enough fits
-are trusted, the told σ is split between the two at the first grid length.
+are trusted, the told σ is split between the two at the first grid length (a radio told
+noise-free: all to the readings, which are then independent and the start's arc places
+every target).
 
 **The fit** is Levenberg–Marquardt every ``refit_s``; found, and re-checked every
 ``scan_s``, by a multi-start scan (a ring of starts round the drone at the measured
@@ -77,7 +79,10 @@ class StaticFit(SlotHistories):
         self.config = config
         told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
         self._told = told
-        self.noise_var = (0.5 * told + config.noise_floor_db**2, 0.5 * told)
+        # A radio told noise-free has no field to split the told σ into: its readings
+        # are independent from the first, and the start's arc places every target.
+        split = 0.5 * told if model.shadowing_sigma_db > config.noise_floor_db else 0.0
+        self.noise_var = (told - split + config.noise_floor_db**2, split)
         """(σ_ν², σ_u²): the per-reading and per-place noise variances (dB²) in use."""
         self.length_m = config.lengths[0]
         """The shadowing field's correlation length in use (m)."""

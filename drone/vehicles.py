@@ -84,12 +84,15 @@ class SimulatedVehicle:
     position_tol_m = 0.0
     """The unicycle flies exactly to a point: the strategy's own tolerance applies."""
     cover_margin_m = 0.0
-    position_sd_m = 0.0
-    """The unicycle's pose is exact."""
 
-    def __init__(self, unicycle: Unicycle, checked_s: float = math.inf) -> None:
+    def __init__(
+        self, unicycle: Unicycle, checked_s: float = math.inf, position_sd_m: float = 0.0
+    ) -> None:
         """``checked_s``: a command is flown for at most this long (the span the safety
-        limiter checked it over, drone.safety.fly_checked); past it the vehicle holds."""
+        limiter checked it over, drone.safety.fly_checked); past it the vehicle holds.
+        ``position_sd_m``: how far off the simulated radio may hear the drone (0: the
+        radio is computed from this very pose, as in one process)."""
+        self.position_sd_m = position_sd_m
         self.unicycle = unicycle
         self.checked_s = checked_s
         self.stalls = 0

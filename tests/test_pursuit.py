@@ -19,7 +19,7 @@ from drone.strategies.fixes import gated, range_checked
 from drone.strategies.pursuit import PursuitConfig, PursuitStrategy
 from drone.tracking import Snapshot
 from drone.vehicle import Pose, Unicycle
-from groundstation.experiments.runs import CaseTask, case_scenario
+from groundstation.experiments.runs import CaseTask, case_scenario, lower_bound_s
 from groundstation.simulate import simulate
 from shared.geometry import Point, smallest_enclosing_circle
 from shared.radio import RadioModel
@@ -75,6 +75,21 @@ def test_noise_free_small_group_converges_near_the_optimum(seed: int) -> None:
     # must hold the true group, not only the estimated circle.
     spare = run.result.footprint_radius_m - run.result.radius_m
     assert spare >= 0.5 * PursuitConfig().cover_floor_m
+
+
+@pytest.mark.parametrize(("m", "seed"), [(60, 2), (30, 2)])
+def test_noise_free_start_arc_places_every_target(m: int, seed: int) -> None:
+    # Noise-free, the start's arc places every target (exact ranges from three places):
+    # the drone flies straight to the optimum and stops within the lower bound, the
+    # straight path at v̄ after the turn. (Readings pooled per 2 m of path as one
+    # unknown-field value each wait for 2 m segments: 29 s, 1.75 × the bound, m = 60.)
+    scenario = static(m, seed, duration_s=60.0)
+    run = simulate(scenario)
+    d = scenario.drone
+    bound = lower_bound_s(d.start, d.heading_rad, run.result.optimal_center, d.v_max, d.u_max)
+    assert run.goal_reached and run.result.covered
+    assert run.stop_time_s is not None and run.stop_time_s <= bound
+    assert run.result.ratio is not None and run.result.ratio <= 1.001
 
 
 @pytest.mark.parametrize("seed", [1, 2])

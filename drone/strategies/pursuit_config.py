@@ -16,7 +16,7 @@ class PursuitConfig:
     """The orbit is never wider (an early circle of wild fixes is much too large)."""
     arrive_tol_m: float = 0.005
     """Distance to the centre at which the drone counts as arrived (m)…"""
-    arrive_share: float = 0.1
+    arrive_share: float = 0.05
     """…or this share of the centre's uncertainty, if larger."""
     cover_sigmas: float = 2.0
     """Margin of the final altitude: the circle's radius plus this many standard deviations…"""
