@@ -44,7 +44,7 @@ class StrategyConfig:
     """The vehicle's horizontal position-hold error (m): a goal position within it counts
     as reached (0: the unicycle, which flies exactly to a point)."""
     position_sd_m: float = 0.0
-    """The error of the vehicle's reported horizontal position (m; 0: the unicycle)."""
+    """The error of the vehicle's reported horizontal position (m; 0: exact)."""
 
     @classmethod
     def from_scenario(
