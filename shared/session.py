@@ -62,6 +62,15 @@ class SessionConfigError(RangecoverError):
         super().__init__(f"{where}: {reason}")
 
 
+class RouterUnreachable(SessionConfigError):
+    """A client's session did not open because none of its routers answered: the
+    configuration may be right and the link down (a cut backhaul)."""
+
+
+_UNREACHABLE = "Unable to connect to any of"
+"""How Zenoh's error begins when a client reaches none of its ``connect`` endpoints."""
+
+
 @dataclass(frozen=True)
 class ZenohOptions:
     """What a program needs to open its Zenoh session."""
@@ -186,7 +195,9 @@ def open_session(options: ZenohOptions) -> Iterator[zenoh.Session]:
     try:
         session = zenoh.open(config)
     except zenoh.ZError as exc:
-        raise SessionConfigError("zenoh", f"cannot open session: {zenoh_reason(exc)}") from None
+        reason = zenoh_reason(exc)
+        kind = RouterUnreachable if reason.startswith(_UNREACHABLE) else SessionConfigError
+        raise kind("zenoh", f"cannot open session: {reason}") from None
     try:
         yield session
     finally:

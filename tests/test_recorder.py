@@ -3,6 +3,9 @@ official MCAP reader."""
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -19,7 +22,7 @@ from shared.cached import CachedPublisher
 from shared.clock import MissionClock
 from shared.messages import DroneEstimate, DroneState, RssiSample, Truth, decode, encode
 from shared.session import ZenohOptions, free_loopback_port, loopback_endpoint, open_session
-from tests.mission_harness import wait_for
+from tests.mission_harness import ROOT, kill_group, wait_for
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -135,3 +138,44 @@ def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) ->
     got_states = [decode(DroneState, d).seq for t, d in rows if t == state_key]
     assert sorted(got_rssi) == list(range(100)), f"{100 - len(set(got_rssi))} RSSI missing"
     assert sorted(got_states) == list(range(100)), f"{100 - len(set(got_states))} missing"
+
+
+def test_a_recorder_started_while_its_router_is_unreachable_waits_and_records(
+    tmp_path: Path,
+) -> None:
+    """A client recorder restarted during a backhaul cut: none of its routers answers, so
+    it tries again (it neither exits nor writes a file meanwhile), and records once one
+    does."""
+    endpoint = loopback_endpoint(free_loopback_port())
+    out = tmp_path / "r.mcap"
+    log = open(tmp_path / "recorder.log", "wb")  # noqa: SIM115
+    process = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "record", "--mission", "m", "--out", str(out),
+         "--mode", "client", "--connect", endpoint],
+        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    log.close()
+    try:
+        time.sleep(2.0)
+        assert process.poll() is None, (tmp_path / "recorder.log").read_text()
+        assert not out.exists()
+        key = keys.beacon_rssi("m", "b1")
+        with open_session(ZenohOptions(mode="router", listen=(endpoint,))) as router:
+            watch = router.liveliness().declare_subscriber(
+                keys.all_alive("m"), zenoh.handlers.FifoChannel(64), history=True
+            )
+            wait_for("the recorder's token", watch.try_recv, 15)
+            for seq in range(20):
+                router.put(
+                    key, encode(RssiSample(beacon="b1", seq=seq, stamp_ns=seq, rssi_dbm=-60.0))
+                )
+            time.sleep(1.0)
+            process.send_signal(signal.SIGINT)
+            assert process.wait(15) == 0, (tmp_path / "recorder.log").read_text()
+            watch.undeclare()
+    finally:
+        kill_group(process)
+    assert "trying again" in (tmp_path / "recorder.log").read_text()
+    with open(out, "rb") as stream:
+        rows = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages()]
+    assert sorted(decode(RssiSample, d).seq for t, d in rows if t == key) == list(range(20))

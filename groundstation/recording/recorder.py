@@ -64,7 +64,7 @@ from shared.keys import (
 from shared.lifecycle import Workers, die_with_parent, stop_on_signals
 from shared.logbus import process_logging
 from shared.messages import Message, Truth, decode, encode
-from shared.session import SessionConfigError, ZenohOptions, open_session
+from shared.session import RouterUnreachable, SessionConfigError, ZenohOptions, open_session
 
 _log = logging.getLogger("rangecover.recorder")
 
@@ -308,8 +308,11 @@ def run_recorder(
     with stop_on_signals(stop):
         die_with_parent(parent_pid)
         # The first session before the file: a configuration that cannot work writes none.
-        session_cm = open_session(zenoh)
-        session: ZenohSession | None = session_cm.__enter__()
+        first = _first_session(zenoh, stop)
+        if first is None:
+            print("recorder: stopped before any router answered; nothing recorded", file=sys.stderr)
+            return 1
+        session_cm, session = first
         try:
             sink_cm = open_sink(
                 out, mission=mission, options=sink_options, camera_fov_rad=camera_fov
@@ -426,6 +429,24 @@ class _Sessions:
         if self.watch is not None:
             self.watch.reopened(time.monotonic())
         return self.recorder
+
+
+def _first_session(
+    zenoh: ZenohOptions, stop: threading.Event
+) -> tuple[contextlib.AbstractContextManager[ZenohSession], ZenohSession | None] | None:
+    """The first session; while a client reaches none of its routers (a recorder restarted
+    during a backhaul cut), tried again every ``REOPEN_RETRY_S`` until the stop (None)."""
+    waited = False
+    while True:
+        session_cm = open_session(zenoh)
+        try:
+            return session_cm, session_cm.__enter__()
+        except RouterUnreachable as exc:
+            if not waited:
+                _log.warning(f"{exc}; trying again every {REOPEN_RETRY_S} s")
+                waited = True
+        if stop.wait(REOPEN_RETRY_S):
+            return None
 
 
 def _close(session_cm: contextlib.AbstractContextManager[ZenohSession]) -> None:
