@@ -50,9 +50,9 @@ def drive(
     path: Callable[[float], tuple[float, float]] = orbit,
 ) -> tuple[list[float], np.ndarray]:
     """Readings of the targets (walking at ``velocities`` from ``start``) from a drone
-    on ``path`` (orbiting (5, 5) at 3 m); the tracker's estimate handed to the detector is the truth
-    (and, with ``tell_velocity``, the true velocity, or ``held``: a tracker that still
-    holds a walk). ``tag_lag_s``: the readings are tagged with where the drone was that
+    on ``path`` (orbiting (5, 5) at 3 m); the tracker's estimate handed to the detector is
+    the truth (and, with ``tell_velocity``, the true velocity, or ``held``: a tracker that
+    still holds a walk). ``tag_lag_s``: the readings are tagged with where the drone was that
     long before (an autopilot's pose lags its flight), and the detector is told the
     tagged positions' variance ``pose_var_m2``. The times the state changed, and where
     the targets ended."""
