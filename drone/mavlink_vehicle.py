@@ -130,7 +130,7 @@ class MavlinkVehicle:
         self._truth_every_ns = 0
         self._truth_sent_ns: int | None = None
         self.truth_failures = 0
-        """Truth samples the sink raised on (logged once)."""
+        """Truth samples the sink raised on (the first logged; the count on close)."""
 
     # -- before the mission --------------------------------------------------------------
     def prepare(self, timeout_s: float = 120.0) -> None:
@@ -377,6 +377,8 @@ class MavlinkVehicle:
             _log.info(f"setpoint gaps > {GAP_MS:g} ms: {listed}")
         for wanted, asked, acked in self.mode_changes:
             _log.info(f"mode {wanted}: acknowledged {(acked - asked) / 1e6:.0f} ms after asked")
+        if self.truth_failures:
+            _log.warning(f"true pose: {self.truth_failures} sample(s) not handed on")
 
 
 def setpoint_rate(stamps_ns: list[int]) -> tuple[float, float, int] | None:

@@ -97,9 +97,9 @@ class WindowTester:
         prior = np.diag([ip, ip, iv, iv, 1.0 / cfg.offset_prior_db**2])
         centre = start.copy()
         centre[:, 2:5] = 0.0
-        x, y, z = data[1:4]
         floor = np.full(len(w), max(noise_db2, cfg.noise_floor_db**2))
         if pose_var_m2 > 0.0:
+            x, y, z = data[1:4]
             # A position error σ along the beacon's direction moves the reading's distance
             # d by up to σ: (g σ)² of noise, g² = gain² / d² averaged over the window.
             dx, dy = x - start[:, 0:1], y - start[:, 1:2]
