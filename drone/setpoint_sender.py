@@ -31,6 +31,7 @@ alive, which the autopilot's GCS failsafe watches.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
 import errno
 import importlib
@@ -269,9 +270,7 @@ class _Out:
         self.fd = fd
         self.kind = kind
         self.destinations = destinations
-        self.sock: socket.socket | None = None
-        if kind != "file":
-            self.sock = socket.socket(fileno=fd)
+        self.sock: socket.socket | None = None if kind == "file" else socket.socket(fileno=fd)
 
     def write(self, buf: bytes) -> None:
         if self.sock is not None and self.kind == "datagram":
@@ -440,11 +439,9 @@ def main(argv: list[str] | None = None) -> int:
         "send_errors": stream.errors,
     }
     data = json.dumps(report).encode()
-    try:
+    with contextlib.suppress(OSError):  # the drone is gone: nobody to report to
         while data:
             data = data[os.write(args.report, data) :]
-    except OSError:  # the drone is gone: nobody to report to
-        return 0
     return 0
 
 
