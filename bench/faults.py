@@ -168,103 +168,158 @@ def _run(args: argparse.Namespace, folder: Path) -> None:
     n = Netns(folder, tag=f"bf{os.getpid() % 10000}", devices=DEVICES)
     n.open()
     try:
+        mission = _Mission(args, n, folder, scenario, ids)
+        memory: list[tuple[float, float]] = []
+        done = threading.Event()
+        watch = threading.Thread(
+            target=_watch_memory, args=(mission.drone.pid, memory, done), daemon=True
+        )
+        watch.start()
+        while mission.clock.now_ns() < 0:
+            time.sleep(0.05)
+        plan, end_s = _plan(args)
+        events = _inflict(mission, plan, end_s)
+        n.link("gs", up=True)
+        done.set()
+        mission.stop()
+        _report(args, n, mission.files, ids, memory, events, mission.clock, end_s)
+    finally:
+        n.close()
+
+
+class _Mission:
+    """The mission's processes in their namespaces, started in turn: the relay, the
+    recorder, the beacons (``per_process`` to a process), the drone; and the recording's
+    files, one for each recorder started."""
+
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        n: Netns,
+        folder: Path,
+        scenario: Path,
+        ids: Sequence[str],
+    ) -> None:
+        self.args = args
+        self.n = n
+        self.folder = folder
+        self.scenario = scenario
+        self.ids = ids
         endpoint = f"tcp/{n.addresses['drone']}:{PORT}"
-        relay = n.spawn("drone", "drone.relay", ["--listen", endpoint, *LOSSY_LINK], name="relay")
+        self.relay = n.spawn(
+            "drone", "drone.relay", ["--listen", endpoint, *LOSSY_LINK], name="relay"
+        )
         deadline = time.monotonic() + 15
         while " up" not in n.log("relay") and time.monotonic() < deadline:
             time.sleep(0.05)
-        if relay.poll() is not None:
+        if self.relay.poll() is not None:
             raise SystemExit(n.log("relay"))
-        client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
-        clock = MissionClock.starting_in(6.0, args.time_scale)
-        files = [folder / "rec-0.mcap"]
+        self.client = ["--mode", "client", "--connect", endpoint, *LOSSY_LINK, *CLIENT_RETRY]
+        self.clock = MissionClock.starting_in(6.0, args.time_scale)
+        self.files = [folder / "rec-0.mcap"]
+        self.rec = self._recorder(self.files[0])
+        self.common = ["--scenario", str(scenario), *self.clock.to_argv(), *self.client]
+        per = args.per_process
+        self.groups = [ids[i : i + per] for i in range(0, len(ids), per)]
+        self.beacons = [
+            n.spawn("bcn", "beacon", ["--ids", ",".join(g), *self.common], name=f"bcn{i}")
+            for i, g in enumerate(self.groups)
+        ]
+        self.drone = n.spawn("drone", "drone", [*self.common, "--autostart"], name="drone")
 
-        def recorder(path: Path) -> subprocess.Popen[bytes]:
-            return n.spawn(
-                "gs",
-                "groundstation",
-                [
-                    "record",
-                    *("--mission", MISSION, "--out", str(path), "--scenario", str(scenario)),
-                    *client,
-                    *clock.to_argv(),
-                    *("--reopen-after", args.reopen_after),
-                ],
-                name=path.stem,
+    def _recorder(self, path: Path) -> subprocess.Popen[bytes]:
+        return self.n.spawn(
+            "gs",
+            "groundstation",
+            [
+                "record",
+                *("--mission", MISSION, "--out", str(path), "--scenario", str(self.scenario)),
+                *self.client,
+                *self.clock.to_argv(),
+                *("--reopen-after", self.args.reopen_after),
+            ],
+            name=path.stem,
+        )
+
+    def inflict(self, what: str) -> None:
+        """One fault of the schedule (``_plan``), or its end."""
+        n, beacons = self.n, self.beacons
+        if what == "cut":
+            n.link("gs", up=False)
+        elif what == "up":
+            n.link("gs", up=True)
+        elif what == "stop-beacons":
+            beacons[0].send_signal(signal.SIGSTOP)
+        elif what == "cont-beacons":
+            beacons[0].send_signal(signal.SIGCONT)
+        elif what == "kill-recorder":
+            self.rec.send_signal(signal.SIGKILL)
+            self.rec.wait()
+            self.files.append(self.folder / f"rec-{len(self.files)}.mcap")
+            self.rec = self._recorder(self.files[-1])
+        elif what == "restart-beacons":
+            last = len(beacons) - 1
+            n.stop(beacons[last])
+            beacons[last] = n.spawn(
+                "bcn", "beacon", ["--ids", ",".join(self.groups[last]), *self.common], name="bcn-re"
             )
+        elif what == "flood":
+            flood = (n, self.ids, self.client, 3.0)
+            threading.Thread(target=_flood, args=flood, daemon=True).start()
 
-        rec = recorder(files[0])
-        common = ["--scenario", str(scenario), *clock.to_argv(), *client]
-        groups = [ids[i : i + args.per_process] for i in range(0, len(ids), args.per_process)]
-        beacons = [
-            n.spawn("bcn", "beacon", ["--ids", ",".join(g), *common], name=f"bcn{i}")
-            for i, g in enumerate(groups)
-        ]
-        drone = n.spawn("drone", "drone", [*common, "--autostart"], name="drone")
-        memory: list[tuple[float, float]] = []
-        done = threading.Event()
-
-        def watch_memory() -> None:
-            start = time.monotonic()
-            while not done.wait(MEMORY_EVERY_S if memory else 0.0):
-                memory.append((time.monotonic() - start, _rss_mb(drone.pid)))
-
-        threading.Thread(target=watch_memory, daemon=True).start()
-        while clock.now_ns() < 0:
-            time.sleep(0.05)
-        t0 = time.monotonic()
-
-        def at(s: float) -> None:
-            time.sleep(max(0.0, t0 + s - time.monotonic()))
-
-        events: list[tuple[float, str]] = []
-        plan: list[tuple[float, str]] = []
-        for k in range(args.cuts):
-            plan += [(5.0 + k * args.every_s, "cut"), (5.0 + k * args.every_s + args.cut_s, "up")]
-        end_s = 5.0 + max(args.cuts, 4) * args.every_s + 8.0
-        plan += [
-            (end_s * 0.2, "stop-beacons"),
-            (end_s * 0.2 + 3.0, "cont-beacons"),
-            (end_s * 0.45, "kill-recorder"),
-            (end_s * 0.6, "restart-beacons"),
-            (end_s * 0.75, "flood"),
-        ]
-        for when, what in sorted(plan):
-            at(when)
-            events.append((time.monotonic() - t0, what))
-            if what == "cut":
-                n.link("gs", up=False)
-            elif what == "up":
-                n.link("gs", up=True)
-            elif what == "stop-beacons":
-                beacons[0].send_signal(signal.SIGSTOP)
-            elif what == "cont-beacons":
-                beacons[0].send_signal(signal.SIGCONT)
-            elif what == "kill-recorder":
-                rec.send_signal(signal.SIGKILL)
-                rec.wait()
-                files.append(folder / f"rec-{len(files)}.mcap")
-                rec = recorder(files[-1])
-            elif what == "restart-beacons":
-                last = len(beacons) - 1
-                n.stop(beacons[last])
-                beacons[last] = n.spawn(
-                    "bcn", "beacon", ["--ids", ",".join(groups[last]), *common], name="bcn-re"
-                )
-            elif what == "flood":
-                threading.Thread(target=_flood, args=(n, ids, client, 3.0), daemon=True).start()
-        at(end_s)
-        n.link("gs", up=True)
-        done.set()
-        n.stop(drone)
+    def stop(self) -> None:
+        """The drone first, the recorder a second later (it records the drone's last
+        states), then the beacons and the relay."""
+        n = self.n
+        n.stop(self.drone)
         time.sleep(1.0)
-        n.stop(rec)
-        for p in beacons:
+        n.stop(self.rec)
+        for p in self.beacons:
             n.stop(p)
-        n.stop(relay)
-        _report(args, n, files, ids, memory, events, clock, end_s)
-    finally:
-        n.close()
+        n.stop(self.relay)
+
+
+def _watch_memory(pid: int, memory: list[tuple[float, float]], done: threading.Event) -> None:
+    """The resident memory of process ``pid`` into ``memory`` now, then every
+    ``MEMORY_EVERY_S`` until ``done``: (seconds since the first, MB)."""
+    start = time.monotonic()
+    while not done.wait(MEMORY_EVERY_S if memory else 0.0):
+        memory.append((time.monotonic() - start, _rss_mb(pid)))
+
+
+def _plan(args: argparse.Namespace) -> tuple[list[tuple[float, str]], float]:
+    """The faults (wall seconds after the mission's start, what), and the end."""
+    plan: list[tuple[float, str]] = []
+    for k in range(args.cuts):
+        plan += [(5.0 + k * args.every_s, "cut"), (5.0 + k * args.every_s + args.cut_s, "up")]
+    end_s = 5.0 + max(args.cuts, 4) * args.every_s + 8.0
+    plan += [
+        (end_s * 0.2, "stop-beacons"),
+        (end_s * 0.2 + 3.0, "cont-beacons"),
+        (end_s * 0.45, "kill-recorder"),
+        (end_s * 0.6, "restart-beacons"),
+        (end_s * 0.75, "flood"),
+    ]
+    return plan, end_s
+
+
+def _inflict(
+    mission: _Mission, plan: list[tuple[float, str]], end_s: float
+) -> list[tuple[float, str]]:
+    """Each fault of ``plan`` at its time from now, then wait till ``end_s``; the faults
+    as inflicted (wall seconds from now, what)."""
+    t0 = time.monotonic()
+
+    def at(s: float) -> None:
+        time.sleep(max(0.0, t0 + s - time.monotonic()))
+
+    events: list[tuple[float, str]] = []
+    for when, what in sorted(plan):
+        at(when)
+        events.append((time.monotonic() - t0, what))
+        mission.inflict(what)
+    at(end_s)
+    return events
 
 
 def _report(
