@@ -14,11 +14,7 @@ Inputs, none of them worked on in a Zenoh callback:
   a member; one that goes away makes the core forget that beacon at the next tick
   (within one ``dt_s``).
 - Commands on ``drone/<id>/cmd``: a queryable whose queries a command thread answers at
-  once (also before the mission epoch): ``start``, ``hold``, ``resume``, ``land``,
-  ``abort`` as a JSON :class:`~shared.messages.Command` payload, or as the selector
-  parameter (``…/cmd?hold`` or ``…/cmd?command=hold``). The reply is a
-  :class:`~shared.messages.CommandReply` with the resulting mode; a refused or unknown
-  command is an error reply (``reply_err``) whose CommandReply names the known ones.
+  once (also before the mission epoch), :class:`drone.command_server.CommandServer`.
 
 Outputs every tick (``dt_s`` of mission time, on a deadline loop): ``DroneState``,
 ``DroneEstimate`` and, in simulation, the true pose on ``truth/drone/<id>``. The drone
@@ -39,7 +35,8 @@ from typing import Any
 
 import zenoh
 
-from drone.core import COMMANDS, COORD_MAX_M, Decision, DroneCore, Mode
+from drone.command_server import CommandServer
+from drone.core import COORD_MAX_M, Decision, DroneCore, Mode
 from drone.intake import Raw, RssiIntake
 from drone.resume import resume_pose
 from drone.safety import fence_of, limit_command, limits_of
@@ -48,7 +45,6 @@ from drone.vehicles import LinkWatch, SimulatedVehicle, Vehicle
 from shared.cached import CachedPublisher, full_depth
 from shared.clock import NS_PER_S, DeadlineLoop, MissionClock, percentile_us
 from shared.drops import DropLog
-from shared.errors import MessageError
 from shared.keys import (
     alive,
     alive_of_key,
@@ -61,15 +57,7 @@ from shared.keys import (
     truth_drone,
 )
 from shared.lifecycle import Workers
-from shared.messages import (
-    Command,
-    CommandReply,
-    DroneEstimate,
-    DroneState,
-    Truth,
-    decode,
-    encode,
-)
+from shared.messages import DroneEstimate, DroneState, Truth, encode
 from shared.scenario import Scenario
 from shared.session import undeclared
 
@@ -161,9 +149,7 @@ class DroneNode:
         self.failure: str | None = None
         """Set by ``run`` when a worker thread died (the process must exit non-zero)."""
         self._pubs: dict[str, CachedPublisher] = {}
-        self._cmd_dropped: Counter[str] = Counter()
-        """Commands refused (``cmd/decode``, ``cmd/refused``, ``cmd/reply``); written by the
-        command thread under the core lock."""
+        self._commands = CommandServer(self.core, self._core_lock)
 
     def _cached_publisher(self, key: str) -> CachedPublisher:
         """A publisher that keeps its last ``CACHE_WALL_S`` of samples, at most
@@ -221,7 +207,7 @@ class DroneNode:
                 )
             )
             workers.start("drone-intake", self._take_rssi, rssi.handler)
-            workers.start("drone-cmd", self._serve_commands, cmd.handler)
+            workers.start("drone-cmd", self._commands.serve, cmd.handler)
             stack.enter_context(
                 undeclared(
                     session.liveliness().declare_token(alive(self.mission, "drone", self.ident))
@@ -342,41 +328,6 @@ class DroneNode:
         self.dropped["tick/stale"] += 1
         return VehicleCommand(0.0, 0.0, command.w)
 
-    # -- commands ------------------------------------------------------------------------
-    def _serve_commands(self, handler: Any) -> None:
-        while True:
-            try:
-                query = handler.recv()
-            except zenoh.ZError:
-                return
-            with query:
-                try:
-                    name, problem = _command_name(query)
-                except zenoh.ZError as exc:  # a selector Zenoh cannot parse
-                    name, problem = None, f"unreadable query: {exc}"
-                if name is None:
-                    with self._core_lock:
-                        mode = self.core.mode
-                        self._cmd_dropped["cmd/decode"] += 1
-                    known = ", ".join(COMMANDS)
-                    reply = CommandReply(
-                        ok=False, mode=str(mode), error=f"{problem}; known: {known}"
-                    )
-                else:
-                    with self._core_lock:
-                        ok, mode, error = self.core.command(name)
-                        if not ok:
-                            self._cmd_dropped["cmd/refused"] += 1
-                    reply = CommandReply(ok=ok, mode=str(mode), error=error)
-                try:
-                    if reply.ok:
-                        query.reply(query.key_expr, encode(reply))
-                    else:
-                        query.reply_err(encode(reply))
-                except zenoh.ZError:  # the querier is gone: nothing to answer
-                    with self._core_lock:
-                        self._cmd_dropped["cmd/reply"] += 1
-
     # -- outputs -------------------------------------------------------------------------
     def _messages(
         self, t_ns: int, pose: Pose, flown: VehicleCommand, decision: Decision
@@ -434,31 +385,13 @@ class DroneNode:
         handler's and the core's (one count per reason, summed where two count it)."""
         dropped = self.intake.counts()
         with self._core_lock:
-            dropped.update(self._cmd_dropped)
+            dropped.update(self._commands.dropped)
             dropped.update(self.core.dropped)
         return dict(dropped)
 
 
 def _truth(ident: str, t_ns: int, pose: Pose) -> Truth:
     return Truth(id=ident, stamp_ns=t_ns, position=pose.xyz(), heading_rad=pose.heading)
-
-
-def _command_name(query: zenoh.Query) -> tuple[str | None, str]:
-    """The command a query asks for, or (None, what is wrong)."""
-    payload = query.payload
-    if payload is not None and len(payload) > 0:
-        try:
-            return decode(Command, payload.to_bytes()).command, ""
-        except MessageError as exc:
-            return None, str(exc)
-    parameters = query.parameters
-    named = parameters.get("command")
-    if named:
-        return named, ""
-    keys = [k for k, v in list(parameters.__iter__()) if not v]
-    if len(keys) == 1:
-        return keys[0], ""
-    return None, "no command given (payload Command JSON or selector ?NAME)"
 
 
 __all__ = ["DroneNode", "Mode", "resume_pose"]
