@@ -76,8 +76,8 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from groundstation.recording.recorder import run_recorder
     from groundstation.recording.reproduce import parse_override
+    from groundstation.recording.sessions import run_recorder
     from groundstation.recording.sinks import sink_options_from_args
     from shared.clock import clock_from_args
     from shared.session import zenoh_options_from_args

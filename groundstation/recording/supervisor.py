@@ -5,7 +5,7 @@ After a backhaul cut a client's session normally reconnects by itself (Zenoh ret
 the rest of the mission went unrecorded. The recorder therefore watches whom its session
 is linked to (the routers and peers Zenoh lists): once it has heard one, a silence of
 ``after_s`` — no router, no peer — makes it close that session and open a new one
-(groundstation.recording.recorder). A session that never heard anyone (a router that
+(groundstation.recording.sessions). A session that never heard anyone (a router that
 only clients connect to: Zenoh lists neither) is never reopened.
 """
 
