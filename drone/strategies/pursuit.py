@@ -70,7 +70,7 @@ from shared.radio import RadioModel
 class PursuitStrategy(Strategy):
     name = "pursuit"
     summary = (
-        "fly to the Welzl centre of every target's estimate (weighted LS + log-RSSI EKF;"
+        "fly to the Welzl centre of every target's fit (position and offsets by GLS;"
         " a moving group: constant-velocity maximum likelihood); cruise if too spread"
     )
 
@@ -83,8 +83,7 @@ class PursuitStrategy(Strategy):
         )
         self._circle = WarmCircle()
         self._ahead = WarmCircle()
-        self._committed = False
-        self._orbiting = False
+        self._committed = self._orbiting = False
         self._cruise = Cruise(config, self.params)
         self._start_s: float | None = None
         self._first_s: float | None = None
