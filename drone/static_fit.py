@@ -284,11 +284,14 @@ class StaticFit(SlotHistories):
         self._cov[slots] = np.linalg.inv(a + RIDGE * np.eye(4)) * scale[:, None, None]
 
     def _refine(self, slots: np.ndarray, steps: int) -> None:
-        cinv = self._weights(slots)
-        theta, lam, cost, chi, a = self._run(
-            self._theta[slots], self._lam[slots], slots, cinv, steps
-        )
-        self._store(slots, theta, lam, cost, chi, a, cinv)
+        # Each beacon's fit is its own: a chunk at a time gives the same fits (to rounding).
+        chunk = self.config.refit_chunk
+        for part in (slots[i : i + chunk] for i in range(0, len(slots), chunk)):
+            cinv = self._weights(part)
+            theta, lam, cost, chi, a = self._run(
+                self._theta[part], self._lam[part], part, cinv, steps
+            )
+            self._store(part, theta, lam, cost, chi, a, cinv)
 
     def _starts(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(k, ring + 1, 4) starts of the scan: a ring round the drone's last place at

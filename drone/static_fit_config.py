@@ -34,6 +34,10 @@ class StaticFitConfig:
     """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
     history_max: int = 512
     merge_max: int = 8
+    refit_chunk: int = 64
+    """The periodic refit takes this many beacons at a time: its temporaries (a
+    history's Jacobians, the segments' C⁻¹) grow with the beacons in one batch, and a
+    drone with 2 000 members must not hold them all at once."""
     group_min: int = 4
     """The offsets' prior is learned from the group once this many fits are informed."""
     group_inflation: float = 2.0

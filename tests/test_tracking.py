@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from drone.motion_fit import MotionFit, MotionFitConfig
+from drone.static_fit_config import StaticFitConfig
 from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
 from shared.radio import RadioModel
@@ -185,3 +186,29 @@ def test_forget_a_moving_target() -> None:
     tracker.forget("b2")
     assert "b2" not in tracker.snapshot().ids and tracker.estimate("b2") is None
     assert tracker.snapshot().trusted.all()
+
+
+def test_the_refit_in_chunks_gives_the_fits_of_one_batch() -> None:
+    # 40 beacons at 2 dB, refitted 7 at a time and all at once: each beacon's fit is its
+    # own, so the chunks change only how much the refit holds at a time.
+    rng = np.random.default_rng(3)
+    targets = rng.uniform(0.0, 10.0, (40, 2))
+    path = orbit(300)
+    snaps = []
+    for chunk in (7, 1000):
+        config = TrackerConfig(static=StaticFitConfig(refit_chunk=chunk))
+        tracker = GroupTracker(RadioModel(shadowing_sigma_db=2.0), config)
+        noise = np.random.default_rng(4)
+        for i, (x, y) in enumerate(path):
+            t = i * 0.1
+            d3 = np.sqrt(((targets - (x, y)) ** 2).sum(axis=1) + Z * Z)
+            rssi = -40.0 - 20.0 * np.log10(d3) + noise.normal(0.0, 2.0, len(d3))
+            for j, value in enumerate(rssi):
+                tracker.observe(f"b{j}", float(value), t)
+            tracker.add(Pose(x, y, Z, 0.0), None, t)
+        snaps.append(tracker.snapshot())
+    chunked, whole = snaps
+    assert chunked.trusted.sum() >= 20  # the refit had fits to refine
+    np.testing.assert_array_equal(chunked.trusted, whole.trusted)
+    np.testing.assert_allclose(chunked.positions, whole.positions, rtol=0.0, atol=1e-9)
+    np.testing.assert_allclose(chunked.cov, whole.cov, rtol=1e-9, atol=1e-12)
