@@ -13,15 +13,15 @@ drone's counts of what it refused, and the depths its output caches ended with
 ``--phase-s`` sets how long each phase floods (default 30 s); ``--tokens-only`` runs the
 second phase only.
 
-Measured on two loaded cores, ``--tokens-only --phase-s 240 --every-s 20``: start 87 MB,
-median 218, peak 300, end 230; over 600 s the samples every 30 s from 300 s on had a
-median of 259 MB, up and down between 208 and 348 MB (peak 368) rather than growing.
-What is left is mostly the core's numpy arrays for 2 000 members: the largest held 47 MB,
-and glibc's malloc_stats in the drone counted up to 210 MB mapped at once (blocks from
-256 KiB up: those arrays, the fits' temporaries and the ≈ 24 MB estimate cache). Before
-the intake's bounds (Zenoh's RSSI channel of 65 536 samples held 0.9 GB of its receive
-buffers in a drone slowed by tracemalloc) the same run gave start 138 MB, a median of 304
-over the samples every 20 s, peak 412, end 401.
+Measured on two cores, ``--tokens-only --phase-s 600 --every-s 30``: start 90 MB, median
+202, peak 210, end 207 (202–207 MB from 300 s on); ``--phase-s 240 --every-s 20``: median
+194, peak 204. The static fit refits 64 beacons at a time
+(``StaticFitConfig.refit_chunk``): the core alone with 2 000 members heard once a second
+peaked at 161 MB by 300 s, against 249 MB refitting them all in one batch (their
+Jacobians and segment covariances held at once). Before the intake's bounds
+(Zenoh's RSSI channel of 65 536 samples held 0.9 GB of its receive buffers in a drone
+slowed by tracemalloc) the 240 s run gave start 138 MB, a median of 304, peak 412, end
+401.
 """
 
 from __future__ import annotations
