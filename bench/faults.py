@@ -12,8 +12,8 @@ the relay over the backhaul. On a schedule, in wall time after the mission's sta
 
 Printed: the drone's resident memory (VmRSS) every 5 s; per stream, what the recording
 (all its files) lacks of what was published: DroneStates and DroneEstimates by their
-seq, RSSI per beacon by its seq within each of its runs (a restart starts a new run), the
-gaps the recorder's SIGKILL and restart left counted apart; the drone's drop counts; and
+seq, RSSI per beacon by its seq within each of its runs (a restart starts a new run) and
+the wall seconds its gaps fall in, beside the cuts' starts; the drone's drop counts; and
 whether the goal was reached. The defaults finish in a few minutes on two cores; the
 full size is ``--beacons 200 --cuts 20``.
 """
@@ -114,21 +114,31 @@ def _missing(seqs: list[int]) -> int:
     return max(unique) - min(unique) + 1 - len(unique) if unique else 0
 
 
-def _rssi_missing(samples: list[RssiSample]) -> tuple[int, int]:
+def _rssi_missing(samples: list[RssiSample], gaps: Counter[int]) -> tuple[int, int]:
     """(missing seqs within the runs of one beacon, runs): a run restarts where the seq
-    falls back (the beacon process restarted)."""
-    missing, runs = 0, 0
+    falls back (the beacon process restarted). Each gap's samples are added to ``gaps``
+    under the mission second of the sample before it."""
+    missing, runs, last_ns = 0, 0, 0
     run: list[int] = []
     for s in sorted(samples, key=lambda s: (s.stamp_ns, s.seq)):
         if run and s.seq < run[-1]:
             missing += _missing(run)
             runs += 1
             run = []
+        elif run and s.seq > run[-1] + 1:
+            gaps[int(last_ns // NS_PER_S)] += s.seq - run[-1] - 1
         run.append(s.seq)
+        last_ns = s.stamp_ns
     if run:
         missing += _missing(run)
         runs += 1
     return missing, runs
+
+
+def _when(gaps: Counter[int], time_scale: float) -> str:
+    """The wall seconds after the start with the most missing samples."""
+    top = sorted(gaps.items(), key=lambda kv: -kv[1])[:6]
+    return ", ".join(f"{t / time_scale:.0f}s {n}" for t, n in sorted(top))
 
 
 def _flood(n: Netns, ids: Sequence[str], client: list[str], seconds: float) -> None:
@@ -355,10 +365,10 @@ def _report(
     )
     eseqs = [e.seq for e in estimates]
     print(f"DroneEstimate: {len(set(eseqs))} recorded, {_missing(eseqs)} missing")
-    missing, runs, total = Counter[str](), 0, 0
+    missing, runs, total, gaps = Counter[str](), 0, 0, Counter[int]()
     for b in ids:
         samples = [decode(RssiSample, d) for d in topics.get(keys.beacon_rssi(MISSION, b), [])]
-        lost, r = _rssi_missing(samples)
+        lost, r = _rssi_missing(samples, gaps)
         missing[b] = lost
         runs += r
         total += len(samples)
@@ -367,6 +377,10 @@ def _report(
         f"RSSI: {total} recorded in {runs} runs of {len(ids)} beacons,"
         f" {sum(missing.values())} missing within runs{f' (most: {worst})' if worst else ''}"
     )
+    if gaps:
+        cuts = [f"{t:.0f}" for t, what in events if what == "cut"]
+        print(f"  missing RSSI by wall second: {_when(gaps, clock.time_scale)}")
+        print(f"  backhaul cuts began at (wall s): {', '.join(cuts)}")
     for path in files:
         tail = n.log(path.stem).strip().splitlines()[-3:] or ["(no log)"]
         state = "" if path.exists() else " (no file)"
