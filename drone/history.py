@@ -67,7 +67,7 @@ def window(
     counts = n[slots]
     h = int(counts.max()) if len(slots) else 0
     if stride <= 1:
-        out = data[:, slots, :h].copy()
+        out = data[:, slots, :h]  # indexed by an array of slots: numpy returns a copy
         out[weight] = np.where(np.arange(h)[None, :] < counts[:, None], out[weight], 0.0)
         return out
     cols = (counts[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
