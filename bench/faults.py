@@ -141,6 +141,31 @@ def _when(gaps: Counter[int], time_scale: float) -> str:
     return ", ".join(f"{t / time_scale:.0f}s {n}" for t, n in sorted(top))
 
 
+def _print_rssi(
+    topics: dict[str, list[bytes]],
+    ids: Sequence[str],
+    events: list[tuple[float, str]],
+    time_scale: float,
+) -> None:
+    """What the recording lacks of each beacon's RSSI, and when (beside the cuts)."""
+    missing, runs, total, gaps = Counter[str](), 0, 0, Counter[int]()
+    for b in ids:
+        samples = [decode(RssiSample, d) for d in topics.get(keys.beacon_rssi(MISSION, b), [])]
+        lost, r = _rssi_missing(samples, gaps)
+        missing[b] = lost
+        runs += r
+        total += len(samples)
+    worst = ", ".join(f"{b} {c}" for b, c in missing.most_common(3) if c)
+    print(
+        f"RSSI: {total} recorded in {runs} runs of {len(ids)} beacons,"
+        f" {sum(missing.values())} missing within runs{f' (most: {worst})' if worst else ''}"
+    )
+    if gaps:
+        cuts = [f"{t:.0f}" for t, what in events if what == "cut"]
+        print(f"  missing RSSI by wall second: {_when(gaps, time_scale)}")
+        print(f"  backhaul cuts began at (wall s): {', '.join(cuts)}")
+
+
 def _flood(n: Netns, ids: Sequence[str], client: list[str], seconds: float) -> None:
     code = (
         "import sys, time, zenoh\n"
@@ -365,22 +390,7 @@ def _report(
     )
     eseqs = [e.seq for e in estimates]
     print(f"DroneEstimate: {len(set(eseqs))} recorded, {_missing(eseqs)} missing")
-    missing, runs, total, gaps = Counter[str](), 0, 0, Counter[int]()
-    for b in ids:
-        samples = [decode(RssiSample, d) for d in topics.get(keys.beacon_rssi(MISSION, b), [])]
-        lost, r = _rssi_missing(samples, gaps)
-        missing[b] = lost
-        runs += r
-        total += len(samples)
-    worst = ", ".join(f"{b} {c}" for b, c in missing.most_common(3) if c)
-    print(
-        f"RSSI: {total} recorded in {runs} runs of {len(ids)} beacons,"
-        f" {sum(missing.values())} missing within runs{f' (most: {worst})' if worst else ''}"
-    )
-    if gaps:
-        cuts = [f"{t:.0f}" for t, what in events if what == "cut"]
-        print(f"  missing RSSI by wall second: {_when(gaps, clock.time_scale)}")
-        print(f"  backhaul cuts began at (wall s): {', '.join(cuts)}")
+    _print_rssi(topics, ids, events, clock.time_scale)
     for path in files:
         tail = n.log(path.stem).strip().splitlines()[-3:] or ["(no log)"]
         state = "" if path.exists() else " (no file)"

@@ -160,8 +160,7 @@ class StaticFit(SlotHistories):
 
     def _window(self, slots: np.ndarray, stride: int = 1) -> tuple[np.ndarray, ...]:
         """The (k, H) histories of ``slots`` (:func:`drone.history.window`)."""
-        x, y, z, p, w, c = window(self._data, self._n, slots, 4, stride)
-        return x, y, z, p, w, c
+        return tuple(window(self._data, self._n, slots, 4, stride))
 
     # -- the fit -------------------------------------------------------------------
 
@@ -288,10 +287,8 @@ class StaticFit(SlotHistories):
         chunk = self.config.refit_chunk
         for part in (slots[i : i + chunk] for i in range(0, len(slots), chunk)):
             cinv = self._weights(part)
-            theta, lam, cost, chi, a = self._run(
-                self._theta[part], self._lam[part], part, cinv, steps
-            )
-            self._store(part, theta, lam, cost, chi, a, cinv)
+            fit = self._run(self._theta[part], self._lam[part], part, cinv, steps)
+            self._store(part, *fit, cinv)
 
     def _starts(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(k, ring + 1, 4) starts of the scan: a ring round the drone's last place at
