@@ -241,13 +241,7 @@ def loop_summary(log: str) -> str | None:
 
 def read_states(out: Path, mission: str) -> list[DroneState]:
     """The DroneStates of drone d1 in every recording in ``out``."""
-    states: list[DroneState] = []
-    for mcap in out.glob("*.mcap"):
-        with open(mcap, "rb") as stream:
-            for _s, channel, message in make_reader(stream).iter_messages():
-                if channel.topic == keys.drone_state(mission, "d1"):
-                    states.append(decode(DroneState, message.data))
-    return states
+    return [s for mcap in out.glob("*.mcap") for s in _read(mcap, mission)[0]]
 
 
 def read_recording(
@@ -256,6 +250,10 @@ def read_recording(
     """The DroneStates and autopilot LOCAL_POSITION_NEDs of drone d1 in the one
     recording in ``out``."""
     (mcap,) = out.glob("*.mcap")
+    return _read(mcap, mission)
+
+
+def _read(mcap: Path, mission: str) -> tuple[list[DroneState], list[AutopilotLocalPosition]]:
     states: list[DroneState] = []
     positions: list[AutopilotLocalPosition] = []
     with open(mcap, "rb") as stream:

@@ -25,12 +25,13 @@ def fly(
     seed: int = 0,
     velocities: np.ndarray | None = None,
     dt: float = 0.1,
+    targets: np.ndarray = TARGETS,
 ) -> None:
     rng = np.random.default_rng(seed)
-    vel = np.zeros_like(TARGETS) if velocities is None else velocities
+    vel = np.zeros_like(targets) if velocities is None else velocities
     for i, (x, y) in enumerate(path):
         t = i * dt
-        where = TARGETS + vel * t
+        where = targets + vel * t
         d3 = np.sqrt(((where - (x, y)) ** 2).sum(axis=1) + Z * Z)
         rssi = -40.0 - 20.0 * np.log10(d3) + (rng.normal(0.0, sigma_db, len(d3)) if sigma_db else 0)
         for j, value in enumerate(rssi):
@@ -191,21 +192,12 @@ def test_forget_a_moving_target() -> None:
 def test_the_refit_in_chunks_gives_the_fits_of_one_batch() -> None:
     # 40 beacons at 2 dB, refitted 7 at a time and all at once: each beacon's fit is its
     # own, so the chunks change only how much the refit holds at a time.
-    rng = np.random.default_rng(3)
-    targets = rng.uniform(0.0, 10.0, (40, 2))
-    path = orbit(300)
+    targets = np.random.default_rng(3).uniform(0.0, 10.0, (40, 2))
     snaps = []
     for chunk in (7, 1000):
         config = TrackerConfig(static=StaticFitConfig(refit_chunk=chunk))
         tracker = GroupTracker(RadioModel(shadowing_sigma_db=2.0), config)
-        noise = np.random.default_rng(4)
-        for i, (x, y) in enumerate(path):
-            t = i * 0.1
-            d3 = np.sqrt(((targets - (x, y)) ** 2).sum(axis=1) + Z * Z)
-            rssi = -40.0 - 20.0 * np.log10(d3) + noise.normal(0.0, 2.0, len(d3))
-            for j, value in enumerate(rssi):
-                tracker.observe(f"b{j}", float(value), t)
-            tracker.add(Pose(x, y, Z, 0.0), None, t)
+        fly(tracker, orbit(300), sigma_db=2.0, seed=4, targets=targets)
         snaps.append(tracker.snapshot())
     chunked, whole = snaps
     assert chunked.trusted.sum() >= 20  # the refit had fits to refine
