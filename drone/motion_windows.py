@@ -109,24 +109,32 @@ class WindowTester:
         # The walk: v free, and the noise level s² it leaves.
         theta, cost, a, s2, e = self._fit(data, start, prior, centre, floor, None)
         inflation = self._inflation(t, w, e)
-        # Rest (v = 0) and the held walk (v = the tracker's), at the same s².
+        # Rest (v = 0) and the held walk (v = the tracker's), at the same s², the
+        # velocity pinned: rest from the walk's place and from the tracker's (rest is as
+        # good as its best basin), and the held walk from the walk's place.
         pin = prior.copy()
         pin[2, 2] = pin[3, 3] = _PIN
-        # (from the walk's fit: the same place, the velocity pinned)
-        still = theta.copy()
-        still[:, 2:4] = 0.0
-        at_rest = centre.copy()
-        _, cost_rest, _, _, _ = self._fit(data, still, pin, at_rest, floor, s2)
-        # …and from the tracker's place: rest is as good as its best basin.
-        still = start.copy()
-        still[:, 2:4] = 0.0
-        _, other, _, _, _ = self._fit(data, still, pin, at_rest, floor, s2)
-        cost_rest = np.fmin(cost_rest, other)
-        walk = theta.copy()
-        walk[:, 2:4] = held
-        at_held = centre.copy()
-        at_held[:, 2:4] = held
-        _, cost_held, _, _, _ = self._fit(data, walk, pin, at_held, floor, s2)
+        starts = [theta.copy(), start.copy()]
+        centres = [centre, centre]
+        # A held walk of zero is the first rest fit itself.
+        if held.any():
+            starts.append(theta.copy())
+            centres.append(centre.copy())
+            centres[2][:, 2:4] = held
+        for i, s in enumerate(starts):
+            s[:, 2:4] = centres[i][:, 2:4]
+        times = len(starts)
+        _, pinned, _, _, _ = self._fit(
+            tuple(np.concatenate([d] * times) for d in data),
+            np.concatenate(starts),
+            pin,
+            np.concatenate(centres),
+            np.concatenate([floor] * times),
+            np.concatenate([s2] * times),
+        )
+        costs = pinned.reshape(times, -1)
+        cost_rest = np.fmin(costs[0], costs[1])
+        cost_held = costs[2] if times == 3 else costs[0]
         return self._ratios(theta, a, inflation, cost, cost_rest, cost_held, n, window_s)
 
     def _ratios(

@@ -19,7 +19,8 @@ the drone's path (residual and Jacobian means, counts), so a segment's mean carr
 covariance is the kernel at their centres' distance (an orbit that comes back over the
 same ground gains little, as it should). The fit is generalised least squares on the
 segment means with C = K + diag(σ_ν²/n), one small matrix per beacon, inverted once per
-refit (it does not depend on θ).
+refit (it does not depend on θ). Without a field C is diagonal, and that GLS plus the
+within-segment part is weighted least squares on the readings: no segment sums.
 
 **Noise learned from the group** (:mod:`drone.static_noise`). σ_ν² is the spread of
 readings within segments, pooled over the trusted fits; σ_u² and L maximise the
@@ -51,6 +52,7 @@ from drone.history import SlotHistories, thin, window
 from drone.lm import RIDGE, levenberg_marquardt
 from drone.segments import PathSegments
 from drone.static_fit_config import StaticFitConfig
+from drone.static_gls import reading_wls, residuals, segment_gls, segment_sums
 from drone.static_noise import UNSEEN, field_on_grid, population_prior, reml
 from shared.radio import RadioModel
 
@@ -189,38 +191,10 @@ class StaticFit(SlotHistories):
     def _sums(
         self, slots: np.ndarray, theta: np.ndarray, stride: int = 1
     ) -> tuple[np.ndarray, ...]:
-        """Per slot: the segments' reading counts n (k, S), mean residuals ē (k, S) and
-        mean Jacobians J̄ (k, S, 4); and the within-segment normal matrix (k, 4, 4),
-        gradient side (k, 4) and sum of squares (k,) — the deviations of readings from
-        their segment's mean, which the field (one value per segment) does not touch."""
+        """:func:`drone.static_gls.segment_sums` of ``slots``' readings at ``theta``."""
         x, y, z, p, w, seg = self._window(slots, stride)
-        k = len(slots)
-        segs = max(len(self._path), 1)
-        eps = self.model.path_loss_exponent + theta[:, 3:4]
-        dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
-        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
-        log_rho = np.log10(rho)
-        e = p - (self.model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
-        g = 10.0 * eps / (_LN10 * rho)
-        jac = np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
-        key = (np.arange(k)[:, None] * segs + seg.astype(np.int64)).ravel()
-        size = k * segs
-        n = np.bincount(key, w.ravel(), size).reshape(k, segs)
-        safe = np.maximum(n, 1e-300)
-        mean_e = np.bincount(key, (w * e).ravel(), size).reshape(k, segs) / safe
-        mean_j = np.stack(
-            [np.bincount(key, (w * jac[:, :, i]).ravel(), size).reshape(k, segs) / safe
-             for i in range(4)],
-            axis=2,
-        )  # fmt: skip
-        wj = w[:, :, None] * jac
-        nj = n[:, :, None] * mean_j
-        a_in = wj.transpose(0, 2, 1) @ jac - nj.transpose(0, 2, 1) @ mean_j
-        b_in = (wj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] - (
-            nj.transpose(0, 2, 1) @ mean_e[:, :, None]
-        )[:, :, 0]
-        sq_in = (w * e * e).sum(axis=1) - (n * mean_e * mean_e).sum(axis=1)
-        return n, mean_e, mean_j, a_in, b_in, sq_in
+        e, jac = residuals(self.model, theta, x, y, z, p)
+        return segment_sums(e, jac, w, seg, len(self._path))
 
     def _inverse(self, n: np.ndarray, var_nu: float, var_u: float, length: float) -> np.ndarray:
         """(k, S, S): C⁻¹ of each slot's segment means (unseen segments weigh 0)."""
@@ -232,19 +206,18 @@ class StaticFit(SlotHistories):
     def _pass(
         self, theta: np.ndarray, slots: np.ndarray, cinv: np.ndarray, stride: int = 1
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """GLS cost (with priors), the data's χ², the normal matrix and gradient side:
-        the segment means' part through C⁻¹, and without a correlated field the
-        within-segment part at σ_ν²."""
-        _, e, jac, a_in, b_in, sq_in = self._sums(slots, theta, stride)
+        """GLS cost (with priors), the data's χ², the normal matrix and gradient side.
+        A correlated field also varies within a segment, so its readings' deviations
+        from their segment's mean are not independent and only the means count; without
+        one, C is diagonal and the GLS is least squares on the readings."""
         var_nu, var_u = self.noise_var
         if var_u > 0.0:
-            # A correlated field also varies within a segment: its readings' deviations
-            # from their mean are not independent, so only the means count.
-            a_in, b_in, sq_in = 0.0 * a_in, 0.0 * b_in, 0.0 * sq_in
-        cj = cinv @ jac
-        a = jac.transpose(0, 2, 1) @ cj + a_in / var_nu
-        b = (cj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0] + b_in / var_nu
-        chi = np.einsum("ks,kst,kt->k", e, cinv, e) + sq_in / var_nu
+            _, mean_e, mean_j, _, _, _ = self._sums(slots, theta, stride)
+            chi, a, b = segment_gls(mean_e, mean_j, cinv)
+        else:
+            x, y, z, p, w, _ = self._window(slots, stride)
+            e, jac = residuals(self.model, theta, x, y, z, p)
+            chi, a, b = reading_wls(e, jac, w, var_nu)
         a += np.diag(self._prior)[None]
         b -= theta * self._prior
         cost = chi + np.einsum("ki,i,ki->k", theta, self._prior, theta)
@@ -263,8 +236,10 @@ class StaticFit(SlotHistories):
 
     def _weights(self, slots: np.ndarray) -> np.ndarray:
         """C⁻¹ of ``slots`` under the noise model in use."""
-        n = self._sums(slots, self._theta[slots])[0]
         var_nu, var_u = self.noise_var
+        if var_u <= 0.0:
+            return np.zeros((len(slots), 0, 0))  # not used: C is diagonal
+        n = self._sums(slots, self._theta[slots])[0]
         return self._inverse(n, var_nu, var_u, self.length_m)
 
     def _store(

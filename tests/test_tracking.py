@@ -8,6 +8,7 @@ import pytest
 
 from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.static_fit_config import StaticFitConfig
+from drone.static_gls import reading_wls, residuals, segment_gls, segment_sums
 from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
 from shared.radio import RadioModel
@@ -204,3 +205,34 @@ def test_the_refit_in_chunks_gives_the_fits_of_one_batch() -> None:
     np.testing.assert_array_equal(chunked.trusted, whole.trusted)
     np.testing.assert_allclose(chunked.positions, whole.positions, rtol=0.0, atol=1e-9)
     np.testing.assert_allclose(chunked.cov, whole.cov, rtol=1e-9, atol=1e-12)
+
+
+def test_without_a_field_the_segment_gls_is_least_squares_on_the_readings() -> None:
+    # With σ_u² = 0 the segment means' covariance is diagonal (σ_ν²/n), so their GLS plus
+    # the within-segment part is weighted least squares on the readings themselves.
+    model = RadioModel(shadowing_sigma_db=2.0)
+    rng = np.random.default_rng(5)
+    k, h = 3, 200
+    x, y = rng.uniform(-5.0, 15.0, (2, k, h))
+    z = np.full((k, h), Z)
+    w = rng.integers(0, 4, (k, h)).astype(np.float64)  # merged readings, and padding
+    seg = np.sort(rng.integers(0, 12, (k, h)), axis=1)
+    theta = np.column_stack([TARGETS[:k], rng.normal(0.0, 1.0, k), rng.normal(0.0, 0.1, k)])
+    rho = (x - theta[:, 0:1]) ** 2 + (y - theta[:, 1:2]) ** 2 + z * z
+    p = model.mean_rssi(rho) + rng.normal(0.0, 2.0, (k, h))
+    e, jac = residuals(model, theta, x, y, z, p)
+    var = 4.0
+    n, mean_e, mean_j, a_in, b_in, sq_in = segment_sums(e, jac, w, seg, 12)
+    cinv = np.zeros((k, 12, 12))
+    cinv[:, range(12), range(12)] = n / var
+    chi_seg, a_seg, b_seg = segment_gls(mean_e, mean_j, cinv)
+    chi, a, b = reading_wls(e, jac, w, var)
+    assert (n > 0).sum(axis=1).min() >= 10  # the readings span the segments
+    np.testing.assert_allclose(a, a_seg + a_in / var, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(b, b_seg + b_in / var, rtol=1e-8, atol=1e-9)
+    np.testing.assert_allclose(chi, chi_seg + sq_in / var, rtol=1e-9)
+    # …and the Jacobian is the residual's: a small step of θ changes the residuals by
+    # −J·step (e = rssi − model), to first order.
+    step = np.array([1e-6, -2e-6, 1e-6, 1e-7])
+    moved, _ = residuals(model, theta + step, x, y, z, p)
+    np.testing.assert_allclose(moved - e, -jac @ step, rtol=0.0, atol=1e-9)
