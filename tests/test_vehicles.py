@@ -141,7 +141,9 @@ class _HeldCore(DroneCore):
         return decision
 
 
-def _fly_held(tol: float, overshoot_steps: int = 0) -> tuple[float | None, _HeldCore]:
+def _fly_held(
+    tol: float, overshoot_steps: int = 0, must_converge: bool = True
+) -> tuple[float | None, _HeldCore]:
     """The static mission flown with a vehicle holding to 3 cm: (stop time, its core)."""
     made: list[_HeldCore] = []
 
@@ -150,15 +152,18 @@ def _fly_held(tol: float, overshoot_steps: int = 0) -> tuple[float | None, _Held
         return made[0]
 
     run = simulate(STATIC, core_factory=factory)
-    assert run.result.converged
-    return run.stop_time_s, made[0]
+    assert run.result.converged or not must_converge
+    return run.stop_time_s if run.result.converged else None, made[0]
 
 
 def test_a_vehicle_position_tolerance_is_the_strategy_arrival() -> None:
-    strict_s, _ = _fly_held(0.0)
+    # Without the tolerance the strategy waits for a reported pose within 5 mm of the
+    # centre, which a pose 3 cm off in a turning direction gives only by chance: later,
+    # or not within the mission at all.
+    strict_s, _ = _fly_held(0.0, must_converge=False)
     tolerant_s, core = _fly_held(0.05)
-    assert strict_s is not None and tolerant_s is not None
-    assert tolerant_s < strict_s  # within 5 mm of the centre came later, by chance
+    assert tolerant_s is not None
+    assert strict_s is None or tolerant_s < strict_s
     assert core.stop_distance is not None and 0.005 < core.stop_distance <= 0.05
 
 
