@@ -114,21 +114,22 @@ class WindowTester:
         # good as its best basin), and the held walk from the walk's place.
         pin = prior.copy()
         pin[2, 2] = pin[3, 3] = _PIN
-        starts = [theta.copy(), start.copy()]
-        centres = [centre, centre]
+        starts, centres = [theta, start], [centre, centre]
         # A held walk of zero is the first rest fit itself.
         if held.any():
-            starts.append(theta.copy())
-            centres.append(centre.copy())
-            centres[2][:, 2:4] = held
-        for i, s in enumerate(starts):
-            s[:, 2:4] = centres[i][:, 2:4]
+            at_held = centre.copy()
+            at_held[:, 2:4] = held
+            starts.append(theta)
+            centres.append(at_held)
         times = len(starts)
+        centred = np.concatenate(centres)
+        first = np.concatenate(starts)
+        first[:, 2:4] = centred[:, 2:4]
         _, pinned, _, _, _ = self._fit(
             tuple(np.concatenate([d] * times) for d in data),
-            np.concatenate(starts),
+            first,
             pin,
-            np.concatenate(centres),
+            centred,
             np.concatenate([floor] * times),
             np.concatenate([s2] * times),
         )

@@ -52,7 +52,13 @@ from drone.history import SlotHistories, thin, window
 from drone.lm import RIDGE, levenberg_marquardt
 from drone.segments import PathSegments
 from drone.static_fit_config import StaticFitConfig
-from drone.static_gls import reading_wls, residuals, segment_gls, segment_sums
+from drone.static_gls import (
+    reading_wls,
+    residuals,
+    segment_gls,
+    segment_means,
+    within_segments,
+)
 from drone.static_noise import UNSEEN, field_on_grid, population_prior, reml
 from shared.radio import RadioModel
 
@@ -188,13 +194,13 @@ class StaticFit(SlotHistories):
                 self._scan(wanted[order[: cfg.scan_budget]])
             return self._result(slots)
 
-    def _sums(
+    def _means(
         self, slots: np.ndarray, theta: np.ndarray, stride: int = 1
     ) -> tuple[np.ndarray, ...]:
-        """:func:`drone.static_gls.segment_sums` of ``slots``' readings at ``theta``."""
+        """:func:`drone.static_gls.segment_means` of ``slots``' readings at ``theta``."""
         x, y, z, p, w, seg = self._window(slots, stride)
         e, jac = residuals(self.model, theta, x, y, z, p)
-        return segment_sums(e, jac, w, seg, len(self._path))
+        return segment_means(e, jac, w, seg, len(self._path))
 
     def _inverse(self, n: np.ndarray, var_nu: float, var_u: float, length: float) -> np.ndarray:
         """(k, S, S): C⁻¹ of each slot's segment means (unseen segments weigh 0)."""
@@ -212,7 +218,7 @@ class StaticFit(SlotHistories):
         one, C is diagonal and the GLS is least squares on the readings."""
         var_nu, var_u = self.noise_var
         if var_u > 0.0:
-            _, mean_e, mean_j, _, _, _ = self._sums(slots, theta, stride)
+            _, mean_e, mean_j = self._means(slots, theta, stride)
             chi, a, b = segment_gls(mean_e, mean_j, cinv)
         else:
             x, y, z, p, w, _ = self._window(slots, stride)
@@ -239,7 +245,7 @@ class StaticFit(SlotHistories):
         var_nu, var_u = self.noise_var
         if var_u <= 0.0:
             return np.zeros((len(slots), 0, 0))  # not used: C is diagonal
-        n = self._sums(slots, self._theta[slots])[0]
+        n = self._means(slots, self._theta[slots])[0]
         return self._inverse(n, var_nu, var_u, self.length_m)
 
     def _store(
@@ -353,8 +359,10 @@ class StaticFit(SlotHistories):
         good = slots[self._trusted(slots)][: cfg.noise_group_max]
         if not len(good):
             return
-        n, e, jac, a_in, _, within = self._sums(good, self._theta[good])
-        w = self._window(good)[4]
+        x, y, z, p, w, seg = self._window(good)
+        e_all, jac_all = residuals(self.model, self._theta[good], x, y, z, p)
+        n, e, jac = segment_means(e_all, jac_all, w, seg, len(self._path))
+        a_in, _, within = within_segments(e_all, jac_all, w, n, e, jac)
         # An entry of w merged readings has variance σ_ν²/w, so Σ w (e − mean)² has the
         # expectation (entries − segments seen) σ_ν².
         entries = (w > 0).sum(axis=1) - (n > 0).sum(axis=1)

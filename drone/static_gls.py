@@ -32,14 +32,11 @@ def residuals(
     return e, np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
 
 
-def segment_sums(
+def segment_means(
     e: np.ndarray, jac: np.ndarray, w: np.ndarray, seg: np.ndarray, segs: int
-) -> tuple[np.ndarray, ...]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per beacon: the segments' reading counts n (k, S), mean residuals ē (k, S) and mean
-    Jacobians J̄ (k, S, 4) of readings weighted ``w`` in segments ``seg`` (k, H); and the
-    within-segment normal matrix (k, 4, 4), gradient side (k, 4) and sum of squares (k,)
-    — the deviations of readings from their segment's mean, which the field (one value
-    per segment) does not touch."""
+    Jacobians J̄ (k, S, 4) of readings weighted ``w`` in segments ``seg`` (k, H)."""
     k = len(e)
     segs = max(segs, 1)
     key = (np.arange(k)[:, None] * segs + seg.astype(np.int64)).ravel()
@@ -52,6 +49,16 @@ def segment_sums(
          for i in range(4)],
         axis=2,
     )  # fmt: skip
+    return n, mean_e, mean_j
+
+
+def within_segments(
+    e: np.ndarray, jac: np.ndarray, w: np.ndarray, n: np.ndarray, mean_e: np.ndarray,
+    mean_j: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """The within-segment normal matrix (k, 4, 4), gradient side (k, 4) and sum of
+    squares (k,): the deviations of readings from their segment's mean
+    (:func:`segment_means`), which the field (one value per segment) does not touch."""
     wj = w[:, :, None] * jac
     nj = n[:, :, None] * mean_j
     a_in = wj.transpose(0, 2, 1) @ jac - nj.transpose(0, 2, 1) @ mean_j
@@ -59,7 +66,7 @@ def segment_sums(
         nj.transpose(0, 2, 1) @ mean_e[:, :, None]
     )[:, :, 0]
     sq_in = (w * e * e).sum(axis=1) - (n * mean_e * mean_e).sum(axis=1)
-    return n, mean_e, mean_j, a_in, b_in, sq_in
+    return a_in, b_in, sq_in
 
 
 def segment_gls(mean_e: np.ndarray, mean_j: np.ndarray, cinv: np.ndarray) -> Sums:

@@ -8,7 +8,13 @@ import pytest
 
 from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.static_fit_config import StaticFitConfig
-from drone.static_gls import reading_wls, residuals, segment_gls, segment_sums
+from drone.static_gls import (
+    reading_wls,
+    residuals,
+    segment_gls,
+    segment_means,
+    within_segments,
+)
 from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
 from shared.radio import RadioModel
@@ -222,7 +228,8 @@ def test_without_a_field_the_segment_gls_is_least_squares_on_the_readings() -> N
     p = model.mean_rssi(rho) + rng.normal(0.0, 2.0, (k, h))
     e, jac = residuals(model, theta, x, y, z, p)
     var = 4.0
-    n, mean_e, mean_j, a_in, b_in, sq_in = segment_sums(e, jac, w, seg, 12)
+    n, mean_e, mean_j = segment_means(e, jac, w, seg, 12)
+    a_in, b_in, sq_in = within_segments(e, jac, w, n, mean_e, mean_j)
     cinv = np.zeros((k, 12, 12))
     cinv[:, range(12), range(12)] = n / var
     chi_seg, a_seg, b_seg = segment_gls(mean_e, mean_j, cinv)
