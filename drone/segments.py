@@ -51,9 +51,16 @@ class PathSegments:
         np.add.at(merged, np.arange(n) // 2, self._sums)
         self._sums = merged
 
-    def kernel(self, var_u: float, length: float) -> np.ndarray:
-        """(S, S): the field's covariance between the segments' centres, σ_u² e^(−d/L)."""
-        c = self._sums
-        centre = c[:, 0:3] / np.maximum(c[:, 3:4], 1.0)
-        d = np.sqrt(((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2))
+    def kernel(self, var_u: float, length: float, along_path: bool = False) -> np.ndarray:
+        """(S, S): the field's covariance between the segments, σ_u² e^(−d/L), with d the
+        distance between their centres — or, ``along_path``, the travel between them
+        (a correlation in time: where the drone comes back over the same ground, a
+        field's value is the same and a drift's is not)."""
+        if along_path:
+            at = np.arange(len(self._sums)) * self.length_m
+            d = np.abs(at[:, None] - at[None, :])
+        else:
+            c = self._sums
+            centre = c[:, 0:3] / np.maximum(c[:, 3:4], 1.0)
+            d = np.sqrt(((centre[:, None, :] - centre[None, :, :]) ** 2).sum(axis=2))
         return var_u * np.exp(-d / max(length, 1e-9))

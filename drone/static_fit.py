@@ -30,7 +30,12 @@ at least the told σ² (the scenario's ``shadowing_sigma_db`` states the shadowi
 likelihood's value errs low because a fit absorbs part of a field). Until enough fits
 are trusted, the told σ is split between the two at the first grid length (a radio told
 noise-free: all to the readings, which are then independent and the start's arc places
-every target).
+every target). A correlation found is the place's field only if correlating by place
+explains the residuals better than correlating by travel along the path, where the
+drone comes back over the same ground; else it is a *drift* in time — what a group that
+walks on while held still makes of the residuals — whose kernel is by travel (for a fit
+made when the group stopped walking, the place must win by ``place_evidence``; for one
+never seen walking, the drift must).
 
 **The fit** is Levenberg–Marquardt every ``refit_s``; found, and re-checked every
 ``scan_s``, by a multi-start scan (a ring of starts round the drone at the measured
@@ -82,9 +87,14 @@ class StaticFitResult:
 class StaticFit(SlotHistories):
     """Per-slot reading histories and fits; slots are small integers of the caller."""
 
-    def __init__(self, model: RadioModel, config: StaticFitConfig, capacity: int = 16) -> None:
+    def __init__(
+        self, model: RadioModel, config: StaticFitConfig, capacity: int = 16, walked: bool = False
+    ) -> None:
+        """``walked``: the group was walking until now (a correlation of the residuals is
+        then taken as a drift unless shown to be the place's: ``place_evidence``)."""
         self.model = model
         self.config = config
+        self._drift_bias = config.place_evidence if walked else -config.place_evidence
         told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
         self._told = told
         # A radio told noise-free has no field to split the told σ into: its readings
@@ -103,6 +113,9 @@ class StaticFit(SlotHistories):
         path spans less than ``field_span_m``)."""
         self.field_seen = False
         """A correlated field was found at some estimate (it may since have been lost)."""
+        self.drift_found = False
+        """The residuals are correlated along the path, not by place (σ_u², L are then
+        the drift's): a trend in time — a target that walks on, a radio that changes."""
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
         self._path = PathSegments(config.segment_m, config.segments_max)
@@ -204,7 +217,7 @@ class StaticFit(SlotHistories):
 
     def _inverse(self, n: np.ndarray, var_nu: float, var_u: float, length: float) -> np.ndarray:
         """(k, S, S): C⁻¹ of each slot's segment means (unseen segments weigh 0)."""
-        kern = self._path.kernel(var_u, length)
+        kern = self._path.kernel(var_u, length, self.drift_found)
         diag = np.where(n > 0, var_nu / np.maximum(n, 1e-300), UNSEEN)
         c = kern[None, :, :] + diag[:, :, None] * np.eye(len(kern))[None]
         return np.linalg.inv(c)
@@ -372,18 +385,21 @@ class StaticFit(SlotHistories):
         mean_sq = float((e[seen] ** 2).mean()) if seen.any() else self._told
         fixed = a_in / var_nu + np.diag(self._prior)[None]
 
-        def cost(var_u: float, length: float) -> float:
-            return reml(self._path.kernel(var_u, length), n, e, jac, fixed, var_nu)
+        def cost(var_u: float, length: float, along: bool) -> float:
+            return reml(self._path.kernel(var_u, length, along), n, e, jac, fixed, var_nu)
 
-        var_u, length = field_on_grid(
-            cost, mean_sq, cfg.lengths, self.length_m, self._told, cfg.field_evidence
+        told, bias = self._told, self._drift_bias
+        var_u, length, along = field_on_grid(
+            cost, mean_sq, cfg.lengths, self.length_m, told, cfg.field_evidence, bias
         )
-        correlated = (var_u > 0.0, length if var_u > 0.0 else 0.0)
-        if correlated != (self.noise_var[1] > 0.0, self.length_m if self.noise_var[1] > 0 else 0.0):
+        kind = (var_u > 0.0, length if var_u > 0.0 else 0.0, along)
+        if kind != (self.noise_var[1] > 0.0, self.length_m if self.noise_var[1] > 0 else 0.0,
+                    self.drift_found):  # fmt: skip
             self.model_changes += 1
         self.noise_var = (var_nu, var_u)
         self.length_m = length
-        self.field_found = var_u > 0.0
+        self.drift_found = var_u > 0.0 and along
+        self.field_found = var_u > 0.0 and not along
         self.noise_fits = len(good) if self._path.travel_m >= cfg.field_span_m else 0
         self.field_seen |= self.field_found
 

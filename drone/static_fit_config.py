@@ -51,3 +51,10 @@ class StaticFitConfig:
     field_evidence: float = 20.0
     """A correlated field is assumed once it beats independent readings by this much
     in −2 log-likelihood (a likelihood ratio e^10)."""
+    place_evidence: float = 5.0
+    """A correlation of the residuals is a field of the place (which the drone climbs to
+    read anew, and which the motion detector cannot tell from a walk) or a drift in time
+    along the path (a group that walks on); the likelihood of each is that of the
+    residuals correlated by place or by travel. For a group that has walked, a field
+    must beat a drift by this much; for one never seen walking, a drift must beat a
+    field by this much."""

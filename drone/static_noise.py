@@ -41,30 +41,48 @@ def reml(
     return float((logdet + quad + np.linalg.slogdet(info)[1]).sum())
 
 
-def field_on_grid(
-    cost: Callable[[float, float], float],
-    mean_sq: float,
-    lengths: Sequence[float],
-    length_now: float,
-    told: float,
-    evidence: float,
-) -> tuple[float, float]:
-    """(σ_u², L) of the least ``cost(σ_u², L)`` over the grid; (0, ``length_now``) — the
-    readings independent — unless that beats independence by ``evidence``; a field found
-    has σ_u² at least ``told``."""
-    iid = cost(0.0, length_now)
-    best = (math.inf, 0.0, length_now)
+def _least_on_grid(
+    cost: Callable[[float, float], float], mean_sq: float, lengths: Sequence[float]
+) -> tuple[float, float, float]:
+    """(cost, σ_u², L) of the least ``cost(σ_u², L)`` over the grid."""
+    best = (math.inf, 0.0, lengths[0])
     for length in lengths:
         for share in SHARES:
             value = cost(share * mean_sq, length)
             if value < best[0]:
                 best = (value, share * mean_sq, length)
-    if iid - best[0] < evidence:
+    return best
+
+
+def field_on_grid(
+    cost: Callable[[float, float, bool], float],
+    mean_sq: float,
+    lengths: Sequence[float],
+    length_now: float,
+    told: float,
+    evidence: float,
+    drift_bias: float,
+) -> tuple[float, float, bool]:
+    """(σ_u², L, along the path) of the least ``cost(σ_u², L, along_path)`` over the
+    grid; (0, ``length_now``, False) — the readings independent — unless a correlation
+    beats independence by ``evidence``; a correlation found has σ_u² at least ``told``.
+    It is a drift along the path (what a group that walks on makes of a static fit's
+    residuals), not a field of the place, when the kernel by travel comes within
+    ``drift_bias`` of the kernel by place (a negative bias: beats it by that much).
+    Measured in −2 log-likelihood: on the field preset the place kernel wins by 1–5
+    after one lap and by 20–60 after several (fig5_field, seeds 1–3); a group walking on
+    after a stop at 2 dB is read better by travel, by 38–61 (stop_and_go, seeds 1, 6)."""
+    iid = cost(0.0, length_now, False)
+    place = _least_on_grid(lambda v, L: cost(v, L, False), mean_sq, lengths)
+    if iid - place[0] < evidence:
         # No clear evidence of a field: the readings are independent (the paper).
-        return 0.0, length_now
+        return 0.0, length_now, False
+    drift = _least_on_grid(lambda v, L: cost(v, L, True), mean_sq, lengths)
+    along = drift[0] - place[0] < drift_bias
+    best = drift if along else place
     # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb part
     # of a field, so the likelihood's σ_u² errs low; never below the told.
-    return max(best[1], told), best[2]
+    return max(best[1], told), best[2], along
 
 
 def population_prior(

@@ -196,8 +196,8 @@ class GroupTracker:
     @property
     def readings_independent(self) -> bool:
         """The static fit's noise model, estimated from at least ``group_min`` trusted
-        fits, has never found a correlated field: a reading is as new at one place as at
-        another."""
+        fits, has never found a correlated field of the place: a reading is as new at one
+        place as at another (also under a drift along the path, which is no place's)."""
         fit = self._static
         return fit is not None and not fit.field_seen and fit.noise_fits >= fit.config.group_min
 
@@ -373,12 +373,15 @@ class GroupTracker:
         trusted = placed & trusted & (sd < self.config.trust_ratio * scale)
         # On a correlated field the walk model fits the field's trend along the path as
         # a velocity (field preset, m = 30, seed 1: a static group declared walking at
-        # 50 s, its fixes then 58 m off): there the declaration holds.
+        # 50 s, its fixes then 58 m off): there the declaration holds. A correlation
+        # along the path but not by place (a drift: the static fit's reading of a group
+        # that walks on) is no field, and its variance is not reading noise to the test.
         field = self._static is not None and self._static.field_seen
         if self.config.detect and self._old is None and not field:
             noise = self.model.shadowing_sigma_db**2
             if self._static is not None:
-                noise = max(noise, sum(self._static.noise_var))
+                var_nu, var_u = self._static.noise_var
+                noise = max(noise, var_nu + (0.0 if self._static.drift_found else var_u))
             offset = offsets[:, 0] if self._static is not None else np.zeros(len(ids))
             pose_var = self.config.position_sd_m**2
             if self._detector.update(
@@ -414,7 +417,8 @@ class GroupTracker:
             self._moving, self._static = MotionFit(self.model, self.config.motion, self._cap), None
             fit: MotionFit | StaticFit = self._moving
         else:
-            self._static, self._moving = StaticFit(self.model, self.config.static, self._cap), None
+            self._static = StaticFit(self.model, self.config.static, self._cap, walked=True)
+            self._moving = None
             fit = self._static
         recent = self._detector.recent(slots, self._detector.onset_s)
         longest = max((len(r) for r in recent), default=0)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from drone.motion_state import MotionDetector, MotionStateConfig
+from groundstation.experiments.runs import CaseTask, case_scenario
 from groundstation.simulate import simulate
 from shared.coverage import group_walks, motion_figures
 from shared.radio import RadioModel
@@ -214,6 +215,21 @@ def test_a_group_that_stops_is_hovered_over_and_followed_when_it_walks_on() -> N
     assert estimate is not None
     states = [b.moving for b in estimate.estimates]
     assert states and all(s is not None for s in states) and any(states)
+
+
+@pytest.mark.parametrize("noise_seed", [1, 11])
+def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
+    noise_seed: int,
+) -> None:
+    # scenarios/stop_and_go.toml at 2 dB: the stop is found, the static fit holds the group;
+    # when it walks on (80 s) the fit's residuals are correlated along the path, and with
+    # these noise seeds a correlation by place came first and was taken as a field, which
+    # turned the motion detector off: the walk was never followed.
+    run = simulate(case_scenario(CaseTask("stop_and_go.toml", "pursuit", 2.0, noise_seed)))
+    modes = dict(zip(np.round(run.times, 1), run.modes, strict=True))
+    assert modes[79.9] != "FOLLOWING"  # the stop was found, and the group held still
+    follow = run.result.start_to_follow_s
+    assert follow is not None and follow <= 20.0
 
 
 @pytest.mark.parametrize("seed", [1, 2])

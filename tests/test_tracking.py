@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from drone.motion_fit import MotionFit, MotionFitConfig
+from drone.segments import PathSegments
 from drone.static_fit_config import StaticFitConfig
 from drone.static_gls import (
     reading_wls,
@@ -15,6 +16,7 @@ from drone.static_gls import (
     segment_means,
     within_segments,
 )
+from drone.static_noise import field_on_grid, reml
 from drone.tracking import GroupTracker, TrackerConfig
 from drone.vehicle import Pose
 from shared.radio import RadioModel
@@ -243,3 +245,55 @@ def test_without_a_field_the_segment_gls_is_least_squares_on_the_readings() -> N
     step = np.array([1e-6, -2e-6, 1e-6, 1e-7])
     moved, _ = residuals(model, theta + step, x, y, z, p)
     np.testing.assert_allclose(moved - e, -jac @ step, rtol=0.0, atol=1e-9)
+
+
+def _correlated_residuals(by_place: bool, seed: int) -> tuple[float, float, bool, float]:
+    """Residuals of 6 beacons read over three laps of a 3 m orbit (0.5 m/s, 10 Hz):
+    a Gaussian field of the place (σ 2 dB, about 3 m) or a drift in time (σ 2 dB,
+    about 20 s), plus 1 dB of reading noise, and the noise model's verdict on them
+    with each prior: (σ_u², L, along the path) for a group that walked and, last, the
+    along-path verdict for one never seen walking."""
+    rng = np.random.default_rng(seed)
+    cfg = StaticFitConfig()
+    path = PathSegments(cfg.segment_m, cfg.segments_max)
+    t = np.arange(0.0, 3 * 2 * math.pi * 3.0 / 0.5, 0.1)
+    where = np.column_stack([5 + 3 * np.cos(t / 6.0), 5 + 3 * np.sin(t / 6.0), np.full(len(t), Z)])
+    seg = np.zeros(len(t), dtype=np.int64)
+    for i, p in enumerate(where):
+        seg[i], merged = path.add(p)
+        if merged:
+            seg[:i] //= 2
+    k, features = 6, 64
+    # Random Fourier features of a squared-exponential process, one draw per beacon.
+    scale = 3.0 if by_place else 20.0
+    omega = rng.normal(0.0, 1.0 / scale, (k, features, 2 if by_place else 1))
+    phase = rng.uniform(0.0, 2 * math.pi, (k, features))
+    at = where[:, :2] if by_place else t[:, None]
+    field = 2.0 * math.sqrt(2.0 / features) * np.cos(omega @ at.T + phase[:, :, None]).sum(1)
+    e_all = field + rng.normal(0.0, 1.0, field.shape)
+    jac_all = np.zeros((k, len(t), 4))
+    w = np.ones_like(e_all)
+    n, e, jac = segment_means(e_all, jac_all, w, np.broadcast_to(seg, e_all.shape), len(path))
+    fixed = np.broadcast_to(np.eye(4), (k, 4, 4))
+    mean_sq = float((e[n > 0] ** 2).mean())
+
+    def cost(var_u: float, length: float, along: bool) -> float:
+        return reml(path.kernel(var_u, length, along), n, e, jac, fixed, 1.0)
+
+    args = (cost, mean_sq, cfg.lengths, cfg.lengths[0], 1.0, cfg.field_evidence)
+    walked = field_on_grid(*args, cfg.place_evidence)
+    never = field_on_grid(*args, -cfg.place_evidence)
+    return walked[0], walked[1], walked[2], never[2]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_field_is_told_from_a_drift_by_the_places_the_drone_comes_back_to(seed: int) -> None:
+    # A field has the same value where the orbit comes back, a drift (a group that walks
+    # on while the static fit holds it still) does not: the correlation by place or by
+    # travel explains the residuals better, whichever the prior.
+    var_u, _, along, along_never = _correlated_residuals(by_place=True, seed=seed)
+    assert var_u > 0.0
+    assert not along and not along_never
+    var_u, _, along, along_never = _correlated_residuals(by_place=False, seed=seed)
+    assert var_u > 0.0
+    assert along and along_never
