@@ -28,6 +28,11 @@ fits' costs, the likelihood ratios:
   geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
   either way.
 
+A group found standing is also called walking on (:meth:`MotionDetector.walk_on`) by the
+tracker, when the static fit made at the stop finds its residuals drifting along the
+path rather than by place (:mod:`drone.static_noise`): at 2 dB a slow walk's Λ grows too
+slowly (16–24 within 10 s against ``start_chi2``) while the drift stands out sooner.
+
 The scenario's declaration is the initial state (a prior); only beacons whose estimate
 the tracker trusted lately are tested, so a group keeps its state until its fixes are
 known. A group never seen walking has no held walk, so only the Λ test can call it
@@ -258,6 +263,16 @@ class MotionDetector:
         if self.moving and not self._beacon[tested].any():
             self._beacon[tested[walks | self._weak_walks(tests)]] = True
         return True
+
+    def walk_on(self, t_s: float, onset_s: float) -> None:
+        """The group walks on, found otherwise than by a test (the static fit's residuals
+        drift along the path); the beacons keep their own states."""
+        self.since_s, self.onset_s = t_s, onset_s
+        self.moving = True
+        self.changes += 1
+        self._votes = 0
+        self._round = None
+        self._beacon_votes[:] = 0
 
     def _new_round(
         self,

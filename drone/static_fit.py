@@ -94,6 +94,7 @@ class StaticFit(SlotHistories):
         then taken as a drift unless shown to be the place's: ``place_evidence``)."""
         self.model = model
         self.config = config
+        self.walked = walked
         self._drift_bias = config.place_evidence if walked else -config.place_evidence
         told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
         self._told = told

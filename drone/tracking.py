@@ -58,6 +58,9 @@ class TrackerConfig:
     tagged with: reading noise to the motion detector."""
     trust_ratio: float = 0.3
     """A fix is trusted when its standard deviation is below this share of its 3D range."""
+    drift_walk_s: float = 8.0
+    """A group that stopped walking walks on when the static fit's residuals drift along
+    the path; the moving fit then starts from the readings of this many last seconds."""
     static: StaticFitConfig = field(default_factory=StaticFitConfig)
     motion: MotionFitConfig = field(default_factory=MotionFitConfig)
     motion_state: MotionStateConfig = field(default_factory=MotionStateConfig)
@@ -384,7 +387,10 @@ class GroupTracker:
                 noise = max(noise, var_nu + (0.0 if self._static.drift_found else var_u))
             offset = offsets[:, 0] if self._static is not None else np.zeros(len(ids))
             pose_var = self.config.position_sd_m**2
-            if self._detector.update(
+            if self._static is not None and self._static.walked and self._static.drift_found:
+                self._detector.walk_on(self._t, self._t - self.config.drift_walk_s)
+                self._switch(slots)
+            elif self._detector.update(
                 self._t, slots, positions, velocities, offset, trusted, noise, pose_var
             ):
                 self._switch(slots)

@@ -232,6 +232,18 @@ def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
     assert follow is not None and follow <= 20.0
 
 
+def test_a_straggler_walking_back_while_the_group_is_held_still_is_followed() -> None:
+    # scenarios/straggler.toml at 2 dB, noise seed 9: the group is found standing at 61 s
+    # while the straggler walks back (50–80 s); the static fit's residuals then drift
+    # along the path, and the group must be followed again before the straggler stops.
+    run = simulate(case_scenario(CaseTask("straggler.toml", "pursuit", 2.0, 9)))
+    times = np.asarray(run.times)
+    held = [t for t, m in zip(times, run.modes, strict=True) if m == "NAVIGATING"]
+    assert held and held[0] < 80.0
+    again = [t for t, m in zip(times, run.modes, strict=True) if m == "FOLLOWING" and t > held[0]]
+    assert again and again[0] < 80.0
+
+
 @pytest.mark.parametrize("seed", [1, 2])
 def test_a_static_group_under_two_db_is_never_treated_as_moving(seed: int) -> None:
     data = {
