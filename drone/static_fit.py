@@ -90,14 +90,11 @@ class StaticFit(SlotHistories):
     def __init__(
         self, model: RadioModel, config: StaticFitConfig, capacity: int = 16, walked: bool = False
     ) -> None:
-        """``walked``: the group was walking until now (a correlation of the residuals is
-        then taken as a drift unless shown to be the place's: ``place_evidence``)."""
         self.model = model
         self.config = config
-        self.walked = walked
+        self._walked = walked
         self._drift_bias = config.place_evidence if walked else -config.place_evidence
-        told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
-        self._told = told
+        self._told = told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
         # A radio told noise-free has no field to split the told σ into: its readings
         # are independent from the first, and the start's arc places every target.
         split = 0.5 * told if model.shadowing_sigma_db > config.noise_floor_db else 0.0
@@ -117,11 +114,14 @@ class StaticFit(SlotHistories):
         self.drift_found = False
         """The residuals are correlated along the path, not by place (σ_u², L are then
         the drift's): a trend in time — a target that walks on, a radio that changes."""
+        self.drifts_on = False
+        """The group walked until this fit began (``walked``) and walks on: its residuals
+        correlate by travel better than by place, by more than ``place_evidence``."""
+        self._kind = (split > 0.0, self.length_m if split > 0.0 else 0.0, False)
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
         self._path = PathSegments(config.segment_m, config.segments_max)
-        self._refit_t = -math.inf
-        self._noise_t = -math.inf
+        self._refit_t = self._noise_t = -math.inf
         self._t = 0.0
         self._alloc(capacity, 128)
 
@@ -390,19 +390,19 @@ class StaticFit(SlotHistories):
             return reml(self._path.kernel(var_u, length, along), n, e, jac, fixed, var_nu)
 
         told, bias = self._told, self._drift_bias
-        var_u, length, along = field_on_grid(
+        var_u, length, along, margin = field_on_grid(
             cost, mean_sq, cfg.lengths, self.length_m, told, cfg.field_evidence, bias
         )
         kind = (var_u > 0.0, length if var_u > 0.0 else 0.0, along)
-        if kind != (self.noise_var[1] > 0.0, self.length_m if self.noise_var[1] > 0 else 0.0,
-                    self.drift_found):  # fmt: skip
-            self.model_changes += 1
+        self.model_changes += kind != self._kind
+        self._kind = kind
         self.noise_var = (var_nu, var_u)
         self.length_m = length
         self.drift_found = var_u > 0.0 and along
         self.field_found = var_u > 0.0 and not along
         self.noise_fits = len(good) if self._path.travel_m >= cfg.field_span_m else 0
         self.field_seen |= self.field_found
+        self.drifts_on = self._walked and margin > cfg.place_evidence
 
     def _group_prior(self, slots: np.ndarray) -> None:
         """The offsets' prior from the group itself (empirical Bayes): the beacons'

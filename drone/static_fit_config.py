@@ -57,4 +57,5 @@ class StaticFitConfig:
     along the path (a group that walks on); the likelihood of each is that of the
     residuals correlated by place or by travel. For a group that has walked, a field
     must beat a drift by this much; for one never seen walking, a drift must beat a
-    field by this much."""
+    field by this much; and for a group that has walked to be called walking on
+    (:attr:`StaticFit.drifts_on`), the drift must beat the field by this much."""

@@ -62,27 +62,29 @@ def field_on_grid(
     told: float,
     evidence: float,
     drift_bias: float,
-) -> tuple[float, float, bool]:
-    """(σ_u², L, along the path) of the least ``cost(σ_u², L, along_path)`` over the
-    grid; (0, ``length_now``, False) — the readings independent — unless a correlation
-    beats independence by ``evidence``; a correlation found has σ_u² at least ``told``.
-    It is a drift along the path (what a group that walks on makes of a static fit's
-    residuals), not a field of the place, when the kernel by travel comes within
-    ``drift_bias`` of the kernel by place (a negative bias: beats it by that much).
-    Measured in −2 log-likelihood: on the field preset the place kernel wins by 1–5
-    after one lap and by 20–60 after several (fig5_field, seeds 1–3); a group walking on
-    after a stop at 2 dB is read better by travel, by 38–61 (stop_and_go, seeds 1, 6)."""
+) -> tuple[float, float, bool, float]:
+    """(σ_u², L, along the path, margin) of the least ``cost(σ_u², L, along_path)`` over
+    the grid; (0, ``length_now``, False, 0) — the readings independent — unless a
+    correlation beats independence by ``evidence``; a correlation found has σ_u² at least
+    ``told``. The margin is how much better the kernel by travel explains the residuals
+    than the kernel by place (−2 log-likelihood); they are a drift along the path (what a
+    group that walks on makes of a static fit's residuals), not a field of the place,
+    when it exceeds −``drift_bias``. Measured: on the field preset the place kernel wins
+    by 1–5 after one lap and by 20–60 after several (fig5_field, seeds 1–3); a group
+    walking on after a stop at 2 dB is read better by travel, by 38–61 (stop_and_go,
+    seeds 1, 6)."""
     iid = cost(0.0, length_now, False)
     place = _least_on_grid(lambda v, L: cost(v, L, False), mean_sq, lengths)
     if iid - place[0] < evidence:
         # No clear evidence of a field: the readings are independent (the paper).
-        return 0.0, length_now, False
+        return 0.0, length_now, False, 0.0
     drift = _least_on_grid(lambda v, L: cost(v, L, True), mean_sq, lengths)
-    along = drift[0] - place[0] < drift_bias
+    margin = place[0] - drift[0]
+    along = margin > -drift_bias
     best = drift if along else place
     # Correlated: the told σ is the shadowing's (eq. 4's ν), and the fits absorb part
     # of a field, so the likelihood's σ_u² errs low; never below the told.
-    return max(best[1], told), best[2], along
+    return max(best[1], told), best[2], along, margin
 
 
 def population_prior(

@@ -61,6 +61,13 @@ class TrackerConfig:
     drift_walk_s: float = 8.0
     """A group that stopped walking walks on when the static fit's residuals drift along
     the path; the moving fit then starts from the readings of this many last seconds."""
+    stop_readings_share: float = 0.5
+    """The static fit after a stop starts from the readings this far into the window
+    that showed the stop (0: its start, 1: the detection). That window began before the
+    stop, and a fit fed the last of the walk finds a drift of its own making: at 0, a
+    group standing from 40 s to the end at 2 dB (stop_and_go's, noise seed 9) was called
+    walking on at 81 s; at 1 the fits are slower (hovering converged at 103–124 s →
+    117–132 s over 7 noise seeds)."""
     static: StaticFitConfig = field(default_factory=StaticFitConfig)
     motion: MotionFitConfig = field(default_factory=MotionFitConfig)
     motion_state: MotionStateConfig = field(default_factory=MotionStateConfig)
@@ -387,7 +394,7 @@ class GroupTracker:
                 noise = max(noise, var_nu + (0.0 if self._static.drift_found else var_u))
             offset = offsets[:, 0] if self._static is not None else np.zeros(len(ids))
             pose_var = self.config.position_sd_m**2
-            if self._static is not None and self._static.walked and self._static.drift_found:
+            if self._static is not None and self._static.drifts_on:
                 self._detector.walk_on(self._t, self._t - self.config.drift_walk_s)
                 self._switch(slots)
             elif self._detector.update(
@@ -426,7 +433,9 @@ class GroupTracker:
             self._static = StaticFit(self.model, self.config.static, self._cap, walked=True)
             self._moving = None
             fit = self._static
-        recent = self._detector.recent(slots, self._detector.onset_s)
+        d = self._detector
+        share = 0.0 if d.moving else self.config.stop_readings_share
+        recent = d.recent(slots, d.onset_s + share * (d.since_s - d.onset_s))
         longest = max((len(r) for r in recent), default=0)
         for k in range(longest):
             pick = [i for i, r in enumerate(recent) if len(r) > k]

@@ -3,9 +3,13 @@ steering the mission (stop and go, a static group never treated as moving)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import tomllib
 from collections.abc import Callable
+from pathlib import Path
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -18,6 +22,7 @@ from shared.scenario import parse_scenario
 
 pytestmark = pytest.mark.pure
 
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0, shadowing_sigma_db=2.0)
 TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
 Z = 5.0
@@ -232,11 +237,31 @@ def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
     assert follow is not None and follow <= 20.0
 
 
+@pytest.mark.parametrize("noise_seed", [9, 15])
+def test_a_group_that_stops_for_good_at_two_db_is_not_called_walking_on(noise_seed: int) -> None:
+    # stop_and_go's group with no walk after the stop (found at 50 / 56 s). Seed 9: a static
+    # fit fed the walk's last readings (the window that showed the stop began before it)
+    # read them as a drift and called the standing group walking at 81 s; seed 15: a
+    # correlation that travel explained no better than place by 5 was taken for a walk.
+    data = tomllib.loads((SCENARIOS / "stop_and_go.toml").read_text())
+    data["mission"]["duration_s"] = 130.0
+    data["radio"]["shadowing_sigma_db"] = 2.0
+    data["targets"]["schedule"] = [[1.0, 40.0], [0.0, 90.0]]
+    scenario = parse_scenario(data, "stop for good")  # the group drawn from the file's seed
+    mission = msgspec.structs.replace(scenario.mission, seed=noise_seed)
+    run = simulate(dataclasses.replace(scenario, mission=mission), to_end=True)
+    modes = list(run.modes)
+    assert "NAVIGATING" in modes  # the stop was found…
+    found = modes.index("NAVIGATING")
+    assert "FOLLOWING" not in modes[found:]  # …and the group never called walking again
+
+
 def test_a_straggler_walking_back_while_the_group_is_held_still_is_followed() -> None:
-    # scenarios/straggler.toml at 2 dB, noise seed 9: the group is found standing at 61 s
-    # while the straggler walks back (50–80 s); the static fit's residuals then drift
-    # along the path, and the group must be followed again before the straggler stops.
-    run = simulate(case_scenario(CaseTask("straggler.toml", "pursuit", 2.0, 9)))
+    # scenarios/straggler.toml at 2 dB, noise seed 1: the group is found standing at 33 s
+    # (the straggler stands 30–50 s) and the straggler walks back 50–80 s; the static
+    # fit's residuals then drift along the path, and the group must be followed again
+    # before the straggler stops.
+    run = simulate(case_scenario(CaseTask("straggler.toml", "pursuit", 2.0, 1)))
     times = np.asarray(run.times)
     held = [t for t, m in zip(times, run.modes, strict=True) if m == "NAVIGATING"]
     assert held and held[0] < 80.0
