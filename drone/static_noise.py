@@ -71,8 +71,8 @@ def field_on_grid(
     group that walks on makes of a static fit's residuals), not a field of the place,
     when it exceeds −``drift_bias``. Measured: on the field preset the place kernel wins
     by 1–5 after one lap and by 20–60 after several (fig5_field, seeds 1–3); a group
-    walking on after a stop at 2 dB is read better by travel, by 38–61 (stop_and_go,
-    seeds 1, 6)."""
+    walking on after a stop at 2 dB is read better by travel, by 38 and 61 at 16 and 31 s
+    into the walk (stop_and_go, noise seed 6)."""
     iid = cost(0.0, length_now, False)
     place = _least_on_grid(lambda v, L: cost(v, L, False), mean_sq, lengths)
     if iid - place[0] < evidence:
