@@ -226,10 +226,10 @@ def test_a_group_that_stops_is_hovered_over_and_followed_when_it_walks_on() -> N
 def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
     noise_seed: int,
 ) -> None:
-    # scenarios/stop_and_go.toml at 2 dB: the stop is found, the static fit holds the group;
-    # when it walks on (80 s) the fit's residuals are correlated along the path, and with
-    # these noise seeds a correlation by place came first and was taken as a field, which
-    # turned the motion detector off: the walk was never followed.
+    # scenarios/stop_and_go.toml at 2 dB: the stop is found and the static fit holds the
+    # group; when it walks on (80 s) the fit's residuals correlate along the path. Read as
+    # a field of the place, that stops the motion detector and the walk is never followed
+    # (these noise seeds).
     run = simulate(case_scenario(CaseTask("stop_and_go.toml", "pursuit", 2.0, noise_seed)))
     modes = dict(zip(np.round(run.times, 1), run.modes, strict=True))
     assert modes[79.9] != "FOLLOWING"  # the stop was found, and the group held still
@@ -239,10 +239,10 @@ def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
 
 @pytest.mark.parametrize("noise_seed", [9, 15])
 def test_a_group_that_stops_for_good_at_two_db_is_not_called_walking_on(noise_seed: int) -> None:
-    # stop_and_go's group with no walk after the stop (found at 50 / 56 s). Seed 9: a static
-    # fit fed the walk's last readings (the window that showed the stop began before it)
-    # read them as a drift and called the standing group walking at 81 s; seed 15: a
-    # correlation that travel explained no better than place by 5 was taken for a walk.
+    # stop_and_go's group with no walk after the stop (found at 50 / 56 s). The window that
+    # showed the stop began before it: a static fit fed the walk's last readings from its
+    # start reads them as a drift (seed 9: walking again at 81 s), and so does one that
+    # takes any correlation not shown to be the place's by 5 for a walk (seed 15).
     data = tomllib.loads((SCENARIOS / "stop_and_go.toml").read_text())
     data["mission"]["duration_s"] = 130.0
     data["radio"]["shadowing_sigma_db"] = 2.0
