@@ -251,15 +251,11 @@ class MotionDetector:
         self._votes = self._votes + 1 if seen is not None else 0
         if seen is None or self._votes < cfg.confirm:
             return False
-        self._votes = 0
-        self.since_s, self.onset_s = t_s, t_s - seen
         if self.moving:
             self._walked[tested] = held
-        self.moving = not self.moving
-        self.changes += 1
+        self._change(t_s, t_s - seen)
         if not self.moving:
             self._beacon[:] = False
-        self._beacon_votes[:] = 0
         if self.moving and not self._beacon[tested].any():
             self._beacon[tested[walks | self._weak_walks(tests)]] = True
         return True
@@ -267,11 +263,17 @@ class MotionDetector:
     def walk_on(self, t_s: float, onset_s: float) -> None:
         """The group walks on, found otherwise than by a test (the static fit's residuals
         drift along the path); the beacons keep their own states."""
+        if not self.moving:
+            self._round = None
+            self._change(t_s, onset_s)
+
+    def _change(self, t_s: float, onset_s: float) -> None:
+        """The group's state flips at ``t_s``, the change begun by ``onset_s``: the
+        votes for it start again."""
         self.since_s, self.onset_s = t_s, onset_s
-        self.moving = True
+        self.moving = not self.moving
         self.changes += 1
         self._votes = 0
-        self._round = None
         self._beacon_votes[:] = 0
 
     def _new_round(

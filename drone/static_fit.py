@@ -93,7 +93,6 @@ class StaticFit(SlotHistories):
         self.model = model
         self.config = config
         self._walked = walked
-        self._drift_bias = config.place_evidence if walked else -config.place_evidence
         self._told = told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
         # A radio told noise-free has no field to split the told σ into: its readings
         # are independent from the first, and the start's arc places every target.
@@ -117,7 +116,6 @@ class StaticFit(SlotHistories):
         self.drifts_on = False
         """The group walked until this fit began (``walked``) and walks on: its residuals
         correlate by travel better than by place, by more than ``place_evidence``."""
-        self._kind = (split > 0.0, self.length_m if split > 0.0 else 0.0, False)
         self._prior = np.array([0.0, 0.0, 1.0 / config.offset_prior_db**2,
                                 1.0 / config.exponent_prior**2])  # fmt: skip
         self._path = PathSegments(config.segment_m, config.segments_max)
@@ -389,13 +387,13 @@ class StaticFit(SlotHistories):
         def cost(var_u: float, length: float, along: bool) -> float:
             return reml(self._path.kernel(var_u, length, along), n, e, jac, fixed, var_nu)
 
-        told, bias = self._told, self._drift_bias
+        bias = cfg.place_evidence if self._walked else -cfg.place_evidence
         var_u, length, along, margin = field_on_grid(
-            cost, mean_sq, cfg.lengths, self.length_m, told, cfg.field_evidence, bias
+            cost, mean_sq, cfg.lengths, self.length_m, self._told, cfg.field_evidence, bias
         )
         kind = (var_u > 0.0, length if var_u > 0.0 else 0.0, along)
-        self.model_changes += kind != self._kind
-        self._kind = kind
+        used = self.noise_var[1] > 0.0
+        self.model_changes += kind != (used, self.length_m if used else 0.0, self.drift_found)
         self.noise_var = (var_nu, var_u)
         self.length_m = length
         self.drift_found = var_u > 0.0 and along
