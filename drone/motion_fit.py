@@ -55,6 +55,15 @@ from drone.lm import RIDGE, levenberg_marquardt
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
+# Where the entries of the normal matrix and gradient side of θ = (x, y, vₓ, v_y) lie in
+# the (product, moment) sums of _pass: products jₓ², jₓj_y, j_y², jₓe, j_y e; moments
+# 1, τ, τ². Entry (i, j) pairs the position parts i mod 2, j mod 2 at the moment of
+# τ^(i//2 + j//2).
+_POSITION = np.array([0, 1, 0, 1])
+_NORMAL_PRODUCT = np.array([[0, 1], [1, 2]])[_POSITION[:, None], _POSITION[None, :]]
+_NORMAL_MOMENT = (np.arange(4) // 2)[:, None] + (np.arange(4) // 2)[None, :]
+_SIDE_PRODUCT = 3 + _POSITION
+_SIDE_MOMENT = np.arange(4) // 2
 
 
 @dataclass(frozen=True)
@@ -207,11 +216,11 @@ class MotionFit(SlotHistories):
         return t, x, y, z, p, w
 
     def _pass(
-        self, theta: np.ndarray, data: Data, normal: bool
+        self, theta: np.ndarray, data: Data, tau: np.ndarray, moments: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Cost (with the prior), χ² of the data, normal matrix and gradient side."""
-        t, x, y, z, p, w = data
-        tau = t - self._t_ref
+        """Cost (with the prior), χ² of the data, normal matrix and gradient side;
+        ``tau`` the readings' times from t_ref, ``moments`` (k, H, 3) their 1, τ, τ²."""
+        _, x, y, z, p, w = data
         dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
         dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
         rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
@@ -220,8 +229,6 @@ class MotionFit(SlotHistories):
         chi2 = np.einsum("ij,ij->i", we, e) / self._r
         dv = theta[:, 2:4] - self._v_mean
         cost = chi2 + np.einsum("ki,ij,kj->k", dv, self._v_info, dv)
-        if not normal:
-            return cost, chi2, np.empty(0), np.empty(0)
         # The normal matrix from three weighted products of the position Jacobian
         # (jₓ, j_y) and the moments 1, τ, τ² (its velocity part is the position part
         # times τ): one batched matmul instead of a (k, H, 4, 4) einsum.
@@ -229,16 +236,10 @@ class MotionFit(SlotHistories):
         jx, jy = g * dx, g * dy
         wr = w / self._r
         prods = np.stack([wr * jx * jx, wr * jx * jy, wr * jy * jy, wr * jx * e, wr * jy * e], 1)
-        moments = np.stack([np.ones_like(tau), tau, tau * tau], axis=2)
         sums = prods @ moments  # (k, 5, 3)
-        xx, xy, yy, xe, ye = (sums[:, i] for i in range(5))
-        a = np.empty((len(theta), 4, 4))
-        for (i, j), s in (((0, 0), xx), ((0, 1), xy), ((1, 1), yy)):
-            a[:, i, j] = a[:, j, i] = s[:, 0]
-            a[:, i + 2, j] = a[:, j + 2, i] = a[:, i, j + 2] = a[:, j, i + 2] = s[:, 1]
-            a[:, i + 2, j + 2] = a[:, j + 2, i + 2] = s[:, 2]
+        a = sums[:, _NORMAL_PRODUCT, _NORMAL_MOMENT]
         a[:, 2:4, 2:4] += self._v_info
-        b = np.stack([xe[:, 0], ye[:, 0], xe[:, 1], ye[:, 1]], axis=1)
+        b = sums[:, _SIDE_PRODUCT, _SIDE_MOMENT]
         b[:, 2:4] -= dv @ self._v_info
         return cost, chi2, a, b
 
@@ -246,7 +247,9 @@ class MotionFit(SlotHistories):
         self, theta: np.ndarray, lam: np.ndarray, data: Data, steps: int
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``steps`` Levenberg–Marquardt steps from ``theta``; (θ, λ, cost, χ², normal)."""
-        return levenberg_marquardt(lambda t: self._pass(t, data, True), theta, lam, steps)
+        tau = data[0] - self._t_ref
+        moments = np.stack([np.ones_like(tau), tau, tau * tau], axis=2)
+        return levenberg_marquardt(lambda t: self._pass(t, data, tau, moments), theta, lam, steps)
 
     def _store(
         self, slots: np.ndarray, theta: np.ndarray, lam: np.ndarray, cost: np.ndarray,

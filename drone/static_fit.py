@@ -206,11 +206,9 @@ class StaticFit(SlotHistories):
                 self._scan(wanted[order[: cfg.scan_budget]])
             return self._result(slots)
 
-    def _means(
-        self, slots: np.ndarray, theta: np.ndarray, stride: int = 1
-    ) -> tuple[np.ndarray, ...]:
-        """:func:`drone.static_gls.segment_means` of ``slots``' readings at ``theta``."""
-        x, y, z, p, w, seg = self._window(slots, stride)
+    def _means(self, data: tuple[np.ndarray, ...], theta: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:func:`drone.static_gls.segment_means` of the window ``data`` at ``theta``."""
+        x, y, z, p, w, seg = data
         e, jac = residuals(self.model, theta, x, y, z, p)
         return segment_means(e, jac, w, seg, len(self._path))
 
@@ -222,7 +220,7 @@ class StaticFit(SlotHistories):
         return np.linalg.inv(c)
 
     def _pass(
-        self, theta: np.ndarray, slots: np.ndarray, cinv: np.ndarray, stride: int = 1
+        self, theta: np.ndarray, data: tuple[np.ndarray, ...], cinv: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """GLS cost (with priors), the data's χ², the normal matrix and gradient side.
         A correlated field also varies within a segment, so its readings' deviations
@@ -230,10 +228,10 @@ class StaticFit(SlotHistories):
         one, C is diagonal and the GLS is least squares on the readings."""
         var_nu, var_u = self.noise_var
         if var_u > 0.0:
-            _, mean_e, mean_j = self._means(slots, theta, stride)
+            _, mean_e, mean_j = self._means(data, theta)
             chi, a, b = segment_gls(mean_e, mean_j, cinv)
         else:
-            x, y, z, p, w, _ = self._window(slots, stride)
+            x, y, z, p, w, _ = data
             e, jac = residuals(self.model, theta, x, y, z, p)
             chi, a, b = reading_wls(e, jac, w, var_nu)
         a += np.diag(self._prior)[None]
@@ -250,14 +248,15 @@ class StaticFit(SlotHistories):
         steps: int,
         stride: int = 1,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return levenberg_marquardt(lambda t: self._pass(t, slots, cinv, stride), theta, lam, steps)
+        data = self._window(slots, stride)  # the same readings at every step
+        return levenberg_marquardt(lambda t: self._pass(t, data, cinv), theta, lam, steps)
 
     def _weights(self, slots: np.ndarray) -> np.ndarray:
         """C⁻¹ of ``slots`` under the noise model in use."""
         var_nu, var_u = self.noise_var
         if var_u <= 0.0:
             return np.zeros((len(slots), 0, 0))  # not used: C is diagonal
-        n = self._means(slots, self._theta[slots])[0]
+        n = self._means(self._window(slots), self._theta[slots])[0]
         return self._inverse(n, var_nu, var_u, self.length_m)
 
     def _store(
