@@ -19,8 +19,6 @@ BENCHMARKS: dict[str, str] = {
     "channel": "bench.channel",
     "coverage_limit": "bench.coverage_limit",
     "field_paths": "bench.field_paths",
-    "step": "bench.step_time",
-    "intake": "bench.intake",
     "strangers": "bench.strangers",
     "faults": "bench.faults",
     "localization": "bench.localization",
@@ -29,6 +27,10 @@ BENCHMARKS: dict[str, str] = {
     "mcap": "bench.mcap_bench",
     "sitl": "bench.sitl_bench",
     "live": "bench.live",
+    # These two set the heap as the drone process does (drone.heap), for the rest of the
+    # process: they run last.
+    "step": "bench.step_time",
+    "intake": "bench.intake",
 }
 
 ON_REQUEST = ("channel", "faults")

@@ -19,6 +19,7 @@ import time
 from pathlib import Path
 
 from bench.groups import group_scenario
+from drone.heap import bound_heap
 from drone.intake import Raw
 from drone.node import DroneNode
 from shared import keys
@@ -72,6 +73,7 @@ def run(m: int, folder: Path) -> tuple[list[float], list[float]]:
 
 
 def main() -> None:
+    bound_heap()  # the drone process's heap (drone.heap)
     head = f"{'beacons':>7} {'fold p50 ms':>11} {'p99':>6} {'µs/sample':>9}"
     print(f"{head} {'tick p50 ms':>11} {'p99':>6}")
     with tempfile.TemporaryDirectory(prefix="bench-intake-") as tmp:

@@ -12,6 +12,9 @@ the fastest run is the one least disturbed by other processes).
 
 Targets: ≤ 100 µs mean at m = 60 and ≤ 2 ms at m = 1000, one core.
 
+The process's heap is set as the drone process sets its own (:func:`drone.heap.bound_heap`),
+so the figures are the drone's; the setting stays for the rest of the process.
+
 A moving group (``MOBILE``: targets drifting +X at speeds drawn from [0, 0.2] m/s,
 σ = 2 dB, the Fig. 7 case and a larger one) is timed too, with the mean, median and
 99th percentile per step: its maximum-likelihood fits cost more (drone.motion_fit) and
@@ -28,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.core import DroneCore, Mode
+from drone.heap import bound_heap
 from drone.vehicle import Unicycle
 from shared.radio import RadioModel
 from shared.scenario import Scenario, parse_scenario
@@ -112,7 +116,9 @@ def best(m: int, steps: int, strategy: str) -> StepTimes:
 
 
 def main() -> None:
+    heap = "the drone's" if bound_heap() else "the C library's default"
     print("Drone core compute per control step: observe() of its samples + step()")
+    print(f"(heap: {heap}, drone.heap)")
     print("(python -m bench step; noise-free, one sample per beacon per step, fastest of 3)")
     print(
         f"{'strategy':>8} {'m':>5} {'steps':>5} {'total ms':>9} {'navigating ms':>14}"

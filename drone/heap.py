@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import ctypes
 
+M_TRIM_THRESHOLD = -1
+M_TOP_PAD = -2
 M_MMAP_THRESHOLD = -3
 M_ARENA_MAX = -8
 """glibc's ``mallopt`` parameters (malloc.h)."""
@@ -23,18 +25,34 @@ MMAP_THRESHOLD_BYTES = 256 << 10
 fixed: glibc no longer raises it)."""
 ARENA_MAX = 2
 """Arenas the threads share."""
+TOP_PAD_BYTES = 16 << 20
+TRIM_THRESHOLD_BYTES = 32 << 20
+"""A heap grows by 16 MiB at a time and gives memory back once 32 MiB at its top are
+free. A fixed mmap threshold also fixes the trim threshold at glibc's 128 KiB, while a
+fit of the core makes and frees megabytes of temporaries per pass: without these two
+the heap is given back and grown again, its pages faulted in anew, at every pass.
+``python -m bench step`` under the mmap threshold and arenas alone (as ``MALLOC_*_``
+variables): m = 60 pursuit 7.4 ms a step, m = 1 000 13.8 ms, a moving group of 60
+13.2 ms; with these two as well 2.5–2.8, 5.7–6.5 and 3.3 ms. The cost in memory
+(``python -m bench strangers --tokens-only --phase-s 240``): a median of 217 MB, peak
+221, against 199 and 207."""
 
 
 def bound_heap() -> bool:
-    """Fix the mmap threshold and the number of arenas; True where the C library has
-    glibc's ``mallopt`` and took both, False elsewhere (nothing changed). Call it before
-    the threads start (before the Zenoh session opens)."""
+    """Fix the mmap threshold, the number of arenas, the top pad and the trim threshold;
+    True where the C library has glibc's ``mallopt`` and took all four, False elsewhere
+    (nothing changed). Call it before the threads start (before the Zenoh session
+    opens)."""
     try:
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):
         return False
     mallopt.argtypes = [ctypes.c_int, ctypes.c_int]
     mallopt.restype = ctypes.c_int
-    return bool(mallopt(M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES)) & bool(
-        mallopt(M_ARENA_MAX, ARENA_MAX)
+    settings = (
+        (M_MMAP_THRESHOLD, MMAP_THRESHOLD_BYTES),
+        (M_ARENA_MAX, ARENA_MAX),
+        (M_TOP_PAD, TOP_PAD_BYTES),
+        (M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES),
     )
+    return all([bool(mallopt(param, value)) for param, value in settings])

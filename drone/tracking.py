@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
 from functools import cached_property
 
 import numpy as np
@@ -114,22 +114,13 @@ class Snapshot:
 
     def subset(self, keep: np.ndarray) -> Snapshot:
         """The rows where ``keep`` is true."""
-        return Snapshot(
-            self.t_s,
-            tuple(b for b, k in zip(self.ids, keep, strict=True) if k),
-            self.positions[keep],
-            self.velocities[keep],
-            self.sd[keep],
-            self.trusted[keep],
-            self.placed[keep],
-            self.rivals[keep],
-            self.ranges[keep],
-            self.ranges3[keep],
-            self.cov[keep],
-            self.offsets[keep],
-            self.version,
-            self.moving[keep] if len(self.moving) else self.moving,
-        )
+        rows = {
+            f.name: getattr(self, f.name)[keep]
+            for f in fields(self)
+            if f.name not in ("t_s", "ids", "version") and (f.name != "moving" or len(self.moving))
+        }
+        ids = tuple(b for b, k in zip(self.ids, keep, strict=True) if k)
+        return replace(self, ids=ids, **rows)
 
 
 class GroupTracker:

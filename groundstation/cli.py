@@ -33,8 +33,11 @@ def _non_negative(text: str) -> float:
 
 
 def _simulate(args: argparse.Namespace) -> int:
+    from drone.heap import bound_heap
     from groundstation.recording.reproduce import is_mcap, recorded_mission
     from groundstation.simulate import run_simulate, run_simulate_scenario
+
+    bound_heap()  # the drone core runs here: the drone process's heap (drone/heap.py)
 
     if not is_mcap(args.scenario):
         return run_simulate(
@@ -116,7 +119,10 @@ def _analyze(args: argparse.Namespace) -> int:
 
 
 def _experiment(args: argparse.Namespace) -> int:
+    from drone.heap import bound_heap
     from groundstation.experiments.report import run_experiment
+
+    bound_heap()  # the missions run here or in workers set the same way (drone/heap.py)
 
     return run_experiment(
         args.name,

@@ -1,5 +1,6 @@
 """drone/heap.py: glibc's malloc told to give back what the drone frees (its effect on
-the drone's memory is measured in bench/strangers.py, not here)."""
+the drone's memory is measured in bench/strangers.py, on its compute in bench/step_time.py,
+not here)."""
 
 from __future__ import annotations
 

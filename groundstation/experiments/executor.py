@@ -26,6 +26,7 @@ from collections.abc import Callable, Hashable, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
 
+from drone.heap import bound_heap
 from groundstation.experiments.common import ExperimentError
 from shared.lifecycle import ClosedOnExit
 
@@ -89,7 +90,10 @@ class Runner(ClosedOnExit):
     def _executor(self) -> Executor:
         if self._pool is None:
             context = multiprocessing.get_context("forkserver")
-            self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context)
+            # Each worker's heap as the drone process's (its missions run the drone core).
+            self._pool = ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=context, initializer=bound_heap
+            )
         return self._pool
 
     def _keep(self, name: str, task: Hashable, timed: tuple[Any, float]) -> None:
