@@ -13,9 +13,10 @@ drone's counts of what it refused, and the depths its output caches ended with
 ``--phase-s`` sets how long each phase floods (default 30 s); ``--tokens-only`` runs the
 second phase only.
 
-Measured on two cores, ``--tokens-only --phase-s 600 --every-s 30``: start 90 MB, median
-202, peak 210, end 207 (202–207 MB from 300 s on); ``--phase-s 240 --every-s 20``: median
-194, peak 204. The static fit refits 64 beacons at a time
+Measured on two cores, ``--tokens-only --phase-s 600 --every-s 30``: start 89 MB, median
+217, peak 223, end 223 (217–223 MB from 300 s on); ``--phase-s 240 --every-s 20``: median
+217, peak 221 (199 and 207 without the heap's top pad and trim threshold, drone.heap). The
+static fit refits 64 beacons at a time
 (``StaticFitConfig.refit_chunk``): the core alone with 2 000 members heard once a second
 peaked at 161 MB by 300 s, against 249 MB refitting them all in one batch (their
 Jacobians and segment covariances held at once). Before the intake's bounds

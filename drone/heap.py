@@ -32,8 +32,9 @@ free. A fixed mmap threshold also fixes the trim threshold at glibc's 128 KiB, w
 fit of the core makes and frees megabytes of temporaries per pass: without these two
 the heap is given back and grown again, its pages faulted in anew, at every pass.
 ``python -m bench step`` under the mmap threshold and arenas alone (as ``MALLOC_*_``
-variables): m = 60 pursuit 7.4 ms a step, m = 1 000 13.8 ms, a moving group of 60
-13.2 ms; with these two as well 2.5–2.8, 5.7–6.5 and 3.3 ms. The cost in memory
+variables; 2 runs, a shared 2-core machine): m = 60 pursuit 6.5–8.1 ms a step,
+m = 1 000 12.2–13.6 ms, a moving group of 60 9.9–10.9 ms; with these two as well
+(4 runs) 2.5–3.0, 5.7–7.8 and 3.3–4.1 ms. The cost in memory
 (``python -m bench strangers --tokens-only --phase-s 240``): a median of 217 MB, peak
 221, against 199 and 207."""
 
