@@ -214,11 +214,13 @@ def test_the_motion_report_counts_false_detections_and_names_missing_events(
 
     p = motion.MotionPlan(seeds=2)
 
+    noisy_view = {motion.STOP_AND_GO: 0.3, motion.FIG7: 0.5, motion.STRAGGLER: 0.7}
+
     def outcome(task: motion.MotionTask) -> motion.MotionOutcome:
         noisy = task.sigma_db is not None
         return motion.MotionOutcome(
             task,
-            in_view_share=0.5 if noisy else 1.0,
+            in_view_share=noisy_view.get(task.case, 0.9) if noisy else 1.0,
             footprint_ratio_mean=1.2 if noisy else 1.05,
             stop_to_hover_s=None if noisy else 11.0,
             start_to_follow_s=3.0,
@@ -233,6 +235,9 @@ def test_the_motion_report_counts_false_detections_and_names_missing_events(
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert cells[1] == "11.0 s (max 11.0 s)" and cells[2] == "never"
         assert cells[5] == "1 of 2"
-        assert cells[6] == "100 % (min 100 %) / 50 % (min 50 %)"
+        # in view, noise-free / 2 dB, of stop-and-go, fig7 and the straggler in turn
+        assert cells[6] == "100 % (min 100 %) / 30 % (min 30 %)"
+        assert cells[8] == "100 % (min 100 %) / 50 % (min 50 %)"
+        assert cells[10] == "100 % (min 100 %) / 70 % (min 70 %)"
     runs = section.data["runs"]["pursuit"]
     assert sum(r["treated_moving"] for r in runs) == 1

@@ -8,9 +8,10 @@ stops and walks — and keeps every target in view meanwhile. Both strategies.
 - static random groups (m = 10, σ = 2 dB, 120 s, the drone hovering on to the end once
   converged): the runs in which the drone ever treated the group as moving (false
   detection);
-- ``scenarios/fig7.toml`` (a group that walks throughout) and ``scenarios/straggler.toml``
-  (one walks off and back): the share of time with every target in view (after the
-  first full view) and the mean footprint ratio, noise-free and at 2 dB.
+- stop-and-go, ``scenarios/fig7.toml`` (a group that walks throughout) and
+  ``scenarios/straggler.toml`` (one walks off and back): the share of time with every
+  target in view (after the first full view) and the mean footprint ratio, noise-free
+  and at 2 dB.
 
 The default size is small (3 seeds per configuration); ``--seeds 50`` is the full one.
 """
@@ -159,6 +160,8 @@ _HEADER = [
     "walk → following, noise-free",
     f"at {SIGMA_DB:g} dB",
     "false detections",
+    "stop-and-go in view",
+    "stop-and-go footprint ratio",
     "fig7 in view",
     "fig7 footprint ratio",
     "straggler in view",
@@ -179,7 +182,7 @@ def _row(data: MotionData, s: str) -> list[object]:
         _times([o.start_to_follow_s for o in sg2]),
         f"{false} of {len(static)}",
     ]
-    for case in (FIG7, STRAGGLER):
+    for case in (STOP_AND_GO, FIG7, STRAGGLER):
         c0, c2 = data.of(case, s, False), data.of(case, s, True)
         row += [
             _share([o.in_view_share for o in c0]) + " / " + _share([o.in_view_share for o in c2]),
