@@ -92,7 +92,8 @@ class StaticFit(SlotHistories):
     ) -> None:
         self.model = model
         self.config = config
-        self._walked = walked
+        self.walked = walked
+        """The fit began when the group stopped walking."""
         self._told = told = max(model.shadowing_sigma_db, config.noise_floor_db) ** 2
         # A radio told noise-free has no field to split the told σ into: its readings
         # are independent from the first, and the start's arc places every target.
@@ -386,7 +387,7 @@ class StaticFit(SlotHistories):
         def cost(var_u: float, length: float, along: bool) -> float:
             return reml(self._path.kernel(var_u, length, along), n, e, jac, fixed, var_nu)
 
-        bias = cfg.place_evidence if self._walked else -cfg.place_evidence
+        bias = cfg.place_evidence if self.walked else -cfg.place_evidence
         var_u, length, along, margin = field_on_grid(
             cost, mean_sq, cfg.lengths, self.length_m, self._told, cfg.field_evidence, bias
         )
@@ -399,7 +400,7 @@ class StaticFit(SlotHistories):
         self.field_found = var_u > 0.0 and not along
         self.noise_fits = len(good) if self._path.travel_m >= cfg.field_span_m else 0
         self.field_seen |= self.field_found
-        self.drifts_on = self._walked and margin > cfg.place_evidence
+        self.drifts_on = self.walked and margin > cfg.place_evidence
 
     def _group_prior(self, slots: np.ndarray) -> None:
         """The offsets' prior from the group itself (empirical Bayes): the beacons'

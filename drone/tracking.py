@@ -203,6 +203,11 @@ class GroupTracker:
         return fit is not None and not fit.field_seen and fit.noise_fits >= fit.config.group_min
 
     @property
+    def stopped_walking(self) -> bool:
+        """The group is static and was followed walking until it stopped."""
+        return self._static is not None and self._static.walked
+
+    @property
     def noise_var(self) -> tuple[float, float] | None:
         """The static fit's (per-reading, per-place) noise variances in dB², if static."""
         return None if self._static is None else self._static.noise_var

@@ -43,6 +43,10 @@ class MissionConfig(Section, frozen=True):
     dt_s: Annotated[float, within("(0, 10]")] = 0.1
 
 
+AFTER_STOP = ("gather", "cover")
+"""``[drone] after_stop``: the pursuit strategy's plan over a group found standing."""
+
+
 class DroneConfig(Section, frozen=True):
     id: Name = "d1"
     start: Vec2 = (0.0, 0.0)
@@ -60,9 +64,16 @@ class DroneConfig(Section, frozen=True):
     strategy: Text = "pursuit"
     max_beacons: Annotated[int, at_least(2)] = 2000
     """The largest group the drone accepts; beacons past it are dropped and counted."""
+    after_stop: Text = "gather"
+    """What the pursuit strategy does over a group found standing after it walked, until
+    its fixes are certain: ``gather`` readings low (the group may leave the footprint;
+    a walk resumed is told sooner) or ``cover`` every target's region from the altitude
+    that holds them all."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.after_stop not in AFTER_STOP:
+            raise Broken(("after_stop",), f"must be one of {', '.join(AFTER_STOP)}")
         low, high = self.z_min_m, self.z_max_m
         if low > high:
             raise Broken(("z_min_m",), f"must be <= z_max_m ({high})", low, raw=False)

@@ -16,7 +16,7 @@ import pytest
 from drone.motion_state import MotionDetector, MotionStateConfig
 from groundstation.experiments.runs import CaseTask, case_scenario
 from groundstation.simulate import simulate
-from shared.coverage import group_walks, motion_figures
+from shared.coverage import group_walks, in_view, motion_figures
 from shared.radio import RadioModel
 from shared.scenario import parse_scenario
 
@@ -235,6 +235,21 @@ def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
     assert modes[79.9] != "FOLLOWING"  # the stop was found, and the group held still
     follow = run.result.start_to_follow_s
     assert follow is not None and follow <= 20.0
+
+
+@pytest.mark.parametrize("noise_seed", [1, 6])
+def test_a_group_found_standing_stays_in_view_when_told_to_cover_it(noise_seed: int) -> None:
+    # scenarios/stop_and_go.toml at 2 dB with [drone] after_stop = "cover": from the stop
+    # found (55–59 s) to the walk resuming (80 s) every target stays in the footprint
+    # (gathering low instead, the drone has them all in view 0.4–2.3 % of that time).
+    scenario = case_scenario(CaseTask("stop_and_go.toml", "pursuit", 2.0, noise_seed))
+    drone = msgspec.structs.replace(scenario.drone, after_stop="cover")
+    run = simulate(dataclasses.replace(scenario, drone=drone))
+    modes, times = list(run.modes), np.asarray(run.times)
+    assert "NAVIGATING" in modes  # the stop was found
+    standing = (times >= times[modes.index("NAVIGATING")]) & (times < 80.0)
+    seen = in_view(run.poses[:, :3], run.targets, drone.camera_fov_rad)
+    assert seen[standing].all()
 
 
 @pytest.mark.parametrize("noise_seed", [9, 15])

@@ -86,6 +86,12 @@ BAD_CASES = [
         "<= z_max_m",
     ),
     ("altitude outside", MINIMAL + "[drone]\naltitude_m = 50.0\n", "[drone] altitude_m", "within"),
+    (
+        "unknown plan after a stop",
+        MINIMAL + '[drone]\nafter_stop = "hover"\n',
+        "[drone] after_stop",
+        "must be one of gather, cover",
+    ),
     ("one target", MINIMAL.split('[[beacon]]\nid = "b"')[0], "at least 2 targets", "at least 2"),
     ("duplicate ids", MINIMAL.replace('id = "b"', 'id = "a"'), "[beacon #2] id", "duplicate"),
     ("bad id", MINIMAL.replace('id = "b"', 'id = "b/2"'), "[beacon #2] id", "letters"),

@@ -16,7 +16,9 @@ drone (:mod:`drone.strategies.coverage`).
   finds the readings independent from place to place (no correlated field), it gathers
   them at z_min until certain instead, and covers only then;
 - *covering*: then it holds the altitude whose footprint contains every region and
-  descends as they shrink;
+  descends as they shrink; a group found standing after it walked is covered so from
+  the start with ``[drone] after_stop = "cover"`` (it stays in view, and a walk resumed
+  is told later from the readings taken higher up);
 - both orbit the centre at ``orbit_share``·r; where the tracker finds the shadowing
   correlated, the radius breathes (0.3–0.9 of that every three laps) and the drone
   climbs one correlation length every second lap, so each lap reads at new places;
@@ -61,7 +63,7 @@ from drone.strategies.estimates import BeliefMap, PointMap, WarmCircle
 from drone.strategies.fixes import deciding_sd, gated, range_checked
 from drone.strategies.following import radial_reach, stand_ins, walked_on
 from drone.strategies.pursuit_config import PursuitConfig
-from drone.strategies.steering import follow, goto, orbit
+from drone.strategies.steering import breathing_radius, follow, goto, lap_climb, orbit
 from drone.tracking import GroupTracker, Snapshot, TrackerConfig
 from drone.vehicle import STOP, Pose, VehicleCommand
 from shared.radio import RadioModel
@@ -219,7 +221,13 @@ class PursuitStrategy(Strategy):
             command = self._orbit(view.pose, center, orbit)
         else:
             command = self._goto(view.pose, center)
-        if self._tracker.readings_independent:
+        if self._tracker.stopped_walking and self.config.drone.after_stop == "cover":
+            # The group stays in view while the fresh fit gathers (stop_and_go at 2 dB,
+            # the runs that find the stop: all in view 85–98 % of the mission against
+            # 23–78 %; a walk resumed is followed 20–37 s after against 8–32 s).
+            z = self._cover_altitude(snap, points, here)
+            self._holding_view = True
+        elif self._tracker.readings_independent:
             # Readings independent from place to place: each one's horizontal information
             # grows as the altitude falls (g²/D⁴), so gather them at z_min until certain
             # and only then climb to cover. Not on a correlated field, where readings
@@ -304,26 +312,14 @@ class PursuitStrategy(Strategy):
         return not self._covering
 
     def _orbit_radius(self, r: float, t_s: float) -> float:
-        """A share of the circle; on a radio whose shadowing is correlated, the radius
-        breathes between 0.3 and 0.9 of that share every three laps, so that the orbit
-        keeps reading over new ground (a fixed orbit revisits places whose field it has
-        read, and adds little)."""
-        share = self.params.orbit_share * r
-        orbit = min(max(self.params.min_orbit_m, share), self.params.max_orbit_m)
-        if self._tracker.decorrelation_m <= 0.0:
-            return orbit
-        lap = 2.0 * math.pi * orbit / self.config.drone.v_max
-        phase = 2.0 * math.pi * (t_s - (self._start_s or t_s)) / (3.0 * lap)
-        return max(self.params.min_orbit_m, orbit * (0.6 - 0.3 * math.cos(phase)))
+        p, elapsed = self.params, t_s - (self._start_s or t_s)
+        orbit = min(max(p.min_orbit_m, p.orbit_share * r), p.max_orbit_m)
+        length, v = self._tracker.decorrelation_m, self.config.drone.v_max
+        return breathing_radius(orbit, p.min_orbit_m, elapsed, length, v)
 
     def _climb(self, t_s: float, orbit: float) -> float:
-        """Extra altitude while orbiting: one decorrelation length up and down every
-        second lap, so each lap reads at places the last one did not (none on a radio
-        whose shadowing is not correlated: a place is then as good as another)."""
-        lap = 2.0 * math.pi * orbit / self.config.drone.v_max
-        length = self._tracker.decorrelation_m
-        phase = 2.0 * math.pi * (t_s - (self._start_s or t_s)) / (2.0 * lap)
-        return 0.5 * length * (1.0 - math.cos(phase))
+        elapsed = t_s - (self._start_s or t_s)
+        return lap_climb(orbit, elapsed, self._tracker.decorrelation_m, self.config.drone.v_max)
 
     def _reach(self, snap: Snapshot, points: np.ndarray, here: Point) -> np.ndarray:
         factor = math.exp(K95 * self._tracker.range_log_sd())

@@ -1,4 +1,5 @@
-"""Steering of the pursuit strategy: go to a point, circle a (moving) point, follow one.
+"""Steering of the pursuit strategy: go to a point, circle a (moving) point, follow one;
+the orbit's breathing radius and climb.
 
 Pure functions of the drone's limits (``[drone]``), the control period and the pose: the
 unicycle of eq. (1) turned toward a heading at up to ū, at up to v̄.
@@ -77,3 +78,26 @@ def follow(
     u = max(-drone.u_max, min(drone.u_max, error / dt))
     v = min(drone.v_max, speed) * max(0.0, math.cos(error))
     return VehicleCommand(u, v, 0.0)
+
+
+def breathing_radius(
+    orbit: float, least: float, elapsed_s: float, decorrelation_m: float, v_max: float
+) -> float:
+    """The orbit's radius ``elapsed_s`` into it: ``orbit``, or on a radio whose shadowing
+    is correlated (``decorrelation_m`` > 0) between 0.3 and 0.9 of it every three laps
+    (at least ``least``), so that the orbit keeps reading over new ground (a fixed orbit
+    revisits places whose field it has read, and adds little)."""
+    if decorrelation_m <= 0.0:
+        return orbit
+    lap = 2.0 * math.pi * orbit / v_max
+    phase = 2.0 * math.pi * elapsed_s / (3.0 * lap)
+    return max(least, orbit * (0.6 - 0.3 * math.cos(phase)))
+
+
+def lap_climb(orbit: float, elapsed_s: float, decorrelation_m: float, v_max: float) -> float:
+    """Extra altitude ``elapsed_s`` into an orbit: one decorrelation length up and down
+    every second lap, so each lap reads at places the last one did not (none on a radio
+    whose shadowing is not correlated: a place is then as good as another)."""
+    lap = 2.0 * math.pi * orbit / v_max
+    phase = 2.0 * math.pi * elapsed_s / (2.0 * lap)
+    return 0.5 * decorrelation_m * (1.0 - math.cos(phase))
