@@ -218,9 +218,10 @@ def test_the_motion_report_counts_false_detections_and_names_missing_events(
 
     def outcome(task: motion.MotionTask) -> motion.MotionOutcome:
         noisy = task.sigma_db is not None
+        view = noisy_view.get(task.case, 0.9) + (0.2 if task.after_stop == "cover" else 0.0)
         return motion.MotionOutcome(
             task,
-            in_view_share=noisy_view.get(task.case, 0.9) if noisy else 1.0,
+            in_view_share=view if noisy else 1.0,
             footprint_ratio_mean=1.2 if noisy else 1.05,
             stop_to_hover_s=None if noisy else 11.0,
             start_to_follow_s=3.0,
@@ -230,14 +231,18 @@ def test_the_motion_report_counts_false_detections_and_names_missing_events(
     data = motion.MotionData(p, tuple(outcome(t) for t in motion.tasks(p)))
     section = motion.render(data, Figures(tmp_path))
     rows = [line for line in section.markdown.splitlines() if line.startswith("| p")]
-    assert len(rows) == len(p.strategies)
+    labels = ["paper", "pursuit", "pursuit, after_stop = cover"]
+    assert [r.strip("|").split("|")[0].strip() for r in rows] == labels
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert cells[1] == "11.0 s (max 11.0 s)" and cells[2] == "never"
         assert cells[5] == "1 of 2"
-        # in view, noise-free / 2 dB, of stop-and-go, fig7 and the straggler in turn
-        assert cells[6] == "100 % (min 100 %) / 30 % (min 30 %)"
-        assert cells[8] == "100 % (min 100 %) / 50 % (min 50 %)"
-        assert cells[10] == "100 % (min 100 %) / 70 % (min 70 %)"
+        # in view, noise-free / 2 dB, of stop-and-go, fig7 and the straggler in turn (the
+        # after_stop = cover row from its own runs)
+        more = 20 if cells[0] == labels[2] else 0
+        assert cells[6] == f"100 % (min 100 %) / {30 + more} % (min {30 + more} %)"
+        assert cells[8] == f"100 % (min 100 %) / {50 + more} % (min {50 + more} %)"
+        assert cells[10] == f"100 % (min 100 %) / {70 + more} % (min {70 + more} %)"
+    assert set(section.data["runs"]) == set(labels)
     runs = section.data["runs"]["pursuit"]
     assert sum(r["treated_moving"] for r in runs) == 1

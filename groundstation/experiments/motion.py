@@ -18,8 +18,10 @@ The default size is small (3 seeds per configuration); ``--seeds 50`` is the ful
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
+
+import msgspec
 
 from groundstation.experiments.common import (
     Experiment,
@@ -53,6 +55,8 @@ class MotionPlan:
     seeds: int
     """Noise seeds per case at σ = 2 dB, and static groups for the false detections."""
     strategies: tuple[str, ...] = STRATEGIES
+    covers: tuple[str, ...] = ("pursuit",)
+    """Strategies also run with ``[drone] after_stop = "cover"`` (a row of their own)."""
 
 
 def plan(settings: Settings) -> MotionPlan:
@@ -68,6 +72,8 @@ class MotionTask:
     """None: the file's (noise-free)."""
     seed: int | None = None
     """The noise seed (a case) or the group's seed (``static``)."""
+    after_stop: str = "gather"
+    """``[drone] after_stop`` of the run."""
 
 
 @dataclass(frozen=True)
@@ -92,7 +98,8 @@ def run_motion(task: MotionTask) -> MotionOutcome:
         scenario = static_scenario(StaticTask(task.strategy, 10, seed, sigma))
     else:
         scenario = case_scenario(CaseTask(task.case, task.strategy, task.sigma_db, task.seed))
-    run = simulate(scenario, task.strategy, to_end=True)
+    drone = msgspec.structs.replace(scenario.drone, after_stop=task.after_stop)
+    run = simulate(replace(scenario, drone=drone), task.strategy, to_end=True)
     r = run.result
     return MotionOutcome(
         task, r.in_view_share, r.footprint_ratio_mean, r.stop_to_hover_s, r.start_to_follow_s,
@@ -105,23 +112,37 @@ class MotionData:
     plan: MotionPlan
     outcomes: tuple[MotionOutcome, ...]
 
-    def of(self, case: str, strategy: str, noisy: bool) -> list[MotionOutcome]:
+    def of(
+        self, case: str, strategy: str, noisy: bool, after_stop: str = "gather"
+    ) -> list[MotionOutcome]:
         return [
             o
             for o in self.outcomes
             if o.task.case == case
             and o.task.strategy == strategy
+            and o.task.after_stop == after_stop
             and (o.task.sigma_db is not None) == noisy
         ]
 
 
+def rows_of(p: MotionPlan) -> list[tuple[str, str]]:
+    """The table's rows: (strategy, after_stop)."""
+    return [
+        (s, a) for s in p.strategies for a in ("gather", "cover") if a == "gather" or s in p.covers
+    ]
+
+
+def label(strategy: str, after_stop: str) -> str:
+    return strategy if after_stop == "gather" else f"{strategy}, after_stop = {after_stop}"
+
+
 def tasks(p: MotionPlan) -> list[MotionTask]:
     out: list[MotionTask] = []
-    for s in p.strategies:
+    for s, a in rows_of(p):
         for case in CASES:
-            out.append(MotionTask(case, s))
-            out += [MotionTask(case, s, SIGMA_DB, k) for k in range(1, p.seeds + 1)]
-        out += [MotionTask("static", s, SIGMA_DB, k) for k in range(1, p.seeds + 1)]
+            out.append(MotionTask(case, s, after_stop=a))
+            out += [MotionTask(case, s, SIGMA_DB, k, a) for k in range(1, p.seeds + 1)]
+        out += [MotionTask("static", s, SIGMA_DB, k, a) for k in range(1, p.seeds + 1)]
     return out
 
 
@@ -169,13 +190,13 @@ _HEADER = [
 ]
 
 
-def _row(data: MotionData, s: str) -> list[object]:
-    """One strategy's row of the table."""
-    sg0, sg2 = data.of(STOP_AND_GO, s, False), data.of(STOP_AND_GO, s, True)
-    static = data.of("static", s, True)
+def _row(data: MotionData, s: str, a: str) -> list[object]:
+    """One strategy's row of the table, with ``[drone] after_stop`` = ``a``."""
+    sg0, sg2 = data.of(STOP_AND_GO, s, False, a), data.of(STOP_AND_GO, s, True, a)
+    static = data.of("static", s, True, a)
     false = sum(o.treated_moving for o in static)
     row: list[object] = [
-        s,
+        label(s, a),
         _times([o.stop_to_hover_s for o in sg0]),
         _times([o.stop_to_hover_s for o in sg2]),
         _times([o.start_to_follow_s for o in sg0]),
@@ -183,7 +204,7 @@ def _row(data: MotionData, s: str) -> list[object]:
         f"{false} of {len(static)}",
     ]
     for case in (STOP_AND_GO, FIG7, STRAGGLER):
-        c0, c2 = data.of(case, s, False), data.of(case, s, True)
+        c0, c2 = data.of(case, s, False, a), data.of(case, s, True, a)
         row += [
             _share([o.in_view_share for o in c0]) + " / " + _share([o.in_view_share for o in c2]),
             _ratio([o.footprint_ratio_mean for o in c0])
@@ -201,8 +222,13 @@ def _run_json(o: MotionOutcome) -> dict[str, Any]:
 
 def render(data: MotionData, figures: Figures) -> Section:
     p = data.plan
-    rows = [_row(data, s) for s in p.strategies]
-    runs = {s: [_run_json(o) for o in data.outcomes if o.task.strategy == s] for s in p.strategies}
+    rows = [_row(data, s, a) for s, a in rows_of(p)]
+    runs = {
+        label(s, a): [
+            _run_json(o) for o in data.outcomes if (o.task.strategy, o.task.after_stop) == (s, a)
+        ]
+        for s, a in rows_of(p)
+    }
     text = (
         "Motion found from the RSSI alone (the scenario's declaration is the detector's"
         " initial state only). Stop-and-go: `scenarios/stop_and_go.toml` (the Fig. 7"
@@ -215,7 +241,9 @@ def render(data: MotionData, figures: Figures) -> Section:
         " footprint ratio: footprint / the true group's Welzl radius, mean over those"
         f" steps (noise-free / σ = {SIGMA_DB:g} dB, noise seeds 1…{p.seeds}; mean, and"
         " the worst run). `never`: the event did not happen before the group changed"
-        " again or the mission ended.\n\n"
+        " again or the mission ended. `after_stop = cover`: `[drone] after_stop` set so"
+        " (a group found standing held from the altitude that covers every region,"
+        " instead of gathering readings low).\n\n"
     ) + md_table(_HEADER, rows)
     return Section(
         "motion",
