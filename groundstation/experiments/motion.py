@@ -13,7 +13,9 @@ stops and walks — and keeps every target in view meanwhile. Both strategies.
   target in view (after the first full view) and the mean footprint ratio, noise-free
   and at 2 dB.
 
-The default size is small (3 seeds per configuration); ``--seeds 50`` is the full one.
+Pursuit runs twice: as it is, and with ``[drone] after_stop = "cover"`` (a row of its
+own). The default size is small (3 seeds per configuration); ``--seeds 50`` is the full
+one.
 """
 
 from __future__ import annotations
