@@ -1,6 +1,6 @@
 """Both strategies against the strategy targets, in one run (``python -m bench strategies``).
 
-Every figure of the issue's target table, for ``paper`` and ``pursuit``, measured by the
+Every figure of the strategy targets (README), for ``paper`` and ``pursuit``, measured by the
 experiments' own runners (the same runs as ``python -m groundstation experiment``):
 
 - static noise-free groups, m = 10…60 × 50 seeds (``table3``): share converged, ratio
