@@ -18,7 +18,7 @@ from groundstation.experiments.table3 import Table3Data
 class KeyFigure:
     figure: str
     paper: str
-    """What the issue says of the paper (claimed / our measurement of it)."""
+    """What the paper claims, or our measurement of it."""
     target: str
     values: dict[str, str]
     met: dict[str, bool | None]
