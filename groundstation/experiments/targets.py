@@ -18,7 +18,7 @@ from groundstation.experiments.table3 import Table3Data
 class KeyFigure:
     figure: str
     paper: str
-    """What the paper claims, or our measurement of it."""
+    """The paper's own figure: what it claims, and what we measured of it."""
     target: str
     values: dict[str, str]
     met: dict[str, bool | None]
