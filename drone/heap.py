@@ -56,4 +56,4 @@ def bound_heap() -> bool:
         (M_TOP_PAD, TOP_PAD_BYTES),
         (M_TRIM_THRESHOLD, TRIM_THRESHOLD_BYTES),
     )
-    return all([bool(mallopt(param, value)) for param, value in settings])
+    return all([bool(mallopt(param, value)) for param, value in settings])  # each one tried

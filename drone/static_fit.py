@@ -244,20 +244,19 @@ class StaticFit(SlotHistories):
         self,
         theta: np.ndarray,
         lam: np.ndarray,
-        slots: np.ndarray,
+        data: tuple[np.ndarray, ...],
         cinv: np.ndarray,
         steps: int,
-        stride: int = 1,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        data = self._window(slots, stride)  # the same readings at every step
+        """``steps`` Levenberg–Marquardt steps from ``theta`` on the window ``data``."""
         return levenberg_marquardt(lambda t: self._pass(t, data, cinv), theta, lam, steps)
 
-    def _weights(self, slots: np.ndarray) -> np.ndarray:
-        """C⁻¹ of ``slots`` under the noise model in use."""
+    def _weights(self, slots: np.ndarray, data: tuple[np.ndarray, ...]) -> np.ndarray:
+        """C⁻¹ of ``slots`` (their whole window ``data``) under the noise model in use."""
         var_nu, var_u = self.noise_var
         if var_u <= 0.0:
             return np.zeros((len(slots), 0, 0))  # not used: C is diagonal
-        n = self._means(self._window(slots), self._theta[slots])[0]
+        n = self._means(data, self._theta[slots])[0]
         return self._inverse(n, var_nu, var_u, self.length_m)
 
     def _store(
@@ -279,8 +278,9 @@ class StaticFit(SlotHistories):
         # Each beacon's fit is its own: a chunk at a time gives the same fits (to rounding).
         chunk = self.config.refit_chunk
         for part in (slots[i : i + chunk] for i in range(0, len(slots), chunk)):
-            cinv = self._weights(part)
-            fit = self._run(self._theta[part], self._lam[part], part, cinv, steps)
+            data = self._window(part)
+            cinv = self._weights(part, data)
+            fit = self._run(self._theta[part], self._lam[part], data, cinv, steps)
             self._store(part, *fit, cinv)
 
     def _starts(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -308,7 +308,8 @@ class StaticFit(SlotHistories):
         rows = np.arange(k)
         starts, place, ground = self._starts(slots)
         fitted = self._fitted[slots]
-        cinv = self._weights(slots)
+        full = self._window(slots)
+        cinv = self._weights(slots, full)
         many = np.repeat(slots, ring + 1)
         # The starts run on a thinned history (every stride-th reading, weighted
         # stride times: the segment sums keep their scale); the winner on the whole.
@@ -316,10 +317,9 @@ class StaticFit(SlotHistories):
         theta, lam, cost, _, _ = self._run(
             starts.reshape(-1, 4),
             np.full(k * (ring + 1), 1e-2),
-            many,
+            self._window(many, stride),
             np.repeat(cinv, ring + 1, axis=0),
             cfg.scan_steps,
-            stride,
         )
         cost = cost.reshape(k, ring + 1)
         cost[~fitted, ring] = np.inf
@@ -339,7 +339,7 @@ class StaticFit(SlotHistories):
         both, lam_both, cost_both, chi_both, a_both = self._run(
             np.concatenate([win0, theta3[rows, rival]]),
             np.concatenate([lam2[rows, best], lam2[rows, rival]]),
-            np.concatenate([slots, slots]),
+            tuple(np.concatenate([d, d]) for d in full),
             np.concatenate([cinv, cinv]),
             3,
         )
