@@ -20,8 +20,16 @@ if TYPE_CHECKING:
     from drone.motion_state import MotionStateConfig
 
 _LN10 = math.log(10.0)
-_PIN = 1e12
-"""Prior information that holds a velocity where it is put (a model with v fixed)."""
+# Where the normal matrix of θ = (x, y, vₓ, v_y, b) lies in the walk fit's sums:
+# Σ jₓ², jₓj_y, j_y² at the moments 1 (0–2), τ (3–5), τ² (6–8); Σ jₓ, j_y at 1, τ
+# (9–12); Σ 1 (13), all weighted.
+_WALK_NORMAL = np.array(
+    [[0, 1, 3, 4, 9], [1, 2, 4, 5, 10], [3, 4, 6, 7, 11], [4, 5, 7, 8, 12], [9, 10, 11, 12, 13]]
+)
+_HELD_FREE = np.array([0, 1, 4])
+"""The parameters a fit with v held leaves free: (x, y, b)."""
+# Its normal matrix in the sums Σ jₓ², jₓj_y, j_y², jₓ, j_y, 1.
+_HELD_NORMAL = np.array([[0, 1, 3], [1, 2, 4], [3, 4, 5]])
 
 
 @dataclass(frozen=True)
@@ -107,13 +115,11 @@ class WindowTester:
             mean_inv = inv_rho.sum(axis=1) / np.maximum(n, 1.0)
             floor = floor + self._gain**2 * pose_var_m2 * mean_inv
         # The walk: v free, and the noise level s² it leaves.
-        theta, cost, a, s2, e = self._fit(data, start, prior, centre, floor, None)
+        theta, cost, a, s2, e = self._fit(data, start, prior, centre, floor)
         inflation = self._inflation(t, w, e)
         # Rest (v = 0) and the held walk (v = the tracker's), at the same s², the
-        # velocity pinned: rest from the walk's place and from the tracker's (rest is as
+        # velocity held: rest from the walk's place and from the tracker's (rest is as
         # good as its best basin), and the held walk from the walk's place.
-        pin = prior.copy()
-        pin[2, 2] = pin[3, 3] = _PIN
         starts, centres = [theta, start], [centre, centre]
         # A held walk of zero is the first rest fit itself.
         if held.any():
@@ -122,15 +128,11 @@ class WindowTester:
             starts.append(theta)
             centres.append(at_held)
         times = len(starts)
-        centred = np.concatenate(centres)
-        first = np.concatenate(starts)
-        first[:, 2:4] = centred[:, 2:4]
-        _, pinned, _, _, _ = self._fit(
+        pinned = self._held_costs(
             tuple(np.concatenate([d] * times) for d in data),
-            first,
-            pin,
-            centred,
-            np.concatenate([floor] * times),
+            np.concatenate(starts),
+            prior,
+            np.concatenate(centres),
             np.concatenate([s2] * times),
         )
         costs = pinned.reshape(times, -1)
@@ -199,6 +201,15 @@ class WindowTester:
         ratio = (between / np.maximum(used.sum(axis=1), 1)) / np.maximum(within / n, 1e-300)
         return np.clip(np.nan_to_num(ratio, nan=1.0), 1.0, cfg.inflation_max)
 
+    def _residuals(
+        self, dx: np.ndarray, dy: np.ndarray, z2: np.ndarray, p: np.ndarray, offset: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(ρ², e) of readings ``p`` taken (dx, dy) on the ground from the target and z
+        above it (z2 = z²), p_t offset (k, 1): the squared distance and the residual
+        (dB)."""
+        rho = np.maximum(dx * dx + dy * dy + z2, 1e-6)
+        return rho, p - self.model.mean_rssi(rho) - offset
+
     def _fit(
         self,
         data: tuple[np.ndarray, ...],
@@ -206,40 +217,100 @@ class WindowTester:
         prior: np.ndarray,
         centre: np.ndarray,
         floor: np.ndarray,
-        s2_fixed: np.ndarray | None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Gauss–Newton steps from ``start``: (θ, cost, normal matrix, s², residuals).
-        The cost is the χ² of the data at s² plus the prior's quadratic term; s² is the
-        residual mean square (at least ``floor``, per beacon) unless ``s2_fixed``."""
-        cfg = self.config
+        """The walk, θ = (p, v, b) free: Gauss–Newton steps from ``start``, and (θ, cost,
+        normal matrix, s², residuals) after them. The cost is the χ² of the data at s²,
+        the residual mean square (at least ``floor``, per beacon), plus the prior's
+        quadratic term."""
         tau, x, y, z, p, w = data
         n = w.sum(axis=1)
+        tau2, z2 = tau * tau, z * z
         theta = start.copy()
-        s2 = floor.copy() if s2_fixed is None else s2_fixed
-        a = np.zeros((len(theta), 5, 5))
-        best = np.full(len(theta), np.inf)
-        for step_no in range(cfg.steps + 1):
+        for step_no in range(self.config.steps + 1):
             dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
             dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
-            rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
-            e = p - self.model.mean_rssi(rho) - theta[:, 4:5]
-            rss = np.einsum("ij,ij->i", w, e * e)
-            if s2_fixed is None:
-                s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
+            rho, e = self._residuals(dx, dy, z2, p, theta[:, 4:5])
+            rss = _dot(w * e, e)
+            s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
             off = theta - centre
             cost = rss / s2 + np.einsum("ki,ij,kj->k", off, prior, off)
-            best = np.where(np.isfinite(cost), np.minimum(best, cost), best)
+            # J = (g dx, g dy, g dx τ, g dy τ, 1): its normal matrix from the weighted
+            # products of the position parts at the moments 1, τ, τ² (_WALK_NORMAL).
+            ws = w / s2[:, None]
             g = self._gain / rho
-            jac = np.stack([g * dx, g * dy, g * dx * tau, g * dy * tau, np.ones_like(g)], 2)
-            jw = jac * (w / s2[:, None])[:, :, None]
-            jwt = jw.transpose(0, 2, 1)
-            a = jwt @ jac + prior
-            if step_no == cfg.steps:
+            jx, jy = g * dx, g * dy
+            wx, wy = ws * jx, ws * jy
+            squares = (wx * jx, wx * jy, wy * jy)
+            sums = np.stack(
+                [q.sum(axis=1) for q in squares]
+                + [_dot(q, tau) for q in squares]
+                + [_dot(q, tau2) for q in squares]
+                + [wx.sum(axis=1), wy.sum(axis=1), _dot(wx, tau), _dot(wy, tau), ws.sum(axis=1)],
+                axis=1,
+            )
+            a = sums[:, _WALK_NORMAL] + prior
+            if step_no == self.config.steps:
                 break
-            b = (jwt @ e[:, :, None])[:, :, 0] - off @ prior
-            step = np.linalg.solve(a + 1e-9 * np.eye(5), b[:, :, None])[:, :, 0]
-            ok = np.asarray(np.isfinite(step).all(axis=1))
-            theta = np.where(ok[:, None], theta + step, theta)
-        # At a fixed s², the least cost any step reached (a Gauss–Newton step may
-        # overshoot); with s² re-estimated, the last.
-        return theta, cost if s2_fixed is None else best, a, s2, e
+            wxe, wye = wx * e, wy * e
+            side = np.stack(
+                [wxe.sum(axis=1), wye.sum(axis=1), _dot(wxe, tau), _dot(wye, tau), _dot(ws, e)],
+                axis=1,
+            )
+            theta = _step(theta, a, side - off @ prior)
+        return theta, cost, a, s2, e
+
+    def _held_costs(
+        self,
+        data: tuple[np.ndarray, ...],
+        start: np.ndarray,
+        prior: np.ndarray,
+        centre: np.ndarray,
+        s2: np.ndarray,
+    ) -> np.ndarray:
+        """A fit with v held at ``centre``'s and (p, b) free, from ``start``, at the noise
+        level ``s2``: the least cost (χ² plus the prior's term) that its Gauss–Newton
+        steps reached (a step may overshoot)."""
+        tau, x, y, z, p, w = data
+        ws = w / s2[:, None]
+        free = prior[np.ix_(_HELD_FREE, _HELD_FREE)]
+        theta = start.copy()
+        theta[:, 2:4] = centre[:, 2:4]
+        # The readings' places less the held walk: the target is still in these.
+        still_x, still_y = x - theta[:, 2:3] * tau, y - theta[:, 3:4] * tau
+        z2 = z * z
+        best = np.full(len(theta), np.inf)
+        for step_no in range(self.config.steps + 1):
+            dx, dy = still_x - theta[:, 0:1], still_y - theta[:, 1:2]
+            rho, e = self._residuals(dx, dy, z2, p, theta[:, 4:5])
+            wse = ws * e
+            off = (theta - centre)[:, _HELD_FREE]
+            cost = _dot(wse, e) + np.einsum("ki,ij,kj->k", off, free, off)
+            best = np.where(np.isfinite(cost), np.minimum(best, cost), best)
+            if step_no == self.config.steps:
+                break
+            g = self._gain / rho
+            jx, jy = g * dx, g * dy
+            wx, wy = ws * jx, ws * jy
+            sums = np.stack(
+                [_dot(wx, jx), _dot(wx, jy), _dot(wy, jy), wx.sum(axis=1), wy.sum(axis=1),
+                 ws.sum(axis=1)],
+                axis=1,
+            )  # fmt: skip
+            side = np.stack([_dot(wx, e), _dot(wy, e), wse.sum(axis=1)], axis=1)
+            theta[:, _HELD_FREE] = _step(
+                theta[:, _HELD_FREE], sums[:, _HELD_NORMAL] + free, side - off @ free
+            )
+        return best
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(k,) the row-wise dot products of two (k, n) arrays."""
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _step(theta: np.ndarray, a: np.ndarray, side: np.ndarray) -> np.ndarray:
+    """θ after one Gauss–Newton step on the normal equations (a, side); rows whose
+    step is not finite stay."""
+    step = np.linalg.solve(a + 1e-9 * np.eye(a.shape[1]), side[:, :, None])[:, :, 0]
+    ok = np.asarray(np.isfinite(step).all(axis=1))
+    return np.where(ok[:, None], theta + step, theta)

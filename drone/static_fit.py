@@ -233,8 +233,7 @@ class StaticFit(SlotHistories):
             chi, a, b = segment_gls(mean_e, mean_j, cinv)
         else:
             x, y, z, p, w, _ = data
-            e, jac = residuals(self.model, theta, x, y, z, p)
-            chi, a, b = reading_wls(e, jac, w, var_nu)
+            chi, a, b = reading_wls(self.model, theta, x, y, z, p, w, var_nu)
         a += np.diag(self._prior)[None]
         b -= theta * self._prior
         cost = chi + np.einsum("ki,i,ki->k", theta, self._prior, theta)

@@ -18,18 +18,28 @@ Sums = tuple[np.ndarray, np.ndarray, np.ndarray]
 """Per beacon: the data's χ² (k,), normal matrix (k, 4, 4) and gradient side (k, 4)."""
 
 
-def residuals(
+def _columns(
     model: RadioModel, theta: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
     p: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
-    """The readings' residuals (k, H) at ``theta`` (k, 4) and their Jacobians (k, H, 4)."""
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:  # fmt: skip
+    """The readings' residuals (k, H) at ``theta`` (k, 4) and their Jacobian's columns of
+    sₓ, s_y and e, (k, H) each (that of b is 1)."""
     eps = model.path_loss_exponent + theta[:, 3:4]
     dx, dy = x - theta[:, 0:1], y - theta[:, 1:2]
     rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
     log_rho = np.log10(rho)
     e = p - (model.tx_power_dbm + theta[:, 2:3] - 5.0 * eps * log_rho)
     g = 10.0 * eps / (_LN10 * rho)
-    return e, np.stack([g * dx, g * dy, np.ones_like(dx), -5.0 * log_rho], axis=2)
+    return e, (g * dx, g * dy, -5.0 * log_rho)
+
+
+def residuals(
+    model: RadioModel, theta: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+    p: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """The readings' residuals (k, H) at ``theta`` (k, 4) and their Jacobians (k, H, 4)."""
+    e, (jx, jy, je) = _columns(model, theta, x, y, z, p)
+    return e, np.stack([jx, jy, np.ones_like(jx), je], axis=2)
 
 
 def segment_means(
@@ -78,11 +88,34 @@ def segment_gls(mean_e: np.ndarray, mean_j: np.ndarray, cinv: np.ndarray) -> Sum
     return np.einsum("ks,kst,kt->k", mean_e, cinv, mean_e), a, b
 
 
-def reading_wls(e: np.ndarray, jac: np.ndarray, w: np.ndarray, var: float) -> Sums:
-    """Weighted least squares on independent readings of variance ``var``/w: what the
-    segment GLS plus the within-segment part come to when the covariance of the segment
-    means is diagonal (σ²/n), without the segment sums."""
-    wj = (w / var)[:, :, None] * jac
-    a = wj.transpose(0, 2, 1) @ jac
-    b = (wj.transpose(0, 2, 1) @ e[:, :, None])[:, :, 0]
-    return (w * e * e).sum(axis=1) / var, a, b
+def reading_wls(
+    model: RadioModel, theta: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray,
+    p: np.ndarray, w: np.ndarray, var: float,
+) -> Sums:  # fmt: skip
+    """Weighted least squares on independent readings of variance ``var``/w at ``theta``:
+    what the segment GLS plus the within-segment part come to when the covariance of the
+    segment means is diagonal (σ²/n), without the segment sums; the normal matrix summed
+    from the Jacobian's columns a pair at a time (no (k, H, 4) array)."""
+    e, cols = _columns(model, theta, x, y, z, p)
+    weight = w / var
+    weighted = [weight * c for c in cols]
+    a = np.empty((len(theta), 4, 4))
+    for i, j in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)):
+        a[:, _COLUMN[i], _COLUMN[j]] = a[:, _COLUMN[j], _COLUMN[i]] = _dot(weighted[i], cols[j])
+    for i in range(3):
+        a[:, _COLUMN[i], 2] = a[:, 2, _COLUMN[i]] = weighted[i].sum(axis=1)
+    a[:, 2, 2] = weight.sum(axis=1)
+    we = weight * e
+    b = np.stack(
+        [_dot(weighted[0], e), _dot(weighted[1], e), we.sum(axis=1), _dot(weighted[2], e)], 1
+    )
+    return _dot(we, e), a, b
+
+
+_COLUMN = (0, 1, 3)
+"""Where the columns of :func:`reading_wls` lie in θ = (sₓ, s_y, b, e)."""
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(k,) the row-wise dot products of two (k, H) arrays."""
+    return np.einsum("ij,ij->i", a, b)

@@ -343,7 +343,11 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     assert any(s.stamp_ns > back_ns for s in states) or recorder_back(topics, cut_ns), (
         "the recorder's session never came back after the cut"
     )
-    assert any(s.goal_reached and s.mode == "HOVERING" for s in states)
+    assert any(s.goal_reached and s.mode == "HOVERING" for s in states), (
+        f"no goal state recorded: the last of {len(states)} at"
+        f" {states[-1].stamp_ns / NS_PER_S:.2f} s, the goal seen live at"
+        f" {goal.stamp_ns / NS_PER_S:.2f} s (mission time); recorder:\n{n.log('recorder')}"
+    )
     assert all(s.mode != "ABORTED" for s in states)
     for b in BEACONS:
         assert topics[keys.beacon_rssi(MISSION, b)], f"no RSSI of {b} recorded"

@@ -235,7 +235,7 @@ def test_without_a_field_the_segment_gls_is_least_squares_on_the_readings() -> N
     cinv = np.zeros((k, 12, 12))
     cinv[:, range(12), range(12)] = n / var
     chi_seg, a_seg, b_seg = segment_gls(mean_e, mean_j, cinv)
-    chi, a, b = reading_wls(e, jac, w, var)
+    chi, a, b = reading_wls(model, theta, x, y, z, p, w, var)
     assert (n > 0).sum(axis=1).min() >= 10  # the readings span the segments
     np.testing.assert_allclose(a, a_seg + a_in / var, rtol=1e-8, atol=1e-9)
     np.testing.assert_allclose(b, b_seg + b_in / var, rtol=1e-8, atol=1e-9)
