@@ -64,10 +64,10 @@ def window_data(
     last = int(n.max())
     cols = (head[:, None] - 1 - np.arange(last)[None, :]) % k
     rows = np.arange(len(head))[:, None]
-    t, x, y, z, p = (data[i, rows, cols] for i in range(5))
-    w = (np.isfinite(t) & (t >= t_s - window_s - 1e-9)).astype(np.float64)
-    t, x, y, z, p = (np.nan_to_num(a) for a in (t, x, y, z, p))
-    return (np.where(w > 0, t - t_s, 0.0), x, y, z, p, w), t
+    gathered = data[:, rows, cols]
+    inside = gathered[0] >= t_s - window_s - 1e-9  # False where the ring is empty (NaN)
+    t, x, y, z, p = np.where(inside, gathered, 0.0)
+    return (np.where(inside, t - t_s, 0.0), x, y, z, p, inside.astype(np.float64)), t
 
 
 class WindowTester:

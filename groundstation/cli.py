@@ -305,8 +305,8 @@ def _record_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> 
         type=_non_negative,
         default=10.0,
         metavar="S",
-        help="open the Zenoh session anew once it has heard no router or peer for S"
-        " seconds (default 10; 0: never)",
+        help="open the Zenoh session anew once it has heard no router or peer, or no"
+        " sample while a drone is alive, for S seconds (default 10; 0: never)",
     )
     add_zenoh_arguments(record)
     add_clock_arguments(record)

@@ -179,3 +179,52 @@ def test_a_recorder_started_while_its_router_is_unreachable_waits_and_records(
     with open(out, "rb") as stream:
         rows = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages()]
     assert sorted(decode(RssiSample, d).seq for t, d in rows if t == key) == list(range(20))
+
+
+def test_a_recorder_linked_but_not_fed_while_a_drone_lives_opens_its_session_anew(
+    tmp_path: Path,
+) -> None:
+    """A drone's token alive and no sample for ``--reopen-after`` s, the router still
+    listed: the recorder's session counts as silent, is opened anew, and records on into
+    the same file. With no drone alive, the same quiet is not a silence."""
+    endpoint = loopback_endpoint(free_loopback_port())
+    out = tmp_path / "r.mcap"
+    log_path = tmp_path / "recorder.log"
+    log = open(log_path, "wb")  # noqa: SIM115
+    process = subprocess.Popen(
+        [sys.executable, "-m", "groundstation", "record", "--mission", "m", "--out", str(out),
+         "--mode", "client", "--connect", endpoint, "--reopen-after", "1"],
+        cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+    )  # fmt: skip
+    log.close()
+    key = keys.beacon_rssi("m", "b1")
+    try:
+        with open_session(ZenohOptions(mode="router", listen=(endpoint,))) as router:
+            watch = router.liveliness().declare_subscriber(
+                keys.all_alive("m"), zenoh.handlers.FifoChannel(64), history=True
+            )
+            wait_for("the recorder's token", watch.try_recv, 15)
+            time.sleep(3.0)  # quiet, no drone: not a silence
+            assert "opened anew" not in log_path.read_text()
+            token = router.liveliness().declare_token(keys.alive("m", "drone", "d1"))
+            wait_for("a reopen", lambda: "without a sample" in log_path.read_text(), 15)
+
+            def declared_again() -> bool:
+                sample = watch.try_recv()
+                return sample is not None and sample.kind == zenoh.SampleKind.PUT
+
+            wait_for("the new session's token", declared_again, 15)
+            for seq in range(20):
+                router.put(
+                    key, encode(RssiSample(beacon="b1", seq=seq, stamp_ns=seq, rssi_dbm=-60.0))
+                )
+            time.sleep(1.0)
+            token.undeclare()
+            process.send_signal(signal.SIGINT)
+            assert process.wait(15) == 0, log_path.read_text()
+            watch.undeclare()
+    finally:
+        kill_group(process)
+    with open(out, "rb") as stream:
+        rows = [(c.topic, m.data) for _, c, m in make_reader(stream).iter_messages()]
+    assert sorted(decode(RssiSample, d).seq for t, d in rows if t == key) == list(range(20))

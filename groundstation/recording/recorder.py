@@ -102,6 +102,8 @@ class Recorder:
         """``_newest`` when the session was last opened anew: a sample of a key stamped no
         later than this was recorded before (fetched again from a cache): skipped."""
         self._last_sample_s = time.monotonic()
+        self._drones: set[str] = set()
+        """The drones whose liveliness token this session sees."""
         self.repeated = 0
         """Samples skipped because they were recorded before a reopen (``_before``)."""
         self._last_truth: dict[str, tuple[int, bytes]] = {}
@@ -114,6 +116,7 @@ class Recorder:
         # publishers for all they hold (≤ 60 s wall, bounded in bytes: shared.cached): a
         # publisher that goes on publishing would otherwise show no gap to recover.
         history = zenoh.ext.HistoryConfig()
+        self._drones.clear()  # the liveliness history tells the new session's again
         if self._newest:
             # A session opened anew: its subscriber knows nothing of the cached publishers'
             # sequences, so it asks their caches for what they published since the last
@@ -169,6 +172,11 @@ class Recorder:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+
+    def fed(self, now_s: float, within_s: float) -> bool:
+        """A sample was recorded within ``within_s`` of ``now_s`` (monotonic), or no
+        drone is alive (a drone publishes its state every tick; beacons may be silent)."""
+        return not self._drones or now_s - self._last_sample_s < within_s
 
     @property
     def failed(self) -> bool:
@@ -256,9 +264,13 @@ class Recorder:
             self._drop(key, "unknown-key")
             return
         now = self.clock.stamp_ns()
-        change = LivelinessChange(
-            role=who[0], id=who[1], alive=sample.kind == zenoh.SampleKind.PUT, stamp_ns=now
-        )
+        up = sample.kind == zenoh.SampleKind.PUT
+        if who[0] == "drone":
+            if up:
+                self._drones.add(who[1])
+            else:
+                self._drones.discard(who[1])
+        change = LivelinessChange(role=who[0], id=who[1], alive=up, stamp_ns=now)
         wall = time.time_ns()
         with self._lock:
             self.sink.write(key, LivelinessChange, encode(change), wall, wall)

@@ -4,8 +4,9 @@ what each of them hears into.
 
 The first session is opened before the file (a configuration that cannot work writes
 none); while a client reaches none of its routers it is tried again. Once a session has
-heard a router or peer, a silence of ``reopen_after_s`` (supervisor.py) makes it be
-closed and a new one opened, recording on into the same file.
+heard a router or peer, ``reopen_after_s`` without one, or without a sample while a
+drone is alive (supervisor.py), makes it be closed and a new one opened, recording on
+into the same file.
 """
 
 from __future__ import annotations
@@ -58,9 +59,9 @@ def run_recorder(
 ) -> int:
     """Record ``mission`` to ``out`` until SIGINT/SIGTERM; 0 on a clean stop.
     ``overrides``: the flags that changed the mission, kept in the metadata.
-    ``reopen_after_s``: once the session has heard a router or peer, a silence this long
-    makes it be closed and opened anew, recording on into the same file (supervisor.py);
-    None: never."""
+    ``reopen_after_s``: once the session has heard a router or peer, this long without
+    one, or without a sample while a drone is alive, makes it be closed and opened anew,
+    recording on into the same file (supervisor.py); None: never."""
     check_name("mission", mission)
     clock = clock or MissionClock(time.time_ns())
     camera_fov = _camera_fov(scenario)
@@ -115,6 +116,8 @@ class _Sessions:
     watch: SilenceWatch | None
     recorder: Recorder | None = None
     reopened: int = 0
+    silence: str = ""
+    """Why the last session was closed: what it lacked for ``watch.after_s``."""
 
     def run(
         self,
@@ -167,9 +170,13 @@ class _Sessions:
                     if (live := live_server_of(self.sink)) is not None:
                         log.info(f"serving it live to Foxglove on ws://{live[0]}:{live[1]}")
                 while not self.stop.wait(0.5):  # a timeout: see stop_on_signals
-                    if self.watch is not None and self.watch.silent(
-                        time.monotonic(), hears_anyone(session)
-                    ):
+                    if self.watch is None:
+                        continue
+                    now = time.monotonic()
+                    linked = hears_anyone(session)
+                    fed = recorder.fed(now, self.watch.after_s)
+                    if self.watch.silent(now, linked, fed):
+                        self.silence = "a sample" if linked else "a router or peer"
                         break
             if recorder.failure is not None:
                 log.error(f"stopped because {recorder.failure}")
@@ -184,7 +191,7 @@ class _Sessions:
             self.reopened += 1
             assert self.watch is not None
             log.warning(
-                f"session opened anew ({self.reopened}): no router or peer for"
+                f"session opened anew ({self.reopened}): without {self.silence} for"
                 f" {self.watch.after_s} s"
             )
         if self.watch is not None:

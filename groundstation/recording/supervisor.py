@@ -2,9 +2,13 @@
 
 After a backhaul cut a client's session normally reconnects by itself (Zenoh retries its
 ``connect`` endpoints), but in 2 of about 30 cuts through the drone's relay it never did:
-the rest of the mission went unrecorded. The recorder therefore watches whom its session
-is linked to (the routers and peers Zenoh lists): once it has heard one, a silence of
-``after_s`` — no router, no peer — makes it close that session and open a new one
+the rest of the mission went unrecorded. In 1 of 18 runs of the secure relay test the
+session did reconnect, the relay listed and every token alive, and yet no sample came for
+the rest of the mission (the same cut left another client's session on the same link
+receiving). The recorder therefore watches whom its session is linked to (the routers
+and peers Zenoh lists) and whether it is fed: once it has heard one, ``after_s`` with no
+router and no peer, or linked but with a drone alive and no sample (a drone publishes
+its state every tick), makes it close that session and open a new one
 (groundstation.recording.sessions). A session that never heard anyone (a router that
 only clients connect to: Zenoh lists neither) is never reopened.
 """
@@ -20,7 +24,8 @@ retry, 2.95 s with the defaults: deploy/README.md)."""
 
 
 class SilenceWatch:
-    """Says when a session has heard no router or peer for ``after_s`` seconds."""
+    """Says when a session has heard no router or peer, or been linked and not fed, for
+    ``after_s`` seconds."""
 
     def __init__(self, after_s: float, now_s: float) -> None:
         if not after_s > 0:
@@ -33,13 +38,15 @@ class SilenceWatch:
         """A new session was opened at ``now_s``: it has ``after_s`` to hear someone."""
         self._last_s = now_s
 
-    def silent(self, now_s: float, heard: bool) -> bool:
-        """``heard``: the session has a router or a peer at ``now_s``. True when it is
-        time to reopen: someone was heard once, and no one for ``after_s``."""
+    def silent(self, now_s: float, heard: bool, fed: bool = True) -> bool:
+        """``heard``: the session has a router or a peer at ``now_s``; ``fed``: samples
+        come (or no one is there to send them). True when it is time to reopen: someone
+        was heard once, and for ``after_s`` no one was, or the session was not fed."""
         if heard:
             self._armed = True
-            self._last_s = now_s
-            return False
+            if fed:
+                self._last_s = now_s
+                return False
         return self._armed and now_s - self._last_s >= self.after_s
 
 
