@@ -77,6 +77,9 @@ class WindowTester:
         self.model = model
         self.config = config
         self._gain = 10.0 * model.path_loss_exponent / _LN10
+        ip, iv = 1.0 / config.position_prior_m**2, 1.0 / config.speed_prior_mps**2
+        self._prior = np.diag([ip, ip, iv, iv, 1.0 / config.offset_prior_db**2])
+        """The priors' information on θ = (x, y, vₓ, v_y, b), about the tracker's p̂."""
 
     def test(
         self,
@@ -101,8 +104,6 @@ class WindowTester:
         data, t = window
         w = data[5]
         n = w.sum(axis=1)
-        ip, iv = 1.0 / cfg.position_prior_m**2, 1.0 / cfg.speed_prior_mps**2
-        prior = np.diag([ip, ip, iv, iv, 1.0 / cfg.offset_prior_db**2])
         centre = start.copy()
         centre[:, 2:5] = 0.0
         floor = np.full(len(w), max(noise_db2, cfg.noise_floor_db**2))
@@ -115,7 +116,7 @@ class WindowTester:
             mean_inv = inv_rho.sum(axis=1) / np.maximum(n, 1.0)
             floor = floor + self._gain**2 * pose_var_m2 * mean_inv
         # The walk: v free, and the noise level s² it leaves.
-        theta, cost, a, s2, e = self._fit(data, start, prior, centre, floor)
+        theta, cost, a, s2, e = self._fit(data, start, centre, floor)
         inflation = self._inflation(t, w, e)
         # Rest (v = 0) and the held walk (v = the tracker's), at the same s², the
         # velocity held: rest from the walk's place and from the tracker's (rest is as
@@ -131,7 +132,6 @@ class WindowTester:
         pinned = self._held_costs(
             tuple(np.concatenate([d] * times) for d in data),
             np.concatenate(starts),
-            prior,
             np.concatenate(centres),
             np.concatenate([s2] * times),
         )
@@ -214,7 +214,6 @@ class WindowTester:
         self,
         data: tuple[np.ndarray, ...],
         start: np.ndarray,
-        prior: np.ndarray,
         centre: np.ndarray,
         floor: np.ndarray,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -223,6 +222,7 @@ class WindowTester:
         the residual mean square (at least ``floor``, per beacon), plus the prior's
         quadratic term."""
         tau, x, y, z, p, w = data
+        prior = self._prior
         n = w.sum(axis=1)
         tau2, z2 = tau * tau, z * z
         theta = start.copy()
@@ -263,7 +263,6 @@ class WindowTester:
         self,
         data: tuple[np.ndarray, ...],
         start: np.ndarray,
-        prior: np.ndarray,
         centre: np.ndarray,
         s2: np.ndarray,
     ) -> np.ndarray:
@@ -272,7 +271,7 @@ class WindowTester:
         steps reached (a step may overshoot)."""
         tau, x, y, z, p, w = data
         ws = w / s2[:, None]
-        free = prior[np.ix_(_HELD_FREE, _HELD_FREE)]
+        free = self._prior[np.ix_(_HELD_FREE, _HELD_FREE)]
         theta = start.copy()
         theta[:, 2:4] = centre[:, 2:4]
         # The readings' places less the held walk: the target is still in these.
