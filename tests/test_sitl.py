@@ -107,7 +107,11 @@ def test_link_cut_holds_then_resumes_and_sigkill_hands_over_to_the_failsafe(
         h.wait_state("moving", lambda s: s.mode == "NAVIGATING" and s.speed_mps > 0.3)
         f.proxy.cut_event.set()
         h.wait_state("holding on the cut", lambda s: s.mode == "HOLDING", timeout_s=2.0)
-        time.sleep(3.0 / TIME_SCALE)
+        # The autopilot's GCS failsafe counts 5 s of its time from our last heartbeat
+        # before the cut (1 s period) to the first after it; the cut lasts the drone's
+        # detection (1 s without the autopilot), this hold and the test's polling. Held
+        # 3 s, the drone saw the link gone 3.2 s and the failsafe fired (1 full-suite run).
+        time.sleep(1.0 / TIME_SCALE)
         f.proxy.cut_event.clear()
         h.wait_state("resumed after the cut", lambda s: s.mode == "NAVIGATING", timeout_s=2.0)
         assert f.autopilot_mode() == "GUIDED"  # the cut was shorter than its failsafe
