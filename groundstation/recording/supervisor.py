@@ -3,7 +3,7 @@
 After a backhaul cut a client's session normally reconnects by itself (Zenoh retries its
 ``connect`` endpoints), but in 2 of about 30 cuts through the drone's relay it never did:
 the rest of the mission went unrecorded. In 1 of 18 runs of the secure relay test the
-session did reconnect, the relay listed and every token alive, and yet no sample came for
+session stayed linked, the relay listed and every token alive, and yet no sample came for
 the rest of the mission (the same cut left another client's session on the same link
 receiving). The recorder therefore watches whom its session is linked to (the routers
 and peers Zenoh lists) and whether it is fed: once it has heard one, ``after_s`` with no
