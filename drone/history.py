@@ -77,15 +77,23 @@ def window(
     return out
 
 
-def thin(rows: np.ndarray, n: int, weight: int, merge_max: int, key: int | None = None) -> int:
+def thin(
+    rows: np.ndarray,
+    n: int,
+    weight: int,
+    merge_max: int,
+    key: int | None = None,
+    worth: np.ndarray | None = None,
+) -> int:
     """Make room in one full history ``rows`` (rows, H) of ``n`` columns; the new count.
 
     Consecutive pairs of the older half merge when their weights sum to at most
     ``merge_max`` (and their ``key`` agrees): weighted means of the value rows, weights
     summed. Readings a period apart were taken centimetres apart, so a merge keeps
     nearly all their information, where dropping one would lose half of it. Once the
-    older half is merged as far as that goes, its oldest quarter is forgotten (the
-    history then slides)."""
+    older half is merged as far as that goes, a quarter of the columns is forgotten: the
+    oldest (the history then slides), or with ``worth`` ((n,), what each column is worth
+    to the fit) the least worth, the others kept in their order."""
     pairs = (n // 2) // 2
     w = rows[weight, : 2 * pairs]
     can = (w[0::2] + w[1::2]) <= merge_max
@@ -94,7 +102,11 @@ def thin(rows: np.ndarray, n: int, weight: int, merge_max: int, key: int | None 
         can &= k[0::2] == k[1::2]
     if can.sum() < max(n // 16, 1):
         drop = n // 4
-        rows[:, : n - drop] = rows[:, drop:n].copy()
+        if worth is None:
+            rows[:, : n - drop] = rows[:, drop:n].copy()
+        else:
+            kept = np.sort(np.argsort(worth[:n], kind="stable")[drop:])
+            rows[:, : n - drop] = rows[:, kept]
         return n - drop
     count = rows.shape[0]
     old = rows[:, : 2 * pairs].reshape(count, pairs, 2)

@@ -135,14 +135,10 @@ class StaticFit(SlotHistories):
         self._cap, self._hist = capacity, history
         self._data = np.zeros((6, capacity, history))
         """Rows x, y, z, rssi, weight, segment."""
-        self._n = np.zeros(capacity, dtype=np.int64)
-        self._theta = np.zeros((capacity, 4))
-        self._cov = np.full((capacity, 4, 4), np.inf)
-        self._lam = np.full(capacity, 1e-2)
-        self._cost = np.full(capacity, np.inf)
-        self._fitted = np.zeros(capacity, dtype=bool)
-        self._margin = np.zeros(capacity)
-        self._scanned = np.full(capacity, -np.inf)
+        self._n, self._fitted = np.zeros(capacity, dtype=np.int64), np.zeros(capacity, bool)
+        self._theta, self._cov = np.zeros((capacity, 4)), np.full((capacity, 4, 4), np.inf)
+        self._lam, self._cost = np.full(capacity, 1e-2), np.full(capacity, np.inf)
+        self._margin, self._scanned = np.zeros(capacity), np.full(capacity, -np.inf)
         self._rival = np.full((capacity, 2), np.nan)
         """The best distinct basin of the last scan (NaN: none)."""
 
@@ -174,10 +170,14 @@ class StaticFit(SlotHistories):
         self._n[slots] += 1
 
     def _thin(self, slot: int) -> None:
-        """Make room in a full history (:func:`drone.history.thin`)."""
-        self._n[slot] = thin(
-            self._data[:, slot], int(self._n[slot]), 4, self.config.merge_max, key=5
-        )
+        """Make room in a full history (:func:`drone.history.thin`): a group never seen
+        walking forgets its readings from the highest ``forget_band_m`` of altitude
+        first (the oldest first within one), one that walked the oldest (it may walk
+        on). The most a reading tells of a target's place falls as 1 / z²."""
+        n, worth = int(self._n[slot]), None
+        if not self.walked:
+            worth = -np.floor(self._data[2, slot, :n] / self.config.forget_band_m)
+        self._n[slot] = thin(self._data[:, slot], n, 4, self.config.merge_max, 5, worth)
 
     def _window(self, slots: np.ndarray, stride: int = 1) -> tuple[np.ndarray, ...]:
         """The (k, H) histories of ``slots`` (:func:`drone.history.window`)."""

@@ -34,6 +34,11 @@ class StaticFitConfig:
     """Cost by which the best fit must beat a distinct rival (a likelihood ratio e^8)."""
     history_max: int = 512
     merge_max: int = 8
+    forget_band_m: float = 2.0
+    """A full history of a group never seen walking forgets its readings from the
+    highest band of this many metres of altitude first: a drone that climbed to cover a
+    spread group reads little of the targets' places from up there, and sliding past its
+    low readings left fits 13–36 m off in 22 of 30 of the field preset's runs."""
     refit_chunk: int = 64
     """The periodic refit takes this many beacons at a time: its temporaries (a
     history's Jacobians, the segments' C⁻¹) grow with the beacons in one batch, and a
