@@ -12,6 +12,7 @@ after the link returns, and still reach its goal. Skipped unless root with ``ip`
 from __future__ import annotations
 
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -345,7 +346,7 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     )
     assert any(s.goal_reached and s.mode == "HOVERING" for s in states), (
         f"no goal state recorded: the last of {len(states)} at"
-        f" {states[-1].stamp_ns / NS_PER_S:.2f} s, the goal seen live at"
+        f" {states[-1].stamp_ns / NS_PER_S if states else math.nan:.2f} s, the goal seen live at"
         f" {goal.stamp_ns / NS_PER_S:.2f} s (mission time); recorder:\n{n.log('recorder')}"
     )
     assert all(s.mode != "ABORTED" for s in states)
