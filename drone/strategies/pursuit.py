@@ -224,7 +224,7 @@ class PursuitStrategy(Strategy):
         if self._tracker.stopped_walking and self.config.drone.after_stop == "cover":
             # The group stays in view while the fresh fit gathers (stop_and_go at 2 dB,
             # the runs that find the stop: all in view 85–98 % of the mission against
-            # 23–78 %; a walk resumed is followed 20–37 s after against 8–32 s).
+            # 23–68 % in 15 of 16; a walk resumed is followed 20–35 s after against 8–32 s).
             z = self._cover_altitude(snap, points, here)
             self._holding_view = True
         elif self._tracker.readings_independent:

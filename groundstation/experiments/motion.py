@@ -44,6 +44,7 @@ from groundstation.experiments.runs import (
     static_scenario,
 )
 from groundstation.simulate import simulate
+from shared.scenario import AFTER_STOP
 
 SIGMA_DB = 2.0
 STOP_AND_GO = "stop_and_go.toml"
@@ -129,9 +130,7 @@ class MotionData:
 
 def rows_of(p: MotionPlan) -> list[tuple[str, str]]:
     """The table's rows: (strategy, after_stop)."""
-    return [
-        (s, a) for s in p.strategies for a in ("gather", "cover") if a == "gather" or s in p.covers
-    ]
+    return [(s, a) for s in p.strategies for a in AFTER_STOP if a == "gather" or s in p.covers]
 
 
 def label(strategy: str, after_stop: str) -> str:
