@@ -88,6 +88,20 @@ def test_binning_by_path_length_averages_the_readings_of_a_place() -> None:
     assert mean[0].tolist() == pytest.approx([0.2 / 3, 0.0, 5.0])
 
 
+def test_the_footprint_at_the_bound_is_the_least_disc_holding_every_region() -> None:
+    pair = np.array([[0.0, 0.0], [2.0, 0.0]])  # Welzl radius 1 about (1, 0)
+    assert crb.footprint_bound(pair, [0.0, 0.0]) == pytest.approx(1.0)
+    # A region of radius 1 about the first target: over (1, 0) the footprint needs 2, but
+    # over (0.5, 0) it needs 1.5 (the least disc holding the region and the other target).
+    one = math.sqrt(2.0) / crb.K95
+    assert crb.footprint_bound(pair, [one, 0.0]) == pytest.approx(1.5, abs=1e-6)
+    # Equal regions add their radius to the circle's.
+    square = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
+    assert crb.footprint_bound(square, [one] * 4) == pytest.approx(1.0 + 1.0 / math.sqrt(2.0))
+    assert crb.footprint_bound(pair, [math.inf, 0.0]) == math.inf
+    assert math.isnan(crb.footprint_bound(np.array([[3.0, 3.0]]), [0.0]))
+
+
 def test_rician_variance_matches_a_monte_carlo_draw() -> None:
     rng = np.random.default_rng(3)
     k = 10**0.6
@@ -123,6 +137,7 @@ def test_a_run_is_judged_from_truth_and_is_deterministic() -> None:
     # Errors are distances to the truth where an estimate exists.
     assert all(math.isnan(e) or e >= 0.0 for e in first.errors_m)
     assert first.ratio >= 1.0 and first.footprint_ratio > 0.0
+    assert math.isfinite(first.footprint_bound) and first.footprint_bound > 1.0
 
 
 def test_quick_channel_report(tmp_path: Path) -> None:
@@ -137,6 +152,7 @@ def test_quick_channel_report(tmp_path: Path) -> None:
     assert {r["strategy"] for r in runs} == {"paper", "pursuit"}
     field = [r for r in runs if r["channel"] == "field"]
     assert all(len(r["bounds_m"]) == r["m"] for r in field)
+    assert all(r["footprint_bound"] > 1.0 for r in field)
     summary = section["summary"]["pursuit"]["field"]["all"]
     assert summary["runs"] == 1
     assert 0.0 <= summary["in_view_share"] <= 1.0

@@ -109,8 +109,12 @@ _FIELD_ROWS: tuple[Row, ...] = (
     (FIELD, "field preset: runs ending with every true target in view",
      "1 of 3 groups (at 30 m, ratio 5.2)", "100 %",
      lambda sm: [100.0 * sm.in_view_share], [100.0], slash(0, " %"), True),
-    (FIELD, "field preset: footprint ratio median / p95", "—", "≤ 1.5 / ≤ 2.0",
-     lambda sm: [sm.footprint_ratio_median, sm.footprint_ratio_p95], [1.5, 2.0], slash(3), False),
+    (FIELD, "field preset: footprint ratio median / p95 (at the Cramér–Rao bound of the"
+     " readings taken)", "—", "≤ 1.5 / ≤ 2.0",
+     lambda sm: [sm.footprint_ratio_median, sm.footprint_ratio_p95,
+                 _nan(sm.footprint_bound_median), _nan(sm.footprint_bound_p95)],
+     [1.5, 2.0, math.inf, math.inf],
+     lambda v: f"{v[0]:.3f} / {v[1]:.3f} ({v[2]:.2f} / {v[3]:.2f})", False),
     (FIELD, "field preset: final position error / Cramér–Rao bound, median (bound median)",
      "—", "≤ 1.5",
      lambda sm: [_nan(sm.error_over_bound_median), _nan(sm.bound_median_m)], [1.5, math.inf],
@@ -214,6 +218,7 @@ HEAD = [
     "runs",
     "in view at end",
     "footprint ratio median / p95",
+    "at the CRB",
     "ratio median / p95",
     "converged",
     "t converge / lb",
@@ -235,6 +240,7 @@ def _row(label: Sequence[str], sm: ChannelSummary) -> list[str]:
         str(sm.runs),
         pct(sm.in_view_share),
         f"{num(sm.footprint_ratio_median, 3)} / {num(sm.footprint_ratio_p95, 3)}",
+        "–" if sm.footprint_bound_median is None else num(sm.footprint_bound_median, 2),
         f"{num(sm.ratio_median, 4)} / {num(sm.ratio_p95, 4)}",
         pct(sm.converged_share),
         num(sm.converge_over_bound_median, 2),
@@ -311,7 +317,10 @@ def render(data: ChannelData, figures: Figures) -> Section:
             ' estimate under its claimed covariance; "not claimed": the strategy states no'
             " covariance. Error / CRB: each target's final position error over the Cramér–Rao"
             " bound of (sₓ, s_y, p_t offset, ε offset) for the readings its path collected, under"
-            " the channel's correlation (readings binned per 0.25 m of path).",
+            " the channel's correlation (readings binned per 0.25 m of path). At the CRB: the"
+            " footprint ratio that would hold every target's 95 % region for an estimator at"
+            " that bound, its estimates on the true places (median): what the readings the"
+            " path collected allow.",
             "",
             "### Against the field-radio targets",
             "",

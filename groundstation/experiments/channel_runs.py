@@ -91,6 +91,9 @@ class ChannelOutcome:
     confidence: float | None
     bounds_m: tuple[float, ...] = ()
     """With ``crb``: per target, the Cramér–Rao bound on the position error (m)."""
+    footprint_bound: float = math.nan
+    """With ``crb``: the footprint ratio an estimator at those bounds would need
+    (:func:`~groundstation.experiments.crb.footprint_bound`); NaN without."""
 
     def over_bound(self, t: float | None) -> float:
         """``t`` / lower bound; inf for never (so that a median counts the failures)."""
@@ -108,6 +111,7 @@ def run_channel(task: ChannelTask) -> ChannelOutcome:
     fov = d.camera_fov_rad
     truth = run.targets[-1]
     errors, distances = _judge(run.last_decision, run.beacon_ids, truth)
+    bounds = _bounds(run, scenario) if task.crb else ()
     return ChannelOutcome(
         task=task,
         in_view=r.covered,
@@ -123,7 +127,8 @@ def run_channel(task: ChannelTask) -> ChannelOutcome:
         errors_m=errors,
         mahalanobis2=distances,
         confidence=r.confidence,
-        bounds_m=_bounds(run, scenario) if task.crb else (),
+        bounds_m=bounds,
+        footprint_bound=crb.footprint_bound(truth, bounds) if task.crb else math.nan,
     )
 
 

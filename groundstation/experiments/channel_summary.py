@@ -19,6 +19,10 @@ class ChannelSummary:
     """Runs that end with every true target in the footprint."""
     footprint_ratio_median: float
     footprint_ratio_p95: float
+    footprint_bound_median: float | None
+    footprint_bound_p95: float | None
+    """The footprint ratio an estimator at the Cramér–Rao bound of each run's readings
+    would need (None: no bound computed)."""
     ratio_median: float
     ratio_p95: float
     converged_share: float
@@ -59,11 +63,14 @@ def summarize(outcomes: Sequence[ChannelOutcome]) -> ChannelSummary:
     ]
     bounds = [b for o in outcomes for b in o.bounds_m]
     claims = [o.confidence for o in outcomes if o.confidence is not None]
+    needs = [o.footprint_bound for o in outcomes if not math.isnan(o.footprint_bound)]
     return ChannelSummary(
         runs=n,
         in_view_share=_share(sum(o.in_view for o in outcomes), n),
         footprint_ratio_median=median([o.footprint_ratio for o in outcomes]),
         footprint_ratio_p95=percentile([o.footprint_ratio for o in outcomes], 95.0),
+        footprint_bound_median=median(needs) if needs else None,
+        footprint_bound_p95=percentile(needs, 95.0) if needs else None,
         ratio_median=median([o.ratio for o in outcomes]),
         ratio_p95=percentile([o.ratio for o in outcomes], 95.0),
         converged_share=_share(len(done), n),
@@ -110,5 +117,6 @@ def outcome_row(o: ChannelOutcome) -> dict[str, Any]:
         "errors_m": o.errors_m,
         "mahalanobis2": o.mahalanobis2,
         "bounds_m": o.bounds_m,
+        "footprint_bound": o.footprint_bound,
         "confidence": o.confidence,
     }

@@ -19,19 +19,28 @@ To keep it cheap the readings are binned along the (3D) path: every bin of
 :data:`BIN_M` of path holds the mean of its readings (nᵢ of them) at their mean
 position; the shadowing is the same within a bin (L ≫ 0.25 m), the per-reading noise
 averages down by nᵢ.
+
+:func:`footprint_bound` turns the bounds of a group into the footprint that would hold
+every target's 95 % region for an estimator at the bound (what the readings of the path
+allow the honest-coverage rule).
 """
 
 from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Sequence
 
 import numpy as np
-from scipy import integrate, stats
+from scipy import integrate, optimize, stats
+
+from shared.geometry import smallest_enclosing_circle
 
 BIN_M = 0.25
 """Path length per bin of readings (m)."""
 _LOG10 = math.log(10.0)
+K95 = math.sqrt(-2.0 * math.log(0.05))
+"""√χ²₂(0.95): the 95 % ellipse of a 2D Gaussian, in standard deviations."""
 
 
 @functools.cache
@@ -122,3 +131,28 @@ def position_bound(
         return math.inf
     trace = float(inverse[0, 0] + inverse[1, 1])
     return math.sqrt(trace) if trace >= 0 else math.inf
+
+
+def footprint_bound(targets: np.ndarray, bounds: Sequence[float]) -> float:
+    """The least footprint radius, over the Welzl radius of ``targets`` ((m, 2)), that
+    holds every target's 95 % region for an estimator at the bound with its estimates on
+    the true places: the smallest disc holding the discs of radius K95·bᵢ/√2 about the
+    targets (bᵢ = √trace of the position bound, so bᵢ/√2 ≤ √λ_max: the region's largest
+    half-axis is at least that). NaN for a group of one place; inf where a bound is."""
+    points = np.asarray(targets, dtype=np.float64)
+    reach = K95 * np.asarray(bounds, dtype=np.float64) / math.sqrt(2.0)
+    circle = smallest_enclosing_circle(points)
+    if circle.r <= 0.0 or len(reach) != len(points):
+        return math.nan
+    if not np.all(np.isfinite(reach)):
+        return math.inf
+
+    def need(at: np.ndarray) -> float:
+        return float(np.max(np.hypot(points[:, 0] - at[0], points[:, 1] - at[1]) + reach))
+
+    # max of convex functions of the centre: convex, so the simplex finds its minimum
+    best = optimize.minimize(
+        need, np.array([circle.x, circle.y]), method="Nelder-Mead",
+        options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 4000},
+    )  # fmt: skip
+    return min(float(best.fun), need(np.array([circle.x, circle.y]))) / circle.r
