@@ -21,11 +21,12 @@ fits' costs, the likelihood ratios:
   once, in ``confirm`` consecutive tests, a beacon's or the common Λ exceeds
   ``start_chi2`` at a speed above ``min_speed_mps`` — or the walk it had beats rest by
   ``stop_nats`` (people walk on as they walked);
-- *rest*: the log likelihood ratio of rest over the held walk, summed over the beacons:
-  the group stands once, in ``confirm`` consecutive tests, it exceeds ``stop_nats`` in
-  some window that tests every beacon heard while no beacon's Λ exceeds ``start_chi2``
-  there. A direction the
-  geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
+- *rest*: the log likelihood ratio of rest over the held walk, summed over the beacons
+  (a beacon whose own walk is at two standard deviations, Λ > 4, counts only against
+  rest: rest beating a held walk that is wrong tells nothing of rest): the group stands
+  once, in ``confirm`` consecutive tests, it exceeds ``stop_nats`` in some window that
+  tests every beacon heard while no beacon's Λ exceeds ``start_chi2`` there. A direction
+  the geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
   either way.
 
 A group found standing is also called walking on (:meth:`MotionDetector.walk_on`) by the
@@ -315,9 +316,13 @@ class MotionDetector:
         cfg = self.config
         return np.any([(x.wald > cfg.start_chi2) & self._speeds_ok(x) for x in tests], axis=0)
 
+    def _weak_walk(self, x: WindowTest) -> np.ndarray:
+        """(k,) the beacon's velocity is at two standard deviations in window ``x``."""
+        return (x.wald > 4.0) & self._speeds_ok(x)
+
     def _weak_walks(self, tests: list[WindowTest]) -> np.ndarray:
         """(k,) the beacon's velocity is at two standard deviations in some window."""
-        return np.any([(x.wald > 4.0) & self._speeds_ok(x) for x in tests], axis=0)
+        return np.any([self._weak_walk(x) for x in tests], axis=0)
 
     def _walk_window(self, tests: list[WindowTest], walks: np.ndarray) -> float | None:
         """The shortest window in which a beacon's velocity or the group's common one
@@ -355,8 +360,14 @@ class MotionDetector:
             # every target must stand: each one heard has a test in this window
             if np.count_nonzero(x.valid) < self._heard:
                 continue
+            # A beacon whose own velocity is at two standard deviations tells, where rest
+            # beats its held walk, of a walk other than the held one, not of rest (Fig. 7
+            # at 2 dB, noise seed 27: one target walking at 0.19 m/s, held at 0.10, Λ
+            # 8.6–10.2, gave 8.9–9.5 of the 8.1–9.0 nats that called the group standing
+            # at 39 s); where the held walk beats rest, it still counts against rest.
+            evidence = np.where(self._weak_walk(x), np.minimum(x.rest_nats, 0.0), x.rest_nats)
             if (
-                float(x.rest_nats.sum()) > cfg.stop_nats
+                float(evidence.sum()) > cfg.stop_nats
                 and not ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
             ):
                 return x.window_s

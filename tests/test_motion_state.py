@@ -240,8 +240,8 @@ def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
 @pytest.mark.parametrize("noise_seed", [1, 6])
 def test_a_group_found_standing_stays_in_view_when_told_to_cover_it(noise_seed: int) -> None:
     # scenarios/stop_and_go.toml at 2 dB with [drone] after_stop = "cover": from the stop
-    # found (55–59 s) to the walk resuming (80 s) every target stays in the footprint
-    # (gathering low instead, the drone has them all in view 0.4–2.3 % of that time).
+    # found (61 / 55 s) to the walk resuming (80 s) every target stays in the footprint
+    # (gathering low instead, the drone has them all in view 4.8 / 0.4 % of that time).
     scenario = case_scenario(CaseTask("stop_and_go.toml", "pursuit", 2.0, noise_seed))
     drone = msgspec.structs.replace(scenario.drone, after_stop="cover")
     run = simulate(dataclasses.replace(scenario, drone=drone))
@@ -282,6 +282,19 @@ def test_a_straggler_walking_back_while_the_group_is_held_still_is_followed() ->
     assert held and held[0] < 80.0
     again = [t for t, m in zip(times, run.modes, strict=True) if m == "FOLLOWING" and t > held[0]]
     assert again and again[0] < 80.0
+
+
+def test_a_walking_group_whose_walker_is_held_at_the_wrong_velocity_is_not_called_standing() -> (
+    None
+):
+    # scenarios/fig7.toml at 2 dB, noise seed 27: the group walks throughout; at 39 s the
+    # target walking fastest (0.19 m/s) was held at 0.10 m/s, rest beat that held walk by
+    # 8.9–9.5 nats while its own walk beat rest at Λ 8.6–10.2, and the group was called
+    # standing (the drone then gathered at 2 m and climbed to 27 m to find it again).
+    run = simulate(case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, 27)))
+    modes = list(run.modes)
+    assert modes[0] == "FOLLOWING"
+    assert set(modes) == {"FOLLOWING"}
 
 
 @pytest.mark.parametrize("seed", [1, 2])
