@@ -20,6 +20,7 @@ from groundstation.experiments.channel_runs import (
     channel_scenario,
     run_channel,
 )
+from shared.geometry import smallest_enclosing_circle
 
 pytestmark = pytest.mark.pure
 
@@ -99,6 +100,16 @@ def test_the_footprint_at_the_bound_is_the_least_disc_holding_every_region() -> 
     square = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
     assert crb.footprint_bound(square, [one] * 4) == pytest.approx(1.0 + 1.0 / math.sqrt(2.0))
     assert crb.footprint_bound(pair, [math.inf, 0.0]) == math.inf
+    # Against a search of the centres on a fine grid, for a group whose regions differ.
+    rng = np.random.default_rng(3)
+    group = rng.uniform(0.0, 10.0, (12, 2))
+    bounds = rng.uniform(0.2, 3.0, 12)
+    circle = smallest_enclosing_circle(group)
+    xs, ys = np.meshgrid(np.linspace(-5.0, 15.0, 801), np.linspace(-5.0, 15.0, 801))
+    reach = crb.K95 * bounds / math.sqrt(2.0)
+    need = np.max(np.hypot(xs[..., None] - group[:, 0], ys[..., None] - group[:, 1]) + reach, 2)
+    assert crb.footprint_bound(group, bounds) == pytest.approx(need.min() / circle.r, abs=5e-3)
+    assert crb.footprint_bound(group, bounds) <= need.min() / circle.r + 1e-9
     assert math.isnan(crb.footprint_bound(np.array([[3.0, 3.0]]), [0.0]))
 
 

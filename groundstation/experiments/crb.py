@@ -150,9 +150,18 @@ def footprint_bound(targets: np.ndarray, bounds: Sequence[float]) -> float:
     def need(at: np.ndarray) -> float:
         return float(np.max(np.hypot(points[:, 0] - at[0], points[:, 1] - at[1]) + reach))
 
-    # max of convex functions of the centre: convex, so the simplex finds its minimum
-    best = optimize.minimize(
-        need, np.array([circle.x, circle.y]), method="Nelder-Mead",
-        options={"xatol": 1e-6, "fatol": 1e-9, "maxiter": 4000},
-    )  # fmt: skip
-    return min(float(best.fun), need(np.array([circle.x, circle.y]))) / circle.r
+    # A max of convex functions of the centre is convex, but not smooth: the simplex
+    # starts at the Welzl centre sized to the circle, and starts again where it stopped
+    # (a simplex can stall on a kink).
+    at = np.array([circle.x, circle.y])
+    value = need(at)
+    for size in (0.25 * circle.r, 0.01 * circle.r):
+        simplex = at + np.array([[0.0, 0.0], [size, 0.0], [0.0, size]])
+        best = optimize.minimize(
+            need, at, method="Nelder-Mead",
+            options={"initial_simplex": simplex, "xatol": 1e-7 * circle.r, "fatol": 1e-10,
+                     "maxiter": 4000},
+        )  # fmt: skip
+        if float(best.fun) < value:
+            at, value = np.asarray(best.x), float(best.fun)
+    return value / circle.r
