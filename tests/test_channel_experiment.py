@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from drone.strategies.coverage import K95
 from groundstation.cli import main
 from groundstation.experiments import crb
 from groundstation.experiments.channel_runs import (
@@ -94,7 +95,7 @@ def test_the_footprint_at_the_bound_is_the_least_disc_holding_every_region() -> 
     assert crb.footprint_bound(pair, [0.0, 0.0]) == pytest.approx(1.0)
     # A region of radius 1 about the first target: over (1, 0) the footprint needs 2, but
     # over (0.5, 0) it needs 1.5 (the least disc holding the region and the other target).
-    one = math.sqrt(2.0) / crb.K95
+    one = math.sqrt(2.0) / K95
     assert crb.footprint_bound(pair, [one, 0.0]) == pytest.approx(1.5, abs=1e-6)
     # Equal regions add their radius to the circle's.
     square = np.array([[1.0, 1.0], [-1.0, 1.0], [-1.0, -1.0], [1.0, -1.0]])
@@ -106,7 +107,7 @@ def test_the_footprint_at_the_bound_is_the_least_disc_holding_every_region() -> 
     bounds = rng.uniform(0.2, 3.0, 12)
     circle = smallest_enclosing_circle(group)
     xs, ys = np.meshgrid(np.linspace(-5.0, 15.0, 801), np.linspace(-5.0, 15.0, 801))
-    reach = crb.K95 * bounds / math.sqrt(2.0)
+    reach = K95 * bounds / math.sqrt(2.0)
     need = np.max(np.hypot(xs[..., None] - group[:, 0], ys[..., None] - group[:, 1]) + reach, 2)
     assert crb.footprint_bound(group, bounds) == pytest.approx(need.min() / circle.r, abs=5e-3)
     assert crb.footprint_bound(group, bounds) <= need.min() / circle.r + 1e-9

@@ -292,9 +292,7 @@ def test_a_walking_group_whose_walker_is_held_at_the_wrong_velocity_is_not_calle
     # 8.9–9.5 nats while its own walk beat rest at Λ 8.6–10.2, and the group was called
     # standing (the drone then gathered at 2 m and climbed to 27 m to find it again).
     run = simulate(case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, 27)))
-    modes = list(run.modes)
-    assert modes[0] == "FOLLOWING"
-    assert set(modes) == {"FOLLOWING"}
+    assert set(run.modes) == {"FOLLOWING"}
 
 
 @pytest.mark.parametrize("seed", [1, 2])

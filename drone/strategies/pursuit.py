@@ -223,8 +223,8 @@ class PursuitStrategy(Strategy):
             command = self._goto(view.pose, center)
         if self._tracker.stopped_walking and self.config.drone.after_stop == "cover":
             # The group stays in view while the fresh fit gathers (stop_and_go at 2 dB,
-            # the runs that find the stop: all in view 85–98 % of the mission against
-            # 23–68 % in 15 of 16; a walk resumed is followed 20–35 s after against 8–32 s).
+            # the 16 runs that find the stop: all in view 85–100 % of the mission against
+            # 23–68 %; a walk resumed is followed 25–36 s after against 9–32 s).
             z = self._cover_altitude(snap, points, here)
             self._holding_view = True
         elif self._tracker.readings_independent:

@@ -34,13 +34,12 @@ from collections.abc import Sequence
 import numpy as np
 from scipy import integrate, optimize, stats
 
+from drone.strategies.coverage import K95
 from shared.geometry import smallest_enclosing_circle
 
 BIN_M = 0.25
 """Path length per bin of readings (m)."""
 _LOG10 = math.log(10.0)
-K95 = math.sqrt(-2.0 * math.log(0.05))
-"""√χ²₂(0.95): the 95 % ellipse of a 2D Gaussian, in standard deviations."""
 
 
 @functools.cache
