@@ -10,7 +10,9 @@ business (:mod:`beacon.rssi_source`):
   position (its motion) and the drone's true pose, taken from ``truth/drone/<id>``
   (a ring channel of one: only the newest pose matters). Each beacon also publishes its
   own truth on ``truth/beacon/<id>``: every tick when it moves, once a second when it
-  is static. No sample is sent before the first drone pose.
+  is static. No sample is sent before the first drone pose, nor while the newest is
+  more than :data:`MAX_EXTRAPOLATION_NS` older than the reading (a stalled link): such
+  a reading would be of a place the drone has left.
 - a line source (``--rssi-from FILE|-``): readings from a real radio driver, every
   reading due at a tick published (stamped with the line's stamp, or the tick's).
 
@@ -46,6 +48,8 @@ from shared.session import undeclared
 _log = logging.getLogger("rangecover.beacon")
 
 MAX_EXTRAPOLATION_NS = 500_000_000
+"""The oldest drone pose (mission ns before a reading) a simulated reading is made from,
+carried forward at its velocity."""
 CACHE_WALL_S = 60.0
 """How much of its RSSI and truth each beacon keeps for a recorder that was cut off."""
 CACHE_BUDGET_BYTES = 64 << 20
@@ -78,8 +82,12 @@ class DronePose:
 
     The drone publishes its pose at each of its ticks; a beacon ticking on the same grid
     reads the RSSI of time ``t`` before the drone's pose of ``t`` has arrived, so the pose
-    is carried forward at the velocity between the two newest samples (at most
-    :data:`MAX_EXTRAPOLATION_NS` ahead): the reading is that of the drone at ``t``.
+    is carried forward at the velocity between the two newest samples: the reading is
+    that of the drone at ``t``. A pose more than :data:`MAX_EXTRAPOLATION_NS` older than
+    ``t`` is not known (None, counted in :attr:`withheld`): behind a relay that stalled
+    for 4.7 s (multi-host tests), readings made from the last pose heard were up to 2.2 dB
+    off on a noise-free channel (the drone climbed meanwhile), the drone's fits of them
+    14–28 m uncertain, and the mission not over after 130 s instead of about 40 s.
     """
 
     def __init__(self, subscriber: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]):
@@ -89,6 +97,8 @@ class DronePose:
         self.t_ns = 0
         """The time the next readings are for (set by the loop before reading)."""
         self.bad = 0
+        self.withheld = 0
+        """Readings not made: the newest pose was too old."""
 
     def refresh(self) -> None:
         while (sample := self._subscriber.try_recv()) is not None:
@@ -111,10 +121,15 @@ class DronePose:
         if self._newest is None:
             return None
         t2, p2 = self._newest
+        if t_ns - t2 > MAX_EXTRAPOLATION_NS:
+            if self.withheld == 0:
+                _log.warning("the drone's pose is over 0.5 s old: no reading until it comes")
+            self.withheld += 1
+            return None
         if self._previous is None or t_ns <= t2:
             return p2
         t1, p1 = self._previous
-        ahead = min(t_ns - t2, MAX_EXTRAPOLATION_NS) / (t2 - t1)
+        ahead = (t_ns - t2) / (t2 - t1)
         return (
             p2[0] + (p2[0] - p1[0]) * ahead,
             p2[1] + (p2[1] - p1[1]) * ahead,
@@ -145,6 +160,7 @@ class BeaconNode:
         self._sources = sources
         self.loop: DeadlineLoop | None = None
         self._hosted: list[HostedBeacon] = []
+        self._drone_pose: DronePose | None = None
 
     @property
     def published(self) -> int:
@@ -156,6 +172,11 @@ class BeaconNode:
         """Samples published per beacon that has published any (its next seq)."""
         return {b.ident: b.seq for b in self._hosted if b.seq}
 
+    @property
+    def withheld(self) -> int:
+        """Simulated readings not made because the drone's pose was too old."""
+        return 0 if self._drone_pose is None else self._drone_pose.withheld
+
     def run(self, stop: threading.Event) -> None:
         session = self.session
         with contextlib.ExitStack() as stack:
@@ -166,6 +187,7 @@ class BeaconNode:
                     zenoh.handlers.RingChannel(2),
                 )
                 drone_pose = DronePose(stack.enter_context(undeclared(pose_sub)))
+                self._drone_pose = drone_pose
             self._hosted = [self._host(stack, ident, drone_pose) for ident in self.ids]
             for ident in self.ids:
                 token = session.liveliness().declare_token(alive(self.mission, "beacon", ident))

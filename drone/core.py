@@ -22,11 +22,12 @@ least once per ``Decision.revisit_s``; the strategy keeps estimating, and once t
 group fits the footprint again the core returns to NAVIGATING (FOLLOWING) and to the
 navigation altitude, vertically first.
 
-The core never raises on input: a sample or a pose that is not finite or out of range
-is dropped and counted by reason in :attr:`DroneCore.dropped`. Its only inputs are
-(beacon id, RSSI, time), its own pose and the mission's configuration; from the target
-part of the scenario it reads nothing but the declaration that the group is mobile, and
-that only as the strategy's prior: whether the group walks is the strategy's
+The core never raises on input: a sample or a pose that is not finite or out of range,
+or a sample stamped more than :data:`~drone.pose_trail.TRAIL_S` before the newest step
+(``rssi/late``), is dropped and counted by reason in :attr:`DroneCore.dropped`. Its only
+inputs are (beacon id, RSSI, time), its own pose and the mission's configuration; from the
+target part of the scenario it reads nothing but the declaration that the group is
+mobile, and that only as the strategy's prior: whether the group walks is the strategy's
 (:attr:`Strategy.moving`), decided from the readings where its tracker can.
 """
 
@@ -41,6 +42,7 @@ from enum import StrEnum
 from functools import cached_property
 
 from drone.localization import Point
+from drone.pose_trail import TRAIL_S
 from drone.ranging import RangeBank, RangeFilterConfig, RangeTable
 from drone.strategies import make_strategy
 from drone.strategies.base import Belief, Plan, View
@@ -209,6 +211,10 @@ class DroneCore:
             if len(self._valid_ids) < _VALID_IDS_MAX:
                 self._valid_ids.add(beacon)
             rssi_dbm, t_s = float(rssi_dbm), float(t_s)
+        if t_s < self._last_t - TRAIL_S:
+            # Nothing would place it: the drone's path is kept only this far back.
+            self.dropped["rssi/late"] += 1
+            return False
         reason = self._bank.observe(beacon, rssi_dbm, t_s, self._altitude)
         if reason is not None:
             self.dropped[reason] += 1

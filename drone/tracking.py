@@ -3,7 +3,8 @@
 Pure and vectorised over beacons (one row of each array per beacon), so one control
 step costs a few dozen numpy operations whatever the size of the group. The tracker
 queues each reading with its time, interpolates the drone's position at that time
-between two control steps, and hands (t, x, y, z, rssi) to one of two fits:
+between two control steps (from further back for one that arrives late:
+:mod:`drone.pose_trail`), and hands (t, x, y, z, rssi) to one of two fits:
 
 - **a static group** — :mod:`drone.static_fit`: per beacon, its position, its p_t
   offset and its ε offset by generalised least squares in the log domain, with a noise
@@ -34,6 +35,7 @@ import numpy as np
 
 from drone.motion_fit import MotionFit, MotionFitConfig
 from drone.motion_state import MotionDetector, MotionStateConfig
+from drone.pose_trail import PoseTrail
 from drone.ranging import Range, rounds, without_slot
 from drone.static_fit import StaticFit
 from drone.static_fit_config import StaticFitConfig
@@ -135,8 +137,7 @@ class GroupTracker:
         """Queued readings, flat: slot, time, RSSI, slot, …"""
         self._queued: set[int] = set()
         self._repeats = False
-        self._last_pose: np.ndarray | None = None
-        self._last_t = -math.inf
+        self._trail = PoseTrail()
         self._t = 0.0
         self._version = 0
         self._ids: tuple[str, ...] | None = None
@@ -274,40 +275,23 @@ class GroupTracker:
         readings and refresh the estimates. (``ranges`` is unused: this tracker learns
         from the readings themselves.)"""
         now = np.array([pose.x, pose.y, pose.z])
-        before, t_before = self._last_pose, self._last_t
-        if before is None or t_s <= t_before:
-            before, t_before = now, t_s
-        rows = self._pending
-        repeats = self._repeats
+        rows, repeats = self._pending, self._repeats
         self._pending, self._repeats = [], False
         self._queued.clear()
-        self._last_pose, self._last_t = now, t_s
         self._t = t_s
         # Degenerate input (a drone at zero altitude right over a target, a singular
         # matrix) yields inf/NaN that the fits turn into "no fix": not warnings.
         with np.errstate(all="ignore"):
             if rows:
-                self._fold_rows(rows, repeats, before, t_before, now, t_s)
+                self._fold_rows(rows, repeats, now, t_s)
+            self._trail.append(t_s, now)
             # Solved every step, whoever looks: the fits' course must not depend on
             # when a strategy happens to ask.
             self._snapshot = self._solve()
 
-    def _fold_rows(
-        self,
-        rows: list[float],
-        repeats: bool,
-        before: np.ndarray,
-        t_before: float,
-        now: np.ndarray,
-        t_s: float,
-    ) -> None:
+    def _fold_rows(self, rows: list[float], repeats: bool, now: np.ndarray, t_s: float) -> None:
         batch = np.fromiter(rows, np.float64, len(rows)).reshape(-1, 3)
-        span = t_s - t_before
-        share = (
-            np.clip((batch[:, 1] - t_before) / span, 0.0, 1.0) if span > 0 else np.ones(len(batch))
-        )
-        where = before[None, :] + share[:, None] * (now - before)[None, :]
-        full = np.column_stack([batch, where])
+        full = np.column_stack([batch, self._trail.place(batch[:, 1], now, t_s)])
         # A beacon rarely has two readings in one step; when it does, fold them in
         # rounds so that each round touches each beacon once.
         for pick in rounds(batch[:, 0].astype(np.int64)) if repeats else [None]:

@@ -7,6 +7,7 @@ import math
 import pytest
 
 from drone.core import Decision, DroneCore, Mode
+from drone.pose_trail import TRAIL_S
 from drone.strategies import STRATEGIES
 from drone.strategies.base import Plan, Strategy, View
 from drone.vehicle import Pose, Unicycle, VehicleCommand
@@ -256,3 +257,11 @@ def test_observe_fast_path_and_checked_path_agree() -> None:
     assert dict(core.dropped) == {"rssi/stale": 1, "rssi/range": 1}
     decision = core.step(2.0, Pose(0.0, 0.0, 5.0, 0.0))
     assert [e.beacon for e in decision.estimates] == ["b0"]
+
+
+def test_a_sample_older_than_the_drones_trail_is_dropped_as_late() -> None:
+    core = DroneCore(scenario())
+    core.step(40.0, Pose(0.0, 0.0, 5.0, 0.0))
+    assert not core.observe("b0", -50.0, 40.0 - TRAIL_S - 0.1)
+    assert core.observe("b1", -50.0, 40.0 - TRAIL_S + 0.1)  # the trail still places it
+    assert dict(core.dropped) == {"rssi/late": 1}

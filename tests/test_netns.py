@@ -98,6 +98,26 @@ def states_of(reader: LineReader) -> list[DroneState]:
     return [decode(DroneState, line.encode()) for line in reader.snapshot() if line]
 
 
+def wait_for_goal(n: Netns, live: LineReader, what: str, timeout_s: float) -> DroneState:
+    """The first state with the goal reached the ground station's watcher heard; on a
+    timeout, what it last heard and what the drone and the watcher logged, so a failure
+    tells a drone that never got there from a ground station that stopped hearing it."""
+    try:
+        return wait_for(what, lambda: [s for s in states_of(live) if s.goal_reached], timeout_s)[0]
+    except AssertionError as exc:
+        states = states_of(live)
+        last = (
+            "nothing"
+            if not states
+            else (f"{len(states)} states, the last seq {states[-1].seq} {states[-1].mode}")
+        )
+        tail = "\n".join(n.log("drone").splitlines()[-15:])
+        raise AssertionError(
+            f"{exc}; the watcher heard {last}; its log: {n.log('watcher')[-600:]!r};"
+            f" the drone's log ends:\n{tail}"
+        ) from None
+
+
 def read_recording(path: Path) -> tuple[dict[str, list[bytes]], dict[str, str]]:
     """Every message by topic, and what the recorder counted as dropped (its metadata)."""
     topics: dict[str, list[bytes]] = {}
@@ -174,9 +194,7 @@ def test_mission_across_namespaces_survives_a_5_s_link_cut(netns: Netns, tmp_pat
     n.link("drone", up=True)
     back_ns = clock.now_ns()
 
-    goal = wait_for(
-        "the goal after the cut", lambda: [s for s in states_of(live) if s.goal_reached], 40
-    )[0]
+    goal = wait_for_goal(n, live, "the goal after the cut", 40)
     goal_s = time.monotonic() - t0
     assert goal.mode == "HOVERING"
     n.stop_all(last=recorder)
@@ -316,9 +334,7 @@ def test_secure_relay_mission_keeps_flying_through_a_backhaul_cut_and_rejects_in
     intrude_ns = clock.now_ns()
 
     wait_for("the intruder's report", lambda: intruded.snapshot(), 30)
-    goal = wait_for(
-        "the goal behind the relay", lambda: [s for s in states_of(live) if s.goal_reached], 60
-    )[0]
+    goal = wait_for_goal(n, live, "the goal behind the relay", 60)
     goal_s = time.monotonic() - t0
     assert goal.mode == "HOVERING", "an intruder's abort was obeyed"
     report = json.loads(intruded.snapshot()[0])
@@ -460,9 +476,7 @@ def test_plain_relay_backhaul_cut_the_recording_resumes(netns: Netns, tmp_path: 
     # Without the profile's bounded wait on a full queue the relay kept the dead session
     # for seconds and refused the new one (MAX_LINKS): 1.6-7 s measured.
     assert heard_s <= 2.0, f"the ground station heard the drone only {heard_s:.1f} s after"
-    goal = wait_for(
-        "the goal behind the relay", lambda: [s for s in states_of(live) if s.goal_reached], 60
-    )[0]
+    goal = wait_for_goal(n, live, "the goal behind the relay", 60)
     assert goal.mode == "HOVERING"
     n.stop_all(last=recorder)
     assert recorder.returncode == 0, n.log("recorder")

@@ -3,12 +3,17 @@
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
+from typing import Any, cast
 
 import numpy as np
 import pytest
 
 from beacon.motion import ConstantVelocity, Static
+from beacon.node import DronePose
 from beacon.rssi_source import SimulatedRssi
+from shared.clock import NS_PER_S
+from shared.messages import Truth, encode
 from shared.radio import RadioModel
 
 pytestmark = pytest.mark.pure
@@ -73,3 +78,39 @@ def test_too_weak_too_strong_and_bad_poses_are_dropped_and_counted() -> None:
     lost = SimulatedRssi(RadioModel(), Static((0.0, 0.0)), rng, lambda: (math.nan, 0.0, 1.0))
     assert lost.read(0.0) is None
     assert lost.dropped == {"drone-position": 1}
+
+
+# --- the drone's pose a simulated beacon reads at ------------------------------------
+
+
+class _Samples:
+    """What a subscriber's handler would hand out: Truth payloads, oldest first."""
+
+    def __init__(self) -> None:
+        self.waiting: list[SimpleNamespace] = []
+
+    def put(self, t_s: float, x: float) -> None:
+        truth = Truth(id="d1", stamp_ns=round(t_s * NS_PER_S), position=(x, 0.0, 5.0))
+        data = encode(truth)
+        self.waiting.append(SimpleNamespace(payload=SimpleNamespace(to_bytes=lambda: data)))
+
+    def try_recv(self) -> SimpleNamespace | None:
+        return self.waiting.pop(0) if self.waiting else None
+
+
+def test_a_pose_is_carried_forward_half_a_second_and_older_ones_make_no_reading() -> None:
+    samples = _Samples()
+    pose = DronePose(cast(Any, samples))
+    samples.put(0.0, 0.0)
+    samples.put(0.1, 0.05)  # 0.5 m/s along x
+    pose.refresh()
+    assert pose.at(round(0.3 * NS_PER_S)) == pytest.approx((0.15, 0.0, 5.0))
+    assert pose.at(round(0.6 * NS_PER_S)) == pytest.approx((0.3, 0.0, 5.0))
+    # A stalled link: the pose heard is 0.6 s old; a reading of it would be of a place
+    # the drone may have left, so none is made.
+    assert pose.at(round(0.7 * NS_PER_S)) is None
+    assert pose.withheld == 1
+    samples.put(0.7, 0.35)
+    pose.refresh()
+    assert pose.at(round(0.75 * NS_PER_S)) == pytest.approx((0.375, 0.0, 5.0))
+    assert pose.withheld == 1

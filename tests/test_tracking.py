@@ -35,16 +35,26 @@ def fly(
     velocities: np.ndarray | None = None,
     dt: float = 0.1,
     targets: np.ndarray = TARGETS,
+    stall: tuple[float, float] | None = None,
 ) -> None:
+    """Readings stamped within ``stall`` (start, end) s are held and delivered together
+    at the first step after it, each with its own stamp (a stalled link; the drone steps
+    on meanwhile)."""
     rng = np.random.default_rng(seed)
     vel = np.zeros_like(targets) if velocities is None else velocities
+    held: list[tuple[str, float, float]] = []
     for i, (x, y) in enumerate(path):
         t = i * dt
         where = targets + vel * t
         d3 = np.sqrt(((where - (x, y)) ** 2).sum(axis=1) + Z * Z)
         rssi = -40.0 - 20.0 * np.log10(d3) + (rng.normal(0.0, sigma_db, len(d3)) if sigma_db else 0)
-        for j, value in enumerate(rssi):
-            tracker.observe(f"b{j}", float(value), t)
+        readings = [(f"b{j}", float(value), t) for j, value in enumerate(rssi)]
+        if stall is not None and stall[0] <= t < stall[1]:
+            held, readings = held + readings, []
+        else:
+            held, readings = [], held + readings
+        for beacon, value, stamp in readings:
+            tracker.observe(beacon, value, stamp)
         tracker.add(Pose(x, y, Z, 0.0), None, t)
 
 
@@ -70,6 +80,15 @@ def test_noise_free_fixes_are_exact_and_certain() -> None:
     np.testing.assert_allclose(snap.positions, TARGETS, atol=1e-6)
     assert snap.sd.max() < 0.01
     assert tracker.estimate("b0") == pytest.approx(tuple(TARGETS[0]), abs=1e-6)
+
+
+def test_readings_that_arrive_seconds_late_are_placed_where_they_were_taken() -> None:
+    # 3 s of readings (15 steps' flight, 1.5 m at 0.5 m/s) arrive in one step.
+    tracker = GroupTracker(RadioModel(), TrackerConfig())
+    fly(tracker, orbit(400), stall=(5.0, 8.0))
+    snap = tracker.snapshot()
+    np.testing.assert_allclose(snap.positions, TARGETS, atol=1e-6)
+    assert snap.sd.max() < 0.01
 
 
 def test_a_straight_path_is_never_trusted() -> None:
