@@ -99,6 +99,7 @@ class DronePose:
         self.bad = 0
         self.withheld = 0
         """Readings not made: the newest pose was too old."""
+        self._withholding = False
 
     def refresh(self) -> None:
         while (sample := self._subscriber.try_recv()) is not None:
@@ -122,10 +123,13 @@ class DronePose:
             return None
         t2, p2 = self._newest
         if t_ns - t2 > MAX_EXTRAPOLATION_NS:
-            if self.withheld == 0:
-                _log.warning("the drone's pose is over 0.5 s old: no reading until it comes")
+            if not self._withholding:
+                age_s = (t_ns - t2) / NS_PER_S
+                _log.warning(f"the drone's pose heard last is {age_s:.1f} s old: no readings")
+            self._withholding = True
             self.withheld += 1
             return None
+        self._withholding = False
         if self._previous is None or t_ns <= t2:
             return p2
         t1, p1 = self._previous

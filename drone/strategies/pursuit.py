@@ -221,32 +221,36 @@ class PursuitStrategy(Strategy):
             command = self._orbit(view.pose, center, orbit)
         else:
             command = self._goto(view.pose, center)
-        if self._tracker.stopped_walking and self.config.drone.after_stop == "cover":
-            # The group stays in view while the fresh fit gathers (stop_and_go at 2 dB,
-            # the 16 runs that find the stop: all in view 85–100 % of the mission against
-            # 23–68 %; a walk resumed is followed 25–36 s after against 9–32 s).
-            z = self._cover_altitude(snap, points, here)
-            self._holding_view = True
-        elif self._tracker.readings_independent:
-            # Readings independent from place to place: each one's horizontal information
-            # grows as the altitude falls (g²/D⁴), so gather them at z_min until certain
-            # and only then climb to cover. Not on a correlated field, where readings
-            # low down left fits metres off (field preset, m = 10, seed 1: 22 m median).
-            z = self.config.drone.z_min_m
-        elif self._exploring(snap, r):
-            # Stay low where the readings carry the most horizontal information
-            # (∂D/∂h = h/D shrinks with altitude) until every target is placed and its
-            # region is small enough to hold in a footprint of ``cover_gate``·r: wide
-            # regions are no reason to climb away from what would narrow them.
-            z = self.config.drone.altitude_m
-        else:
-            z = self._cover_altitude(snap, points, here)
-            self._holding_view = True
+        z = self._gather_z(snap, points, here, r)
         if self._orbiting:
             z += self._climb(view.t_s, orbit)
         z = min(z, self.config.drone.z_max_m)
         plan = replace(base, command=command, altitude_m=z)
         return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
+
+    def _gather_z(self, snap: Snapshot, points: np.ndarray, here: Point, r: float) -> float:
+        """Where a static group's readings are gathered until the fixes are certain
+        (before an orbit's climb): low while that informs most, else covering."""
+        if self._tracker.stopped_walking and self.config.drone.after_stop == "cover":
+            # The group stays in view while the fresh fit gathers (stop_and_go at 2 dB,
+            # the 16 runs that find the stop: all in view 85–100 % of the mission against
+            # 23–68 %; a walk resumed is followed 25–36 s after against 9–32 s).
+            self._holding_view = True
+            return self._cover_altitude(snap, points, here)
+        if self._tracker.readings_independent:
+            # Readings independent from place to place: each one's horizontal information
+            # grows as the altitude falls (g²/D⁴), so gather them at z_min until certain
+            # and only then climb to cover. Not on a correlated field, where readings
+            # low down left fits metres off (field preset, m = 10, seed 1: 22 m median).
+            return self.config.drone.z_min_m
+        if self._exploring(snap, r):
+            # Stay low where the readings carry the most horizontal information
+            # (∂D/∂h = h/D shrinks with altitude) until every target is placed and its
+            # region is small enough to hold in a footprint of ``cover_gate``·r: wide
+            # regions are no reason to climb away from what would narrow them.
+            return self.config.drone.altitude_m
+        self._holding_view = True
+        return self._cover_altitude(snap, points, here)
 
     def _cover_need(self, snap: Snapshot, points: np.ndarray, at: Point) -> float:
         """The footprint radius that holds every region from over ``at``."""
