@@ -42,7 +42,7 @@ from enum import StrEnum
 from functools import cached_property
 
 from drone.localization import Point
-from drone.pose_trail import TRAIL_S
+from drone.pose_trail import PoseTrail
 from drone.ranging import RangeBank, RangeFilterConfig, RangeTable
 from drone.strategies import make_strategy
 from drone.strategies.base import Belief, Plan, View
@@ -173,6 +173,7 @@ class DroneCore:
         self._last_plan = Plan(command=STOP)
         self._stopped = False
         self._last_t = -math.inf
+        self._trail = PoseTrail()
         self.dropped: Counter[str] = Counter()
         self._valid_ids: set[str] = set()
         """Ids already checked against the id pattern (bounded)."""
@@ -194,8 +195,7 @@ class DroneCore:
     # -- inputs -------------------------------------------------------------------
 
     def observe(self, beacon: str, rssi_dbm: float, t_s: float) -> bool:
-        """Queue one RSSI sample (folded in at the next step); False if it was dropped
-        (counted by reason)."""
+        """Queue one RSSI sample (folded in at the next step); False if dropped (counted)."""
         # The common case first, cheaply: a known id, float values plainly in range.
         if not (
             type(rssi_dbm) is float
@@ -211,11 +211,12 @@ class DroneCore:
             if len(self._valid_ids) < _VALID_IDS_MAX:
                 self._valid_ids.add(beacon)
             rssi_dbm, t_s = float(rssi_dbm), float(t_s)
-        if t_s < self._last_t - TRAIL_S:
-            # Nothing would place it: the drone's path is kept only this far back.
+        # Taken before the newest step (a stalled link): at the altitude it was taken at.
+        altitude = self._altitude if t_s >= self._last_t else self._trail.altitude_at(t_s)
+        if altitude is None:
             self.dropped["rssi/late"] += 1
             return False
-        reason = self._bank.observe(beacon, rssi_dbm, t_s, self._altitude)
+        reason = self._bank.observe(beacon, rssi_dbm, t_s, altitude)
         if reason is not None:
             self.dropped[reason] += 1
             return False
@@ -283,6 +284,7 @@ class DroneCore:
             return self._decision(STOP, None, self._last_plan)
         self._last_t = t_s
         self._altitude = pose.z
+        self._trail.append(t_s, (pose.x, pose.y, pose.z))
         ranges = self._bank.ranges(t_s)
         self._locator.add(pose, ranges, t_s)
         command = STOP

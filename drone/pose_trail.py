@@ -37,7 +37,7 @@ class PoseTrail:
         n = self._n
         return (self._xyz[n - 1].copy(), float(self._t[n - 1])) if n else None
 
-    def append(self, t_s: float, xyz: np.ndarray) -> None:
+    def append(self, t_s: float, xyz: np.ndarray | tuple[float, float, float]) -> None:
         """The drone at ``xyz`` at ``t_s``; a time not after the newest replaces it."""
         n = self._n
         if n and t_s <= self._t[n - 1]:
@@ -60,6 +60,14 @@ class PoseTrail:
         t, xyz = np.empty(size), np.empty((size, 3))
         t[: self._n], xyz[: self._n] = self._t[: self._n], self._xyz[: self._n]
         self._t, self._xyz = t, xyz
+
+    def altitude_at(self, t_s: float) -> float | None:
+        """The drone's altitude at ``t_s``; None if that is more than ``span_s`` before the
+        newest step (or the trail is empty): nothing would place a reading of then."""
+        n = self._n
+        if not n or t_s < self._t[n - 1] - self.span_s:
+            return None
+        return float(np.interp(t_s, self._t[:n], self._xyz[:n, 2]))
 
     def place(self, stamps: np.ndarray, now: np.ndarray, t_s: float) -> np.ndarray:
         """Where the drone was at each of ``stamps`` (shape (k, 3)), given that it is at

@@ -265,3 +265,23 @@ def test_a_sample_older_than_the_drones_trail_is_dropped_as_late() -> None:
     assert not core.observe("b0", -50.0, 40.0 - TRAIL_S - 0.1)
     assert core.observe("b1", -50.0, 40.0 - TRAIL_S + 0.1)  # the trail still places it
     assert dict(core.dropped) == {"rssi/late": 1}
+
+
+def test_a_late_sample_is_ranged_at_the_altitude_it_was_taken_at() -> None:
+    # The drone climbs 5 → 15 m over 10 s hearing nothing (a stalled link); then a
+    # sample taken at 1 s (at 6 m) arrives: its ground range is that of 6 m, not 15 m.
+    model = RadioModel()
+    late, on_time = DroneCore(scenario()), DroneCore(scenario())
+    for core in (late, on_time):
+        core.step(0.0, Pose(0.0, 0.0, 5.0, 0.0))
+    on_time.step(1.0, Pose(0.0, 0.0, 6.0, 0.0))
+    rssi = model.rssi_dbm(10.0)  # 10 m away in 3D: 8 m on the ground from 6 m up
+    assert on_time.observe("b0", rssi, 1.0)
+    for t in range(1, 11):
+        late.step(float(t), Pose(0.0, 0.0, 5.0 + t, 0.0))
+    assert late.observe("b0", rssi, 1.0)
+    expected = on_time.step(1.1, Pose(0.0, 0.0, 6.0, 0.0)).ranges
+    got = late.step(10.1, Pose(0.0, 0.0, 15.0, 0.0)).ranges
+    assert expected is not None and got is not None
+    assert got.d[0] == pytest.approx(expected.d[0], rel=0.02)
+    assert expected.d[0] == pytest.approx(8.0, rel=0.05)
