@@ -1,5 +1,6 @@
 """The drone's recent path, so that a reading that arrives late is placed where the drone
-was when it was taken.
+was when it was taken (by the tracker) and ranged at the altitude it was taken at (by the
+core).
 
 Each reading is tagged with the drone's position at its stamp. Over a healthy link it
 arrives within the control step it was taken in, and the tracker interpolates between
