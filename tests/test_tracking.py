@@ -83,7 +83,7 @@ def test_noise_free_fixes_are_exact_and_certain() -> None:
 
 
 def test_readings_that_arrive_seconds_late_are_placed_where_they_were_taken() -> None:
-    # 3 s of readings (15 steps' flight, 1.5 m at 0.5 m/s) arrive in one step.
+    # 3 s of readings (30 steps' flight, 1.5 m at 0.5 m/s) arrive in one step.
     tracker = GroupTracker(RadioModel(), TrackerConfig())
     fly(tracker, orbit(400), stall=(5.0, 8.0))
     snap = tracker.snapshot()
