@@ -50,6 +50,11 @@ import numpy as np
 from drone.motion_windows import WindowTest, WindowTester
 from shared.radio import RadioModel
 
+WEAK_CHI2 = 4.0
+"""Λ of a velocity at two standard deviations: too weak a walk to start on, enough to name
+the beacons that walk once the group does, and to make a beacon's rest evidence count
+only against rest (:meth:`MotionDetector._rests`)."""
+
 
 @dataclass(frozen=True)
 class MotionStateConfig:
@@ -308,21 +313,19 @@ class MotionDetector:
         windows = sorted({min(w, span) for w in cfg.windows_s})
         return _Round(tested, start, held, windows, noise_db2, pose_var_m2, [])
 
-    def _speeds_ok(self, x: WindowTest) -> np.ndarray:
-        return np.hypot(x.velocity[:, 0], x.velocity[:, 1]) > self.config.min_speed_mps
+    def _walking(self, x: WindowTest, chi2: float) -> np.ndarray:
+        """(k,) in window ``x`` the beacon's Λ exceeds ``chi2`` at a speed above
+        ``min_speed_mps``."""
+        speed = np.hypot(x.velocity[:, 0], x.velocity[:, 1])
+        return (x.wald > chi2) & (speed > self.config.min_speed_mps)
 
     def _walks(self, tests: list[WindowTest]) -> np.ndarray:
         """(k,) the beacon's velocity is significant in some window."""
-        cfg = self.config
-        return np.any([(x.wald > cfg.start_chi2) & self._speeds_ok(x) for x in tests], axis=0)
-
-    def _weak_walk(self, x: WindowTest) -> np.ndarray:
-        """(k,) the beacon's velocity is at two standard deviations in window ``x``."""
-        return (x.wald > 4.0) & self._speeds_ok(x)
+        return np.any([self._walking(x, self.config.start_chi2) for x in tests], axis=0)
 
     def _weak_walks(self, tests: list[WindowTest]) -> np.ndarray:
         """(k,) the beacon's velocity is at two standard deviations in some window."""
-        return np.any([self._weak_walk(x) for x in tests], axis=0)
+        return np.any([self._walking(x, WEAK_CHI2) for x in tests], axis=0)
 
     def _walk_window(self, tests: list[WindowTest], walks: np.ndarray) -> float | None:
         """The shortest window in which a beacon's velocity or the group's common one
@@ -330,7 +333,7 @@ class MotionDetector:
         cfg = self.config
         least = max(cfg.group_min, cfg.group_share * self._heard)
         for x in tests:
-            one = ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
+            one = self._walking(x, cfg.start_chi2).any()
             if one:
                 return x.window_s
             if np.count_nonzero(x.valid) < least:
@@ -365,11 +368,9 @@ class MotionDetector:
             # at 2 dB, noise seed 27: one target walking at 0.19 m/s, held at 0.10, Λ
             # 8.6–10.2, gave 8.9–9.5 of the 8.1–9.0 nats that called the group standing
             # at 39 s); where the held walk beats rest, it still counts against rest.
-            evidence = np.where(self._weak_walk(x), np.minimum(x.rest_nats, 0.0), x.rest_nats)
-            if (
-                float(evidence.sum()) > cfg.stop_nats
-                and not ((x.wald > cfg.start_chi2) & self._speeds_ok(x)).any()
-            ):
+            weak = self._walking(x, WEAK_CHI2)
+            evidence = np.where(weak, np.minimum(x.rest_nats, 0.0), x.rest_nats)
+            if float(evidence.sum()) > cfg.stop_nats and not self._walking(x, cfg.start_chi2).any():
                 return x.window_s
         return None
 
@@ -378,8 +379,9 @@ class MotionDetector:
         state decides the fit)."""
         cfg = self.config
         rests = np.any(
-            [(x.rest_nats > cfg.stop_nats) & ~((x.wald > cfg.start_chi2) & self._speeds_ok(x))
-             for x in tests], axis=0)  # fmt: skip
+            [(x.rest_nats > cfg.stop_nats) & ~self._walking(x, cfg.start_chi2) for x in tests],
+            axis=0,
+        )
         state = self._beacon[tested]
         other = np.where(state, rests, walks)
         votes = np.where(other, self._beacon_votes[tested] + 1, 0)
