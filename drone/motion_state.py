@@ -21,9 +21,10 @@ fits' costs, the likelihood ratios:
   once, in ``confirm`` consecutive tests, a beacon's or the common Λ exceeds
   ``start_chi2`` at a speed above ``min_speed_mps`` — or the walk it had beats rest by
   ``stop_nats`` (people walk on as they walked);
-- *rest*: the log likelihood ratio of rest over the held walk, summed over the beacons
-  (a beacon whose own walk is at two standard deviations, Λ > 4, counts only against
-  rest: rest beating a held walk that is wrong tells nothing of rest): the group stands
+- *rest*: the log likelihood ratio of rest over the held walk (where the tracker holds
+  every target slower than ``min_speed_mps``: over the slowest walk), summed over the
+  beacons (a beacon whose own walk is at two standard deviations, Λ > 4, counts only
+  against rest: rest beating a held walk that is wrong tells nothing of rest): the group stands
   once, in ``confirm`` consecutive tests, it exceeds ``stop_nats`` in some window that
   tests every beacon heard while no beacon's Λ exceeds ``start_chi2`` there. A direction
   the geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
@@ -108,6 +109,8 @@ class _Round:
     noise_db2: float
     pose_var_m2: float
     made: list[WindowTest | None]
+    no_walk_held: bool = False
+    """The group is held walking but no target is held as fast as ``min_speed_mps``."""
 
 
 class MotionDetector:
@@ -233,6 +236,7 @@ class MotionDetector:
                     r.held,
                     r.noise_db2,
                     r.pose_var_m2,
+                    r.no_walk_held,
                 )
             )
         if len(r.made) < len(r.windows):
@@ -311,7 +315,15 @@ class MotionDetector:
         # to the other state.
         span = t_s - self.since_s
         windows = sorted({min(w, span) for w in cfg.windows_s})
-        return _Round(tested, start, held, windows, noise_db2, pose_var_m2, [])
+        # A group held walking whose every target the tracker holds slower than a walk
+        # (declared walking, standing from the start: held at 0.1-1 cm/s) has no walk
+        # that rest could beat: rest is weighed against the slowest walk instead. Where
+        # some target is held walking the others stay held as they are: raised too, their
+        # rest outvoted a straggler that still walks (straggler preset at 2 dB, noise
+        # seeds 23, 44, 19: in view 75 / 45 / 31 % of the time fell to 32 / 24 / 20 %).
+        slow = bool((np.hypot(held[:, 0], held[:, 1]) < cfg.min_speed_mps).all())
+        return _Round(tested, start, held, windows, noise_db2, pose_var_m2, [],
+                      self.moving and slow)  # fmt: skip
 
     def _walking(self, x: WindowTest, chi2: float) -> np.ndarray:
         """(k,) in window ``x`` the beacon's Λ exceeds ``chi2`` at a speed above

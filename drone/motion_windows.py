@@ -91,12 +91,14 @@ class WindowTester:
         held: np.ndarray,
         noise_db2: float,
         pose_var_m2: float = 0.0,
+        floor_held: bool = False,
     ) -> WindowTest | None:
         """The three fits of ``slots`` over the last ``window_s`` of their ``ring``
         (:meth:`MotionDetector._ring`) and their likelihood ratios (None: no beacon
         has ``min_readings`` there). ``pose_var_m2``: the variance of the drone
         positions the readings are tagged with, which adds (g·σ)² of reading noise at
-        the RSSI gradient g = 10ε / (ln 10 · d)."""
+        the RSSI gradient g = 10ε / (ln 10 · d). ``floor_held``: the held velocities are
+        weighed as at least the slowest walk (:meth:`_slowest_walk`)."""
         cfg = self.config
         window = window_data(ring, t_s, window_s, cfg.min_readings)
         if window is None:
@@ -118,6 +120,8 @@ class WindowTester:
         # The walk: v free, and the noise level s² it leaves.
         theta, cost, a, s2, e = self._fit(data, start, centre, floor)
         inflation = self._inflation(t, w, e)
+        if floor_held:
+            held = self._slowest_walk(held, theta[:, 2:4])
         # Rest (v = 0) and the held walk (v = the tracker's), at the same s², the
         # velocity held: rest from the walk's place and from the tracker's (rest is as
         # good as its best basin), and the held walk from the walk's place.
@@ -139,6 +143,17 @@ class WindowTester:
         cost_rest = np.fmin(costs[0], costs[1])
         cost_held = costs[2] if times == 3 else costs[0]
         return self._ratios(theta, a, inflation, cost, cost_rest, cost_held, n, window_s)
+
+    def _slowest_walk(self, held: np.ndarray, fitted: np.ndarray) -> np.ndarray:
+        """(k, 2) the held velocities, those slower than ``min_speed_mps`` raised to it
+        along their own direction (along the window's fitted velocity where the held
+        one is zero)."""
+        floor = self.config.min_speed_mps
+        speed = np.hypot(held[:, 0], held[:, 1])
+        way = np.where((speed > 0.0)[:, None], held, fitted)
+        norm = np.hypot(way[:, 0], way[:, 1])
+        along = np.where((norm > 0.0)[:, None], way / np.maximum(norm, 1e-300)[:, None], [1.0, 0.0])
+        return np.where((speed < floor)[:, None], floor * along, held)
 
     def _ratios(
         self,

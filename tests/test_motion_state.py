@@ -156,9 +156,21 @@ def test_the_declaration_is_only_the_initial_state() -> None:
     detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
     assert detector.moving
     changes, _ = drive(detector, np.zeros_like(TARGETS), 30.0, 0.5, 4, tell_velocity=False)
-    # a "moving" group whose tracker holds no walk: rest cannot beat a walk of zero,
-    # so the state stays as declared (nothing seen contradicts it)
+    # a "moving" group whose tracker holds no walk: rest is weighed against the slowest
+    # walk (min_speed_mps), which 30 s of readings at 0.5 dB do not tell from rest, so
+    # the state stays as declared (nothing seen contradicts it)…
     assert changes == []
+    # …and noise-free they do: the group declared walking that stands is found standing
+    # (its tracker holding it at 0.4 mm/s, as a moving fit holds a standing target)…
+    standing = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
+    creep = np.tile([4e-4, 0.0], (4, 1))
+    still = np.zeros_like(TARGETS)
+    changes, _ = drive(standing, still, 30.0, 0.0, 4, held=creep)
+    assert len(changes) == 1 and changes[0] < 10.0
+    assert not standing.moving
+    # …and stays standing: the creep it was held at is no walk to walk on with
+    later, _ = drive(standing, still, 30.0, 0.0, 5, t0=30.0, held=creep)
+    assert later == [] and not standing.moving
     walking = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
     told = np.tile([0.15, 0.0], (4, 1))
 
@@ -220,6 +232,22 @@ def test_a_group_that_stops_is_hovered_over_and_followed_when_it_walks_on() -> N
     assert estimate is not None
     states = [b.moving for b in estimate.estimates]
     assert states and all(s is not None for s in states) and any(states)
+
+
+def test_a_group_declared_walking_that_stands_is_hovered_over_and_converged() -> None:
+    # scenarios/fig5.toml's group, declared to walk at up to 0.2 m/s, which stands for
+    # the whole mission (its walk is scheduled after the end): the moving fit holds each
+    # target at a few mm/s, and against that held walk rest gains nothing; weighed
+    # against the slowest walk instead, rest wins
+    data = tomllib.loads((SCENARIOS / "fig5.toml").read_text())
+    data["mission"]["duration_s"] = 40.0
+    data["targets"] |= {"speed_range": [0.0, 0.2], "schedule": [[0.0, 100.0], [1.0, 1.0]]}
+    run = simulate(parse_scenario(data, "declared walking, standing"))
+    assert run.mobile  # declared so
+    assert "FOLLOWING" in run.modes and run.modes[-1] == "HOVERING"
+    r = run.result
+    assert r.converged and r.covered
+    assert r.time_to_converge_s is not None and r.time_to_converge_s <= 30.0
 
 
 @pytest.mark.parametrize("noise_seed", [1, 11])
