@@ -232,8 +232,9 @@ def summary(run: SimulationRun) -> str:
         f"mission {run.scenario}: {len(run.beacon_ids)} targets, strategy {run.strategy}"
         + (" (mobile group: follow mode)" if run.mobile else ""),
         (
+            # A group declared moving that is found standing ends hovering converged.
             f"  followed the group for {r.final_time_s:.1f} s (mode {run.modes[-1]})"
-            if run.mobile
+            if run.mobile and not r.converged
             else f"  goal reached: {'yes' if r.converged else 'no'}"
             + (f", stopped at {run.stop_time_s:.1f} s" if run.stop_time_s is not None else "")
             + f", ended at {r.final_time_s:.1f} s in mode {run.modes[-1]}"

@@ -235,14 +235,13 @@ def test_a_group_that_stops_is_hovered_over_and_followed_when_it_walks_on() -> N
 
 
 def test_a_group_declared_walking_that_stands_is_hovered_over_and_converged() -> None:
-    # scenarios/fig5.toml's group, declared to walk at up to 0.2 m/s, which stands for
-    # the whole mission (its walk is scheduled after the end): the moving fit holds each
-    # target at a few mm/s, and against that held walk rest gains nothing; weighed
-    # against the slowest walk instead, rest wins
-    data = tomllib.loads((SCENARIOS / "fig5.toml").read_text())
+    # scenarios/declared_walking.toml: Fig. 5's group declared to walk at up to 0.2 m/s,
+    # standing for the whole mission. The moving fit holds each target at a few mm/s,
+    # and against that held walk rest gains nothing; weighed against the slowest walk
+    # instead, rest wins
+    data = tomllib.loads((SCENARIOS / "declared_walking.toml").read_text())
     data["mission"]["duration_s"] = 40.0
-    data["targets"] |= {"speed_range": [0.0, 0.2], "schedule": [[0.0, 100.0], [1.0, 1.0]]}
-    run = simulate(parse_scenario(data, "declared walking, standing"))
+    run = simulate(parse_scenario(data, "declared_walking.toml"))
     assert run.mobile  # declared so
     assert "FOLLOWING" in run.modes and run.modes[-1] == "HOVERING"
     r = run.result

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -115,6 +116,12 @@ def test_human_summary_and_exit_code(capsys: pytest.CaptureFixture[str]) -> None
     assert code == 0
     assert "followed the group for 120.0 s" in out.out and "ratio" in out.out
     assert out.err == ""  # no progress bar when stderr is not a terminal
+    # a group declared walking, found standing: the run says it converged
+    code = cli_main(["simulate", str(FIG5.parent / "declared_walking.toml")])
+    out = capsys.readouterr()
+    assert code == 0
+    said = r"goal reached: yes, stopped at \d+\.\d s, ended at 120\.0 s in mode HOVERING"
+    assert re.search(said, out.out)
 
 
 BAD_CASES = {
