@@ -125,10 +125,18 @@ class MotionFit(SlotHistories):
     """Per-slot histories and fits; slots are small integers chosen by the caller."""
 
     def __init__(
-        self, model: RadioModel, config: MotionFitConfig, capacity: int = 16, history: int = 256
+        self,
+        model: RadioModel,
+        config: MotionFitConfig,
+        capacity: int = 16,
+        history: int = 256,
+        pose_var_m2: float = 0.0,
     ) -> None:
+        """``pose_var_m2``: the variance of the drone positions the readings are tagged
+        with (m²), reading noise to the misfit test (:meth:`_misfit_chi2`)."""
         self.model = model
         self.config = config
+        self._pose_var = pose_var_m2
         self._r = max(model.shadowing_sigma_db, config.sigma_floor_db) ** 2
         self._gain = 10.0 * model.path_loss_exponent / _LN10
         self._v_mean = np.zeros(2)
@@ -260,12 +268,29 @@ class MotionFit(SlotHistories):
         self._lam[slots] = lam
         self._cost[slots] = cost
         dof = np.maximum(data[5].sum(axis=1) - 4.0, 1.0)
-        self._misfit[slots] = (chi2 - dof) > cfg.misfit_z * np.sqrt(2.0 * dof)
+        misfit_chi2 = self._misfit_chi2(theta, data) if self._pose_var > 0.0 else chi2
+        self._misfit[slots] = (misfit_chi2 - dof) > cfg.misfit_z * np.sqrt(2.0 * dof)
         scale = (chi2 + cfg.prior_weight) / (dof + cfg.prior_weight)
         # The ridge keeps a direction the data do not see (a target on the line of a
         # straight leg) invertible: its variance comes out huge, so the fit is not
         # trusted - never a singular-matrix error.
         self._cov[slots] = np.linalg.inv(a + RIDGE * np.eye(4)) * scale[:, None, None]
+
+    def _misfit_chi2(self, theta: np.ndarray, data: Data) -> np.ndarray:
+        """(k,) χ² of the readings at ``theta`` against the radio's noise plus what the
+        error of their tagged positions adds, (g·σ)² at the RSSI gradient g = 10ε /
+        (ln 10 · d). A radio told noise-free still reads the drone where it was told it
+        is: in a distributed mission the beacons hear the drone's published pose carried
+        forward (0.02-0.12 dB off at the 90th percentile), against which the 10⁻³ dB floor
+        called every fit a misfit and none was ever trusted."""
+        t, x, y, z, p, w = data
+        tau = t - self._t_ref
+        dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
+        dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
+        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
+        e = p - self.model.mean_rssi(rho)
+        var = self._r + self._gain**2 * self._pose_var / rho
+        return np.einsum("ij,ij->i", w * e / var, e)
 
     def _step(self, slots: np.ndarray) -> None:
         data = self._window(slots)

@@ -147,7 +147,9 @@ class GroupTracker:
         self._static: StaticFit | None = None
         self._cap = capacity
         if config.mobile:
-            self._moving = MotionFit(model, config.motion, capacity)
+            self._moving = MotionFit(
+                model, config.motion, capacity, pose_var_m2=config.position_sd_m**2
+            )
         else:
             self._static = StaticFit(model, config.static, capacity)
         self._detector = MotionDetector(model, config.motion_state, capacity, config.mobile)
@@ -407,7 +409,10 @@ class GroupTracker:
         self._old = self._moving if self._moving is not None else self._static
         self._handover_t = self._t
         if self._detector.moving:
-            self._moving, self._static = MotionFit(self.model, self.config.motion, self._cap), None
+            self._moving = MotionFit(
+                self.model, self.config.motion, self._cap, pose_var_m2=self.config.position_sd_m**2
+            )
+            self._static = None
             fit: MotionFit | StaticFit = self._moving
         else:
             self._static = StaticFit(self.model, self.config.static, self._cap, walked=True)

@@ -15,7 +15,9 @@ set a little ahead, so that all the processes are up and ``start`` reaches the d
 before mission time 0; then the run begins exactly like ``simulate``. The launcher waits
 for every liveliness token (naming the missing ones on a timeout), sends ``start``,
 shows a status line from the drone's state (stderr, when it is a terminal), and ends the
-mission when the drone reports its goal or ``duration_s`` has passed since the start.
+mission when the drone reports its goal or ``duration_s`` has passed since the start — as
+``simulate`` does, a group declared moving, or seen walking (the drone FOLLOWING), is
+flown to ``duration_s`` even once hovered over: it may walk on.
 It stops the beacons and the drone with SIGINT, then the recorder, reads the MCAP file
 back with the official reader and prints the result.
 
@@ -36,6 +38,7 @@ from pathlib import Path
 import zenoh
 
 from drone.core import Mode
+from drone.strategies.base import declared_mobile
 from groundstation.command import CommandError, send_command
 from groundstation.launch_io import (
     LaunchArgumentError,
@@ -282,6 +285,7 @@ class Launch:
         start_ns: int | None = None
         last_mode = ""
         last_heard = time.monotonic()
+        mobile = declared_mobile(self.scenario)
         while not self.stop.wait(0.05):
             if self._child_died():
                 return EXIT_GOAL_FAILED
@@ -308,9 +312,11 @@ class Launch:
                 self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
                 last_mode = newest.mode
             self.say.status(status_text(newest, half_fov_tan))
-            if newest.goal_reached:
+            mobile = mobile or newest.mode == Mode.FOLLOWING
+            done = start_ns is not None and newest.stamp_ns - start_ns >= duration_ns
+            if newest.goal_reached and (done or not mobile):
                 return self._land_sitl(session) if self.sitl is not None else EXIT_OK
-            if start_ns is not None and newest.stamp_ns - start_ns >= duration_ns:
+            if done:
                 return EXIT_OK if newest.mode == Mode.FOLLOWING else EXIT_GOAL_FAILED
         self.failure = "interrupted"
         return EXIT_GOAL_FAILED

@@ -150,6 +150,15 @@ def test_the_span_starts_out_of_idle_and_ends_at_the_goal_or_the_duration(tmp_pa
     data.state_goal[50] = 1
     span = mission_span(data)
     assert span is not None and span.goal and span.end == pytest.approx(5.0)
+    # a group seen walking is flown on to the duration: the goal counts at the end only
+    for k in range(20, 40):
+        data.state_mode[k] = "FOLLOWING"
+    span = mission_span(data)
+    assert span is not None and not span.goal and span.end == pytest.approx(7.0)
+    for k in range(50, 100):
+        data.state_goal[k] = 1
+    span = mission_span(data)
+    assert span is not None and span.goal and span.end == pytest.approx(7.0)
 
 
 def only_foreign(path: Path) -> Path:

@@ -177,6 +177,29 @@ def test_run_reaches_the_quality_of_simulate(
     assert run.footprint_ratio == pytest.approx(sim.footprint_ratio, rel=0.01)
 
 
+def test_a_group_declared_walking_found_standing_is_hovered_over_to_the_end(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The beacons hear the drone at its published pose carried forward (0.02-0.12 dB
+    off): the moving fit must count that as reading noise to trust a fit, or the motion
+    detector never tests and a standing group declared walking is followed to the end.
+    Found standing and hovered over, the mission still runs its duration (it may walk
+    on), and the result is the state at the end."""
+    text = (ROOT / "scenarios" / "declared_walking.toml").read_text()
+    scenario = tmp_path / "declared_walking.toml"
+    scenario.write_text(text.replace("duration_s = 120.0", "duration_s = 45.0"))
+    code = run_mission(scenario, time_scale=FAST, out_dir=tmp_path / "logs", json_only=True)
+    run = parse_result(capsys.readouterr().out)
+    assert code == 0
+    assert run.converged and run.covered
+    assert run.final_time_s == pytest.approx(45.0, abs=0.2)
+    mcap, _ = one_run(tmp_path / "logs")
+    _, messages = read_mcap(mcap)
+    states = messages[keys.drone_state("declared-walking", "d1")]
+    modes = [decode(DroneState, d).mode for _, _, d in states]
+    assert modes[1] == "FOLLOWING" and modes[-1] == "HOVERING"
+
+
 def test_processes_not_up_in_time_are_named(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

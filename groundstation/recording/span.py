@@ -5,7 +5,10 @@
     stop   the first state from the start to the end in ASCENDING or HOVERING (the
            strategy stopped over the centre)
     end    the first state with ``goal_reached`` from the start on; else the last state
-           within ``duration_s`` of the start; else the last state
+           within ``duration_s`` of the start; else the last state. A group seen walking
+           (a state FOLLOWING before the goal) is flown on to ``duration_s``, as
+           ``simulate`` and ``run`` fly it (it may walk on after a stop): its end is the
+           last state within ``duration_s``, and the goal is its goal
 
 A recording whose drone never left IDLE has no start: its span runs from the first state
 to the last, ``started`` false. Every time of a mission's result and analysis counts
@@ -30,7 +33,7 @@ class MissionSpan:
     end_ns: int
     stop_ns: int | None
     goal: bool
-    """The end is the first state with the goal reached."""
+    """The goal is reached at the end."""
     started: bool
     last_mode: str
     """The mode of the state at the end."""
@@ -55,7 +58,7 @@ def mission_span(
     limit = None if duration_s is None else start + round(duration_s * 1e9)
     end_i = first
     stop: int | None = None
-    goal = False
+    goal = mobile = False
     for i in order:
         t = stamps_ns[i]
         if t < start:
@@ -65,8 +68,10 @@ def mission_span(
         end_i = i
         if stop is None and modes[i] in STOPPED_MODES:
             stop = t
-        if goals[i]:
+        mobile = mobile or modes[i] == Mode.FOLLOWING
+        if goals[i] and not mobile:
             goal = True
             break
+    goal = goal or (mobile and bool(goals[end_i]))
     started = modes[first] != Mode.IDLE
     return MissionSpan(start, stamps_ns[end_i], stop, goal, started, str(modes[end_i]))
