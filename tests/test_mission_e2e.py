@@ -187,12 +187,15 @@ def test_a_group_declared_walking_found_standing_is_hovered_over_to_the_end(
     on), and the result is the state at the end."""
     text = (ROOT / "scenarios" / "declared_walking.toml").read_text()
     scenario = tmp_path / "declared_walking.toml"
-    scenario.write_text(text.replace("duration_s = 120.0", "duration_s = 45.0"))
-    code = run_mission(scenario, time_scale=FAST, out_dir=tmp_path / "logs", json_only=True)
+    scenario.write_text(text.replace("duration_s = 120.0", "duration_s = 80.0"))
+    # At 4, not FAST: at 10, beside three busy processes on 2 cores, the drone's loop
+    # overran 157-240 of ~450 ticks and was not hovering by 45 s in 5 of 12 runs (once
+    # after a false walk on); at 4 under the same load it hovered converged in 5 of 5.
+    code = run_mission(scenario, time_scale=4.0, out_dir=tmp_path / "logs", json_only=True)
     run = parse_result(capsys.readouterr().out)
     assert code == 0
     assert run.converged and run.covered
-    assert run.final_time_s == pytest.approx(45.0, abs=0.2)
+    assert run.final_time_s == pytest.approx(80.0, abs=0.2)
     mcap, _ = one_run(tmp_path / "logs")
     _, messages = read_mcap(mcap)
     states = messages[keys.drone_state("declared-walking", "d1")]
