@@ -281,8 +281,9 @@ class MotionFit(SlotHistories):
         error of their tagged positions adds, (g·σ)² at the RSSI gradient g = 10ε /
         (ln 10 · d). A radio told noise-free still reads the drone where it was told it
         is: in a distributed mission the beacons hear the drone's published pose carried
-        forward (0.02-0.12 dB off at the 90th percentile), against which the 10⁻³ dB floor
-        called every fit a misfit and none was ever trusted."""
+        forward (0.02-0.12 dB off at the 90th percentile), and against the 10⁻³ dB floor
+        alone every such fit is a misfit: none is trusted, and the motion detector, which
+        tests trusted fits only, never tests."""
         t, x, y, z, p, w = data
         tau = t - self._t_ref
         dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
