@@ -229,10 +229,7 @@ class MotionFit(SlotHistories):
         """Cost (with the prior), χ² of the data, normal matrix and gradient side;
         ``tau`` the readings' times from t_ref, ``moments`` (k, H, 3) their 1, τ, τ²."""
         _, x, y, z, p, w = data
-        dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
-        dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
-        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
-        e = p - self.model.mean_rssi(rho)
+        dx, dy, rho, e = self._residuals(theta, x, y, z, p, tau)
         we = w * e
         chi2 = np.einsum("ij,ij->i", we, e) / self._r
         dv = theta[:, 2:4] - self._v_mean
@@ -250,6 +247,18 @@ class MotionFit(SlotHistories):
         b = sums[:, _SIDE_PRODUCT, _SIDE_MOMENT]
         b[:, 2:4] -= dv @ self._v_info
         return cost, chi2, a, b
+
+    def _residuals(
+        self, theta: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, p: np.ndarray,
+        tau: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+        """(dx, dy, ρ², e) of readings taken at (x, y, z), ``tau`` from t_ref, under
+        ``theta``: the drone's offset from the target then, the squared distance and the
+        residual (dB)."""
+        dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
+        dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
+        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
+        return dx, dy, rho, p - self.model.mean_rssi(rho)
 
     def _run(
         self, theta: np.ndarray, lam: np.ndarray, data: Data, steps: int
@@ -285,11 +294,7 @@ class MotionFit(SlotHistories):
         alone every such fit is a misfit: none is trusted, and the motion detector, which
         tests trusted fits only, never tests."""
         t, x, y, z, p, w = data
-        tau = t - self._t_ref
-        dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
-        dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
-        rho = np.maximum(dx * dx + dy * dy + z * z, 1e-6)
-        e = p - self.model.mean_rssi(rho)
+        _, _, rho, e = self._residuals(theta, x, y, z, p, t - self._t_ref)
         var = self._r + self._gain**2 * self._pose_var / rho
         return np.einsum("ij,ij->i", w * e / var, e)
 
