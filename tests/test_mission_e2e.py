@@ -203,7 +203,7 @@ def test_a_group_declared_walking_found_standing_is_hovered_over_to_the_end(
     hovered = [st for st in states if st.goal_reached]
     assert hovered and hovered[0].mode == "HOVERING"
     # Not asserted: that it still hovers at the end. Under load a false walk on was seen
-    # (2 of 2 runs of the suite beside a second copy of it: FOLLOWING again 46-57 s after
+    # (2 of 2 runs of the suite beside a second copy of it: FOLLOWING again 51-57 s after
     # hovering over the standing group).
 
 
