@@ -16,8 +16,8 @@ before mission time 0; then the run begins exactly like ``simulate``. The launch
 for every liveliness token (naming the missing ones on a timeout), sends ``start``,
 shows a status line from the drone's state (stderr, when it is a terminal), and ends the
 mission when the drone reports its goal or ``duration_s`` has passed since the start — as
-``simulate`` does, a group declared moving, or seen walking (the drone FOLLOWING), is
-flown to ``duration_s`` even once hovered over: it may walk on.
+``simulate`` does, a group seen walking (the drone FOLLOWING, as it starts for a group
+declared moving) is flown to ``duration_s`` even once hovered over: it may walk on.
 It stops the beacons and the drone with SIGINT, then the recorder, reads the MCAP file
 back with the official reader and prints the result.
 
@@ -38,7 +38,6 @@ from pathlib import Path
 import zenoh
 
 from drone.core import Mode
-from drone.strategies.base import declared_mobile
 from groundstation.command import CommandError, send_command
 from groundstation.launch_io import (
     LaunchArgumentError,
@@ -285,7 +284,7 @@ class Launch:
         start_ns: int | None = None
         last_mode = ""
         last_heard = time.monotonic()
-        mobile = declared_mobile(self.scenario)
+        mobile = False
         while not self.stop.wait(0.05):
             if self._child_died():
                 return EXIT_GOAL_FAILED
