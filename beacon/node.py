@@ -7,10 +7,11 @@ number that grows by one per sample. Where the RSSI comes from is the source's
 business (:mod:`beacon.rssi_source`):
 
 - ``sim``: the radio model of eq. (4) from the distance between the beacon's true
-  position (its motion) and the drone's true pose, taken from ``truth/drone/<id>``
-  (a ring channel of one: only the newest pose matters). Each beacon also publishes its
-  own truth on ``truth/beacon/<id>``: every tick when it moves, once a second when it
-  is static. No sample is sent before the first drone pose, nor while the newest is
+  position (its motion) and the drone's true pose at the tick, taken from
+  ``truth/drone/<id>``: the reading of a tick is made once the drone's pose of that time
+  is heard (usually at the next tick; :class:`DronePose`). Each beacon also publishes
+  its own truth on ``truth/beacon/<id>``: every tick when it moves, once a second when
+  it is static. No sample is sent before the first drone pose, nor while the newest is
   more than :data:`MAX_EXTRAPOLATION_NS` older than the reading (a stalled link): such
   a reading would be of a place the drone has left.
 - a line source (``--rssi-from FILE|-``): readings from a real radio driver, every
@@ -30,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import threading
+from collections import deque
 from dataclasses import dataclass
 
 import zenoh
@@ -50,6 +52,15 @@ _log = logging.getLogger("rangecover.beacon")
 MAX_EXTRAPOLATION_NS = 500_000_000
 """The oldest drone pose (mission ns before a reading) a simulated reading is made from,
 carried forward at its velocity."""
+POSE_WAIT_SHARE = 0.8
+"""A simulated reading waits for the drone's pose of its time at most this share of the
+scenario's ``safety.stale_limit_s`` (0.8 s by default), so that the wait alone never makes
+the drone's RSSI stale: after a stall of s seconds of the drone's ticks its newest reading
+is max(wait, s − 0.5 s) old (the fallback carries the pose forward 0.5 s), stale after the
+same stall as if every reading were made at its tick (s over 1.5 s by default)."""
+POSE_TRAIL = 64
+"""Drone truth samples kept (6.4 s of a drone ticking at 10 Hz): the ring channel's
+depth too, so that no sample between two ticks is lost."""
 CACHE_WALL_S = 60.0
 """How much of its RSSI and truth each beacon keeps for a recorder that was cut off."""
 CACHE_BUDGET_BYTES = 64 << 20
@@ -77,23 +88,35 @@ class HostedBeacon:
 
 
 class DronePose:
-    """The drone's true pose, from its two newest truth samples (a ring channel of two,
-    emptied once per tick), extrapolated to the time of a reading.
+    """The drone's true pose as its truth samples tell it (the last :data:`POSE_TRAIL`
+    of them, from a ring channel emptied once per tick), at the time of a reading.
 
-    The drone publishes its pose at each of its ticks; a beacon ticking on the same grid
-    reads the RSSI of time ``t`` before the drone's pose of ``t`` has arrived, so the pose
-    is carried forward at the velocity between the two newest samples: the reading is
-    that of the drone at ``t``. A pose more than :data:`MAX_EXTRAPOLATION_NS` older than
-    ``t`` is not known (None, counted in :attr:`withheld`): behind a relay that stalled
-    for 4.7 s (multi-host tests), readings made from the last pose heard were up to 2.2 dB
-    off on a noise-free channel (the drone climbed meanwhile), the drone's fits of them
-    14–28 m uncertain, and the mission not over after 130 s instead of about 40 s.
+    A reading of time ``t`` is made once a pose stamped at or after ``t`` is heard: the
+    pose at ``t`` is then interpolated between the two samples around it, which is where
+    the drone tags the reading (its pose trail interpolates between the same steps).
+    Until then the reading waits (:meth:`ready`), at most ``wait_ns``
+    (:data:`POSE_WAIT_SHARE`); after that it is made from the newest pose carried
+    forward at the velocity between the two newest samples. Every reading made at its
+    own tick from poses carried forward, fig5's readings at time scale 10 on 2 cores were
+    0.02-0.12 dB off at the 90th percentile, 0.2-0.5 dB at the 99th (the drone's ticks
+    come late there), errors correlated in time that a noise-free channel's static fit
+    read as a group walking on (4 of 8 runs of ``scenarios/declared_walking.toml`` at
+    time scale 10 beside 3 busy processes; 0 of 12 made this way, every reading of the
+    12 within 10⁻³ dB of the model at the drone's own pose).
+
+    A pose more than :data:`MAX_EXTRAPOLATION_NS` older than ``t`` is not known (None,
+    counted in :attr:`withheld`): behind a relay that stalled for 4.7 s (multi-host
+    tests), readings made from the last pose heard were up to 2.2 dB off on a noise-free
+    channel (the drone climbed meanwhile), the drone's fits of them 14–28 m uncertain,
+    and the mission not over after 130 s instead of about 40 s.
     """
 
-    def __init__(self, subscriber: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]]):
+    def __init__(
+        self, subscriber: zenoh.Subscriber[zenoh.handlers.Handler[zenoh.Sample]], wait_ns: int
+    ):
         self._subscriber = subscriber
-        self._newest: tuple[int, tuple[float, float, float]] | None = None
-        self._previous: tuple[int, tuple[float, float, float]] | None = None
+        self.wait_ns = wait_ns
+        self._trail: deque[tuple[int, tuple[float, float, float]]] = deque(maxlen=POSE_TRAIL)
         self.t_ns = 0
         """The time the next readings are for (set by the loop before reading)."""
         self.bad = 0
@@ -114,14 +137,22 @@ class DronePose:
                 self.bad += 1
                 continue
             x, y, z = truth.position
-            if self._newest is not None and truth.stamp_ns <= self._newest[0]:
+            if self._trail and truth.stamp_ns <= self._trail[-1][0]:
                 continue
-            self._previous, self._newest = self._newest, (truth.stamp_ns, (x, y, z))
+            self._trail.append((truth.stamp_ns, (x, y, z)))
+
+    def ready(self, t_ns: int, now_ns: int) -> bool:
+        """Whether the reading of ``t_ns`` is to be made at ``now_ns``: a pose of its time
+        is heard, or it waited ``wait_ns``."""
+        heard = bool(self._trail) and self._trail[-1][0] >= t_ns
+        return heard or now_ns - t_ns >= self.wait_ns
 
     def at(self, t_ns: int) -> tuple[float, float, float] | None:
-        if self._newest is None:
+        if not self._trail:
             return None
-        t2, p2 = self._newest
+        t2, p2 = self._trail[-1]
+        if t_ns <= t2:
+            return self._between(t_ns)
         if t_ns - t2 > MAX_EXTRAPOLATION_NS:
             if not self._withholding:
                 age_s = (t_ns - t2) / NS_PER_S
@@ -130,18 +161,37 @@ class DronePose:
             self.withheld += 1
             return None
         self._withholding = False
-        if self._previous is None or t_ns <= t2:
+        if len(self._trail) < 2:
             return p2
-        t1, p1 = self._previous
-        ahead = (t_ns - t2) / (t2 - t1)
-        return (
-            p2[0] + (p2[0] - p1[0]) * ahead,
-            p2[1] + (p2[1] - p1[1]) * ahead,
-            p2[2] + (p2[2] - p1[2]) * ahead,
-        )
+        t1, p1 = self._trail[-2]
+        return _along(p1, p2, (t_ns - t1) / (t2 - t1))
+
+    def _between(self, t_ns: int) -> tuple[float, float, float]:
+        """The pose at ``t_ns``, at most the newest sample's time: interpolated between
+        the samples around it (the oldest kept, for a time before it)."""
+        self._withholding = False
+        later = self._trail[-1]
+        for earlier in reversed(self._trail):
+            if earlier[0] <= t_ns:
+                if earlier[0] == later[0]:
+                    return earlier[1]
+                return _along(earlier[1], later[1], (t_ns - earlier[0]) / (later[0] - earlier[0]))
+            later = earlier
+        return later[1]
 
     def __call__(self) -> tuple[float, float, float] | None:
         return self.at(self.t_ns)
+
+
+def _along(
+    p1: tuple[float, float, float], p2: tuple[float, float, float], share: float
+) -> tuple[float, float, float]:
+    """The point ``share`` of the way from ``p1`` to ``p2`` (beyond it for share > 1)."""
+    return (
+        p1[0] + (p2[0] - p1[0]) * share,
+        p1[1] + (p2[1] - p1[1]) * share,
+        p1[2] + (p2[2] - p1[2]) * share,
+    )
 
 
 class BeaconNode:
@@ -188,9 +238,12 @@ class BeaconNode:
             if self._sources is None:
                 pose_sub = session.declare_subscriber(
                     truth_drone(self.mission, self.scenario.drone.id),
-                    zenoh.handlers.RingChannel(2),
+                    zenoh.handlers.RingChannel(POSE_TRAIL),
                 )
-                drone_pose = DronePose(stack.enter_context(undeclared(pose_sub)))
+                wait_s = POSE_WAIT_SHARE * self.scenario.safety.stale_limit_s
+                drone_pose = DronePose(
+                    stack.enter_context(undeclared(pose_sub)), round(wait_s * NS_PER_S)
+                )
                 self._drone_pose = drone_pose
             self._hosted = [self._host(stack, ident, drone_pose) for ident in self.ids]
             for ident in self.ids:
@@ -198,13 +251,20 @@ class BeaconNode:
                 stack.enter_context(undeclared(token))
             period_ns = round(NS_PER_S / self.scenario.radio.rate_hz)
             self.loop = DeadlineLoop(self.clock, period_ns, stop)
+            waiting: deque[int] = deque()  # readings' times whose drone pose is not heard yet
             for tick in self.loop:
-                if drone_pose is not None:
-                    drone_pose.refresh()
-                    drone_pose.t_ns = tick.t_ns
-                t_s = tick.t_ns / NS_PER_S
                 for beacon in self._hosted:
-                    self._publish(beacon, tick.t_ns, t_s)
+                    self._publish_truth(beacon, tick.t_ns)
+                if drone_pose is None:
+                    for beacon in self._hosted:
+                        self._read(beacon, tick.t_ns)
+                    continue
+                drone_pose.refresh()
+                waiting.append(tick.t_ns)
+                while waiting and drone_pose.ready(waiting[0], tick.t_ns):
+                    drone_pose.t_ns = waiting.popleft()
+                    for beacon in self._hosted:
+                        self._read(beacon, drone_pose.t_ns)
 
     def _host(
         self, stack: contextlib.ExitStack, ident: str, drone_pose: DronePose | None
@@ -234,18 +294,22 @@ class BeaconNode:
         truth_pub = cached(truth_beacon(self.mission, ident), rate_hz / every)
         return HostedBeacon(ident, source, motion, rssi_pub, truth_pub, every)
 
-    def _publish(self, beacon: HostedBeacon, t_ns: int, t_s: float) -> None:
-        """The reading of tick ``t_ns`` (``t_s`` in seconds; its stamp: the time the
-        reading is for)."""
+    def _publish_truth(self, beacon: HostedBeacon, t_ns: int) -> None:
+        """A simulated beacon's truth at tick ``t_ns`` (every ``truth_every`` ticks)."""
         if beacon.motion is not None and beacon.truth is not None:
             if beacon.ticks % beacon.truth_every == 0:
-                x, y = beacon.motion.position(t_s)
+                x, y = beacon.motion.position(t_ns / NS_PER_S)
                 truth = encode(Truth(id=beacon.ident, stamp_ns=t_ns, position=(x, y)))
                 # Stamped here: a router would stamp it with its own id, and the
                 # recorder's advanced subscriber drops what arrives older than the last
                 # sample of that id (samples of many beacons interleave there).
                 beacon.truth.put(truth, timestamp=self.session.new_timestamp())
             beacon.ticks += 1
+
+    def _read(self, beacon: HostedBeacon, t_ns: int) -> None:
+        """The reading of time ``t_ns`` (its stamp), or the line source's readings due by
+        then."""
+        t_s = t_ns / NS_PER_S
         if isinstance(beacon.source, LineRssiSource):
             for reading in beacon.source.due(t_s):
                 stamp = t_ns if reading.stamp_ns is None else reading.stamp_ns

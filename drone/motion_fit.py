@@ -289,10 +289,11 @@ class MotionFit(SlotHistories):
         """(k,) χ² of the readings at ``theta`` against the radio's noise plus what the
         error of their tagged positions adds, (g·σ)² at the RSSI gradient g = 10ε /
         (ln 10 · d). A radio told noise-free still reads the drone where it was told it
-        is: in a distributed mission the beacons hear the drone's published pose carried
-        forward (0.02-0.12 dB off at the 90th percentile), and against the 10⁻³ dB floor
-        alone every such fit is a misfit: none is trusted, and the motion detector, which
-        tests trusted fits only, never tests."""
+        is: in a distributed mission a beacon whose pose of a reading's time comes late
+        carries the drone's published pose forward (every reading made so: 0.02-0.12 dB off
+        at the 90th percentile), and against the 10⁻³ dB floor alone every such fit is a
+        misfit: none is trusted, and the motion detector, which tests trusted fits only,
+        never tests."""
         t, x, y, z, p, w = data
         _, _, rho, e = self._residuals(theta, x, y, z, p, t - self._t_ref)
         var = self._r + self._gain**2 * self._pose_var / rho

@@ -71,11 +71,12 @@ WAKE_AFTER_SHARE = 0.25
 WAKE_AFTER_MAX_NS = 5_000_000
 """The control tick wakes min(¼ period, 5 ms) of wall time after its instant."""
 BEACONS_POSE_SD_M = 0.05
-"""The simulated drone as beacon processes hear it: at its published truth carried forward
-from the two newest samples (beacon.node.DronePose), off wherever the drone's ticks come
-late. fig5 at time scale 10 on 2 cores, readings against the model at the drone's own
-pose: 0.02-0.12 dB at the 90th percentile (0.01-0.07 m at 5 m), 0.2-0.5 dB at the 99th
-(two runs). The motion detector counts it as the vehicle's position error."""
+"""The simulated drone as beacon processes hear it: at its published truth, interpolated
+at a reading's time where the pose of that time comes within the beacon's wait (exact),
+else carried forward from the two newest samples (beacon.node.DronePose), off wherever
+the drone's ticks come late: all readings carried forward, fig5 at time scale 10 on 2
+cores was 0.02-0.12 dB off at the 90th percentile (0.01-0.07 m at 5 m), 0.2-0.5 dB at
+the 99th (two runs). The motion detector counts it as the vehicle's position error."""
 CACHE_WALL_S = 60.0
 """How much of its own output (state, estimate, truth) the drone keeps for a recorder
 that was cut off, in wall seconds: a backhaul outage up to this long loses nothing while

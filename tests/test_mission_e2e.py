@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import re
 import signal
@@ -14,6 +15,7 @@ from collections import defaultdict
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 
@@ -22,8 +24,9 @@ from groundstation.launcher import LaunchArgumentError, LaunchTimings, run_missi
 from groundstation.recording import foxglove as fox
 from groundstation.simulate import simulate
 from shared import keys
-from shared.clock import MissionClock
+from shared.clock import NS_PER_S, MissionClock
 from shared.messages import DroneState, RssiSample, Truth, decode
+from shared.radio import RadioModel
 from shared.result import parse_result
 from shared.scenario import load_scenario
 from tests.mission_harness import ROOT, children_of, kill_group, wait_for, write_scenario
@@ -145,6 +148,21 @@ def test_a_clean_run_records_every_sample(
     poses = [decode(Truth, data) for _, _, data in messages[keys.truth_drone(m, "d1")]]
     at_end = [p.position for p in poses if abs(p.stamp_ns - end_ns) < 1_000_000]
     assert at_end and list(at_end[0]) == pytest.approx(list(result.final_position), abs=1e-6)
+    # A reading is of the drone where it was at the reading's time (its recorded pose,
+    # interpolated between ticks, as the drone tags it): on this noise-free radio, the
+    # model at that distance. Carried forward from the newest pose heard at the tick, 0.02-
+    # 0.12 dB off at the 90th percentile; only a pose that comes over 0.8 s late still is.
+    model = RadioModel.from_config(load_scenario(scenario).radio)
+    track = np.array(sorted((p.stamp_ns, *p.position) for p in poses))
+    off = []
+    for b in ids:
+        where = decode(Truth, messages[keys.truth_beacon(m, b)][0][2]).position
+        for r in (decode(RssiSample, d) for _, _, d in messages[keys.beacon_rssi(m, b)]):
+            x, y, z = (np.interp(r.stamp_ns, track[:, 0], track[:, i]) for i in (1, 2, 3))
+            d = math.sqrt((x - where[0]) ** 2 + (y - where[1]) ** 2 + z**2)
+            off.append(abs(r.rssi_dbm - model.rssi_dbm(d)))
+    exact = float(np.mean(np.array(off) < 1e-6))
+    assert exact >= 0.95, f"{exact:.1%} of {len(off)} readings at the drone's pose of their time"
 
 
 def test_run_reaches_the_quality_of_simulate(
@@ -180,19 +198,22 @@ def test_run_reaches_the_quality_of_simulate(
 def test_a_group_declared_walking_found_standing_is_hovered_over_to_the_end(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """The beacons hear the drone at its published pose carried forward (0.02-0.12 dB
-    off): the moving fit must count that as reading noise to trust a fit, or the motion
-    detector never tests and a standing group declared walking is followed to the end.
-    Found standing and hovered over, the mission still runs its duration (it may walk
-    on)."""
+    """A standing group declared walking: found standing from the RSSI, hovered over and
+    never followed again, to the end of the mission (which runs its whole duration: the
+    group may walk on). Two things of the distributed run make it: the moving fit counts
+    the tagged pose's error as reading noise (against the 10⁻³ dB floor of this
+    noise-free radio alone it trusts no fit, and the detector never tests), and the
+    beacons read at the drone's pose of each reading's time (carried forward from the
+    newest pose heard, their errors under load read as a walk on: FOLLOWING again
+    51-57 s after the hover in 2 of 2 runs of the suite beside a second copy of it)."""
     text = (ROOT / "scenarios" / "declared_walking.toml").read_text()
     scenario = tmp_path / "declared_walking.toml"
     scenario.write_text(text.replace("duration_s = 120.0", "duration_s = 60.0"))
-    # At 4, not FAST: at 10, beside three busy processes on 2 cores, the drone's loop
-    # overran 157-240 of ~450 ticks and was not hovering by 45 s in 5 of 12 runs.
+    # At 4, not FAST: a margin for a loaded machine (at 10, beside three busy processes
+    # on 2 cores, the drone's loop overran 157-240 of ~450 ticks).
     code = run_mission(scenario, time_scale=4.0, out_dir=tmp_path / "logs", json_only=True)
     run = parse_result(capsys.readouterr().out)
-    assert code == 0 and run.covered
+    assert code == 0 and run.covered and run.converged
     assert run.final_time_s == pytest.approx(60.0, abs=0.2)
     mcap, _ = one_run(tmp_path / "logs")
     _, messages = read_mcap(mcap)
@@ -200,11 +221,11 @@ def test_a_group_declared_walking_found_standing_is_hovered_over_to_the_end(
         decode(DroneState, d) for _, _, d in messages[keys.drone_state("declared-walking", "d1")]
     ]
     assert states[1].mode == "FOLLOWING"
-    hovered = [st for st in states if st.goal_reached]
-    assert hovered and hovered[0].mode == "HOVERING"
-    # Not asserted: that it still hovers at the end. Under load a false walk on was seen
-    # (2 of 2 runs of the suite beside a second copy of it: FOLLOWING again 51-57 s after
-    # hovering over the standing group).
+    first = next((i for i, st in enumerate(states) if st.goal_reached), None)
+    assert first is not None and states[first].mode == "HOVERING"
+    walked_on = [st.stamp_ns / NS_PER_S for st in states[first:] if st.mode == "FOLLOWING"]
+    assert walked_on == [], f"followed again from {walked_on[0]:.1f} s: a false walk on"
+    assert states[-1].mode == "HOVERING" and states[-1].goal_reached
 
 
 def test_processes_not_up_in_time_are_named(

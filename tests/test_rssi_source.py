@@ -98,9 +98,12 @@ class _Samples:
         return self.waiting.pop(0) if self.waiting else None
 
 
+WAIT_NS = 800_000_000
+
+
 def test_a_pose_is_carried_forward_half_a_second_and_older_ones_make_no_reading() -> None:
     samples = _Samples()
-    pose = DronePose(cast(Any, samples))
+    pose = DronePose(cast(Any, samples), WAIT_NS)
     samples.put(0.0, 0.0)
     samples.put(0.1, 0.05)  # 0.5 m/s along x
     pose.refresh()
@@ -113,4 +116,31 @@ def test_a_pose_is_carried_forward_half_a_second_and_older_ones_make_no_reading(
     samples.put(0.7, 0.35)
     pose.refresh()
     assert pose.at(round(0.75 * NS_PER_S)) == pytest.approx((0.375, 0.0, 5.0))
+    assert pose.withheld == 1
+
+
+def test_a_reading_waits_for_the_pose_of_its_time_and_is_made_where_the_drone_was() -> None:
+    samples = _Samples()
+    pose = DronePose(cast(Any, samples), WAIT_NS)
+    ns = [round(t * NS_PER_S) for t in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 1.2)]
+    # The drone stops at 0.1 s: carried forward, a reading of 0.2 s would be 0.05 m off.
+    samples.put(0.0, 0.0)
+    samples.put(0.1, 0.05)
+    pose.refresh()
+    assert pose.ready(ns[1], ns[1])
+    assert not pose.ready(ns[2], ns[2])
+    assert not pose.ready(ns[2], ns[3])
+    samples.put(0.2, 0.05)
+    samples.put(0.3, 0.05)
+    samples.put(0.5, 0.15)  # a tick late: 0.4 s lies between two samples
+    pose.refresh()
+    assert pose.ready(ns[2], ns[3])
+    assert pose.at(ns[2]) == pytest.approx((0.05, 0.0, 5.0))
+    assert pose.at(ns[4]) == pytest.approx((0.1, 0.0, 5.0))
+    assert pose.at(ns[0]) == pytest.approx((0.0, 0.0, 5.0))
+    # No pose of its time within the wait: made from the newest pose carried forward,
+    # here none (0.7 s past it).
+    assert not pose.ready(ns[6], ns[6])
+    assert pose.ready(ns[6], ns[6] + WAIT_NS)
+    assert pose.at(ns[6]) is None
     assert pose.withheld == 1
