@@ -148,6 +148,7 @@ def _stats(node: BeaconNode, feed: LineRssiFeed | None) -> dict[str, object]:
         "published": node.published,
         "per_beacon": node.per_beacon,
         "withheld_stale_pose": node.withheld,
+        "dropped_pose": node.bad_poses,
         "loop": None if node.loop is None else node.loop.stats.summary(),
     }
     if feed is not None:

@@ -58,6 +58,11 @@ scenario's ``safety.stale_limit_s`` (0.8 s by default), so that the wait alone n
 the drone's RSSI stale: after a stall of s seconds of the drone's ticks its newest reading
 is max(wait, s − 0.5 s) old (the fallback carries the pose forward 0.5 s), stale after the
 same stall as if every reading were made at its tick (s over 1.5 s by default)."""
+POSE_AHEAD_NS = 2_000_000_000
+"""A drone truth sample stamped more than this (mission ns) after the beacon's own tick is
+dropped and counted (:attr:`DronePose.bad`): the processes share the mission clock, and
+one sample stamped far ahead would otherwise hide every later true pose (older stamps are
+skipped) and place every waiting reading at the forged pose."""
 POSE_TRAIL = 64
 """Drone truth samples kept (6.4 s of a drone ticking at 10 Hz): the ring channel's
 depth too, so that no sample between two ticks is lost."""
@@ -120,11 +125,13 @@ class DronePose:
         self.t_ns = 0
         """The time the next readings are for (set by the loop before reading)."""
         self.bad = 0
+        """Truth samples dropped: malformed, or stamped over :data:`POSE_AHEAD_NS` ahead."""
         self.withheld = 0
         """Readings not made: the newest pose was too old."""
         self._withholding = False
 
-    def refresh(self) -> None:
+    def refresh(self, now_ns: int) -> None:
+        """Take the truth samples heard by the tick ``now_ns``."""
         while (sample := self._subscriber.try_recv()) is not None:
             try:
                 truth = decode(Truth, sample.payload.to_bytes())
@@ -134,6 +141,12 @@ class DronePose:
                 self.bad += 1
                 continue
             if len(truth.position) != 3:
+                self.bad += 1
+                continue
+            if truth.stamp_ns - now_ns > POSE_AHEAD_NS:
+                if self.bad == 0:
+                    ahead_s = (truth.stamp_ns - now_ns) / NS_PER_S
+                    _log.warning(f"dropped a drone truth sample stamped {ahead_s:.1f} s ahead")
                 self.bad += 1
                 continue
             x, y, z = truth.position
@@ -231,6 +244,11 @@ class BeaconNode:
         """Simulated readings not made because the drone's pose was too old."""
         return 0 if self._drone_pose is None else self._drone_pose.withheld
 
+    @property
+    def bad_poses(self) -> int:
+        """Drone truth samples dropped (malformed, or stamped too far ahead)."""
+        return 0 if self._drone_pose is None else self._drone_pose.bad
+
     def run(self, stop: threading.Event) -> None:
         session = self.session
         with contextlib.ExitStack() as stack:
@@ -259,7 +277,7 @@ class BeaconNode:
                     for beacon in self._hosted:
                         self._read(beacon, tick.t_ns)
                     continue
-                drone_pose.refresh()
+                drone_pose.refresh(tick.t_ns)
                 waiting.append(tick.t_ns)
                 while waiting and drone_pose.ready(waiting[0], tick.t_ns):
                     drone_pose.t_ns = waiting.popleft()

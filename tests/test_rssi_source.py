@@ -106,7 +106,7 @@ def test_a_pose_is_carried_forward_half_a_second_and_older_ones_make_no_reading(
     pose = DronePose(cast(Any, samples), WAIT_NS)
     samples.put(0.0, 0.0)
     samples.put(0.1, 0.05)  # 0.5 m/s along x
-    pose.refresh()
+    pose.refresh(0)
     assert pose.at(round(0.3 * NS_PER_S)) == pytest.approx((0.15, 0.0, 5.0))
     assert pose.at(round(0.6 * NS_PER_S)) == pytest.approx((0.3, 0.0, 5.0))
     # A stalled link: the pose heard is 0.6 s old; a reading of it would be of a place
@@ -114,7 +114,7 @@ def test_a_pose_is_carried_forward_half_a_second_and_older_ones_make_no_reading(
     assert pose.at(round(0.7 * NS_PER_S)) is None
     assert pose.withheld == 1
     samples.put(0.7, 0.35)
-    pose.refresh()
+    pose.refresh(0)
     assert pose.at(round(0.75 * NS_PER_S)) == pytest.approx((0.375, 0.0, 5.0))
     assert pose.withheld == 1
 
@@ -126,14 +126,14 @@ def test_a_reading_waits_for_the_pose_of_its_time_and_is_made_where_the_drone_wa
     # The drone stops at 0.1 s: carried forward, a reading of 0.2 s would be 0.05 m off.
     samples.put(0.0, 0.0)
     samples.put(0.1, 0.05)
-    pose.refresh()
+    pose.refresh(0)
     assert pose.ready(ns[1], ns[1])
     assert not pose.ready(ns[2], ns[2])
     assert not pose.ready(ns[2], ns[3])
     samples.put(0.2, 0.05)
     samples.put(0.3, 0.05)
     samples.put(0.5, 0.15)  # a tick late: 0.4 s lies between two samples
-    pose.refresh()
+    pose.refresh(0)
     assert pose.ready(ns[2], ns[3])
     assert pose.at(ns[2]) == pytest.approx((0.05, 0.0, 5.0))
     assert pose.at(ns[4]) == pytest.approx((0.1, 0.0, 5.0))
@@ -144,3 +144,15 @@ def test_a_reading_waits_for_the_pose_of_its_time_and_is_made_where_the_drone_wa
     assert pose.ready(ns[6], ns[6] + WAIT_NS)
     assert pose.at(ns[6]) is None
     assert pose.withheld == 1
+
+
+def test_a_pose_stamped_far_ahead_is_dropped_and_the_true_ones_still_heard() -> None:
+    samples = _Samples()
+    pose = DronePose(cast(Any, samples), WAIT_NS)
+    samples.put(0.0, 0.0)
+    samples.put(60.0, 99.0)  # a stranger's sample, a minute ahead of the mission clock
+    samples.put(0.1, 0.05)
+    pose.refresh(round(0.1 * NS_PER_S))
+    assert pose.bad == 1
+    assert pose.ready(round(0.1 * NS_PER_S), round(0.1 * NS_PER_S))
+    assert pose.at(round(0.05 * NS_PER_S)) == pytest.approx((0.025, 0.0, 5.0))
