@@ -40,7 +40,7 @@ from beacon.line_source import LineRssiSource
 from beacon.motion import Motion, Static, motion_for
 from beacon.rssi_source import RssiSource, SimulatedRssi
 from shared.cached import CachedPublisher, full_depth
-from shared.clock import NS_PER_S, DeadlineLoop, MissionClock
+from shared.clock import FUTURE_LIMIT_NS, NS_PER_S, DeadlineLoop, MissionClock
 from shared.errors import MessageError
 from shared.keys import alive, beacon_rssi, truth_beacon, truth_drone
 from shared.messages import RssiSample, Truth, decode, encode
@@ -58,11 +58,6 @@ scenario's ``safety.stale_limit_s`` (0.8 s by default), so that the wait alone n
 the drone's RSSI stale: after a stall of s seconds of the drone's ticks its newest reading
 is max(wait, s − 0.5 s) old (the fallback carries the pose forward 0.5 s), stale after the
 same stall as if every reading were made at its tick (s over 1.5 s by default)."""
-POSE_AHEAD_NS = 2_000_000_000
-"""A drone truth sample stamped more than this (mission ns) after the beacon's own tick is
-dropped and counted (:attr:`DronePose.bad`): the processes share the mission clock, and
-one sample stamped far ahead would otherwise hide every later true pose (older stamps are
-skipped) and place every waiting reading at the forged pose."""
 POSE_TRAIL = 64
 """Drone truth samples kept (6.4 s of a drone ticking at 10 Hz): the ring channel's
 depth too, so that no sample between two ticks is lost."""
@@ -125,7 +120,7 @@ class DronePose:
         self.t_ns = 0
         """The time the next readings are for (set by the loop before reading)."""
         self.bad = 0
-        """Truth samples dropped: malformed, or stamped over :data:`POSE_AHEAD_NS` ahead."""
+        """Truth samples dropped: malformed, or stamped over :data:`FUTURE_LIMIT_NS` ahead."""
         self.withheld = 0
         """Readings not made: the newest pose was too old."""
         self._withholding = False
@@ -143,7 +138,9 @@ class DronePose:
             if len(truth.position) != 3:
                 self.bad += 1
                 continue
-            if truth.stamp_ns - now_ns > POSE_AHEAD_NS:
+            # One sample stamped far ahead would hide every later true pose (older
+            # stamps are skipped) and place every waiting reading at it.
+            if truth.stamp_ns - now_ns > FUTURE_LIMIT_NS:
                 if self.bad == 0:
                     ahead_s = (truth.stamp_ns - now_ns) / NS_PER_S
                     _log.warning(f"dropped a drone truth sample stamped {ahead_s:.1f} s ahead")

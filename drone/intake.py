@@ -46,7 +46,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-from shared.clock import NS_PER_S, append_bounded
+from shared.clock import FUTURE_LIMIT_NS, NS_PER_S, append_bounded
 from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.messages import RssiSample, decode
@@ -64,10 +64,6 @@ MAX_PAYLOAD_BYTES = 8 << 10
 ≈ 80 bytes, its largest valid one to well under 1 KB; a bad one up to this long is decoded
 and counted by what is wrong with it (``rssi/decode``)."""
 DELAY_KEEP = 200_000
-FUTURE_LIMIT_NS = 2 * NS_PER_S
-"""A sample stamped more than this (mission time) after the current tick is dropped
-(``rssi/future``): a beacon is at most a tick or two ahead; one stamped years ahead would
-otherwise be held for ever."""
 SEQ_RATE_MARGIN = 2.0
 SEQ_JUMP_SLACK = 20
 """A seq may run ahead of the session's last one by at most ``SEQ_RATE_MARGIN`` × the

@@ -29,6 +29,10 @@ from shared import stats
 from shared.errors import RangecoverError
 
 NS_PER_S = 1_000_000_000
+FUTURE_LIMIT_NS = 2 * NS_PER_S
+"""A sample stamped more than this (mission time) after the receiver's own mission clock
+is dropped and counted: the mission's processes share one clock and a sender is at most a
+tick or two ahead, while one sample stamped years ahead would stay the newest for ever."""
 
 
 class ClockError(RangecoverError):

@@ -1,10 +1,10 @@
 """A stranger on the mission's port, with a Zenoh session of its own and none of the
 project's code but the key names: a 2 000-deep JSON document on every key every process
-reads (RSSI, truth, state, estimate, logs) and as a ``cmd`` query, and well-formed RSSI
-of made-up beacons that hold no liveliness token. The launcher, the recorder, the
-beacons and the drone all live on, no stranger joins the group, the mission reaches its
-goal, the launcher's exit code agrees with its result, and the drone still answers
-commands."""
+reads (RSSI, truth, state, estimate, logs) and as a ``cmd`` query, well-formed RSSI of
+made-up beacons that hold no liveliness token, and a well-formed drone pose stamped an
+hour ahead. The launcher, the recorder, the beacons and the drone all live on, no
+stranger joins the group, the mission reaches its goal, the launcher's exit code agrees
+with its result, and the drone still answers commands."""
 
 from __future__ import annotations
 
@@ -16,9 +16,10 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from mcap.reader import make_reader
 
 from shared import keys
-from shared.messages import Command, CommandReply, RssiSample, decode, encode
+from shared.messages import Command, CommandReply, RssiSample, Truth, decode, encode
 from shared.session import ZenohOptions, open_session
 from tests.mission_harness import ROOT, children_of, kill_group, wait_for, write_scenario
 
@@ -30,6 +31,8 @@ DEEP_ARRAYS = b'{"beacon":"b01","seq":1,"stamp_ns":1,"rssi_dbm":-50,"x":' + b"["
 DEEP_ARRAYS += b"]" * DEPTH + b"}"
 BEACONS = ("b01", "b02", "b03", "b04")
 STRANGERS_PER_ROUND = 20
+AHEAD_NS = 3600 * 10**9
+"""A well-formed drone pose stamped an hour into the mission."""
 
 
 def hostile_keys(mission: str) -> list[str]:
@@ -92,6 +95,9 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
                         session.put(key, DEEP)
                         session.put(key, DEEP_ARRAYS)
                         puts += 2
+                    ahead = Truth(id="d1", stamp_ns=AHEAD_NS, position=(99.0, 99.0, 1.0))
+                    session.put(keys.truth_drone(mission, "d1"), encode(ahead))
+                    puts += 1
                     for n in range(STRANGERS_PER_ROUND):
                         ident = f"x{(seq * STRANGERS_PER_ROUND + n) % 10_000:05d}"
                         stranger = RssiSample(beacon=ident, seq=seq, stamp_ns=1, rssi_dbm=-40.0)
@@ -126,9 +132,24 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
     assert "died" not in recorder_log
     summary = json.loads(recorder_log.split("recorder: finished ")[1].split(": ", 1)[1])
     assert summary["dropped"]["decode"] > 1000
+    assert summary["dropped"]["future"] > 0  # the pose stamped an hour ahead
     drone_log = (log_dir / "drone.log").read_text()
     stats = json.loads(drone_log.split("drone: stats ")[1].splitlines()[0])
     # every beacon was a member (by the end some may have stopped before the drone)
     assert stats["beacons_admitted"] == len(BEACONS)
     assert stats["dropped"]["rssi/not_member"] > 1000
     assert stats["dropped"]["rssi/decode"] > 100
+    # The beacons read at the drone's true poses, not at the one stamped an hour ahead,
+    # and the recording holds none of it.
+    mcap = next(out.glob("*.mcap"))
+    with open(mcap, "rb") as f:
+        stamps = [
+            decode(Truth, m.data).stamp_ns
+            for _, _, m in make_reader(f).iter_messages(topics=[keys.truth_drone(mission, "d1")])
+        ]
+    assert stamps and max(stamps) < AHEAD_NS
+    beacon_stats = [
+        json.loads(log.read_text().split("beacon: stats ")[1].splitlines()[0])
+        for log in log_dir.glob("beacon*.log")
+    ]
+    assert beacon_stats and all(b["dropped_pose"] > 0 for b in beacon_stats), beacon_stats

@@ -39,7 +39,7 @@ import zenoh.ext
 
 from groundstation.recording.topics import LivelinessChange, message_type_of_key
 from groundstation.recording.writer import RecordingError, Sink
-from shared.clock import MissionClock
+from shared.clock import FUTURE_LIMIT_NS, MissionClock
 from shared.drops import DropLog
 from shared.errors import MessageError
 from shared.keys import (
@@ -223,6 +223,11 @@ class Recorder:
             self._drop(key, "decode", str(exc))
             return
         stamp: int = getattr(message, "stamp_ns", 0)
+        if stamp > self.clock.stamp_ns() + FUTURE_LIMIT_NS:
+            # Recorded, it would stretch the mission's span; a drone truth would also
+            # stay the newest that the recorder serves.
+            self._drop(key, "future", f"stamp {stamp}")
+            return
         before = self._before.get(key)
         if before is not None and stamp <= before:
             self.repeated += 1
