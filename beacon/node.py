@@ -9,7 +9,8 @@ business (:mod:`beacon.rssi_source`):
 - ``sim``: the radio model of eq. (4) from the distance between the beacon's true
   position (its motion) and the drone's true pose at the tick, taken from
   ``truth/drone/<id>``: the reading of a tick is made once the drone's pose of that time
-  is heard (usually at the next tick; :class:`DronePose`). Each beacon also publishes
+  is heard (:class:`DronePose`; the simulated drone publishes it at the end of the tick
+  before, so usually at once). Each beacon also publishes
   its own truth on ``truth/beacon/<id>``: every tick when it moves, once a second when
   it is static. No sample is sent before the first drone pose, nor while the newest is
   more than :data:`MAX_EXTRAPOLATION_NS` older than the reading (a stalled link): such

@@ -8,9 +8,7 @@
    (60 keys, 10 Hz, its send time in the payload) and a bare subscriber process (FIFO
    channel, ``recv()`` in a thread) on the same loopback hub. Also shown: the *age* of
    a sample on receipt, from the time its reading is for (the tick it was taken on),
-   which adds the beacon's own wake-up, its turn among the beacons of its process and,
-   for a simulated beacon, its wait for the drone's pose of that time (about a tick:
-   the drone publishes its pose as its tick begins).
+   which adds the beacon's own wake-up and its turn among the beacons of its process.
 2. the control loop's tick jitter (p50, p99 of wake-up lateness) in that mission; raw:
    a bare deadline loop (``Event.wait`` to ``next += period``, no work) running beside
    it, under the same load.

@@ -306,6 +306,9 @@ class MavlinkVehicle:
         north, east, _ = ned_of_geodetic(self.home, Geodetic(s.lat / 1e7, s.lng / 1e7))
         return self.frame.pose_of_ned(north, east, position[0].z, s.yaw)
 
+    def truth_ahead(self, t_ns: int) -> Pose | None:
+        return None  # SITL flies on by itself: its truth is streamed as it comes
+
     def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
         """SITL's truth as each SIMSTATE comes in (stamped with its receipt): the simulated
         radio hears the drone where SITL has it, whether or not the control loop keeps up

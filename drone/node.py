@@ -241,13 +241,14 @@ class DroneNode:
             self.period_ns,
         )
         stalls = 0
+        ahead_ns: int | None = None  # the stamp of the truth published ahead, if any
         try:
             for tick in self.loop:
                 pose = self.vehicle.pose_at(tick.t_ns)
                 if self.vehicle.stalls != stalls:
                     self.dropped["tick/stall"] += self.vehicle.stalls - stalls
                     stalls = self.vehicle.stalls
-                if self.publish_truth and not streamed:
+                if self.publish_truth and not streamed and tick.t_ns != ahead_ns:
                     truth = self.vehicle.truth_at(tick.t_ns)
                     if truth is not None:
                         pub_truth.put(encode(_truth(self.ident, tick.t_ns, truth)))
@@ -264,6 +265,16 @@ class DroneNode:
                 pub_state.put(encode(state))
                 pub_estimate.put(encode(estimate))
                 self.vehicle.fly(tick.t_ns, flown, decision.mode)
+                if self.publish_truth and not streamed:
+                    # The next tick's pose, known once its command is given: the simulated
+                    # beacons make their readings of that tick at it, exact and in time
+                    # to be folded in at that tick (the wake_after above).
+                    ahead_ns = tick.t_ns + self.period_ns
+                    ahead = self.vehicle.truth_ahead(ahead_ns)
+                    if ahead is None:
+                        ahead_ns = None
+                    else:
+                        pub_truth.put(encode(_truth(self.ident, ahead_ns, ahead)))
         finally:
             if streamed:
                 self.vehicle.stream_truth(None, 0)

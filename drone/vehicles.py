@@ -6,8 +6,10 @@
 
 Each control tick the node asks ``pose_at(t)`` (and ``truth_at(t)`` for the truth
 topic), steps the core on that pose, and hands the command it flies to ``fly(t, cmd,
-mode)``. ``link_ok(t)`` says whether the vehicle is heard; :class:`LinkWatch` turns a
-lost link into a hold of the core (and a log line), and its return into a resume.
+mode)``; ``truth_ahead(t + period)``, where known, is the truth of the next tick,
+published before it comes. ``link_ok(t)`` says whether the vehicle is heard;
+:class:`LinkWatch` turns a lost link into a hold of the core (and a log line), and its
+return into a resume.
 """
 
 from __future__ import annotations
@@ -54,6 +56,11 @@ class Vehicle(Protocol):
 
     def truth_at(self, t_ns: int) -> Pose | None:
         """The simulator's true pose, or None where there is no simulator."""
+        ...
+
+    def truth_ahead(self, t_ns: int) -> Pose | None:
+        """The simulator's true pose at ``t_ns`` (the next tick) if the command flown now
+        holds till then, or None where it is not known ahead."""
         ...
 
     def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
@@ -113,6 +120,16 @@ class SimulatedVehicle:
 
     def truth_at(self, t_ns: int) -> Pose | None:
         return self.pose_at(t_ns)
+
+    def truth_ahead(self, t_ns: int) -> Pose | None:
+        # The command given at the tick is flown until the next one, for at most
+        # checked_s (fly_checked, which moves by the same Unicycle.predict).
+        if self._last is None:
+            return self.unicycle.pose
+        since, cmd = self._last
+        elapsed = (t_ns - since) / NS_PER_S
+        flown = min(elapsed, self.checked_s) if self.checked_s > 0.0 else 0.0
+        return self.unicycle.predict(cmd, flown)
 
     def stream_truth(self, sink: Callable[[int, Pose], None] | None, every_ns: int) -> bool:
         return False  # the unicycle moves only when flown: its truth is the tick's pose

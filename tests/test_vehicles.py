@@ -46,6 +46,22 @@ def test_the_simulated_vehicle_flies_each_command_until_the_next_tick() -> None:
     assert vehicle.truth_at(t) == reference.pose and vehicle.link_ok(t)
 
 
+def test_the_truth_of_the_next_tick_is_known_once_its_command_is_flown() -> None:
+    """What the node publishes ahead for the simulated beacons is, bit for bit, the pose
+    the next tick finds: on time, late (flown for checked_s, then held) or not flown."""
+    start = Pose(0.0, 0.0, 5.0, 0.0)
+    vehicle = SimulatedVehicle(Unicycle(start, 0.5, 1.0, 1.0, 2.0, 30.0), checked_s=0.2)
+    assert vehicle.truth_ahead(100_000_000) == start
+    t = 0
+    for cmd, late in ((VehicleCommand(0.3, 0.5, 0.2), 1), (VehicleCommand(-1.0, 0.4, 0.0), 3)):
+        vehicle.pose_at(t)
+        vehicle.fly(t, cmd, Mode.NAVIGATING)
+        ahead = vehicle.truth_ahead(t + late * 100_000_000)
+        t += late * 100_000_000
+        assert vehicle.pose_at(t) == ahead
+    assert ahead.x != start.x and ahead.heading != start.heading
+
+
 def test_a_lost_link_holds_the_core_and_its_return_resumes_it() -> None:
     core = DroneCore(SCENARIO)
     core.command("start")
