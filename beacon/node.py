@@ -102,8 +102,8 @@ class DronePose:
     0.02-0.12 dB off at the 90th percentile, 0.2-0.5 dB at the 99th (the drone's ticks
     come late there), errors correlated in time that a noise-free channel's static fit
     read as a group walking on (4 of 8 runs of ``scenarios/declared_walking.toml`` at
-    time scale 10 beside 3 busy processes; 0 of 12 made this way, every reading of the
-    12 within 10⁻³ dB of the model at the drone's own pose).
+    time scale 10 beside 3 busy processes; 0 of 10 made this way, every reading of the
+    10 within 10⁻³ dB of the model at the drone's own pose).
 
     A pose more than :data:`MAX_EXTRAPOLATION_NS` older than ``t`` is not known (None,
     counted in :attr:`withheld`): behind a relay that stalled for 4.7 s (multi-host
