@@ -249,9 +249,7 @@ class DroneNode:
                     self.dropped["tick/stall"] += self.vehicle.stalls - stalls
                     stalls = self.vehicle.stalls
                 if self.publish_truth and not streamed and tick.t_ns != ahead_ns:
-                    truth = self.vehicle.truth_at(tick.t_ns)
-                    if truth is not None:
-                        pub_truth.put(encode(_truth(self.ident, tick.t_ns, truth)))
+                    self._put_truth(pub_truth, tick.t_ns, self.vehicle.truth_at(tick.t_ns))
                 with self._core_lock:
                     self.link_watch.update(self.vehicle.link_ok(tick.t_ns), tick.t_ns, self.core)
                 self._take_liveliness(live)
@@ -270,14 +268,18 @@ class DroneNode:
                     # beacons make their readings of that tick at it, exact and in time
                     # to be folded in at that tick (the wake_after above).
                     ahead_ns = tick.t_ns + self.period_ns
-                    ahead = self.vehicle.truth_ahead(ahead_ns)
-                    if ahead is None:
+                    if not self._put_truth(pub_truth, ahead_ns, self.vehicle.truth_ahead(ahead_ns)):
                         ahead_ns = None
-                    else:
-                        pub_truth.put(encode(_truth(self.ident, ahead_ns, ahead)))
         finally:
             if streamed:
                 self.vehicle.stream_truth(None, 0)
+
+    def _put_truth(self, pub: CachedPublisher, t_ns: int, pose: Pose | None) -> bool:
+        """Publish the vehicle's true ``pose`` of ``t_ns``; False where there is none."""
+        if pose is None:
+            return False
+        pub.put(encode(_truth(self.ident, t_ns, pose)))
+        return True
 
     # -- inputs --------------------------------------------------------------------------
     def _take_rssi(self, handler: Any) -> None:
