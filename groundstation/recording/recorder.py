@@ -98,6 +98,9 @@ class Recorder:
         self._queryable: zenoh.Queryable[Any] | None = None
         self._newest: dict[str, int] = {}
         """The newest stamp recorded on each key."""
+        self._horizon_ns = -1
+        """Mission time plus FUTURE_LIMIT_NS when the clock was last read: a stamp up to
+        it is no further ahead than the limit, without reading the clock per sample."""
         self._before: dict[str, int] = {}
         """``_newest`` when the session was last opened anew: a sample of a key stamped no
         later than this was recorded before (fetched again from a cache): skipped."""
@@ -223,11 +226,13 @@ class Recorder:
             self._drop(key, "decode", str(exc))
             return
         stamp: int = getattr(message, "stamp_ns", 0)
-        if stamp > self.clock.stamp_ns() + FUTURE_LIMIT_NS:
-            # Recorded, it would stretch the mission's span; a drone truth would also
-            # stay the newest that the recorder serves.
-            self._drop(key, "future", f"stamp {stamp}")
-            return
+        if stamp > self._horizon_ns:
+            self._horizon_ns = self.clock.stamp_ns() + FUTURE_LIMIT_NS
+            if stamp > self._horizon_ns:
+                # Recorded, it would stretch the mission's span; a drone truth would
+                # also stay the newest that the recorder serves.
+                self._drop(key, "future", f"stamp {stamp}")
+                return
         before = self._before.get(key)
         if before is not None and stamp <= before:
             self.repeated += 1
