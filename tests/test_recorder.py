@@ -106,10 +106,7 @@ def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) ->
         drone="d1", seq=0, stamp_ns=0, position=(0.0, 0.0, 1.0), heading_rad=0.0,
         speed_mps=0.0, mode="IDLE",
     )  # fmt: skip
-    with (
-        open_session(ZenohOptions(listen=(endpoint,))) as pub_session,
-        open_session(ZenohOptions(connect=(endpoint,))) as rec_session,
-    ):
+    with open_session(ZenohOptions(listen=(endpoint,))) as pub_session:
         rssi = CachedPublisher(pub_session, rssi_key, depth=1000, budget_bytes=1 << 20,
                                express=False)  # fmt: skip
         states = CachedPublisher(pub_session, state_key, depth=1000, budget_bytes=1 << 20,
@@ -123,7 +120,13 @@ def test_a_recorder_started_late_records_what_the_caches_hold(tmp_path: Path) ->
         try:
             for seq in range(50):
                 put(seq)
-            with McapSink(out) as sink, Recorder(rec_session, "m", sink, clock):
+            # A recorder started again is a new process with a session of its own, opened
+            # after the publishers were declared.
+            with (
+                open_session(ZenohOptions(connect=(endpoint,))) as rec_session,
+                McapSink(out) as sink,
+                Recorder(rec_session, "m", sink, clock),
+            ):
                 for seq in range(50, 100):  # live, every 10 ms
                     put(seq)
                     time.sleep(0.01)
