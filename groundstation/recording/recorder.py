@@ -118,6 +118,10 @@ class Recorder:
         # A recorder on a new file (started again after a crash, or late) asks the cached
         # publishers for all they hold (≤ 60 s wall, bounded in bytes: shared.cached): a
         # publisher that goes on publishing would otherwise show no gap to recover.
+        # Not with `detect_late_publishers` (and the publishers' detection tokens): a
+        # late subscriber so, beside 3 busy loops, lost the history of a publisher that
+        # went on publishing in 4 of 30 runs (without, 0 of 30): zenoh-ext delivers its
+        # live sample first and then drops the older ones its query brings.
         history = zenoh.ext.HistoryConfig()
         self._drones.clear()  # the liveliness history tells the new session's again
         if self._newest:
