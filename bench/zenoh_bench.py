@@ -254,6 +254,7 @@ def run_group(beacons: int, per_process: int, seconds: float, work: Path) -> Mis
         f"bench{beacons}",
         "d1",
         duration_s=seconds,
+        period_s=0.1,  # bench.groups' dt_s
         camera_fov_rad=1.57,
         strategy="paper",
     )

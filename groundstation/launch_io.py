@@ -13,7 +13,7 @@ import zenoh
 
 from groundstation.recording.readback import RecordingFacts
 from shared.errors import RangecoverError
-from shared.keys import alive_of_key
+from shared.keys import alive_of_key, drone_state
 from shared.messages import DroneState
 from shared.result import MissionResult
 from shared.session import (
@@ -55,6 +55,14 @@ class LaunchArgumentError(RangecoverError):
         super().__init__(f"{what} = {value!r}: {rule}")
 
 
+class LaunchError(RangecoverError):
+    """The mission's processes could not be started or kept running."""
+
+    def __init__(self, what: str, reason: str) -> None:
+        self.what = what
+        super().__init__(f"{what}: {reason}")
+
+
 class Say:
     """Messages to the person at the terminal (stderr); a status line on a TTY."""
 
@@ -91,6 +99,16 @@ class Say:
 
 def report_dir(mcap: Path) -> Path:
     return mcap.with_name(f"{mcap.stem}-report")
+
+
+def not_the_drones(mission: str, drone: str, why: str) -> str:
+    """The failure of a mission whose drone state key holds another session's states."""
+    return (
+        f"the states on {drone_state(mission, drone)} are not all the drone's ({why}):"
+        " another session puts states there (on an open network any can; under the secure"
+        " profile only the drone's certificate may), so no result of this mission is the"
+        " drone's"
+    )
 
 
 def status_text(state: DroneState, half_fov_tan: float) -> str:

@@ -15,11 +15,11 @@ set a little ahead, so that all the processes are up and ``start`` reaches the d
 before mission time 0; then the run begins exactly like ``simulate``. The launcher waits
 for every liveliness token (naming the missing ones on a timeout), sends ``start``,
 shows a status line from the drone's state (stderr, when it is a terminal), and ends the
-mission when the drone reports its goal or ``duration_s`` has passed since the start — as
-``simulate`` does, a group seen walking (the drone FOLLOWING, as it starts for a group
-declared moving) is flown to ``duration_s`` even once hovered over: it may walk on.
-It stops the beacons and the drone with SIGINT, then the recorder, reads the MCAP file
-back with the official reader and prints the result.
+mission when the drone reports its goal (and a state after it) or ``duration_s`` has
+passed since the start — as ``simulate`` does, a group seen walking (FOLLOWING) is flown
+to ``duration_s`` even once hovered over: it may walk on. States that cannot all be the
+drone's (span.OneWriter) fail the mission. It stops the beacons and the drone with
+SIGINT, then the recorder, and prints the result read back from the MCAP file.
 
 No process is left behind: a child that dies ends the mission (the others are stopped
 and the exit code is 1); SIGINT/SIGTERM to the launcher stop everything the same way;
@@ -41,9 +41,11 @@ from drone.core import Mode
 from groundstation.command import CommandError, send_command
 from groundstation.launch_io import (
     LaunchArgumentError,
+    LaunchError,
     Say,
     Subscriber,
     Tokens,
+    not_the_drones,
     open_hub,
     report_dir,
     reserve_paths,
@@ -52,9 +54,10 @@ from groundstation.launch_io import (
 )
 from groundstation.processes import Child, stop_all
 from groundstation.recording.readback import read_mission
+from groundstation.recording.span import OneWriter
 from groundstation.sitl import SitlPaths, sitl_of_flag
 from groundstation.sitl_launch import land_and_wait, start_sitl_for
-from shared.clock import MissionClock
+from shared.clock import NS_PER_S, MissionClock
 from shared.errors import MessageError, RangecoverError
 from shared.exits import EXIT_GOAL_FAILED, EXIT_OK
 from shared.keys import alive, all_alive, drone_state
@@ -65,14 +68,6 @@ from shared.scenario import Scenario, load_scenario
 from shared.session import ZenohOptions
 
 RECORDER_ID = "recorder"
-
-
-class LaunchError(RangecoverError):
-    """The mission's processes could not be started or kept running."""
-
-    def __init__(self, what: str, reason: str) -> None:
-        self.what = what
-        super().__init__(f"{what}: {reason}")
 
 
 @dataclass(frozen=True)
@@ -173,6 +168,7 @@ class Launch:
         """Serve the recording live to Foxglove on this loopback port (``run --live``)."""
         self.stop = threading.Event()
         self.failure: str | None = None
+        self.heard = OneWriter(round(scenario.mission.dt_s * NS_PER_S))  # the drone's states
         self.sitl: SitlPaths | None = None
         """``--vehicle sitl``: the drone flies ArduCopter SITL started here."""
         self.drone_extra: list[str] = []
@@ -276,12 +272,14 @@ class Launch:
         late = clock.now_s()
         if late > 0:
             self.say.line(f"start reached the drone {late:.2f} s after mission time 0")
-        return self._follow(session, tokens, states)
+        return self._follow(session, tokens, states, clock)
 
-    def _follow(self, session: zenoh.Session, tokens: Tokens, states: Subscriber) -> int:
+    def _follow(
+        self, session: zenoh.Session, tokens: Tokens, states: Subscriber, clock: MissionClock
+    ) -> int:
         duration_ns = round(self.scenario.mission.duration_s * 1e9)
         half_fov_tan = math.tan(self.scenario.drone.camera_fov_rad / 2)
-        start_ns: int | None = None
+        start_ns = goal_ns = None
         last_mode = ""
         last_heard = time.monotonic()
         mobile = False
@@ -292,16 +290,18 @@ class Launch:
             newest: DroneState | None = None
             while (sample := states.try_recv()) is not None:
                 try:
-                    newest = decode(DroneState, sample.payload.to_bytes())
+                    newest = decode(DroneState, payload := sample.payload.to_bytes())
                 except MessageError:
                     continue
+                self.heard.add(newest.stamp_ns, newest.seq, payload, clock.stamp_ns())
+            if self.heard.problem is not None:
+                self.failure = not_the_drones(self.mission, self.drone, self.heard.problem)
+                return EXIT_GOAL_FAILED
             now = time.monotonic()
             if newest is None:
                 if now - last_heard > self.timings.stall_timeout_s:
-                    self.failure = (
-                        f"no state from drone {self.drone} for"
-                        f" {self.timings.stall_timeout_s:g} s (wall)"
-                    )
+                    limit = self.timings.stall_timeout_s
+                    self.failure = f"no state from drone {self.drone} for {limit:g} s (wall)"
                     return EXIT_GOAL_FAILED
                 continue
             last_heard = now
@@ -314,7 +314,12 @@ class Launch:
             mobile = mobile or newest.mode == Mode.FOLLOWING
             done = start_ns is not None and newest.stamp_ns - start_ns >= duration_ns
             if newest.goal_reached and (done or not mobile):
-                return self._land_sitl(session) if self.sitl is not None else EXIT_OK
+                # Taken at a later state: the drone's own contradict a stranger's by then.
+                if goal_ns is not None and newest.stamp_ns > goal_ns:
+                    return self._land_sitl(session) if self.sitl is not None else EXIT_OK
+                goal_ns = newest.stamp_ns if goal_ns is None else goal_ns
+                continue
+            goal_ns = None
             if done:
                 return EXIT_OK if newest.mode == Mode.FOLLOWING else EXIT_GOAL_FAILED
         self.failure = "interrupted"
@@ -412,8 +417,10 @@ class Launch:
                 self.mission,
                 self.drone,
                 duration_s=self.scenario.mission.duration_s,
+                period_s=self.scenario.mission.dt_s,
                 camera_fov_rad=self.scenario.drone.camera_fov_rad,
                 strategy=self.strategy_name,
+                heard_second_writer=self.heard.problem,
             )
         except RangecoverError as exc:
             self.say.error(str(exc))
@@ -427,6 +434,9 @@ class Launch:
             print(summary(self.mission, result, info, self.mcap_path, self.log_dir))
         if self.report:
             self._write_report(json_only)
+        if info.second_writer is not None and self.failure is None:
+            self.failure = not_the_drones(self.mission, self.drone, info.second_writer)
+            self.say.error(self.failure)
         if self.failure is not None:
             return EXIT_GOAL_FAILED
         if code == EXIT_OK and not (result.converged or info.last_mode == Mode.FOLLOWING):

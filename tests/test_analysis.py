@@ -236,7 +236,13 @@ def test_the_launcher_reads_the_same_result_from_a_late_start(tmp_path: Path) ->
     for idle in (0.0, 30.0):
         path = write_mission(tmp_path / f"idle{idle:g}" / "syn.mcap", idle_s=idle)
         result, facts = read_mission(
-            path, "syn", "d1", duration_s=20.0, camera_fov_rad=math.pi / 2, strategy="x"
+            path,
+            "syn",
+            "d1",
+            duration_s=20.0,
+            period_s=0.1,
+            camera_fov_rad=math.pi / 2,
+            strategy="x",
         )
         assert result is not None and facts.span is not None
         assert facts.span.start_ns == round(idle * 1e9)

@@ -104,7 +104,7 @@ def test_the_recorded_mission_is_judged_from_its_truth(tmp_path: Path) -> None:
     target in the 5 m footprint from t = 4 s on (the drone at y = -4 flying north)."""
     path = write_mission(tmp_path / "syn.mcap")
     result, _info = read_mission(
-        path, MISSION, "d1", duration_s=20.0, camera_fov_rad=FOV, strategy="pursuit"
+        path, MISSION, "d1", duration_s=20.0, period_s=0.1, camera_fov_rad=FOV, strategy="pursuit"
     )
     assert result is not None and result.converged
     assert result.time_to_coverage_s == pytest.approx(4.0, abs=0.1)
@@ -137,7 +137,7 @@ def test_a_vehicle_landed_a_few_centimetres_below_home_still_has_a_result(
 
     path = write_mission(tmp_path / "landed.mcap", flight=landed)
     result, _info = read_mission(
-        path, MISSION, "d1", duration_s=20.0, camera_fov_rad=FOV, strategy="pursuit"
+        path, MISSION, "d1", duration_s=20.0, period_s=0.1, camera_fov_rad=FOV, strategy="pursuit"
     )
     assert result is not None
     assert result.final_position[2] == 0.0

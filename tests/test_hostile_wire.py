@@ -14,12 +14,14 @@ import sys
 import threading
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh
 from mcap.reader import make_reader
 
 from shared import keys
-from shared.messages import Command, CommandReply, RssiSample, Truth, decode, encode
+from shared.clock import NS_PER_S
+from shared.messages import Command, CommandReply, DroneState, RssiSample, Truth, decode, encode
 from shared.session import ZenohOptions, open_session
 from tests.mission_harness import ROOT, children_of, kill_group, wait_for, write_scenario
 
@@ -76,7 +78,7 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
     scenario = write_scenario(tmp_path / "s.toml", name=mission, count=4, duration=60.0)
     out = tmp_path / "logs"
     argv = [sys.executable, "-m", "groundstation", "run", str(scenario), "--json"]
-    argv += ["--time-scale", "4", "--out", str(out), "--no-report"]
+    argv += ["--time-scale", "2", "--out", str(out), "--no-report"]
     launcher = subprocess.Popen(
         argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
     )
@@ -123,6 +125,7 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
                 flooder.join()
     finally:
         kill_group(launcher)  # type: ignore[arg-type]
+    # The flood lasts the mission: at time scale 2, 5 565-5 670 puts in 3 runs (at 4, 920-1 100).
     assert puts > 1000
     result = json.loads(stdout.decode().strip().splitlines()[-1])
     assert launcher.returncode == 0, stderr.decode()[-3000:]
@@ -153,3 +156,47 @@ def test_deep_json_on_every_key_kills_nothing_and_the_mission_reaches_its_goal(
         for log in log_dir.glob("beacon*.log")
     ]
     assert beacon_stats and all(b["dropped_pose"] > 0 for b in beacon_stats), beacon_stats
+
+
+@pytest.mark.parametrize("ahead_s", [-0.5, 1.5])
+def test_a_strangers_goal_state_on_the_drones_key_is_no_success(
+    tmp_path: Path, ahead_s: float
+) -> None:
+    """A stranger puts a well-formed state on the drone's own key: HOVERING, goal
+    reached, stamped ``ahead_s`` from the drone's newest state. On the open profile
+    nothing tells its session from the drone's, but the drone's own states contradict it
+    (span.OneWriter): the mission fails, saying so, and the result is not converged."""
+    mission = "forged"
+    scenario = write_scenario(tmp_path / "s.toml", name=mission, count=4, duration=60.0)
+    argv = [sys.executable, "-m", "groundstation", "run", str(scenario), "--json"]
+    argv += ["--time-scale", "4", "--out", str(tmp_path / "logs"), "--no-report"]
+    launcher = subprocess.Popen(
+        argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+    )
+    key = keys.drone_state(mission, "d1")
+    try:
+        with open_session(ZenohOptions(connect=(hub_endpoint(launcher.pid),))) as session:
+            heard = session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+
+            def newest() -> DroneState | None:
+                sample = heard.try_recv()
+                state = None if sample is None else decode(DroneState, sample.payload.to_bytes())
+                navigating = state is not None and state.mode == "NAVIGATING"
+                return state if navigating and state.stamp_ns >= 2 * NS_PER_S else None
+
+            real = wait_for("the drone navigating 2 s in", newest, timeout_s=60)
+            forged = msgspec.structs.replace(
+                real,
+                seq=real.seq + 1,
+                stamp_ns=real.stamp_ns + round(ahead_s * 1e9),
+                mode="HOVERING",
+                goal_reached=True,
+            )
+            session.put(key, encode(forged))
+            stdout, stderr = launcher.communicate(timeout=120)
+    finally:
+        kill_group(launcher)  # type: ignore[arg-type]
+    assert launcher.returncode == 1, stderr.decode()[-2000:]
+    result = json.loads(stdout.decode().strip().splitlines()[-1])
+    assert result["converged"] is False
+    assert f"the states on {key} are not all the drone's" in stderr.decode()

@@ -2,6 +2,8 @@
 
 The recorded ``DroneState`` stream gives the span (:mod:`.span`: start, stop, end);
 times in the result count from the start, as in ``simulate`` (which starts at 0).
+The goal counts only if every state on the drone's key can be the drone's
+(:func:`.span.second_writer`; ``RecordingFacts.second_writer`` says why not).
 Positions come from the recorded truth: the drone's true pose and every beacon's newest
 true position at the end; ``time_to_coverage_s`` from the same truth at every recorded
 state of the span (:func:`shared.coverage.time_to_coverage`), ``confidence`` from the
@@ -18,13 +20,13 @@ import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
-from groundstation.recording.span import MissionSpan, mission_span
+from groundstation.recording.span import MissionSpan, mission_span, second_writer
 from groundstation.recording.writer import RecordingError
 from shared.clock import NS_PER_S
 from shared.coverage import motion_figures, time_to_coverage, view_figures
 from shared.errors import MessageError
 from shared.keys import chunks_after_prefix, drone_state, truth_drone
-from shared.messages import DroneState, RssiSample, Truth, decode
+from shared.messages import DroneState, RssiSample, Truth, decode, encode
 from shared.result import MissionResult, mission_result
 
 GROUND_SLACK_M = 0.5
@@ -41,6 +43,8 @@ class RecordingFacts:
     topics: dict[str, int] = field(default_factory=dict)
     seq_gaps: dict[str, int] = field(default_factory=dict)
     """Per beacon: samples missing between the first and last seq recorded."""
+    second_writer: str | None = None
+    """Why the states on the drone's key cannot all be the drone's (None: they can)."""
 
 
 def read_mission(
@@ -49,13 +53,21 @@ def read_mission(
     drone: str,
     *,
     duration_s: float,
+    period_s: float,
     camera_fov_rad: float,
     strategy: str,
+    heard_second_writer: str | None = None,
 ) -> tuple[MissionResult | None, RecordingFacts]:
-    """The mission result (None if the drone never started) and the recording's facts."""
+    """The mission result (None if the drone never started) and the recording's facts;
+    ``period_s`` is the drone's control period, ``heard_second_writer`` what the caller
+    found wrong with the states it heard live (:class:`.span.OneWriter`), if anything:
+    either makes the goal not the drone's."""
     info = RecordingFacts()
     states, drone_truth, beacon_truth, last_seq = _read(path, mission, drone, info)
     info.seq_gaps = {b: (last - first + 1) - n for b, (first, last, n) in last_seq.items()}
+    info.second_writer = heard_second_writer or second_writer(
+        ((st.stamp_ns, st.seq, encode(st)) for st in states), round(period_s * NS_PER_S)
+    )
     span = mission_span(
         [st.stamp_ns for st in states],
         [st.mode for st in states],
@@ -83,11 +95,10 @@ def read_mission(
     times, xyz, track = _truth_track(
         [st.stamp_ns for st in spanned], span.start_ns, drone_truth, beacon_truth
     )
+    goal = span.goal and info.second_writer is None
     result = mission_result(
-        converged=span.goal,
-        time_to_converge_s=span.seconds_from_start(stop)
-        if span.goal and stop is not None
-        else None,
+        converged=goal,
+        time_to_converge_s=span.seconds_from_start(stop) if goal and stop is not None else None,
         final_time_s=span.seconds_from_start(end),
         final_position=(x, y, z),
         final_targets=[(t.position[0], t.position[1]) for t in targets if t is not None],
