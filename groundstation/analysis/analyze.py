@@ -377,6 +377,8 @@ def _default_out(parts: Sequence[Path]) -> Path:
 def _announce(metrics: dict[str, Any], out: Path) -> None:
     if metrics.get("skipped_topics"):
         print(f"analyze: {metrics['skipped_topics']}", file=sys.stderr)
+    if metrics.get("second_writer"):
+        print(f"analyze: not all the drone's states: {metrics['second_writer']}", file=sys.stderr)
     ratio = (metrics.get("ratio") or {}).get("final")
     print(
         f"analyze: {metrics['file']}: mission {metrics['mission']},"

@@ -35,7 +35,15 @@ from groundstation.recording.reading import (
 from groundstation.recording.topics import LivelinessChange
 from shared.errors import MessageError, RangecoverError
 from shared.keys import chunks_after_prefix
-from shared.messages import DroneEstimate, DroneState, LogRecord, RssiSample, Truth, decode
+from shared.messages import (
+    DroneEstimate,
+    DroneState,
+    LogRecord,
+    RssiSample,
+    Truth,
+    decode,
+    encode,
+)
 from shared.scenario import Scenario, parse_scenario
 
 _NS = 1e9
@@ -90,6 +98,8 @@ class MissionData:
     state_max_range: array[float] = field(default_factory=lambda: array("d"))
     state_goal: array[int] = field(default_factory=lambda: array("b"))
     state_mode: list[str] = field(default_factory=list)
+    state_ids: list[tuple[int, int, bytes]] = field(default_factory=list)
+    """Per state: stamp, seq and payload (span.second_writer)."""
     state_dropped: array[int] = field(default_factory=lambda: array("q"))
     """Inputs the drone had dropped so far (all reasons), per state."""
     state_stale: array[int] = field(default_factory=lambda: array("q"))
@@ -129,6 +139,7 @@ class MissionData:
     def add_state(self, s: DroneState) -> None:
         self.drone_id = s.drone
         self.state_ns.append(s.stamp_ns)
+        self.state_ids.append((s.stamp_ns, s.seq, encode(s)))
         x, y, z = s.position
         self.state_x.append(x)
         self.state_y.append(y)

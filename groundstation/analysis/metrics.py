@@ -39,8 +39,10 @@ from groundstation.analysis.load import (
     recorder_drops,
 )
 from groundstation.recording.span import mission_span as recorded_span
+from groundstation.recording.span import second_writer
 from shared.coverage import time_to_coverage
 from shared.geometry import smallest_enclosing_circle
+from shared.scenario import MissionConfig
 
 WITHIN = 1.1
 """``time_within_10pct_s``: the ratio stays at or below this from then on."""
@@ -56,6 +58,8 @@ class Span:
     goal: bool
     stop: float | None = None
     """When the drone stopped over its centre (ASCENDING or HOVERING), if it did."""
+    second_writer: str | None = None
+    """Why the states on the drone's key are not all the drone's (then no goal)."""
 
     def mask(self, t: np.ndarray) -> np.ndarray:
         eps = 1e-9
@@ -75,7 +79,9 @@ def mission_span(data: MissionData) -> Span | None:
     span = recorded_span(data.state_ns, data.state_mode, goals, duration)
     assert span is not None
     stop = None if span.stop_ns is None else span.stop_ns / 1e9
-    return Span(span.start_ns / 1e9, span.end_ns / 1e9, span.goal, stop)
+    period_s = data.scenario.mission.dt_s if data.scenario is not None else MissionConfig().dt_s
+    why = second_writer(data.state_ids, round(period_s * 1e9))
+    return Span(span.start_ns / 1e9, span.end_ns / 1e9, span.goal and why is None, stop, why)
 
 
 @dataclass(frozen=True)
@@ -303,6 +309,7 @@ def compute_metrics(data: MissionData, span: Span | None, tl: Timeline | None) -
         "start_s": None if span is None else span.start,
         "duration_s": None if span is None else span.end - span.start,
         "converged": converged,
+        "second_writer": None if span is None else span.second_writer,
         "time_to_converge_s": t_conv,
         "time_within_10pct_s": None,
         "time_to_coverage_s": None,

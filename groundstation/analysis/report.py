@@ -31,6 +31,7 @@ def _get(metrics: dict[str, Any], *path: str) -> Any:
 def headline_rows(m: dict[str, Any]) -> list[tuple[str, str]]:
     return [
         ("converged (goal reached)", fmt(m.get("converged"))),
+        *([("not all the drone's states", m["second_writer"])] if m.get("second_writer") else []),
         ("time to converge", fmt(m.get("time_to_converge_s"), " s", 2)),
         ("ratio ≤ 1.1 from", fmt(m.get("time_within_10pct_s"), " s", 2)),
         ("max distance at the end", fmt(_get(m, "final", "radius_m"), " m")),
