@@ -220,7 +220,8 @@ def test_a_group_declared_walking_found_standing_is_hovered_over_to_the_end(
     states = [
         decode(DroneState, d) for _, _, d in messages[keys.drone_state("declared-walking", "d1")]
     ]
-    assert states[1].mode == "FOLLOWING"
+    # The drone's first state out of IDLE (start may reach it a few ticks after time 0).
+    assert next(st.mode for st in states if st.mode != "IDLE") == "FOLLOWING"
     first = next((i for i, st in enumerate(states) if st.goal_reached), None)
     assert first is not None and states[first].mode == "HOVERING"
     walked_on = [st.stamp_ns / NS_PER_S for st in states[first:] if st.mode == "FOLLOWING"]
