@@ -165,7 +165,6 @@ def test_a_recording_with_a_strangers_goal_state_is_not_converged(tmp_path: Path
     """tests/synthetic.py's mission converges; a stranger's well-formed state on the
     drone's key (HOVERING, goal reached, stamped between two of the drone's ticks) makes
     the states not all the drone's: `analyze` says so and does not call it converged."""
-
     from groundstation.analysis.load import load_mission
     from groundstation.analysis.metrics import compute_metrics, mission_span
     from shared.messages import DroneState
@@ -173,11 +172,11 @@ def test_a_recording_with_a_strangers_goal_state_is_not_converged(tmp_path: Path
     data = load_mission(write_mission(tmp_path / "syn.mcap"))
     span = mission_span(data)
     assert span is not None and span.goal and span.second_writer is None
-    real = DroneState(
+    forged = DroneState(
         drone="d1", seq=31, stamp_ns=3_050_000_000, position=(0.0, 0.0, 5.0), heading_rad=0.0,
         speed_mps=0.0, mode="HOVERING", goal_reached=True,
     )  # fmt: skip
-    data.add_state(real)
+    data.add_state(forged)
     span = mission_span(data)
     assert span is not None and not span.goal
     metrics = compute_metrics(data, span, None)

@@ -24,7 +24,7 @@ def test_one_drone_in_any_order_with_losses_late_ticks_and_a_restart_is_one_writ
     rng = random.Random(3)
     ticks = [0]
     for _ in range(300):
-        ticks.append(ticks[-1] + rng.choice((1, 1, 1, 2, 3)))  # late ticks skip the grid
+        ticks.append(ticks[-1] + rng.choice((1, 1, 1, 2, 3)))  # a late tick skips grid points
     states = [s for s in drone(ticks, b"d") if s[1] % 7]  # lost
     states += drone(list(range(ticks[-1] + 20, ticks[-1] + 60)), b"r")  # started anew
     states += states[:10]  # heard twice
