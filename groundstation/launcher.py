@@ -280,9 +280,7 @@ class Launch:
         duration_ns = round(self.scenario.mission.duration_s * 1e9)
         half_fov_tan = math.tan(self.scenario.drone.camera_fov_rad / 2)
         start_ns = goal_ns = None
-        last_mode = ""
-        last_heard = time.monotonic()
-        mobile = False
+        last_mode, last_heard, mobile = "", time.monotonic(), False
         while not self.stop.wait(0.05):
             if self._child_died():
                 return EXIT_GOAL_FAILED
@@ -294,6 +292,13 @@ class Launch:
                 except MessageError:
                     continue
                 self.heard.add(newest.stamp_ns, newest.seq, payload, clock.stamp_ns())
+                # Every state, not a batch's newest: the start, each mode and a walk seen.
+                if start_ns is None and newest.mode != Mode.IDLE:
+                    start_ns = newest.stamp_ns
+                if newest.mode != last_mode:
+                    self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
+                    last_mode = newest.mode
+                mobile = mobile or newest.mode == Mode.FOLLOWING
             if self.heard.problem is not None:
                 self.failure = not_the_drones(self.mission, self.drone, self.heard.problem)
                 return EXIT_GOAL_FAILED
@@ -305,13 +310,7 @@ class Launch:
                     return EXIT_GOAL_FAILED
                 continue
             last_heard = now
-            if start_ns is None and newest.mode != Mode.IDLE:
-                start_ns = newest.stamp_ns
-            if newest.mode != last_mode:
-                self.say.line(f"  t = {newest.stamp_ns / 1e9:7.1f} s  mode {newest.mode}")
-                last_mode = newest.mode
             self.say.status(status_text(newest, half_fov_tan))
-            mobile = mobile or newest.mode == Mode.FOLLOWING
             done = start_ns is not None and newest.stamp_ns - start_ns >= duration_ns
             if newest.goal_reached and (done or not mobile):
                 # Taken at a later state: the drone's own contradict a stranger's by then.
