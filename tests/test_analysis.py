@@ -176,7 +176,7 @@ def test_a_recording_with_a_strangers_goal_state_is_not_converged(tmp_path: Path
         drone="d1", seq=31, stamp_ns=3_050_000_000, position=(0.0, 0.0, 5.0), heading_rad=0.0,
         speed_mps=0.0, mode="HOVERING", goal_reached=True,
     )  # fmt: skip
-    data.add_state(forged)
+    data.add_state(forged, encode(forged))
     span = mission_span(data)
     assert span is not None and not span.goal
     metrics = compute_metrics(data, span, None)

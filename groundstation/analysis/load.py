@@ -35,15 +35,7 @@ from groundstation.recording.reading import (
 from groundstation.recording.topics import LivelinessChange
 from shared.errors import MessageError, RangecoverError
 from shared.keys import chunks_after_prefix
-from shared.messages import (
-    DroneEstimate,
-    DroneState,
-    LogRecord,
-    RssiSample,
-    Truth,
-    decode,
-    encode,
-)
+from shared.messages import DroneEstimate, DroneState, LogRecord, RssiSample, Truth, decode
 from shared.scenario import Scenario, parse_scenario
 
 _NS = 1e9
@@ -136,10 +128,11 @@ class MissionData:
         """Stamps of the drone's states in seconds of mission time (as recorded)."""
         return np.asarray(self.state_ns, dtype=float) / _NS
 
-    def add_state(self, s: DroneState) -> None:
+    def add_state(self, s: DroneState, payload: bytes) -> None:
+        """State ``s``, recorded as ``payload``."""
         self.drone_id = s.drone
         self.state_ns.append(s.stamp_ns)
-        self.state_ids.append((s.stamp_ns, s.seq, encode(s)))
+        self.state_ids.append((s.stamp_ns, s.seq, payload))
         x, y, z = s.position
         self.state_x.append(x)
         self.state_y.append(y)
@@ -319,7 +312,7 @@ def _fold_for(data: MissionData, chunks: list[str], message_type: type) -> Fold 
     if message_type is RssiSample:
         return _rssi_fold(data.beacon(chunks[1]))
     if message_type is DroneState:
-        return lambda s, _m: data.add_state(s)
+        return lambda s, m: data.add_state(s, m.data)
     if message_type is DroneEstimate:
         return lambda e, _m: data.add_estimate(e)
     if message_type is Truth and len(chunks) == 3:

@@ -26,7 +26,7 @@ from shared.clock import NS_PER_S
 from shared.coverage import motion_figures, time_to_coverage, view_figures
 from shared.errors import MessageError
 from shared.keys import chunks_after_prefix, drone_state, truth_drone
-from shared.messages import DroneState, RssiSample, Truth, decode, encode
+from shared.messages import DroneState, RssiSample, Truth, decode
 from shared.result import MissionResult, mission_result
 
 GROUND_SLACK_M = 0.5
@@ -63,11 +63,11 @@ def read_mission(
     found wrong with the states it heard live (:class:`.span.OneWriter`), if anything:
     either makes the goal not the drone's."""
     info = RecordingFacts()
-    states, drone_truth, beacon_truth, last_seq = _read(path, mission, drone, info)
-    info.seq_gaps = {b: (last - first + 1) - n for b, (first, last, n) in last_seq.items()}
-    info.second_writer = heard_second_writer or second_writer(
-        ((st.stamp_ns, st.seq, encode(st)) for st in states), round(period_s * NS_PER_S)
+    states, drone_truth, beacon_truth, last_seq = _read(
+        path, mission, drone, info, round(period_s * NS_PER_S)
     )
+    info.seq_gaps = {b: (last - first + 1) - n for b, (first, last, n) in last_seq.items()}
+    info.second_writer = heard_second_writer or info.second_writer
     span = mission_span(
         [st.stamp_ns for st in states],
         [st.mode for st in states],
@@ -113,10 +113,11 @@ def read_mission(
 
 
 def _read(
-    path: Path, mission: str, drone: str, info: RecordingFacts
+    path: Path, mission: str, drone: str, info: RecordingFacts, period_ns: int
 ) -> tuple[list[DroneState], list[Truth], dict[str, list[Truth]], dict[str, tuple[int, int, int]]]:
     """The drone's states and true poses, each beacon's truth, and per beacon (first seq,
-    last seq, count) of its RSSI; message and topic counts go into ``info``."""
+    last seq, count) of its RSSI; message and topic counts and whether the states can all
+    be the drone's (``period_ns`` its control period) go into ``info``."""
     state_topic = drone_state(mission, drone)
     drone_truth_topic = truth_drone(mission, drone)
     states: list[DroneState] = []
@@ -124,6 +125,8 @@ def _read(
     beacon_truth: dict[str, list[Truth]] = {}
     last_seq: dict[str, tuple[int, int, int]] = {}
     """beacon -> (first seq, last seq, count)"""
+    writers: list[tuple[int, int, bytes]] = []
+    """Per state: stamp, seq and payload (span.second_writer)."""
     try:
         with open(path, "rb") as stream:
             reader = make_reader(stream)
@@ -134,7 +137,8 @@ def _read(
                 chunks = chunks_after_prefix(mission, topic) or []
                 try:
                     if topic == state_topic:
-                        states.append(decode(DroneState, message.data))
+                        states.append(state := decode(DroneState, message.data))
+                        writers.append((state.stamp_ns, state.seq, message.data))
                     elif topic == drone_truth_topic:
                         drone_truth.append(decode(Truth, message.data))
                     elif len(chunks) == 3 and chunks[:2] == ["truth", "beacon"]:
@@ -147,6 +151,7 @@ def _read(
                     continue  # the recorder writes only valid payloads; a foreign file may not
     except (OSError, McapError) as exc:
         raise RecordingError(path, f"cannot be read back: {exc}") from None
+    info.second_writer = second_writer(writers, period_ns)
     return states, drone_truth, beacon_truth, last_seq
 
 

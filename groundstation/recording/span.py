@@ -141,7 +141,7 @@ def second_writer(states: Iterable[tuple[int, int, bytes]], period_ns: int) -> s
     check = OneWriter(period_ns)
     # In stamp order: a drone process started anew is told by its seq 0 before its later
     # states, whatever order they were recorded in (after a cut, a cache's come late).
-    for stamp_ns, seq, payload in sorted(set(states)):
+    for stamp_ns, seq, payload in sorted(states):
         if check.add(stamp_ns, seq, payload) is not None:
             break
     return check.problem
