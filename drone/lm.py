@@ -7,6 +7,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from drone.kernels import damped_solve
+
 RIDGE = 1e-9
 """Added to normal matrices: negligible information, and never a singular matrix."""
 
@@ -24,11 +26,8 @@ def levenberg_marquardt(
     step taken only where it lowers a finite cost (its damping λ then shrinks 3×, else
     grows 4×); (θ, λ, cost, χ², normal matrix) at the end."""
     cost, chi, a, b = evaluate(theta)
-    eye = np.eye(theta.shape[1])
     for _ in range(steps):
-        damped = a + lam[:, None, None] * (a * eye) + RIDGE * eye
-        step = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
-        trial = theta + step
+        trial = theta + damped_solve(a, b, lam, RIDGE)
         # One evaluation at the trial gives its cost and, if it is taken, the normal
         # equations of the next step.
         t_cost, t_chi, t_a, t_b = evaluate(trial)

@@ -51,19 +51,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.history import SlotHistories, thin, window
+from drone.kernels import log10_floored, walk_distances, walk_sums
 from drone.lm import RIDGE, levenberg_marquardt
-from shared.radio import RadioModel
+from shared.radio import MIN_DISTANCE_M, RadioModel
 
 _LN10 = math.log(10.0)
 # Where the entries of the normal matrix and gradient side of θ = (x, y, vₓ, v_y) lie in
-# the (product, moment) sums of _pass: products jₓ², jₓj_y, j_y², jₓe, j_y e; moments
-# 1, τ, τ². Entry (i, j) pairs the position parts i mod 2, j mod 2 at the moment of
-# τ^(i//2 + j//2).
+# the (product, moment) sums of drone.kernels.walk_sums: products jₓ², jₓj_y, j_y² (rows
+# 0-2) and jₓe, j_y e (rows 6-7); moments 1, τ, τ². Entry (i, j) pairs the position parts
+# i mod 2, j mod 2 at the moment of τ^(i//2 + j//2).
 _POSITION = np.array([0, 1, 0, 1])
 _NORMAL_PRODUCT = np.array([[0, 1], [1, 2]])[_POSITION[:, None], _POSITION[None, :]]
 _NORMAL_MOMENT = (np.arange(4) // 2)[:, None] + (np.arange(4) // 2)[None, :]
-_SIDE_PRODUCT = 3 + _POSITION
+_SIDE_PRODUCT = 6 + _POSITION
 _SIDE_MOMENT = np.arange(4) // 2
+_MODEL_FLOOR = MIN_DISTANCE_M * MIN_DISTANCE_M
+"""The radio model floors squared distances here (:meth:`RadioModel.mean_rssi`)."""
 
 
 @dataclass(frozen=True)
@@ -224,24 +227,21 @@ class MotionFit(SlotHistories):
         return t, x, y, z, p, w
 
     def _pass(
-        self, theta: np.ndarray, data: Data, tau: np.ndarray, moments: np.ndarray
+        self, theta: np.ndarray, data: Data, tau: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Cost (with the prior), χ² of the data, normal matrix and gradient side;
-        ``tau`` the readings' times from t_ref, ``moments`` (k, H, 3) their 1, τ, τ²."""
+        ``tau`` the readings' times from t_ref. The normal matrix comes from the sums of
+        the position Jacobian's products at the moments 1, τ, τ² (its velocity part is
+        the position part times τ): :func:`drone.kernels.walk_sums`."""
         _, x, y, z, p, w = data
-        dx, dy, rho, e = self._residuals(theta, x, y, z, p, tau)
-        we = w * e
-        chi2 = np.einsum("ij,ij->i", we, e) / self._r
+        rho = walk_distances(theta, x, y, z, tau, np.empty(x.shape))
+        chi2, sums = walk_sums(
+            theta, x, y, tau, p, w, rho, log10_floored(rho, _MODEL_FLOOR),
+            self.model.tx_power_dbm, self.model.path_loss_exponent, self._gain,
+            np.full(len(x), 1.0 / self._r),
+        )  # fmt: skip
         dv = theta[:, 2:4] - self._v_mean
         cost = chi2 + np.einsum("ki,ij,kj->k", dv, self._v_info, dv)
-        # The normal matrix from three weighted products of the position Jacobian
-        # (jₓ, j_y) and the moments 1, τ, τ² (its velocity part is the position part
-        # times τ): one batched matmul instead of a (k, H, 4, 4) einsum.
-        g = self._gain / rho
-        jx, jy = g * dx, g * dy
-        wr = w / self._r
-        prods = np.stack([wr * jx * jx, wr * jx * jy, wr * jy * jy, wr * jx * e, wr * jy * e], 1)
-        sums = prods @ moments  # (k, 5, 3)
         a = sums[:, _NORMAL_PRODUCT, _NORMAL_MOMENT]
         a[:, 2:4, 2:4] += self._v_info
         b = sums[:, _SIDE_PRODUCT, _SIDE_MOMENT]
@@ -265,8 +265,7 @@ class MotionFit(SlotHistories):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``steps`` Levenberg–Marquardt steps from ``theta``; (θ, λ, cost, χ², normal)."""
         tau = data[0] - self._t_ref
-        moments = np.stack([np.ones_like(tau), tau, tau * tau], axis=2)
-        return levenberg_marquardt(lambda t: self._pass(t, data, tau, moments), theta, lam, steps)
+        return levenberg_marquardt(lambda t: self._pass(t, data, tau), theta, lam, steps)
 
     def _store(
         self, slots: np.ndarray, theta: np.ndarray, lam: np.ndarray, cost: np.ndarray,

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from shared.radio import RadioModel
+from drone.kernels import damped_solve, log10_floored, walk_distances, walk_sums
+from shared.radio import MIN_DISTANCE_M, RadioModel
 
 if TYPE_CHECKING:
     from drone.motion_state import MotionStateConfig
@@ -30,6 +31,14 @@ _HELD_FREE = np.array([0, 1, 4])
 """The parameters a fit with v held leaves free: (x, y, b)."""
 # Its normal matrix in the sums Σ jₓ², jₓj_y, j_y², jₓ, j_y, 1.
 _HELD_NORMAL = np.array([[0, 1, 3], [1, 2, 4], [3, 4, 5]])
+# The walk's 14 sums above as (product row, moment) of drone.kernels.walk_sums, and the
+# gradient side's Σ jₓe, j_y e at 1, τ and Σ e.
+_WALK_ROW = np.array([0, 1, 2, 0, 1, 2, 0, 1, 2, 3, 4, 3, 4, 5])
+_WALK_MOMENT = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2, 0, 0, 1, 1, 0])
+_SIDE_ROW = np.array([6, 7, 6, 7, 8])
+_SIDE_MOMENT = np.array([0, 0, 1, 1, 0])
+_MODEL_FLOOR = MIN_DISTANCE_M * MIN_DISTANCE_M
+"""The radio model floors squared distances here (:meth:`RadioModel.mean_rssi`)."""
 
 
 @dataclass(frozen=True)
@@ -216,14 +225,19 @@ class WindowTester:
         ratio = (between / np.maximum(used.sum(axis=1), 1)) / np.maximum(within / n, 1e-300)
         return np.clip(np.nan_to_num(ratio, nan=1.0), 1.0, cfg.inflation_max)
 
-    def _residuals(
-        self, dx: np.ndarray, dy: np.ndarray, z2: np.ndarray, p: np.ndarray, offset: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """(ρ², e) of readings ``p`` taken (dx, dy) on the ground from the target and z
-        above it (z2 = z²), p_t offset (k, 1): the squared distance and the residual
-        (dB)."""
-        rho = np.maximum(dx * dx + dy * dy + z2, 1e-6)
-        return rho, p - self.model.mean_rssi(rho) - offset
+    def _sums(
+        self, theta: np.ndarray, data: tuple[np.ndarray, ...], inv_s2: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The readings' χ² at ``theta`` (weights w · ``inv_s2``), their weighted sums
+        (:func:`drone.kernels.walk_sums`) and ρ² (the squared distances)."""
+        tau, x, y, z, p, w = data
+        rho = walk_distances(theta, x, y, z, tau, np.empty(x.shape))
+        m = self.model
+        chi, sums = walk_sums(
+            theta, x, y, tau, p, w, rho, log10_floored(rho, _MODEL_FLOOR), m.tx_power_dbm,
+            m.path_loss_exponent, self._gain, inv_s2,
+        )  # fmt: skip
+        return chi, sums, rho
 
     def _fit(
         self,
@@ -236,42 +250,26 @@ class WindowTester:
         normal matrix, s², residuals) after them. The cost is the χ² of the data at s²,
         the residual mean square (at least ``floor``, per beacon), plus the prior's
         quadratic term."""
-        tau, x, y, z, p, w = data
+        w = data[5]
         prior = self._prior
         n = w.sum(axis=1)
-        tau2, z2 = tau * tau, z * z
         theta = start.copy()
+        ones = np.ones(len(w))
         for step_no in range(self.config.steps + 1):
-            dx = x - (theta[:, 0:1] + theta[:, 2:3] * tau)
-            dy = y - (theta[:, 1:2] + theta[:, 3:4] * tau)
-            rho, e = self._residuals(dx, dy, z2, p, theta[:, 4:5])
-            rss = _dot(w * e, e)
+            # The sums at unit weight, then at 1 / s², s² from their own χ².
+            rss, raw, rho = self._sums(theta, data, ones)
             s2 = np.maximum(floor, rss / np.maximum(n - 5.0, 1.0))
             off = theta - centre
             cost = rss / s2 + np.einsum("ki,ij,kj->k", off, prior, off)
+            sums = raw / s2[:, None, None]
             # J = (g dx, g dy, g dx τ, g dy τ, 1): its normal matrix from the weighted
             # products of the position parts at the moments 1, τ, τ² (_WALK_NORMAL).
-            ws = w / s2[:, None]
-            g = self._gain / rho
-            jx, jy = g * dx, g * dy
-            wx, wy = ws * jx, ws * jy
-            squares = (wx * jx, wx * jy, wy * jy)
-            sums = np.stack(
-                [q.sum(axis=1) for q in squares]
-                + [_dot(q, tau) for q in squares]
-                + [_dot(q, tau2) for q in squares]
-                + [wx.sum(axis=1), wy.sum(axis=1), _dot(wx, tau), _dot(wy, tau), ws.sum(axis=1)],
-                axis=1,
-            )
-            a = sums[:, _WALK_NORMAL] + prior
+            a = sums[:, _WALK_ROW, _WALK_MOMENT][:, _WALK_NORMAL] + prior
             if step_no == self.config.steps:
                 break
-            wxe, wye = wx * e, wy * e
-            side = np.stack(
-                [wxe.sum(axis=1), wye.sum(axis=1), _dot(wxe, tau), _dot(wye, tau), _dot(ws, e)],
-                axis=1,
-            )
+            side = sums[:, _SIDE_ROW, _SIDE_MOMENT]
             theta = _step(theta, a, side - off @ prior)
+        e = data[4] - self.model.mean_rssi(rho) - theta[:, 4:5]
         return theta, cost, a, s2, e
 
     def _held_costs(
@@ -284,47 +282,27 @@ class WindowTester:
         """A fit with v held at ``centre``'s and (p, b) free, from ``start``, at the noise
         level ``s2``: the least cost (χ² plus the prior's term) that its Gauss–Newton
         steps reached (a step may overshoot)."""
-        tau, x, y, z, p, w = data
-        ws = w / s2[:, None]
         free = self._prior[np.ix_(_HELD_FREE, _HELD_FREE)]
         theta = start.copy()
         theta[:, 2:4] = centre[:, 2:4]
-        # The readings' places less the held walk: the target is still in these.
-        still_x, still_y = x - theta[:, 2:3] * tau, y - theta[:, 3:4] * tau
-        z2 = z * z
+        inv_s2 = 1.0 / s2
         best = np.full(len(theta), np.inf)
         for step_no in range(self.config.steps + 1):
-            dx, dy = still_x - theta[:, 0:1], still_y - theta[:, 1:2]
-            rho, e = self._residuals(dx, dy, z2, p, theta[:, 4:5])
-            wse = ws * e
+            chi, sums, _ = self._sums(theta, data, inv_s2)
             off = (theta - centre)[:, _HELD_FREE]
-            cost = _dot(wse, e) + np.einsum("ki,ij,kj->k", off, free, off)
+            cost = chi + np.einsum("ki,ij,kj->k", off, free, off)
             best = np.where(np.isfinite(cost), np.minimum(best, cost), best)
             if step_no == self.config.steps:
                 break
-            g = self._gain / rho
-            jx, jy = g * dx, g * dy
-            wx, wy = ws * jx, ws * jy
-            sums = np.stack(
-                [_dot(wx, jx), _dot(wx, jy), _dot(wy, jy), wx.sum(axis=1), wy.sum(axis=1),
-                 ws.sum(axis=1)],
-                axis=1,
-            )  # fmt: skip
-            side = np.stack([_dot(wx, e), _dot(wy, e), wse.sum(axis=1)], axis=1)
-            theta[:, _HELD_FREE] = _step(
-                theta[:, _HELD_FREE], sums[:, _HELD_NORMAL] + free, side - off @ free
-            )
+            # (x, y, b) free: the products jₓ², jₓj_y, j_y², jₓ, j_y, 1 and jₓe, j_y e, e.
+            normal = sums[:, 0:6, 0][:, _HELD_NORMAL] + free
+            theta[:, _HELD_FREE] = _step(theta[:, _HELD_FREE], normal, sums[:, 6:9, 0] - off @ free)
         return best
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(k,) the row-wise dot products of two (k, n) arrays."""
-    return np.einsum("ij,ij->i", a, b)
 
 
 def _step(theta: np.ndarray, a: np.ndarray, side: np.ndarray) -> np.ndarray:
     """θ after one Gauss–Newton step on the normal equations (a, side); rows whose
     step is not finite stay."""
-    step = np.linalg.solve(a + 1e-9 * np.eye(a.shape[1]), side[:, :, None])[:, :, 0]
+    step = damped_solve(a, side, np.zeros(len(a)), 1e-9)
     ok = np.asarray(np.isfinite(step).all(axis=1))
     return np.where(ok[:, None], theta + step, theta)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from drone.kernels import static_distances, static_sums
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
@@ -94,28 +95,10 @@ def reading_wls(
 ) -> Sums:  # fmt: skip
     """Weighted least squares on independent readings of variance ``var``/w at ``theta``:
     what the segment GLS plus the within-segment part come to when the covariance of the
-    segment means is diagonal (σ²/n), without the segment sums; the normal matrix summed
-    from the Jacobian's columns a pair at a time (no (k, H, 4) array)."""
-    e, cols = _columns(model, theta, x, y, z, p)
-    weight = w / var
-    weighted = [weight * c for c in cols]
-    a = np.empty((len(theta), 4, 4))
-    for i, j in ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2)):
-        a[:, _COLUMN[i], _COLUMN[j]] = a[:, _COLUMN[j], _COLUMN[i]] = _dot(weighted[i], cols[j])
-    for i in range(3):
-        a[:, _COLUMN[i], 2] = a[:, 2, _COLUMN[i]] = weighted[i].sum(axis=1)
-    a[:, 2, 2] = weight.sum(axis=1)
-    we = weight * e
-    b = np.stack(
-        [_dot(weighted[0], e), _dot(weighted[1], e), we.sum(axis=1), _dot(weighted[2], e)], 1
-    )
-    return _dot(we, e), a, b
-
-
-_COLUMN = (0, 1, 3)
-"""Where the columns of :func:`reading_wls` lie in θ = (sₓ, s_y, b, e)."""
-
-
-def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(k,) the row-wise dot products of two (k, H) arrays."""
-    return np.einsum("ij,ij->i", a, b)
+    segment means is diagonal (σ²/n), without the segment sums (one compiled pass over
+    the readings, :func:`drone.kernels.static_sums`)."""
+    rho = static_distances(theta, x, y, z, np.empty(x.shape))
+    return static_sums(
+        theta, x, y, p, w, rho, np.log10(rho), 1.0 / var, model.tx_power_dbm,
+        model.path_loss_exponent,
+    )  # fmt: skip
