@@ -63,16 +63,18 @@ def window(
     data: np.ndarray, n: np.ndarray, slots: np.ndarray, weight: int, stride: int = 1
 ) -> np.ndarray:
     """The (rows, k, H) histories of ``slots``, weights zero past each one's count; with
-    ``stride``, every stride-th reading (the latest kept), weighted stride times."""
+    ``stride``, every stride-th reading (the latest kept), weighted stride times. In C
+    order (numpy's gathers are not): the compiled sums of :mod:`drone.kernels` read each
+    beacon's readings in a run, 4–8× faster than strided."""
     counts = n[slots]
     h = int(counts.max()) if len(slots) else 0
     if stride <= 1:
-        out = data[:, slots, :h]  # indexed by an array of slots: numpy returns a copy
+        out = np.ascontiguousarray(data[:, slots, :h])
         out[weight] = np.where(np.arange(h)[None, :] < counts[:, None], out[weight], 0.0)
         return out
     cols = (counts[:, None] - 1) - stride * np.arange((h + stride - 1) // stride)[None, :]
     ok = cols >= 0
-    out = data[:, slots[:, None], np.maximum(cols, 0)]
+    out = np.ascontiguousarray(data[:, slots[:, None], np.maximum(cols, 0)])
     out[weight] = np.where(ok, out[weight] * stride, 0.0)
     return out
 

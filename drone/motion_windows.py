@@ -73,7 +73,8 @@ def window_data(
     last = int(n.max())
     cols = (head[:, None] - 1 - np.arange(last)[None, :]) % k
     rows = np.arange(len(head))[:, None]
-    gathered = data[:, rows, cols]
+    # C order: the compiled sums (drone.kernels) read each beacon's readings in a run.
+    gathered = np.ascontiguousarray(data[:, rows, cols])
     inside = gathered[0] >= t_s - window_s - 1e-9  # False where the ring is empty (NaN)
     t, x, y, z, p = np.where(inside, gathered, 0.0)
     return (np.where(inside, t - t_s, 0.0), x, y, z, p, inside.astype(np.float64)), t

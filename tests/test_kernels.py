@@ -109,7 +109,8 @@ def test_the_damped_solve_is_numpys_and_a_singular_system_is_no_error() -> None:
 
 
 def test_a_strided_window_is_summed_as_its_copy() -> None:
-    """Callers pass views of histories (every other reading, a transposed gather)."""
+    """Callers may pass views of histories (every other reading, a transposed gather):
+    the same sums to rounding (the contiguous version's reductions run in SIMD lanes)."""
     x, y, z, tau, p, w = _readings(4, 40, 5)
     theta = np.zeros((4, 5))
     views = [a[:, ::2] for a in (x, y, z, tau, p, w)]
@@ -119,5 +120,5 @@ def test_a_strided_window_is_summed_as_its_copy() -> None:
         rho = walk_distances(theta, xs, ys, zs, ts, np.empty(xs.shape))
         out.append(walk_sums(theta, xs, ys, ts, ps, ws, rho, log10_floored(rho, 1e-4),
                              -40.0, 2.0, 8.0, np.ones(4)))  # fmt: skip
-    np.testing.assert_array_equal(out[0][0], out[1][0])
-    np.testing.assert_array_equal(out[0][1], out[1][1])
+    np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12)
+    np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12, atol=1e-12)
