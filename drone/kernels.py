@@ -269,3 +269,38 @@ def damped_solve(a: _Array, b: _Array, lam: _Array, ridge: float) -> _Array:  # 
                 s -= m[i, j] * out[r, j]
             out[r, i] = s / m[i, i]
     return out
+
+
+@_compiled("float64[:, :, ::1](float64[:, :, ::1], float64)")
+def ridge_inverse(a: _Array, ridge: float) -> _Array:  # pragma: no cover
+    """(A + ridge·I)⁻¹ for each row's small matrix: Gauss–Jordan elimination with partial
+    pivoting (a singular matrix gives inf/NaN, never an error)."""
+    k, n, _ = a.shape
+    out = np.empty((k, n, n))
+    m = np.empty((n, 2 * n))
+    for r in range(k):
+        for i in range(n):
+            for j in range(n):
+                m[i, j] = a[r, i, j]
+                m[i, n + j] = 1.0 if i == j else 0.0
+            m[i, i] += ridge
+        for c in range(n):
+            pivot = c
+            for i in range(c + 1, n):
+                if abs(m[i, c]) > abs(m[pivot, c]):
+                    pivot = i
+            if pivot != c:
+                for j in range(2 * n):
+                    m[c, j], m[pivot, j] = m[pivot, j], m[c, j]
+            scale = 1.0 / m[c, c]
+            for j in range(2 * n):
+                m[c, j] *= scale
+            for i in range(n):
+                if i != c:
+                    f = m[i, c]
+                    for j in range(2 * n):
+                        m[i, j] -= f * m[c, j]
+        for i in range(n):
+            for j in range(n):
+                out[r, i, j] = m[i, n + j]
+    return out

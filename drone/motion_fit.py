@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.history import SlotHistories, thin, window
-from drone.kernels import log10_floored, walk_distances, walk_sums
+from drone.kernels import log10_floored, ridge_inverse, walk_distances, walk_sums
 from drone.lm import RIDGE, levenberg_marquardt
 from shared.radio import MIN_DISTANCE_M, RadioModel
 
@@ -282,7 +282,7 @@ class MotionFit(SlotHistories):
         # The ridge keeps a direction the data do not see (a target on the line of a
         # straight leg) invertible: its variance comes out huge, so the fit is not
         # trusted - never a singular-matrix error.
-        self._cov[slots] = np.linalg.inv(a + RIDGE * np.eye(4)) * scale[:, None, None]
+        self._cov[slots] = ridge_inverse(a, RIDGE) * scale[:, None, None]
 
     def _misfit_chi2(self, theta: np.ndarray, data: Data) -> np.ndarray:
         """(k,) χ² of the readings at ``theta`` against the radio's noise plus what the

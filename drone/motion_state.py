@@ -48,7 +48,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drone.motion_windows import WindowTest, WindowTester
+from drone.motion_windows import Rings, WindowTest, WindowTester
 from shared.radio import RadioModel
 
 WEAK_CHI2 = 4.0
@@ -181,9 +181,10 @@ class MotionDetector:
         """(k,) each slot's state: its target walks."""
         return self._beacon[slots].copy()
 
-    def _ring(self, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """The rings of ``slots``: their readings, heads and length."""
-        return self._data[:, slots], self._head[slots], self._k
+    def _ring(self, slots: np.ndarray) -> Rings:
+        """The rings of ``slots``: every ring's readings, the slots, their heads and the
+        rings' length."""
+        return self._data, slots, self._head[slots], self._k
 
     def recent(self, slots: np.ndarray, since_s: float) -> list[np.ndarray]:
         """Per slot, its kept readings from ``since_s`` on, (n, 5) in time order."""

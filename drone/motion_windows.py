@@ -14,7 +14,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from drone.kernels import damped_solve, log10_floored, walk_distances, walk_sums
+from drone.kernels import (
+    damped_solve,
+    log10_floored,
+    ridge_inverse,
+    walk_distances,
+    walk_sums,
+)
 from shared.radio import MIN_DISTANCE_M, RadioModel
 
 if TYPE_CHECKING:
@@ -58,23 +64,28 @@ class WindowTest:
     """(k,) the beacon had enough readings in the window and its fits are finite."""
 
 
+Rings = tuple[np.ndarray, np.ndarray, np.ndarray, int]
+"""Every slot's ring of readings (5, slots, K) in C order, the slots wanted (k,), their
+heads (k,) and K (:meth:`MotionDetector._ring`)."""
+
+
 def window_data(
-    ring: tuple[np.ndarray, np.ndarray, int], t_s: float, window_s: float, min_readings: int
+    ring: Rings, t_s: float, window_s: float, min_readings: int
 ) -> tuple[tuple[np.ndarray, ...], np.ndarray] | None:
-    """The readings of the last ``window_s`` of each ring ((5, k, K) readings, (k,) heads,
-    K): (τ, x, y, z, rssi, weight) as (k, n) arrays and the readings' times (None: no
-    ring has ``min_readings`` there)."""
-    data, head, k = ring
-    inside = data[0] >= t_s - window_s - 1e-9
+    """The readings of the last ``window_s`` of each wanted ring: (τ, x, y, z, rssi,
+    weight) as (k, n) arrays in C order and the readings' times (None: no ring has
+    ``min_readings`` there)."""
+    data, slots, head, k = ring
+    inside = data[0, slots] >= t_s - window_s - 1e-9
     n = inside.sum(axis=1)
     if not (n >= min_readings).any():
         return None
-    # The newest columns of each ring, as many as the fullest window holds.
+    # The newest columns of each ring, as many as the fullest window holds, gathered
+    # by flat index: in C order (the compiled sums of drone.kernels read each beacon's
+    # readings in a run), 3x faster than a strided gather and its copy.
     last = int(n.max())
     cols = (head[:, None] - 1 - np.arange(last)[None, :]) % k
-    rows = np.arange(len(head))[:, None]
-    # C order: the compiled sums (drone.kernels) read each beacon's readings in a run.
-    gathered = np.ascontiguousarray(data[:, rows, cols])
+    gathered = np.take(data.reshape(len(data), -1), slots[:, None] * k + cols, axis=1)
     inside = gathered[0] >= t_s - window_s - 1e-9  # False where the ring is empty (NaN)
     t, x, y, z, p = np.where(inside, gathered, 0.0)
     return (np.where(inside, t - t_s, 0.0), x, y, z, p, inside.astype(np.float64)), t
@@ -95,7 +106,7 @@ class WindowTester:
         self,
         t_s: float,
         window_s: float,
-        ring: tuple[np.ndarray, np.ndarray, int],
+        ring: Rings,
         slots: np.ndarray,
         start: np.ndarray,
         held: np.ndarray,
@@ -179,8 +190,8 @@ class WindowTester:
         """The walk's velocity and information, and the likelihood ratios, from the
         three fits' costs."""
         cfg = self.config
-        cov = np.linalg.inv(a + 1e-9 * np.eye(5))[:, 2:4, 2:4] * inflation[:, None, None]
-        info = np.linalg.inv(cov + 1e-12 * np.eye(2))
+        cov = ridge_inverse(a, 1e-9)[:, 2:4, 2:4] * inflation[:, None, None]
+        info = ridge_inverse(cov, 1e-12)
         v = theta[:, 2:4]
         # The likelihood ratios, less the priors' share of the costs, per effective
         # reading (the inflation).

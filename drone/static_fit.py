@@ -54,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.history import SlotHistories, thin, window
+from drone.kernels import ridge_inverse
 from drone.lm import RIDGE, levenberg_marquardt
 from drone.segments import PathSegments
 from drone.static_fit_config import StaticFitConfig
@@ -271,7 +272,7 @@ class StaticFit(SlotHistories):
         else:
             dof = np.maximum(self._n[slots] - 2.0, 1.0)
         scale = np.maximum(chi / dof, 1.0)
-        self._cov[slots] = np.linalg.inv(a + RIDGE * np.eye(4)) * scale[:, None, None]
+        self._cov[slots] = ridge_inverse(a, RIDGE) * scale[:, None, None]
 
     def _refine(self, slots: np.ndarray, steps: int) -> None:
         # Each beacon's fit is its own: a chunk at a time gives the same fits (to rounding).
@@ -327,7 +328,7 @@ class StaticFit(SlotHistories):
         theta3 = theta.reshape(k, ring + 1, 4)
         win0 = theta3[rows, best]
         with np.errstate(all="ignore"):
-            info = np.linalg.inv(self._cov[slots, 0:2, 0:2] + RIDGE * np.eye(2))
+            info = ridge_inverse(self._cov[slots, 0:2, 0:2], RIDGE)
         distinct = _distinct(theta3[:, :, 0:2] - win0[:, None, 0:2], info[:, None])
         rival_cost = np.where(distinct, cost, np.inf)
         rival = np.argmin(rival_cost, axis=1)

@@ -12,6 +12,7 @@ from drone.kernels import (
     WALK_PRODUCTS,
     damped_solve,
     log10_floored,
+    ridge_inverse,
     walk_distances,
     walk_sums,
 )
@@ -93,7 +94,7 @@ def test_without_an_offset_column_the_walk_has_none() -> None:
     assert not np.allclose(four[0], shifted[0])
 
 
-def test_the_damped_solve_is_numpys_and_a_singular_system_is_no_error() -> None:
+def test_the_damped_solve_and_inverse_are_numpys_and_a_singular_system_is_no_error() -> None:
     rng = np.random.default_rng(4)
     for n in (3, 4, 5):
         m = rng.normal(size=(9, n, n))
@@ -103,9 +104,15 @@ def test_the_damped_solve_is_numpys_and_a_singular_system_is_no_error() -> None:
         damped = a + lam[:, None, None] * (a * np.eye(n)) + 1e-9 * np.eye(n)
         want = np.linalg.solve(damped, b[:, :, None])[:, :, 0]
         np.testing.assert_allclose(damped_solve(a, b, lam, 1e-9), want, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(
+            ridge_inverse(a, 1e-9), np.linalg.inv(a + 1e-9 * np.eye(n)), rtol=1e-9, atol=1e-12
+        )
+        # a strided view (a covariance's position block) is inverted as its copy
+        block = ridge_inverse(a[:, 0:2, 0:2], 0.0)
+        np.testing.assert_allclose(block, np.linalg.inv(a[:, 0:2, 0:2]), rtol=1e-9, atol=1e-12)
     singular = np.zeros((1, 4, 4))
-    out = damped_solve(singular, np.ones((1, 4)), np.zeros(1), 0.0)
-    assert not np.isfinite(out).all()
+    assert not np.isfinite(damped_solve(singular, np.ones((1, 4)), np.zeros(1), 0.0)).all()
+    assert not np.isfinite(ridge_inverse(singular, 0.0)).all()
 
 
 def test_a_strided_window_is_summed_as_its_copy() -> None:
