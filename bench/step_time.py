@@ -10,7 +10,8 @@ over the steps while navigating, the mean of ``step`` alone and of one ``observe
 Each case runs ``REPEATS`` times and the fastest run is reported (the machine is shared;
 the fastest run is the one least disturbed by other processes).
 
-Targets: ≤ 100 µs mean at m = 60 and ≤ 2 ms at m = 1000, one core.
+Targets: ≤ 1 ms mean at m = 60 and ≤ 5 ms at m = 1000, one core; a moving group at
+m = 60 ≤ 2 ms mean and ≤ 10 ms at the 99th percentile.
 
 The process's heap is set as the drone process sets its own (:func:`drone.heap.bound_heap`),
 so the figures are the drone's; the setting stays for the rest of the process.
