@@ -11,12 +11,9 @@ TIME_SCALE ?= 10
 
 .PHONY: run run-sitl test lint unit bench simulate clean
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml drone/kernels.c
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet -e '.[dev]'
-	# The drone's compiled kernels, compiled once here (cached beside them) rather than
-	# by the first mission's drone process.
-	$(PY) -c "import drone.kernels"
 	touch $(STAMP)
 
 # Foxglove's TypeScript MCAP reader, for the cross-reader test (skipped without npm).

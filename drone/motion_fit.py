@@ -234,7 +234,7 @@ class MotionFit(SlotHistories):
         the position Jacobian's products at the moments 1, τ, τ² (its velocity part is
         the position part times τ): :func:`drone.kernels.walk_sums`."""
         _, x, y, z, p, w = data
-        rho = walk_distances(theta, x, y, z, tau, np.empty(x.shape))
+        rho = walk_distances(theta, x, y, z, tau)
         chi2, sums = walk_sums(
             theta, x, y, tau, p, w, rho, log10_floored(rho, _MODEL_FLOOR),
             self.model.tx_power_dbm, self.model.path_loss_exponent, self._gain,

@@ -243,7 +243,7 @@ class WindowTester:
         """The readings' χ² at ``theta`` (weights w · ``inv_s2``), their weighted sums
         (:func:`drone.kernels.walk_sums`) and ρ² (the squared distances)."""
         tau, x, y, z, p, w = data
-        rho = walk_distances(theta, x, y, z, tau, np.empty(x.shape))
+        rho = walk_distances(theta, x, y, z, tau)
         m = self.model
         chi, sums = walk_sums(
             theta, x, y, tau, p, w, rho, log10_floored(rho, _MODEL_FLOOR), m.tx_power_dbm,

@@ -310,14 +310,13 @@ class StaticFit(SlotHistories):
         fitted = self._fitted[slots]
         full = self._window(slots)
         cinv = self._weights(slots, full)
-        many = np.repeat(slots, ring + 1)
         # The starts run on a thinned history (every stride-th reading, weighted
         # stride times: the segment sums keep their scale); the winner on the whole.
         stride = max(1, int(self._n[slots].max()) // cfg.scan_points)
         theta, lam, cost, _, _ = self._run(
             starts.reshape(-1, 4),
             np.full(k * (ring + 1), 1e-2),
-            self._window(many, stride),
+            tuple(np.repeat(d, ring + 1, axis=0) for d in self._window(slots, stride)),
             np.repeat(cinv, ring + 1, axis=0),
             cfg.scan_steps,
         )

@@ -97,7 +97,7 @@ def reading_wls(
     what the segment GLS plus the within-segment part come to when the covariance of the
     segment means is diagonal (σ²/n), without the segment sums (one compiled pass over
     the readings, :func:`drone.kernels.static_sums`)."""
-    rho = static_distances(theta, x, y, z, np.empty(x.shape))
+    rho = static_distances(theta, x, y, z)
     return static_sums(
         theta, x, y, p, w, rho, np.log10(rho), 1.0 / var, model.tx_power_dbm,
         model.path_loss_exponent,

@@ -1,4 +1,4 @@
-"""The compiled sums of the fits (drone/kernels.py) against plain numpy: the walk's
+"""The fits' sums in C (drone/kernels.py, drone/kernels.c) against plain numpy: the walk's
 products at their moments, the damped solve, and the layouts callers pass."""
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def test_the_walks_sums_are_its_jacobians_weighted_products_at_each_moment() -> 
          rng.normal(0, 2, k)]
     )  # fmt: skip
     inv_var = rng.uniform(0.1, 2.0, k)
-    rho = walk_distances(theta, x, y, z, tau, np.empty((k, h)))
+    rho = walk_distances(theta, x, y, z, tau)
     chi, sums = walk_sums(
         theta, x, y, tau, p, w, rho, log10_floored(rho, MIN_DISTANCE_M**2),
         MODEL.tx_power_dbm, MODEL.path_loss_exponent,
@@ -84,7 +84,7 @@ def test_without_an_offset_column_the_walk_has_none() -> None:
     x, y, z, tau, p, w = _readings(3, 20, 3)
     theta = np.array([[1.0, 2.0, 0.1, 0.0], [0.0, 0.0, 0.0, 0.0], [-3.0, 4.0, 0.0, -0.2]])
     ones = np.ones(3)
-    rho = walk_distances(theta, x, y, z, tau, np.empty(x.shape))
+    rho = walk_distances(theta, x, y, z, tau)
     log_rho = log10_floored(rho, MIN_DISTANCE_M**2)
     args = (MODEL.tx_power_dbm, MODEL.path_loss_exponent, 1.0, ones)
     four = walk_sums(theta, x, y, tau, p, w, rho, log_rho, *args)
@@ -124,7 +124,7 @@ def test_a_strided_window_is_summed_as_its_copy() -> None:
     copies = [np.ascontiguousarray(a) for a in views]
     out = []
     for xs, ys, zs, ts, ps, ws in (views, copies):
-        rho = walk_distances(theta, xs, ys, zs, ts, np.empty(xs.shape))
+        rho = walk_distances(theta, xs, ys, zs, ts)
         out.append(walk_sums(theta, xs, ys, ts, ps, ws, rho, log10_floored(rho, 1e-4),
                              -40.0, 2.0, 8.0, np.ones(4)))  # fmt: skip
     np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12)
