@@ -454,6 +454,53 @@ fail:
     return NULL;
 }
 
+/* lm_take(theta (k, p), trial, cost (k,), t_cost, chi (k,), t_chi, a (k, p, p), t_a,
+ * b (k, p), t_b, lam (k,)), in place: where the trial's cost is finite and no higher,
+ * θ, cost, χ², a and b become the trial's and λ shrinks 3×; elsewhere λ grows 4×; λ is
+ * kept in [1e-7, 1e7]. */
+static PyObject *lm_take(PyObject *self, PyObject *const *a, Py_ssize_t nargs) {
+    Arg g[11];
+    memset(g, 0, sizeof g);
+    if (count(nargs, 11, "lm_take") < 0) return NULL;
+    const int dims[] = {2, 2, 1, 1, 1, 1, 3, 3, 2, 2, 1};
+    const int out[] = {1, 0, 1, 0, 1, 0, 1, 0, 1, 0, 1};
+    const char *names[] = {"theta", "trial", "cost", "t_cost", "chi", "t_chi",
+                           "a", "t_a", "b", "t_b", "lam"};
+    for (int i = 0; i < 11; i++) {
+        if (take(a[i], &g[i], dims[i], out[i], names[i]) < 0) goto fail;
+    }
+    Py_ssize_t k = SHAPE(g[0], 0), p = SHAPE(g[0], 1);
+    for (int i = 0; i < 11; i++) {
+        if (SHAPE(g[i], 0) != k) goto shape;
+    }
+    if (SHAPE(g[1], 1) != p || SHAPE(g[6], 1) != p || SHAPE(g[6], 2) != p ||
+        SHAPE(g[7], 1) != p || SHAPE(g[7], 2) != p || SHAPE(g[8], 1) != p ||
+        SHAPE(g[9], 1) != p)
+        goto shape;
+    double *theta = DATA(g[0]), *cost = DATA(g[2]), *chi = DATA(g[4]), *am = DATA(g[6]);
+    double *bm = DATA(g[8]), *lam = DATA(g[10]);
+    const double *trial = DATA(g[1]), *t_cost = DATA(g[3]), *t_chi = DATA(g[5]);
+    const double *t_a = DATA(g[7]), *t_b = DATA(g[9]);
+    for (Py_ssize_t r = 0; r < k; r++) {
+        const int better = isfinite(t_cost[r]) && t_cost[r] <= cost[r];
+        double next = better ? lam[r] / 3.0 : lam[r] * 4.0;
+        lam[r] = next < 1e-7 ? 1e-7 : (next > 1e7 ? 1e7 : next);
+        if (!better) continue;
+        memcpy(theta + r * p, trial + r * p, p * sizeof(double));
+        memcpy(am + r * p * p, t_a + r * p * p, p * p * sizeof(double));
+        memcpy(bm + r * p, t_b + r * p, p * sizeof(double));
+        cost[r] = t_cost[r];
+        chi[r] = t_chi[r];
+    }
+    release(g, 11);
+    Py_RETURN_NONE;
+shape:
+    PyErr_SetString(PyExc_ValueError, "lm_take: shapes differ");
+fail:
+    release(g, 11);
+    return NULL;
+}
+
 /* -- the module ------------------------------------------------------------------------ */
 
 static PyMethodDef methods[] = {
@@ -463,6 +510,7 @@ static PyMethodDef methods[] = {
     {"walk_sums", (PyCFunction)(void (*)(void))walk_sums, METH_FASTCALL, NULL},
     {"damped_solve", (PyCFunction)(void (*)(void))damped_solve, METH_FASTCALL, NULL},
     {"ridge_inverse", (PyCFunction)(void (*)(void))ridge_inverse, METH_FASTCALL, NULL},
+    {"lm_take", (PyCFunction)(void (*)(void))lm_take, METH_FASTCALL, NULL},
     {NULL, NULL, 0, NULL},
 };
 

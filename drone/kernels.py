@@ -106,6 +106,20 @@ def ridge_inverse(a: np.ndarray, ridge: float) -> np.ndarray:
     return out
 
 
+def lm_take(
+    theta: np.ndarray, trial: np.ndarray, cost: np.ndarray, t_cost: np.ndarray,
+    chi: np.ndarray, t_chi: np.ndarray, a: np.ndarray, t_a: np.ndarray, b: np.ndarray,
+    t_b: np.ndarray, lam: np.ndarray,
+) -> None:  # fmt: skip
+    """One Levenberg–Marquardt acceptance, in place (the first array of each pair, and
+    ``lam``: C-ordered float64, else TypeError): each row whose trial cost is finite and
+    no higher takes the trial's θ, cost, χ², normal matrix and gradient side, its λ
+    shrinking 3×; the others' λ grows 4×; λ stays in [10⁻⁷, 10⁷]."""
+    trials = (np.ascontiguousarray(x, np.float64) for x in (trial, t_cost, t_chi, t_a, t_b))
+    t_x, t_cost, t_chi, t_a, t_b = trials
+    _kernels.lm_take(theta, t_x, cost, t_cost, chi, t_chi, a, t_a, b, t_b, lam)
+
+
 def log10_floored(rho: np.ndarray, floor: float) -> np.ndarray:
     """log10 of ``rho`` floored at ``floor`` (numpy: SIMD)."""
     return np.log10(np.maximum(rho, floor))

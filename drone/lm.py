@@ -7,7 +7,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drone.kernels import damped_solve
+from drone.kernels import damped_solve, lm_take
 
 RIDGE = 1e-9
 """Added to normal matrices: negligible information, and never a singular matrix."""
@@ -25,17 +25,17 @@ def levenberg_marquardt(
     """``steps`` damped Gauss–Newton steps from ``theta`` (rows × parameters), each row's
     step taken only where it lowers a finite cost (its damping λ then shrinks 3×, else
     grows 4×); (θ, λ, cost, χ², normal matrix) at the end."""
-    cost, chi, a, b = evaluate(theta)
+    # Copies this function owns (it updates them in place, drone.kernels.lm_take).
+    theta, lam = _own(theta), _own(lam)
+    cost, chi, a, b = (_own(x) for x in evaluate(theta))
     for _ in range(steps):
         trial = theta + damped_solve(a, b, lam, RIDGE)
         # One evaluation at the trial gives its cost and, if it is taken, the normal
         # equations of the next step.
         t_cost, t_chi, t_a, t_b = evaluate(trial)
-        better = np.isfinite(t_cost) & (t_cost <= cost)
-        theta = np.where(better[:, None], trial, theta)
-        cost = np.where(better, t_cost, cost)
-        chi = np.where(better, t_chi, chi)
-        a = np.where(better[:, None, None], t_a, a)
-        b = np.where(better[:, None], t_b, b)
-        lam = np.clip(np.where(better, lam / 3.0, lam * 4.0), 1e-7, 1e7)
+        lm_take(theta, trial, cost, t_cost, chi, t_chi, a, t_a, b, t_b, lam)
     return theta, lam, cost, chi, a
+
+
+def _own(x: np.ndarray) -> np.ndarray:
+    return np.array(x, dtype=np.float64, order="C")

@@ -11,6 +11,7 @@ import pytest
 from drone.kernels import (
     WALK_PRODUCTS,
     damped_solve,
+    lm_take,
     log10_floored,
     ridge_inverse,
     walk_distances,
@@ -129,3 +130,25 @@ def test_a_strided_window_is_summed_as_its_copy() -> None:
                              -40.0, 2.0, 8.0, np.ones(4)))  # fmt: skip
     np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12)
     np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12, atol=1e-12)
+
+
+def test_an_lm_step_is_taken_where_it_lowers_a_finite_cost_and_lambda_follows() -> None:
+    rng = np.random.default_rng(6)
+    k, p = 6, 4
+    theta, trial = rng.normal(size=(2, k, p))
+    cost = np.array([1.0, 1.0, 1.0, 1.0, np.inf, 5.0])
+    t_cost = np.array([0.5, 1.0, 2.0, np.nan, 3.0, np.inf])
+    chi, t_chi = cost - 0.1, t_cost - 0.1
+    a, t_a = rng.normal(size=(2, k, p, p))
+    b, t_b = rng.normal(size=(2, k, p))
+    lam = np.array([1e-2, 1e-2, 1e-2, 1e-2, 3e-7, 5e6])
+    want = [x.copy() for x in (theta, cost, chi, a, b)]
+    took = np.array([True, True, False, False, True, False])  # lower or equal, finite
+    for x, t in zip(want, (trial, t_cost, t_chi, t_a, t_b), strict=True):
+        x[took] = t[took]
+    lam_want = np.clip(np.where(took, lam / 3.0, lam * 4.0), 1e-7, 1e7)
+    # the trials may come in any layout (a normal matrix gathered by fancy indexing)
+    lm_take(theta, trial, cost, t_cost, chi, t_chi, a, np.asfortranarray(t_a), b, t_b, lam)
+    for got, x in zip((theta, cost, chi, a, b), want, strict=True):
+        np.testing.assert_array_equal(got, x)
+    np.testing.assert_array_equal(lam, lam_want)
