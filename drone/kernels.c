@@ -84,51 +84,21 @@ static int count(Py_ssize_t nargs, Py_ssize_t want, const char *name) {
 
 /* -- distances ------------------------------------------------------------------ */
 
-WIDE static void static_distances_loop(
-    Py_ssize_t k, Py_ssize_t h, Py_ssize_t c, const double *th, const double *x,
-    const double *y, const double *z, double *out) {
-    for (Py_ssize_t r = 0; r < k; r++) {
-        const double sx = th[r * c], sy = th[r * c + 1];
-        const Py_ssize_t o = r * h;
-        for (Py_ssize_t i = 0; i < h; i++) {
-            const double dx = x[o + i] - sx, dy = y[o + i] - sy, zz = z[o + i];
-            const double rho = dx * dx + dy * dy + zz * zz;
-            out[o + i] = rho < RHO_FLOOR ? RHO_FLOOR : rho;
-        }
-    }
-}
-
-/* static_distances(theta (k, c), x, y, z, out): ρ² from (θ0, θ1), floored. */
-static PyObject *static_distances(PyObject *self, PyObject *const *a, Py_ssize_t n) {
-    Arg g[5];
-    memset(g, 0, sizeof g);
-    if (count(n, 5, "static_distances") < 0) return NULL;
-    const char *names[] = {"theta", "x", "y", "z", "out"};
-    for (int i = 0; i < 5; i++) {
-        if (take(a[i], &g[i], 2, i == 4, names[i]) < 0) goto fail;
-    }
-    Py_ssize_t k = SHAPE(g[1], 0), h = SHAPE(g[1], 1), c = SHAPE(g[0], 1);
-    if (SHAPE(g[0], 0) != k || c < 2 || same_shape(g, 1, 5, k, h) < 0) goto shape;
-    const double *th = DATA(g[0]), *x = DATA(g[1]), *y = DATA(g[2]), *z = DATA(g[3]);
-    double *out = DATA(g[4]);
-    Py_BEGIN_ALLOW_THREADS
-    static_distances_loop(k, h, c, th, x, y, z, out);
-    Py_END_ALLOW_THREADS
-    release(g, 5);
-    Py_RETURN_NONE;
-shape:
-    if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "static_distances: shapes differ");
-fail:
-    release(g, 5);
-    return NULL;
-}
-
-WIDE static void walk_distances_loop(
+WIDE static void distances_loop(
     Py_ssize_t k, Py_ssize_t h, Py_ssize_t c, const double *th, const double *x,
     const double *y, const double *z, const double *tau, double *out) {
     for (Py_ssize_t r = 0; r < k; r++) {
-        const double px = th[r * c], py = th[r * c + 1], vx = th[r * c + 2], vy = th[r * c + 3];
+        const double px = th[r * c], py = th[r * c + 1];
         const Py_ssize_t o = r * h;
+        if (tau == NULL) {
+            for (Py_ssize_t i = 0; i < h; i++) {
+                const double dx = x[o + i] - px, dy = y[o + i] - py, zz = z[o + i];
+                const double rho = dx * dx + dy * dy + zz * zz;
+                out[o + i] = rho < RHO_FLOOR ? RHO_FLOOR : rho;
+            }
+            continue;
+        }
+        const double vx = th[r * c + 2], vy = th[r * c + 3];
         for (Py_ssize_t i = 0; i < h; i++) {
             const double t = tau[o + i], zz = z[o + i];
             const double dx = x[o + i] - (px + vx * t), dy = y[o + i] - (py + vy * t);
@@ -138,27 +108,32 @@ WIDE static void walk_distances_loop(
     }
 }
 
-/* walk_distances(theta (k, c ≥ 4), x, y, z, tau, out): ρ² from p + v·τ, floored. */
-static PyObject *walk_distances(PyObject *self, PyObject *const *a, Py_ssize_t n) {
+/* distances(theta (k, c), x, y, z, tau or None, out): ρ² from the target at (θ0, θ1)
+ * — at (θ0, θ1) + (θ2, θ3)·τ where τ is given — floored. */
+static PyObject *distances(PyObject *self, PyObject *const *a, Py_ssize_t n) {
     Arg g[6];
     memset(g, 0, sizeof g);
-    if (count(n, 6, "walk_distances") < 0) return NULL;
+    if (count(n, 6, "distances") < 0) return NULL;
+    const int walk = a[4] != Py_None;
     const char *names[] = {"theta", "x", "y", "z", "tau", "out"};
     for (int i = 0; i < 6; i++) {
+        if (i == 4 && !walk) continue;
         if (take(a[i], &g[i], 2, i == 5, names[i]) < 0) goto fail;
     }
     Py_ssize_t k = SHAPE(g[1], 0), h = SHAPE(g[1], 1), c = SHAPE(g[0], 1);
-    if (SHAPE(g[0], 0) != k || c < 4 || same_shape(g, 1, 6, k, h) < 0) goto shape;
+    if (SHAPE(g[0], 0) != k || c < (walk ? 4 : 2) || same_shape(g, 1, 4, k, h) < 0 ||
+        (walk && same_shape(g, 4, 5, k, h) < 0) || same_shape(g, 5, 6, k, h) < 0)
+        goto shape;
     const double *th = DATA(g[0]), *x = DATA(g[1]), *y = DATA(g[2]), *z = DATA(g[3]);
-    const double *tau = DATA(g[4]);
+    const double *tau = walk ? DATA(g[4]) : NULL;
     double *out = DATA(g[5]);
     Py_BEGIN_ALLOW_THREADS
-    walk_distances_loop(k, h, c, th, x, y, z, tau, out);
+    distances_loop(k, h, c, th, x, y, z, tau, out);
     Py_END_ALLOW_THREADS
     release(g, 6);
     Py_RETURN_NONE;
 shape:
-    if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "walk_distances: shapes differ");
+    if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "distances: shapes differ");
 fail:
     release(g, 6);
     return NULL;
@@ -504,8 +479,7 @@ fail:
 /* -- the module ------------------------------------------------------------------------ */
 
 static PyMethodDef methods[] = {
-    {"static_distances", (PyCFunction)(void (*)(void))static_distances, METH_FASTCALL, NULL},
-    {"walk_distances", (PyCFunction)(void (*)(void))walk_distances, METH_FASTCALL, NULL},
+    {"distances", (PyCFunction)(void (*)(void))distances, METH_FASTCALL, NULL},
     {"static_sums", (PyCFunction)(void (*)(void))static_sums, METH_FASTCALL, NULL},
     {"walk_sums", (PyCFunction)(void (*)(void))walk_sums, METH_FASTCALL, NULL},
     {"damped_solve", (PyCFunction)(void (*)(void))damped_solve, METH_FASTCALL, NULL},

@@ -42,7 +42,7 @@ def static_distances(theta: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndar
     """ρ² (k, H): the squared distance of each reading from the target at (sₓ, s_y)
     (θ columns 0–1), floored at 10⁻⁶ (a drone over a target)."""
     out = np.empty(np.shape(x))
-    _call(_kernels.static_distances, theta, x, y, z, out)
+    _call(_kernels.distances, theta, x, y, z, None, out)
     return out
 
 
@@ -52,7 +52,7 @@ def walk_distances(
     """ρ² (k, H): the squared distance of each reading from the target at p + v·τ (θ
     columns 0–3: pₓ, p_y, vₓ, v_y), floored at 10⁻⁶."""
     out = np.empty(np.shape(x))
-    _call(_kernels.walk_distances, theta, x, y, z, tau, out)
+    _call(_kernels.distances, theta, x, y, z, tau, out)
     return out
 
 
