@@ -64,8 +64,8 @@ def window(
 ) -> np.ndarray:
     """The (rows, k, H) histories of ``slots``, weights zero past each one's count; with
     ``stride``, every stride-th reading (the latest kept), weighted stride times. In C
-    order (numpy's gathers are not): the compiled sums of :mod:`drone.kernels` read each
-    beacon's readings in a run, 4–8× faster than strided."""
+    order, as the sums of :mod:`drone.kernels` read them (numpy's fancy-indexed gathers
+    are not, and the sums would copy them first)."""
     counts = n[slots]
     h = int(counts.max()) if len(slots) else 0
     if stride <= 1:
