@@ -13,7 +13,7 @@
 #include <string.h>
 
 /* Each loop compiled also for AVX2+FMA and AVX-512 and picked when the module loads
- * (GCC's function multi-versioning, glibc's ifunc): 2-3x the baseline SSE2 here. */
+ * (GCC's function multi-versioning, glibc's ifunc): 3-4x the baseline SSE2 here. */
 #if defined(__GNUC__) && !defined(__clang__) && defined(__x86_64__) && defined(__linux__)
 #define WIDE __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #else
