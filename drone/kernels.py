@@ -24,8 +24,8 @@ from drone import _kernels  # type: ignore[attr-defined]
 
 WALK_PRODUCTS = ("jx jx", "jx jy", "jy jy", "jx", "jy", "1", "jx e", "jy e", "e")
 """The rows of :func:`walk_sums`: products of the position Jacobian and the residual e,
-each summed at the moments 1, τ, τ² (the products of degree one in J and e, and 1, only
-at 1 and τ, where the fits use them; their τ² entries are 0)."""
+summed at the moments 1, τ, τ² where the fits use them — the squares at all three,
+jₓ, j_y, jₓe and j_y e at 1 and τ, 1 and e at 1 only; the other entries are 0."""
 
 
 def _call(kernel: Callable[..., None], *args: object) -> None:

@@ -118,7 +118,8 @@ def test_the_damped_solve_and_inverse_are_numpys_and_a_singular_system_is_no_err
 
 def test_a_strided_window_is_summed_as_its_copy() -> None:
     """Callers may pass views of histories (every other reading, a transposed gather):
-    the same sums to rounding (the contiguous version's reductions run in SIMD lanes)."""
+    the loops take C-ordered arrays only, so a view is copied first and summed exactly as
+    its copy."""
     x, y, z, tau, p, w = _readings(4, 40, 5)
     theta = np.zeros((4, 5))
     views = [a[:, ::2] for a in (x, y, z, tau, p, w)]
@@ -128,8 +129,8 @@ def test_a_strided_window_is_summed_as_its_copy() -> None:
         rho = walk_distances(theta, xs, ys, zs, ts)
         out.append(walk_sums(theta, xs, ys, ts, ps, ws, rho, log10_floored(rho, 1e-4),
                              -40.0, 2.0, 8.0, np.ones(4)))  # fmt: skip
-    np.testing.assert_allclose(out[0][0], out[1][0], rtol=1e-12)
-    np.testing.assert_allclose(out[0][1], out[1][1], rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])
 
 
 def test_an_lm_step_is_taken_where_it_lowers_a_finite_cost_and_lambda_follows() -> None:
