@@ -119,6 +119,8 @@ class FitResult:
     """(m, 2, 2) covariance of the position (inf before a first fit)."""
     trusted: np.ndarray
     """(m,) the fit beats every distinct rival by the margin and fits the noise model."""
+    velocity_cov: np.ndarray
+    """(m, 2, 2) covariance of the velocity (inf before a first fit)."""
 
 
 Data = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -411,4 +413,5 @@ class MotionFit(SlotHistories):
         positions = np.where(fitted[:, None], self._theta[slots, 0:2], np.nan)
         velocities = np.where(fitted[:, None], self._theta[slots, 2:4], 0.0)
         cov = np.where(fitted[:, None, None], self._cov[slots, 0:2, 0:2], np.inf)
-        return FitResult(positions, velocities, cov, self._trusted(slots))
+        velocity_cov = np.where(fitted[:, None, None], self._cov[slots, 2:4, 2:4], np.inf)
+        return FitResult(positions, velocities, cov, self._trusted(slots), velocity_cov)

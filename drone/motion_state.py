@@ -8,8 +8,11 @@ estimate (position p̂ now, velocity, p_t offset b̂):
     rssiᵢ = h(Pᵢ, zᵢ; p + v·τᵢ) + b + νᵢ,   τᵢ = tᵢ − now,   νᵢ ~ N(0, s²)
 
 by a few Gauss–Newton steps on θ = (p, v, b) with weak priors on p (about p̂), v and b:
-a walk (v free), rest (v = 0) and the walk held (v = the tracker's velocity while the
-group walks; once it stands, the velocity each target had when it stopped). ``s²`` is
+a walk (v free), rest (v = 0) and the walk held (while the group walks, the velocity
+the tracker had at the window's start, weighed with the information it had on it —
+a fit that has followed a target into a stop holds it slower and slower, and a velocity
+known poorly is no walk that rest can beat; once it stands, the velocity each target
+had when it stopped, held exactly). ``s²`` is
 the ranging noise the tracker estimates, or the walk's residual mean square where that
 is larger (an F-type test: a model error the noise model misses does not read as
 motion), never below ``noise_floor_db``²; residuals correlated from one reading to the
@@ -24,7 +27,9 @@ fits' costs, the likelihood ratios:
 - *rest*: the log likelihood ratio of rest over the held walk (where the tracker holds
   every target slower than ``min_speed_mps``: over the slowest walk), summed over the
   beacons (a beacon whose own walk is at two standard deviations, Λ > 4, counts only
-  against rest: rest beating a held walk that is wrong tells nothing of rest): the group stands
+  against rest: rest beating a held walk that is wrong tells nothing of rest; and where
+  two or more are held walking none counts for more than ``beacon_nats_max``, so no one
+  wrong fix calls it): the group stands
   once, in ``confirm`` consecutive tests, it exceeds ``stop_nats`` in some window that
   tests every beacon heard while no beacon's Λ exceeds ``start_chi2`` there. A direction
   the geometry does not observe (the tangent, seen from a hovering drone) weighs nothing
@@ -49,6 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drone.motion_windows import Rings, WindowTest, WindowTester
+from drone.past_walks import PastWalks
 from shared.radio import RadioModel
 
 WEAK_CHI2 = 4.0
@@ -72,6 +78,11 @@ class MotionStateConfig:
     """Λ above which a velocity counts as significant (χ²₂ tail e⁻¹⁸ ≈ 1.5·10⁻⁸)."""
     stop_nats: float = 8.0
     """Log likelihood ratio by which rest must beat the held velocity."""
+    beacon_nats_max: float = 4.0
+    """The most one beacon's rest counts for toward ``stop_nats`` where two or more are
+    held walking: such a group is called standing on the evidence of two targets at least
+    (Fig. 7 at 2 dB, noise seed 6: one target held at 0.34 m/s 24 s before, standing in
+    truth, gave 23 nats alone). A lone walker (a straggler) is its own evidence."""
     min_speed_mps: float = 0.03
     """A significant velocity slower than this is not a walk (a model error of the
     drone's own path, not a person)."""
@@ -104,8 +115,13 @@ class _Round:
 
     tested: np.ndarray
     start: np.ndarray
-    held: np.ndarray
+    held: list[np.ndarray]
+    """Per window, (k, 2) the held velocities."""
+    held_info: list[np.ndarray] | None
+    """Per window, (k, 2, 2) the information on them (None: held exactly)."""
     windows: list[float]
+    fitted: np.ndarray
+    """(k, 2) the tracker's velocities now."""
     noise_db2: float
     pose_var_m2: float
     made: list[WindowTest | None]
@@ -152,16 +168,21 @@ class MotionDetector:
         self._trusted_t = np.full(capacity, -np.inf)
         self._walked = np.zeros((capacity, 2))
         """Each slot's velocity when the group last stopped (zero: never seen walking)."""
+        rounds = math.ceil(max(self.config.windows_s) / self.config.every_s) + 2
+        self._past = PastWalks(capacity, rounds)
+        """The tracker's velocities at the rounds of the walk since it was found."""
 
     def ensure(self, capacity: int) -> None:
         if capacity <= self._cap:
             return
         data, head, beacon, votes = self._data, self._head, self._beacon, self._beacon_votes
         trusted, walked, n = self._trusted_t, self._walked, self._cap
+        past = self._past
         self._alloc(max(capacity, 2 * n))
         self._data[:, :n] = data
         self._head[:n], self._beacon[:n], self._beacon_votes[:n] = head, beacon, votes
         self._trusted_t[:n], self._walked[:n] = trusted, walked
+        self._past = past.grown(self._cap)
 
     def clear(self, slot: int) -> None:
         self._data[:, slot] = np.nan
@@ -170,6 +191,7 @@ class MotionDetector:
         self._beacon_votes[slot] = 0
         self._trusted_t[slot] = -np.inf
         self._walked[slot] = 0.0
+        self._past.clear(slot)
 
     def append(self, slots: np.ndarray, values: np.ndarray) -> None:
         """Readings of distinct ``slots``: ``values`` is (k, 5) of t, x, y, z, rssi."""
@@ -207,12 +229,14 @@ class MotionDetector:
         trusted: np.ndarray,
         noise_db2: float,
         pose_var_m2: float = 0.0,
+        velocity_cov: np.ndarray | None = None,
     ) -> bool:
         """Test the slots (every ``every_s``) against the tracker's estimates of them
         (rows in the order of ``slots``; ``offsets`` NaN where not estimated; those
         trusted within ``trust_hold_s``) with the ranging noise ``noise_db2`` (dB²) and
         the variance ``pose_var_m2`` (m²) of the drone positions the readings are tagged
-        with; True when the group's state changed."""
+        with; ``velocity_cov`` (k, 2, 2) the velocities' covariances (None: exact).
+        True when the group's state changed."""
         cfg = self.config
         self._trusted_t[slots[trusted]] = t_s
         if self._round is None:
@@ -220,33 +244,35 @@ class MotionDetector:
                 return False
             self._test_t = t_s
             self._round = self._new_round(
-                t_s, slots, positions, velocities, offsets, noise_db2, pose_var_m2
+                t_s, slots, positions, velocities, offsets, noise_db2, pose_var_m2, velocity_cov
             )
             if self._round is None:
                 return False
         # One window per control step: a round of tests spreads over as many steps.
         r = self._round
+        i = len(r.made)
         with np.errstate(all="ignore"):
             r.made.append(
                 self._tester.test(
                     t_s,
-                    r.windows[len(r.made)],
+                    r.windows[i],
                     self._ring(r.tested),
                     r.tested,
                     r.start,
-                    r.held,
+                    r.held[i],
                     r.noise_db2,
                     r.pose_var_m2,
                     r.no_walk_held,
+                    None if r.held_info is None else r.held_info[i],
                 )
             )
         if len(r.made) < len(r.windows):
             return False
         self._round = None
-        return self._decide(t_s, r.tested, r.held, [x for x in r.made if x is not None])
+        return self._decide(t_s, r.tested, r.fitted, [x for x in r.made if x is not None])
 
     def _decide(
-        self, t_s: float, tested: np.ndarray, held: np.ndarray, tests: list[WindowTest]
+        self, t_s: float, tested: np.ndarray, fitted: np.ndarray, tests: list[WindowTest]
     ) -> bool:
         """The round's verdict from its window tests: the beacons' votes, then the group's
         state (changed only after ``confirm`` rounds that agree); True when it changed."""
@@ -256,14 +282,18 @@ class MotionDetector:
         self.tests += 1
         walks = self._walks(tests)
         self._vote_beacons(tested, walks, tests)
-        seen = self._rests(tests) if self.moving else self._walk_window(tests, walks)
+        seen = self._rests(tests, fitted) if self.moving else self._walk_window(tests, walks)
         if seen is None and not self.moving:
             seen = self._walks_on(tests)
         self._votes = self._votes + 1 if seen is not None else 0
         if seen is None or self._votes < cfg.confirm:
             return False
         if self.moving:
-            self._walked[tested] = held
+            # The tracker's walk now, not the older one the windows weighed: it finds the
+            # walk resumed sooner (stop_and_go at 2 dB, noise seeds 1-50, the 33 stops
+            # found: followed again after a median 14.2 s, 10 after more than 20 s,
+            # against 17.2 s and 12).
+            self._walked[tested] = fitted
         self._change(t_s, t_s - seen)
         if not self.moving:
             self._beacon[:] = False
@@ -286,6 +316,7 @@ class MotionDetector:
         self.changes += 1
         self._votes = 0
         self._beacon_votes[:] = 0
+        self._past.forget()
 
     def _new_round(
         self,
@@ -296,6 +327,7 @@ class MotionDetector:
         offsets: np.ndarray,
         noise_db2: float,
         pose_var_m2: float,
+        velocity_cov: np.ndarray | None,
     ) -> _Round | None:
         """The beacons to test and what to test them against (None: none to test)."""
         cfg = self.config
@@ -306,24 +338,32 @@ class MotionDetector:
             return None
         tested = slots[use]
         fitted = np.where(np.isfinite(velocities[use]), velocities[use], 0.0)
-        # The walk the rest is weighed against: the tracker's velocity while the group
-        # walks, and once it stands the velocity each target had (people walk on as
-        # they walked; zero for a target never seen walking, which weighs nothing).
-        held = fitted if self.moving else self._walked[tested]
         first = fitted if self.moving else np.zeros_like(fitted)
         start = np.concatenate([positions[use], first, np.nan_to_num(offsets[use, None])], 1)
         # No window reaches back past the last change: the readings before it belong
         # to the other state.
         span = t_s - self.since_s
         windows = sorted({min(w, span) for w in cfg.windows_s})
+        # The walk the rest is weighed against: while the group walks, the tracker's
+        # velocity at each window's start (with its information), and once it stands the
+        # velocity each target had (people walk on as they walked; zero for a target
+        # never seen walking, which weighs nothing).
+        held: list[np.ndarray] = [self._walked[tested]] * len(windows)
+        held_info: list[np.ndarray] | None = None
+        if self.moving:
+            cov = None if velocity_cov is None else velocity_cov[use]
+            self._past.keep(t_s, tested, fitted, cov)
+            past = [self._past.at(t_s - w, tested) for w in windows]
+            held = [v for v, _ in past]
+            held_info = None if cov is None else [info for _, info in past]
         # A group held walking whose every target the tracker holds slower than a walk
         # (declared walking, standing from the start: held at 0.1-1 cm/s) has no walk
         # that rest could beat: rest is weighed against the slowest walk instead. Where
         # some target is held walking the others stay held as they are: raised too, their
         # rest outvoted a straggler that still walks (straggler preset at 2 dB, noise
         # seeds 23, 44, 19: in view 75 / 45 / 31 % of the time fell to 32 / 24 / 20 %).
-        slow = bool((np.hypot(held[:, 0], held[:, 1]) < cfg.min_speed_mps).all())
-        return _Round(tested, start, held, windows, noise_db2, pose_var_m2, [],
+        slow = bool((np.hypot(fitted[:, 0], fitted[:, 1]) < cfg.min_speed_mps).all())
+        return _Round(tested, start, held, held_info, windows, fitted, noise_db2, pose_var_m2, [],
                       self.moving and slow)  # fmt: skip
 
     def _walking(self, x: WindowTest, chi2: float) -> np.ndarray:
@@ -367,10 +407,10 @@ class MotionDetector:
                 return x.window_s
         return None
 
-    def _rests(self, tests: list[WindowTest]) -> float | None:
+    def _rests(self, tests: list[WindowTest], fitted: np.ndarray) -> float | None:
         """The shortest window in which every beacon heard is tested, the group's rest
         beats its held velocity by ``stop_nats`` and no beacon walks significantly
-        (None: none)."""
+        (None: none); ``fitted`` (k, 2) the tracker's velocities now."""
         cfg = self.config
         for x in tests:
             # every target must stand: each one heard has a test in this window
@@ -382,7 +422,9 @@ class MotionDetector:
             # 8.6–10.2, gave 8.9–9.5 of the 8.1–9.0 nats that called the group standing
             # at 39 s); where the held walk beats rest, it still counts against rest.
             weak = self._walking(x, WEAK_CHI2)
-            evidence = np.where(weak, np.minimum(x.rest_nats, 0.0), x.rest_nats)
+            walkers = np.count_nonzero(np.hypot(fitted[:, 0], fitted[:, 1]) >= cfg.min_speed_mps)
+            own = np.minimum(x.rest_nats, cfg.beacon_nats_max) if walkers > 1 else x.rest_nats
+            evidence = np.where(weak, np.minimum(x.rest_nats, 0.0), own)
             if float(evidence.sum()) > cfg.stop_nats and not self._walking(x, cfg.start_chi2).any():
                 return x.window_s
         return None

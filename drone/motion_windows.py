@@ -1,6 +1,7 @@
 """The window tests of the motion detector (:mod:`drone.motion_state`): per beacon, over
 one recent window of its readings, three fits about the tracker's estimate — a walk (v
-free), rest (v = 0) and the held walk — by a few Gauss–Newton steps, and from their
+free), rest (v = 0) and the held walk (v held, or free about the held velocity with the
+information the tracker had on it) — by a few Gauss–Newton steps, and from their
 costs the likelihood ratio of the walk over rest (Λ) and the log likelihood ratio of
 rest over the held walk; readings whose residuals hold over blocks count for fewer.
 Pure: arrays in, tests out.
@@ -113,13 +114,16 @@ class WindowTester:
         noise_db2: float,
         pose_var_m2: float = 0.0,
         floor_held: bool = False,
+        held_info: np.ndarray | None = None,
     ) -> WindowTest | None:
         """The three fits of ``slots`` over the last ``window_s`` of their ``ring``
         (:meth:`MotionDetector._ring`) and their likelihood ratios (None: no beacon
         has ``min_readings`` there). ``pose_var_m2``: the variance of the drone
         positions the readings are tagged with, which adds (g·σ)² of reading noise at
         the RSSI gradient g = 10ε / (ln 10 · d). ``floor_held``: the held velocities are
-        weighed as at least the slowest walk (:meth:`_slowest_walk`)."""
+        weighed as at least the slowest walk (:meth:`_slowest_walk`). ``held_info``:
+        (k, 2, 2) the information the tracker had on the held velocities, which the held
+        walk's fit then weighs them with (None: held exactly)."""
         cfg = self.config
         window = window_data(ring, t_s, window_s, cfg.min_readings)
         if window is None:
@@ -142,15 +146,16 @@ class WindowTester:
         theta, cost, a, s2, e = self._fit(data, start, centre, floor)
         inflation = self._inflation(t, w, e)
         if floor_held:
-            held = self._slowest_walk(held, theta[:, 2:4])
+            # the slowest walk is a hypothesis, not the tracker's: held exactly
+            held, held_info = self._slowest_walk(held, theta[:, 2:4]), None
         # Rest (v = 0) and the held walk (v = the tracker's), at the same s², the
         # velocity held: rest from the walk's place and from the tracker's (rest is as
         # good as its best basin), and the held walk from the walk's place.
         starts, centres = [theta, start], [centre, centre]
+        at_held = centre.copy()
+        at_held[:, 2:4] = held
         # A held walk of zero is the first rest fit itself.
         if held.any():
-            at_held = centre.copy()
-            at_held[:, 2:4] = held
             starts.append(theta)
             centres.append(at_held)
         times = len(starts)
@@ -163,6 +168,13 @@ class WindowTester:
         costs = pinned.reshape(times, -1)
         cost_rest = np.fmin(costs[0], costs[1])
         cost_held = costs[2] if times == 3 else costs[0]
+        if held_info is not None:
+            # Held exactly is one of the weighed fit's choices: its cost bounds the
+            # weighed one where the steps from the free walk end in a worse basin (Fig. 7
+            # at 2 dB, noise seed 43: held at rest at the window's start, velocity not
+            # known, the steps ended 22 above rest and called the group standing).
+            weighed = self._weighed_costs(data, theta, a, at_held, s2, held_info)
+            cost_held = np.fmin(cost_held, weighed)
         return self._ratios(theta, a, inflation, cost, cost_rest, cost_held, n, window_s)
 
     def _slowest_walk(self, held: np.ndarray, fitted: np.ndarray) -> np.ndarray:
@@ -283,6 +295,42 @@ class WindowTester:
             theta = _step(theta, a, side - off @ prior)
         e = data[4] - self.model.mean_rssi(rho) - theta[:, 4:5]
         return theta, cost, a, s2, e
+
+    def _weighed_costs(
+        self,
+        data: tuple[np.ndarray, ...],
+        walk: np.ndarray,
+        normal: np.ndarray,
+        centre: np.ndarray,
+        s2: np.ndarray,
+        info: np.ndarray,
+    ) -> np.ndarray:
+        """The held walk as the tracker knew it: v free about ``centre``'s with the
+        information ``info`` (k, 2, 2), (p, b) free with their priors, at the noise level
+        ``s2``; the least cost (χ² plus the priors' terms) its Gauss–Newton steps
+        reached. They start from the free walk's fit ``walk`` (normal matrix ``normal``)
+        with its velocity and the held one combined by their information, where the
+        quadratic model of the cost has its least. A velocity known poorly costs little
+        to move off, so rest can beat it only by as much as it was known."""
+        prior = np.repeat(self._prior[None], len(walk), axis=0)
+        prior[:, 2:4, 2:4] = info
+        theta = walk.copy()
+        pull = np.einsum("kij,kj->ki", info, centre[:, 2:4] - walk[:, 2:4])
+        move = damped_solve(normal[:, 2:4, 2:4] + info, pull, np.zeros(len(walk)), 1e-9)
+        theta[:, 2:4] += np.where(np.isfinite(move), move, 0.0)
+        inv_s2 = 1.0 / s2
+        best = np.full(len(theta), np.inf)
+        for step_no in range(self.config.steps + 1):
+            chi, sums, _ = self._sums(theta, data, inv_s2)
+            off = theta - centre
+            cost = chi + np.einsum("ki,kij,kj->k", off, prior, off)
+            best = np.where(np.isfinite(cost), np.minimum(best, cost), best)
+            if step_no == self.config.steps:
+                break
+            a = sums[:, _WALK_ROW, _WALK_MOMENT][:, _WALK_NORMAL] + prior
+            side = sums[:, _SIDE_ROW, _SIDE_MOMENT] - np.einsum("ki,kij->kj", off, prior)
+            theta = _step(theta, a, side)
+        return best
 
     def _held_costs(
         self,

@@ -340,9 +340,9 @@ class GroupTracker:
             return Snapshot(self._t, ids, empty, empty, np.zeros(0), none, none, empty,
                             np.zeros(0), np.zeros(0), np.zeros((0, 2, 2)), empty,
                             self._version)  # fmt: skip
-        positions, velocities, cov, trusted, offsets, rivals, placed = self._fit_rows(
-            self._moving if self._moving is not None else self._static, slots
-        )
+        current = self._moving if self._moving is not None else self._static
+        rows = self._fit_rows(current, slots)
+        positions, velocities, cov, trusted, offsets, rivals, placed, velocity_cov = rows
         if self._old is not None:
             # The handover: the old fit's fix wherever the new one has none yet.
             old = self._fit_rows(self._old, slots)
@@ -351,8 +351,7 @@ class GroupTracker:
             if done:
                 self._old = None
             elif gap.any():
-                rows = (positions, velocities, cov, trusted, offsets, rivals, placed)
-                positions, velocities, cov, trusted, offsets, rivals, placed = (
+                positions, velocities, cov, trusted, offsets, rivals, placed, velocity_cov = (
                     np.where(gap.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
                     for a, b in zip(rows, old, strict=True)
                 )
@@ -380,8 +379,9 @@ class GroupTracker:
                 self._detector.walk_on(self._t, self._t - self.config.drift_walk_s)
                 self._switch(slots)
             elif self._detector.update(
-                self._t, slots, positions, velocities, offset, trusted, noise, pose_var
-            ):
+                self._t, slots, positions, velocities, offset, trusted, noise, pose_var,
+                velocity_cov,
+            ):  # fmt: skip
                 self._switch(slots)
         return Snapshot(self._t, ids, positions, velocities, sd, trusted, placed, rivals,
                         self._range[slots], self._range3[slots], cov, offsets, self._version,
@@ -391,17 +391,19 @@ class GroupTracker:
         self, fit: MotionFit | StaticFit | None, slots: np.ndarray
     ) -> tuple[np.ndarray, ...]:
         """``fit`` solved now: positions, velocities, covariances, trusted, offsets,
-        rivals and placed of ``slots``."""
+        rivals, placed and the velocities' covariances of ``slots``."""
         if isinstance(fit, MotionFit):
             result = fit.solve(self._t, slots)
             k = len(slots)
             return (result.positions, result.velocities, result.cov, result.trusted,
-                    np.full((k, 2), np.nan), np.full((k, 2), np.nan), result.trusted)  # fmt: skip
+                    np.full((k, 2), np.nan), np.full((k, 2), np.nan), result.trusted,
+                    result.velocity_cov)  # fmt: skip
         assert fit is not None
         static = fit.solve(self._t, slots)
         placed = static.trusted | np.isfinite(static.rivals).all(axis=1)
+        # A static fit's velocity is zero by the model: known exactly.
         return (static.positions, np.zeros_like(static.positions), static.cov, static.trusted,
-                static.offsets, static.rivals, placed)  # fmt: skip
+                static.offsets, static.rivals, placed, np.zeros((len(slots), 2, 2)))  # fmt: skip
 
     def _switch(self, slots: np.ndarray) -> None:
         """The group's state changed: a fresh fit of the other kind from the latest

@@ -267,10 +267,10 @@ def test_a_group_that_walks_on_after_a_stop_at_two_db_is_followed_within_20_s(
 @pytest.mark.parametrize("noise_seed", [1, 16])
 def test_a_group_found_standing_stays_in_view_when_told_to_cover_it(noise_seed: int) -> None:
     # scenarios/stop_and_go.toml at 2 dB with [drone] after_stop = "cover": from the stop
-    # found (60 / 54 s) to the walk resuming (80 s) every target stays in the footprint
-    # (gathering low instead, the drone has them all in view 9.1 / 6.6 % of that time).
-    # At 2 dB the stop is found in 6 of noise seeds 1-20 (these two among them), and in
-    # each of the 6 every target stays in view.
+    # found (61 / 54 s) to the walk resuming (80 s) every target stays in the footprint
+    # (gathering low instead, the drone has them all in view 3.2 / 6.6 % of that time).
+    # At 2 dB the stop is found in 11 of noise seeds 1-20 (these two among them); in 10
+    # of the 11 every target stays in view, in the other (seed 5) 99 % of that time.
     scenario = case_scenario(CaseTask("stop_and_go.toml", "pursuit", 2.0, noise_seed))
     drone = msgspec.structs.replace(scenario.drone, after_stop="cover")
     run = simulate(dataclasses.replace(scenario, drone=drone))
@@ -281,12 +281,13 @@ def test_a_group_found_standing_stays_in_view_when_told_to_cover_it(noise_seed: 
     assert seen[standing].all()
 
 
-@pytest.mark.parametrize("noise_seed", [9, 15])
+@pytest.mark.parametrize("noise_seed", [5, 15])
 def test_a_group_that_stops_for_good_at_two_db_is_not_called_walking_on(noise_seed: int) -> None:
-    # stop_and_go's group with no walk after the stop (found at 50 / 56 s). The window that
+    # stop_and_go's group with no walk after the stop (found at 55 / 68 s). The window that
     # showed the stop began before it: a static fit fed the walk's last readings from its
-    # start reads them as a drift (seed 9: walking again at 81 s), and so does one that
-    # takes any correlation not shown to be the place's by 5 for a walk (seed 15).
+    # start reads them as a drift, and so does one that takes any correlation not shown to
+    # be the place's by 5 for a walk (seed 15: walking again). Over noise seeds 1-30 the
+    # stop is found in 18 runs and the group never called walking again in any of them.
     data = tomllib.loads((SCENARIOS / "stop_and_go.toml").read_text())
     data["mission"]["duration_s"] = 130.0
     data["radio"]["shadowing_sigma_db"] = 2.0
@@ -301,12 +302,12 @@ def test_a_group_that_stops_for_good_at_two_db_is_not_called_walking_on(noise_se
 
 
 def test_a_straggler_walking_back_while_the_group_is_held_still_is_followed() -> None:
-    # scenarios/straggler.toml at 2 dB, noise seed 40: the group is found standing at 36 s
+    # scenarios/straggler.toml at 2 dB, noise seed 13: the group is found standing at 36 s
     # (the straggler stands 30–50 s) and the straggler walks back 50–80 s; the static
     # fit's residuals then drift along the path, and the group must be followed again
-    # before the straggler stops (here at 63 s). Over noise seeds 1-50 the group is found
-    # standing before 80 s in 11 runs and followed again before 80 s in 5 of them.
-    run = simulate(case_scenario(CaseTask("straggler.toml", "pursuit", 2.0, 40)))
+    # before the straggler stops (here at 73 s). Over noise seeds 1-50 the group is found
+    # standing before 80 s in 21 runs and followed again before 80 s in 8 of them.
+    run = simulate(case_scenario(CaseTask("straggler.toml", "pursuit", 2.0, 13)))
     times = np.asarray(run.times)
     held = [t for t, m in zip(times, run.modes, strict=True) if m == "NAVIGATING"]
     assert held and held[0] < 80.0
