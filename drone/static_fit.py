@@ -65,7 +65,7 @@ from drone.static_gls import (
     segment_means,
     within_segments,
 )
-from drone.static_noise import UNSEEN, field_on_grid, population_prior, reml
+from drone.static_noise import UNSEEN, field_on_grid, group_offset_priors, reml
 from shared.radio import RadioModel
 
 _LN10 = math.log(10.0)
@@ -402,27 +402,12 @@ class StaticFit(SlotHistories):
         self.drifts_on = self.walked and margin > cfg.place_evidence
 
     def _group_prior(self, slots: np.ndarray) -> None:
-        """The offsets' prior from the group itself (empirical Bayes): the beacons'
-        offsets are draws of one population, so the spread of the trusted fits'
-        offsets less their own variance (times ``group_inflation``, plus a floor) is
-        the prior of each, never wider than the configured one. A radio whose
-        transmitters agree (the paper's) learns that they do, and the offsets stop
-        costing geometry; one whose transmitters differ keeps a wide prior."""
-        cfg = self.config
-        cov = self._cov[slots]
-        wide = np.array([1.0 / cfg.offset_prior_db**2, 1.0 / cfg.exponent_prior**2])
-        # Only fits that have learned their own offset (its spread well inside the wide
-        # prior) tell the population's spread; a poor fit's offset is mostly prior.
-        informed = (cov[:, 2, 2] < 0.25 / wide[0]) & (cov[:, 3, 3] < 0.25 / wide[1])
-        good = slots[self._fitted[slots] & (self._margin[slots] >= cfg.margin_min) & informed]
-        if len(good) < cfg.group_min:
-            self._prior[2:] = wide
-            return
-        theta, cov = self._theta[good], self._cov[good]
-        for i, floor in ((2, cfg.offset_floor_db), (3, cfg.exponent_floor)):
-            self._prior[i] = population_prior(
-                theta[:, i], cov[:, i, i], wide[i - 2], floor, cfg.group_inflation
-            )
+        """The offsets' prior from the group itself (:func:`drone.static_noise.
+        group_offset_priors`): the wide one until enough fits have learned their own."""
+        sure = self._fitted[slots] & (self._margin[slots] >= self.config.margin_min)
+        self._prior[2:] = group_offset_priors(
+            self._theta[slots], self._cov[slots], sure, self.config
+        )
 
     def _trusted(self, slots: np.ndarray) -> np.ndarray:
         cov = self._cov[slots]

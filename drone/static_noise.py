@@ -10,8 +10,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from drone.static_fit_config import StaticFitConfig
 
 UNSEEN = 1e12
 """Variance given to a segment in which a beacon has no reading (it then weighs 0)."""
@@ -97,3 +101,30 @@ def population_prior(
     mad = 1.4826 * float(np.median(np.abs(values - np.median(values))))
     var = inflation * max(mad * mad - float(np.median(own_var)), 0.0) + floor**2
     return max(1.0 / var, wide)
+
+
+def group_offset_priors(
+    theta: np.ndarray, cov: np.ndarray, sure: np.ndarray, config: StaticFitConfig
+) -> np.ndarray:
+    """(2,) the precisions of the p_t and ε offsets' priors from the group (empirical
+    Bayes) — ``theta`` (k, 4) and ``cov`` (k, 4, 4) the fits, ``sure`` (k,) those fitted
+    beyond their rivals' margin: the beacons' offsets are draws of one population, so the
+    spread of the fits' offsets less their own variance (times ``group_inflation``, plus
+    a floor) is the prior of each, never wider than the configured one. A radio whose
+    transmitters agree (the paper's) learns that they do, and the offsets stop costing
+    geometry; one whose transmitters differ keeps a wide prior."""
+    cfg = config
+    wide = np.array([1.0 / cfg.offset_prior_db**2, 1.0 / cfg.exponent_prior**2])
+    # Only fits that have learned their own offset (its spread well inside the wide
+    # prior) tell the population's spread; a poor fit's offset is mostly prior.
+    informed = (cov[:, 2, 2] < 0.25 / wide[0]) & (cov[:, 3, 3] < 0.25 / wide[1])
+    good = sure & informed
+    if np.count_nonzero(good) < cfg.group_min:
+        return wide
+    theta, cov = theta[good], cov[good]
+    return np.array(
+        [
+            population_prior(theta[:, i], cov[:, i, i], wide[i - 2], floor, cfg.group_inflation)
+            for i, floor in ((2, cfg.offset_floor_db), (3, cfg.exponent_floor))
+        ]
+    )
