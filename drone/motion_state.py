@@ -291,7 +291,7 @@ class MotionDetector:
         if self.moving:
             # The tracker's walk now, not the older one the windows weighed: it finds the
             # walk resumed sooner (stop_and_go at 2 dB, noise seeds 1-50, the 33 stops
-            # found: followed again after a median 14.2 s, 10 after more than 20 s,
+            # found: followed again after a median 14.2 s, 9 after more than 20 s,
             # against 17.2 s and 12).
             self._walked[tested] = fitted
         self._change(t_s, t_s - seen)

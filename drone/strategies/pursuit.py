@@ -233,8 +233,9 @@ class PursuitStrategy(Strategy):
         (before an orbit's climb): low while that informs most, else covering."""
         if self._tracker.stopped_walking and self.config.drone.after_stop == "cover":
             # The group stays in view while the fresh fit gathers (stop_and_go at 2 dB,
-            # the 16 runs that find the stop: all in view 85–100 % of the mission against
-            # 23–68 %; a walk resumed is followed 25–36 s after against 9–32 s).
+            # noise seeds 1-50, the 33 runs that find the stop: all in view 76–100 % of
+            # the mission against 22–60 %; a walk resumed is followed 25–40 s after, two
+            # never, against 6–37 s).
             self._holding_view = True
             return self._cover_altitude(snap, points, here)
         if self._tracker.readings_independent:
