@@ -326,6 +326,20 @@ def test_a_walking_group_whose_walker_is_held_at_the_wrong_velocity_is_not_calle
     assert set(run.modes) == {"FOLLOWING"}
 
 
+@pytest.mark.parametrize("noise_seed", [5, 6, 43])
+def test_a_walking_group_is_not_called_standing_on_a_walk_held_from_the_past(
+    noise_seed: int,
+) -> None:
+    # scenarios/fig7.toml at 2 dB: rest is weighed against the walk the tracker held at
+    # each window's start. Seeds 5 and 6: one target's rest alone called the group
+    # standing at 62 / 101 s (seed 6: standing in truth, held at 0.34 m/s 24 s before, 23
+    # nats), so no one target counts for more than half where two or more walk. Seed
+    # 43: held at rest at the window's start with no information, the weighed fit's
+    # steps ended 22 above rest (its cost is bounded by the walk held exactly).
+    run = simulate(case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, noise_seed)))
+    assert set(run.modes) == {"FOLLOWING"}
+
+
 @pytest.mark.parametrize("seed", [1, 2])
 def test_a_static_group_under_two_db_is_never_treated_as_moving(seed: int) -> None:
     data = {
