@@ -412,6 +412,7 @@ class MotionDetector:
         beats its held velocity by ``stop_nats`` and no beacon walks significantly
         (None: none); ``fitted`` (k, 2) the tracker's velocities now."""
         cfg = self.config
+        walkers = np.count_nonzero(np.hypot(fitted[:, 0], fitted[:, 1]) >= cfg.min_speed_mps)
         for x in tests:
             # every target must stand: each one heard has a test in this window
             if np.count_nonzero(x.valid) < self._heard:
@@ -422,7 +423,6 @@ class MotionDetector:
             # 8.6–10.2, gave 8.9–9.5 of the 8.1–9.0 nats that called the group standing
             # at 39 s); where the held walk beats rest, it still counts against rest.
             weak = self._walking(x, WEAK_CHI2)
-            walkers = np.count_nonzero(np.hypot(fitted[:, 0], fitted[:, 1]) >= cfg.min_speed_mps)
             own = np.minimum(x.rest_nats, cfg.beacon_nats_max) if walkers > 1 else x.rest_nats
             evidence = np.where(weak, np.minimum(x.rest_nats, 0.0), own)
             if float(evidence.sum()) > cfg.stop_nats and not self._walking(x, cfg.start_chi2).any():
