@@ -12,53 +12,11 @@ import pytest
 from drone.motion_state import MotionDetector, MotionStateConfig
 from drone.motion_windows import WindowTester
 from drone.past_walks import PastWalks
-from shared.radio import RadioModel
+from tests.motion_readings import MODEL, TARGETS, drive
 
 pytestmark = pytest.mark.pure
 
-MODEL = RadioModel(tx_power_dbm=-40.0, path_loss_exponent=2.0, shadowing_sigma_db=2.0)
-TARGETS = np.array([[3.0, 7.0], [8.0, 2.0], [6.5, 6.0], [1.0, 1.5]])
-Z = 5.0
-DT = 0.1
 SLOTS = np.arange(len(TARGETS))
-
-
-def orbit(t: float) -> tuple[float, float]:
-    angle = 0.5 * t / 3.0
-    return 5.0 + 3.0 * math.cos(angle), 5.0 + 3.0 * math.sin(angle)
-
-
-def feed(
-    detector: MotionDetector,
-    where: np.ndarray,
-    walk: np.ndarray,
-    told: object,
-    t0: float,
-    seconds: float,
-    seed: int,
-    sigma_db: float = 2.0,
-    velocity_cov: np.ndarray | None = None,
-) -> tuple[list[float], np.ndarray]:
-    """Readings of targets walking at ``walk`` from ``where``, from a drone orbiting (5, 5)
-    at 3 m; the tracker's velocities are ``told(t)`` (with ``velocity_cov``). The times
-    the group's state changed, and where the targets ended."""
-    rng = np.random.default_rng(seed)
-    changes = []
-    for i in range(round(seconds / DT)):
-        t = t0 + i * DT
-        x, y = orbit(t)
-        where = where + walk * DT
-        d2 = ((where - (x, y)) ** 2).sum(axis=1) + Z * Z
-        rssi = MODEL.mean_rssi(d2) + rng.normal(0.0, sigma_db, len(d2))
-        values = np.column_stack([np.full(4, t), np.full(4, x), np.full(4, y), np.full(4, Z), rssi])
-        detector.append(SLOTS, values)
-        velocities = told(t)  # type: ignore[operator]
-        if detector.update(
-            t, SLOTS, where, velocities, np.zeros(4), np.ones(4, bool), sigma_db**2, 0.0,
-            velocity_cov,
-        ):  # fmt: skip
-            changes.append(t)
-    return changes, where
 
 
 def test_a_group_followed_into_a_stop_by_a_fit_that_slows_with_it_is_found_standing() -> None:
@@ -70,13 +28,14 @@ def test_a_group_followed_into_a_stop_by_a_fit_that_slows_with_it_is_found_stand
     found = []
     for fade_s in (20.0, math.inf):
         detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
-        _, where = feed(detector, TARGETS.copy(), walk, lambda t: walk, 0.0, 30.0, 1)
+        _, where = drive(detector, walk, 30.0, 2.0, 1)
         assert detector.moving
 
         def held(t: float, fade_s: float = fade_s) -> np.ndarray:
             return walk * max(0.0, 1.0 - (t - 30.0) / fade_s)
 
-        stopped, _ = feed(detector, where, np.zeros_like(walk), held, 30.0, 30.0, 2)
+        still = np.zeros_like(walk)
+        stopped, _ = drive(detector, still, 30.0, 2.0, 2, t0=30.0, start=where, held=held)
         assert len(stopped) == 1 and not detector.moving
         found.append(stopped[0])
     assert found[0] == found[1] and found[0] - 30.0 <= 20.0
@@ -91,14 +50,14 @@ def test_one_beacon_held_at_a_walk_it_never_had_does_not_call_the_group_standing
     told = walk.copy()
     told[2] = [0.34, -0.05]
     detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
-    changes, _ = feed(detector, TARGETS.copy(), walk, lambda t: told, 0.0, 40.0, 3)
+    changes, _ = drive(detector, walk, 40.0, 2.0, 3, held=told)
     assert changes == [] and detector.moving
     # A lone walker is its own evidence: the same target held at 0.34 m/s, the others
     # held standing, calls the group standing.
     told = np.zeros((4, 2))
     told[2] = [0.34, -0.05]
     detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
-    changes, _ = feed(detector, TARGETS.copy(), np.zeros((4, 2)), lambda t: told, 0.0, 40.0, 3)
+    changes, _ = drive(detector, np.zeros((4, 2)), 40.0, 2.0, 3, held=told)
     assert changes and not detector.moving
 
 
@@ -106,7 +65,7 @@ def window_rest_nats(info: np.ndarray | None, seed: int) -> np.ndarray:
     """Rest over a held walk of 0.2 m/s for four standing targets, one 16 s window."""
     detector = MotionDetector(MODEL, MotionStateConfig(), 8, moving=True)
     held = np.tile([0.2, 0.0], (4, 1))
-    feed(detector, TARGETS.copy(), np.zeros((4, 2)), lambda t: np.zeros((4, 2)), 0.0, 16.0, seed)
+    drive(detector, np.zeros((4, 2)), 16.0, 2.0, seed)
     start = np.column_stack([TARGETS, np.zeros((4, 3))])
     tester = WindowTester(MODEL, MotionStateConfig())
     test = tester.test(15.9, 16.0, detector._ring(SLOTS), SLOTS, start, held, 4.0,
