@@ -18,6 +18,7 @@ BENCHMARKS: dict[str, str] = {
     "strategies": "bench.strategies",
     "channel": "bench.channel",
     "coverage_limit": "bench.coverage_limit",
+    "stop_evidence": "bench.stop_evidence",
     "field_paths": "bench.field_paths",
     "strangers": "bench.strangers",
     "faults": "bench.faults",
