@@ -171,8 +171,8 @@ class WindowTester:
         if held_info is not None:
             # Held exactly is one of the weighed fit's choices: its cost bounds the
             # weighed one where the steps from the free walk end in a worse basin (Fig. 7
-            # at 2 dB, noise seed 43: held at rest at the window's start, velocity not
-            # known, the steps ended 22 above rest and called the group standing).
+            # at 2 dB, noise seeds 1-50: without the bound seed 43, held at rest at a
+            # window's start with its velocity not known, was called standing at 27 s).
             weighed = self._weighed_costs(data, theta, a, at_held, s2, held_info)
             cost_held = np.fmin(cost_held, weighed)
         return self._ratios(theta, a, inflation, cost, cost_rest, cost_held, n, window_s)

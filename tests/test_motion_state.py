@@ -265,8 +265,8 @@ def test_a_walking_group_is_not_called_standing_on_a_walk_held_from_the_past(
     # each window's start. Seeds 5 and 6: one target's rest alone called the group
     # standing at 62 / 101 s (seed 6: standing in truth, held at 0.34 m/s 24 s before, 23
     # nats), so no one target counts for more than half where two or more walk. Seed
-    # 43: held at rest at the window's start with no information, the weighed fit's
-    # steps ended 22 above rest (its cost is bounded by the walk held exactly).
+    # 43: held at rest at a window's start with no information, the weighed fit's steps
+    # ended above rest at 27 s (its cost is bounded by the walk held exactly).
     run = simulate(case_scenario(CaseTask("fig7.toml", "pursuit", 2.0, noise_seed)))
     assert set(run.modes) == {"FOLLOWING"}
 
