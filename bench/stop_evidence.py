@@ -11,7 +11,8 @@ hovers where it was when the group stopped. Per target, T seconds after the stop
 
     LLR(T) = |(I − P_N) d|² / (2 σ²),   dᵢ = gᵢ · v (tᵢ − t_stop),   N = [gᵢ, 1]
 
-(gᵢ the RSSI gradient with respect to the target's position at reading i). ``T8`` is the
+(gᵢ the RSSI gradient with respect to the target's position at reading i; the same at
+every reading from a hovering drone, so (I − P_N) d is the ramp less its mean). ``T8`` is the
 least T at which the capped sum over the group reaches 8 nats: on expectation, no test of
 rest over the walk at that threshold finds the stop sooner from there. Printed per seed
 from the drone's pose at the stop in that run (the altitude it followed at), from a drone
@@ -39,23 +40,21 @@ TIMES_S = np.arange(1.0, 40.5, 0.5)
 def evidence(drone: np.ndarray, targets: np.ndarray, walk: np.ndarray, eps: float) -> np.ndarray:
     """(len(TIMES_S),) the capped best-case log likelihood ratio of rest over the walk
     ``walk`` (m, 2) for targets standing at ``targets`` (m, 2), read from ``drone``
-    (x, y, z), at each of :data:`TIMES_S` after the stop."""
+    (x, y, z), at each of :data:`TIMES_S` after the stop. From a hovering drone each
+    target's gradient g is the same at every reading, so its position and offset absorb
+    only a constant: the residual of d = (g · v) τ is the ramp less its mean."""
     cfg = MotionStateConfig()
     gain = -10.0 * eps / math.log(10.0)
+    ground = targets - drone[None, 0:2]
+    g = gain * ground / ((ground**2).sum(axis=1) + drone[2] ** 2)[:, None]
+    rate = (g * walk).sum(axis=1)  # dB per second of walk, per target
+    walkers = int((np.hypot(walk[:, 0], walk[:, 1]) >= cfg.min_speed_mps).sum())
+    cap = cfg.beacon_nats_max if walkers > 1 else math.inf
     out = []
     for horizon in TIMES_S:
         tau = np.arange(0.0, horizon, 1.0 / RATE_HZ)
-        total = []
-        for (x, y), v in zip(targets, walk, strict=True):
-            dx, dy = x - drone[0], y - drone[1]
-            g = gain * np.array([dx, dy]) / (dx * dx + dy * dy + drone[2] ** 2)
-            d = float(g @ v) * tau
-            nuisance = np.column_stack([np.full((len(tau), 2), g), np.ones(len(tau))])
-            coef, *_ = np.linalg.lstsq(nuisance, d, rcond=None)
-            r = d - nuisance @ coef
-            total.append(float(r @ r) / (2.0 * SIGMA_DB**2))
-        walkers = int((np.hypot(walk[:, 0], walk[:, 1]) >= cfg.min_speed_mps).sum())
-        cap = cfg.beacon_nats_max if walkers > 1 else math.inf
+        spread = float(((tau - tau.mean()) ** 2).sum())
+        total = rate**2 * spread / (2.0 * SIGMA_DB**2)
         out.append(float(np.minimum(total, cap).sum()))
     return np.array(out)
 
