@@ -9,17 +9,21 @@ repeats). The Cramér–Rao bound (groundstation.experiments.crb) is that of (s�
 p_t offset, ε offset) per target for the readings its path collected, under the channel's
 correlation, with the readings binned per 0.25 m of path.
 
-``--seeds N`` runs a smaller sweep, ``--workers W`` / ``--scheduler ADDRESS`` as for the
-experiments.
+``--seeds N`` runs a smaller sweep, ``--channels NAME,…`` some of the channels (their names
+as in :data:`~groundstation.experiments.channel_runs.CHANNELS`, e.g. ``"paper σ 2 dB,paper σ 4
+dB"``: the target rows of the others are left out), ``--workers W`` / ``--scheduler ADDRESS`` as
+for the experiments.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 
 from bench.strategies import step_means
 from groundstation.experiments import channel
+from groundstation.experiments.channel_runs import CHANNELS
 from groundstation.experiments.common import Settings, num, pct
 from groundstation.experiments.executor import Runner
 from groundstation.experiments.runs import STRATEGIES
@@ -33,9 +37,19 @@ def _count(text: str) -> int:
     return value
 
 
+def _channels(text: str) -> tuple[str, ...]:
+    names = tuple(n.strip() for n in text.split(","))
+    unknown = [n for n in names if n not in CHANNELS]
+    if unknown or not names:
+        known = ", ".join(repr(n) for n in CHANNELS)
+        raise argparse.ArgumentTypeError(f"{', '.join(map(repr, unknown))}: not one of {known}")
+    return names
+
+
 def _args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="python -m bench channel")
     parser.add_argument("--seeds", type=_count, default=None, metavar="N", help="default 50")
+    parser.add_argument("--channels", type=_channels, default=None, metavar="NAME,…")
     parser.add_argument("--workers", type=_count, default=None, metavar="W")
     parser.add_argument("--scheduler", default=None, metavar="ADDRESS")
     return parser.parse_args(argv)
@@ -61,6 +75,8 @@ def main(argv: list[str] | None = None) -> None:
     start = time.perf_counter()
     settings = Settings(seeds=args.seeds)
     plan = channel.plan(settings)
+    if args.channels is not None:
+        plan = replace(plan, channels=args.channels)
     with Runner(args.workers, scheduler=args.scheduler) as runner:
         data = channel.compute(plan, runner)
         workers, runs = runner.workers, runner.runs

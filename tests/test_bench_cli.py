@@ -27,6 +27,16 @@ def test_channel_refuses_a_count_below_one(option: str, capsys: pytest.CaptureFi
     assert f"{option}: 0: must be >= 1" in capsys.readouterr().err
 
 
+def test_channel_takes_only_channels_it_has(capsys: pytest.CaptureFixture[str]) -> None:
+    from bench.channel import _args
+
+    assert _args(["--channels", "paper σ 2 dB, hard"]).channels == ("paper σ 2 dB", "hard")
+    with pytest.raises(SystemExit) as exc:
+        main(["channel", "--channels", "paper σ 2 dB,σ 3"])
+    assert exc.value.code == 2
+    assert "'σ 3': not one of 'paper σ 0 dB'" in capsys.readouterr().err
+
+
 def test_a_benchmark_named_alone_parses_no_option(monkeypatch: pytest.MonkeyPatch) -> None:
     # ``python -m bench channel``: the benchmark's parser sees [], not this program's argv
     seen: list[list[str]] = []
