@@ -99,6 +99,21 @@ def test_two_db_shadowing_converges_close_to_the_optimum(seed: int) -> None:
     assert run.result.ratio is not None and run.result.ratio <= 1.10
 
 
+@pytest.mark.parametrize("seed", [5, 34])
+def test_four_db_shadowing_stops_on_the_data_within_seven_lower_bounds(seed: int) -> None:
+    # σ 4 dB: the stop is the deciding spread below 5 % of r, not the budget or the
+    # plateau. At 4 % of r these two runs stopped at 9.09 / 9.61 × the lower bound
+    # (ratios 1.0075 / 1.0063); at 5 %, 6.52 / 6.44 × (1.0035 / 1.0078).
+    scenario = static(10, seed, sigma_db=4.0, duration_s=400.0)
+    run = simulate(scenario)
+    d = scenario.drone
+    bound = lower_bound_s(d.start, d.heading_rad, run.result.optimal_center, d.v_max, d.u_max)
+    assert run.goal_reached and run.result.covered
+    assert run.result.time_to_converge_s is not None
+    assert run.result.time_to_converge_s <= 7.0 * bound
+    assert run.result.ratio is not None and run.result.ratio <= 1.016
+
+
 def test_independent_readings_are_gathered_at_z_min_then_the_group_is_covered() -> None:
     # σ 2 dB, i.i.d.: once the noise model (from enough fits) finds no correlated field,
     # the drone orbits at z_min, where a reading's horizontal information is largest,
