@@ -14,6 +14,7 @@ import pytest
 from drone.core import Decision, DroneCore, Mode
 from drone.strategies.coverage import K95
 from drone.vehicle import Pose
+from groundstation.experiments.channel_runs import ChannelTask, channel_scenario
 from groundstation.simulate import simulate
 from shared.coverage import in_view
 from shared.scenario import Scenario, load_scenario
@@ -91,3 +92,18 @@ def test_converged_means_every_claimed_region_in_view_and_the_claims_hold(seed: 
         inside.append(float(gap @ np.linalg.solve(cov, gap)) <= K95 * K95)
     assert len(inside) == len(sc.beacons)
     assert sum(inside) >= 8  # of 10 claimed at 95 % each
+
+
+@pytest.mark.parametrize("seed", [2, 10])
+def test_a_drone_that_cannot_certify_holds_where_every_target_is_most_likely_in_view(
+    seed: int,
+) -> None:
+    # The hard channel (σ 6 dB over 10 m, p_t offsets ±4 dB), m = 10: the regions stay
+    # wider than the footprint at z_max and the drone ends CRUISING there. Held over the
+    # centre of its fixes, these two runs ended with a target out of view (farthest true
+    # target 7.13 / 5.88 × r away, footprint 6.97 / 5.09 × r; confidence 0.002 / 0.008);
+    # held where its confidence is highest (0.019 / 0.16 there), every target is in view.
+    run = simulate(channel_scenario(ChannelTask("pursuit", 10, seed, "hard")))
+    assert run.modes[-1] == Mode.CRUISING.value and not run.goal_reached
+    assert run.result.covered
+    assert run.confidence[-1] < 0.5

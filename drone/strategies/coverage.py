@@ -20,9 +20,11 @@ drone (the tangential spread moves a target off the disc only to second order).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
-from scipy.special import ndtr
+from scipy.optimize import minimize
+from scipy.special import log_ndtr, ndtr
 
 K95 = math.sqrt(-2.0 * math.log(0.05))
 """√χ²₂(0.95) = 2.448: the 95 % ellipse of a 2D Gaussian, in standard deviations."""
@@ -72,6 +74,86 @@ def confidence(
     """P(every target in the disc of ``radius`` about ``here``), or None while a target
     is not placed. A target with an open rival basin counts at the worse of the two
     places (the data do not say which it is)."""
+    z = _margins(points, cov, placed, here, radius, rivals)
+    return None if z is None else float(np.prod(ndtr(z)))
+
+
+def best_view(
+    points: np.ndarray,
+    cov: np.ndarray,
+    placed: np.ndarray,
+    radius: float,
+    starts: Sequence[tuple[float, float]],
+    rivals: np.ndarray | None = None,
+) -> tuple[float, float] | None:
+    """The place whose disc of ``radius`` holds every target with the highest
+    :func:`confidence` (None while a target is not placed): a local search (Nelder–Mead
+    on its logarithm, which stays finite where the probability underflows) from each of
+    ``starts``, the best end kept — never worse than the best start."""
+
+    def cost(c: np.ndarray) -> float:
+        z = _margins(points, cov, placed, (float(c[0]), float(c[1])), radius, rivals)
+        return math.inf if z is None else -float(np.sum(log_ndtr(z)))
+
+    best: tuple[float, np.ndarray] | None = None
+    for start in starts:
+        x0 = np.asarray(start, dtype=float)
+        at_start = cost(x0)
+        if not math.isfinite(at_start):
+            continue
+        found = minimize(cost, x0, method="Nelder-Mead", options=_SEARCH)
+        for value, x in ((float(found.fun), found.x), (at_start, x0)):
+            if best is None or value < best[0]:
+                best = (value, x)
+    return None if best is None else (float(best[1][0]), float(best[1][1]))
+
+
+_SEARCH = {"xatol": 0.01, "fatol": 1e-6, "maxfev": 400}
+"""Nelder–Mead to a centimetre (the drone's own position tolerance is coarser)."""
+
+
+class BestView:
+    """:func:`best_view` of a settled group, searched again at most every ``every_s``
+    (its estimates change slowly; one search costs a few milliseconds) from the place
+    found last, the group's centre and the drone."""
+
+    def __init__(self, every_s: float = 1.0) -> None:
+        self.every_s = every_s
+        self._at: tuple[float, float] | None = None
+        self._t = -math.inf
+
+    def reset(self) -> None:
+        self._at, self._t = None, -math.inf
+
+    def __call__(
+        self,
+        t_s: float,
+        points: np.ndarray,
+        cov: np.ndarray,
+        placed: np.ndarray,
+        radius: float,
+        rivals: np.ndarray | None,
+        center: tuple[float, float],
+        here: tuple[float, float],
+    ) -> tuple[float, float]:
+        """Where to hold (the centre while a target is not placed)."""
+        if self._at is None or t_s - self._t >= self.every_s - 1e-9:
+            starts = [center, here] + ([self._at] if self._at is not None else [])
+            self._at = best_view(points, cov, placed, radius, starts, rivals) or center
+            self._t = t_s
+        return self._at
+
+
+def _margins(
+    points: np.ndarray,
+    cov: np.ndarray,
+    placed: np.ndarray,
+    here: tuple[float, float],
+    radius: float,
+    rivals: np.ndarray | None,
+) -> np.ndarray | None:
+    """Per target, (radius − distance) in standard deviations along the line from
+    ``here`` (None: a target not placed, or a margin not finite)."""
     if not len(points) or not placed.all():
         return None
     if rivals is not None:
@@ -84,6 +166,4 @@ def confidence(
     var = np.einsum("ki,kij,kj->k", u, cov, u)
     sd = np.sqrt(np.maximum(var, 1e-18))
     z = (radius - distance) / sd
-    if not np.isfinite(z).all():
-        return None
-    return float(np.prod(ndtr(z)))
+    return z if np.isfinite(z).all() else None

@@ -57,7 +57,7 @@ from dataclasses import replace
 import numpy as np
 
 from drone.strategies.base import Plan, Point, Strategy, StrategyConfig, View
-from drone.strategies.coverage import K95, confidence, reach, region_radius
+from drone.strategies.coverage import K95, BestView, confidence, reach, region_radius
 from drone.strategies.cruise import Cruise
 from drone.strategies.estimates import BeliefMap, PointMap, WarmCircle
 from drone.strategies.fixes import deciding_sd, gated, range_checked
@@ -87,6 +87,7 @@ class PursuitStrategy(Strategy):
         self._ahead = WarmCircle()
         self._committed = self._orbiting = False
         self._cruise = Cruise(config, self.params)
+        self._wide = BestView()
         self._start_s: float | None = None
         self._first_s: float | None = None
         self._uncertainties: deque[tuple[float, float]] = deque()
@@ -127,6 +128,7 @@ class PursuitStrategy(Strategy):
         self._committed = self._orbiting = self._covering = False
         self._uncertainties.clear()
         self._held_z = None
+        self._wide.reset()
         self.plateaued = self.budget_spent = False
 
     def plan(self, view: View) -> Plan:
@@ -260,12 +262,16 @@ class PursuitStrategy(Strategy):
     def _hold_wide(
         self, view: View, snap: Snapshot, points: np.ndarray, center: Point, base: Plan
     ) -> Plan:
-        """Settled, but the regions are wider than the footprint at z_max: over the
-        centre at z_max, in CRUISING — the drone says it cannot certify coverage (its
-        ``confidence`` says how likely every target is in view) rather than claim it."""
+        """Settled, but the regions are wider than the footprint at z_max: at z_max, in
+        CRUISING, over the place where every target is most likely in view — the drone
+        says it cannot certify coverage (its ``confidence`` says how likely every target
+        is in view) rather than claim it."""
         here = view.pose.xy()
-        command = self._goto(view.pose, center) if math.dist(here, center) > 0.05 else STOP
         z = self.config.drone.z_max_m
+        radius = z * math.tan(0.5 * self.config.drone.camera_fov_rad)
+        regions = (points, snap.cov, snap.placed, radius, snap.rivals)
+        goal = self._wide(view.t_s, *regions, center, here)
+        command = self._goto(view.pose, goal) if math.dist(here, goal) > 0.05 else STOP
         plan = replace(base, command=command, cruising=True, altitude_m=z)
         return replace(plan, confidence=self._confidence(snap, points, here, view.pose.z))
 
