@@ -40,7 +40,7 @@ def _count(text: str) -> int:
 def _channels(text: str) -> tuple[str, ...]:
     names = tuple(n.strip() for n in text.split(","))
     unknown = [n for n in names if n not in CHANNELS]
-    if unknown or not names:
+    if unknown:
         known = ", ".join(repr(n) for n in CHANNELS)
         raise argparse.ArgumentTypeError(f"{', '.join(map(repr, unknown))}: not one of {known}")
     return names

@@ -78,6 +78,10 @@ def confidence(
     return None if z is None else float(np.prod(ndtr(z)))
 
 
+_SEARCH = {"xatol": 0.01, "fatol": 1e-6, "maxfev": 400}
+"""Nelder–Mead to a centimetre (the drone's own position tolerance is coarser)."""
+
+
 def best_view(
     points: np.ndarray,
     cov: np.ndarray,
@@ -106,10 +110,6 @@ def best_view(
             if best is None or value < best[0]:
                 best = (value, x)
     return None if best is None else (float(best[1][0]), float(best[1][1]))
-
-
-_SEARCH = {"xatol": 0.01, "fatol": 1e-6, "maxfev": 400}
-"""Nelder–Mead to a centimetre (the drone's own position tolerance is coarser)."""
 
 
 class BestView:

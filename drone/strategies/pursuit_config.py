@@ -12,7 +12,7 @@ class PursuitConfig:
     the paper's radio (m 10 / 30 / 60 × seeds 1–50, time to converge / lower bound and
     ratio, medians): 0.04 gives 3.83 / 9.64 at σ 2 / 4 dB with ratios 1.0105 / 1.0116,
     0.05 gives 3.49 / 6.93 at 1.0105 / 1.0125, 0.055 gives 3.39 / 6.10 at 1.0109 / 1.0155.
-    Noise-free, field and hard channels stop on the same data at all three (seeds 1–10)."""
+    The noise-free, field and hard runs (seeds 1–10) are the same at 0.04 and 0.05."""
     orbit_share: float = 0.5
     """Radius of the information-gathering orbit, as a share of the circle's radius."""
     min_orbit_m: float = 1.0
