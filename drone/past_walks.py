@@ -11,14 +11,16 @@ from drone.kernels import ridge_inverse
 
 
 class PastWalks:
-    """A ring of ``rounds`` rounds: when each was made and every slot's velocity and its
-    covariance then (a slot not given at a round: zero, with no information)."""
+    """A ring of ``rounds`` rounds: when each was made and every slot's velocity and the
+    information on it then (a slot not given at a round: zero, with no information). The
+    information is inverted once, when the round is kept: each round serves the windows
+    of many later ones."""
 
     def __init__(self, capacity: int, rounds: int) -> None:
         self._t = np.full(rounds, -np.inf)
         """When each kept round was made (-inf: none kept there)."""
         self._v = np.zeros((capacity, rounds, 2))
-        self._cov = np.full((capacity, rounds, 2, 2), np.inf)
+        self._info = np.zeros((capacity, rounds, 2, 2))
         self._next = 0
 
     def grown(self, capacity: int) -> PastWalks:
@@ -26,7 +28,7 @@ class PastWalks:
         out = PastWalks(capacity, len(self._t))
         n = len(self._v)
         out._t, out._next = self._t.copy(), self._next
-        out._v[:n], out._cov[:n] = self._v, self._cov
+        out._v[:n], out._info[:n] = self._v, self._info
         return out
 
     def forget(self) -> None:
@@ -35,7 +37,7 @@ class PastWalks:
 
     def clear(self, slot: int) -> None:
         self._v[slot] = 0.0
-        self._cov[slot] = np.inf
+        self._info[slot] = 0.0
 
     def keep(self, t_s: float, slots: np.ndarray, v: np.ndarray, cov: np.ndarray | None) -> None:
         """The round at ``t_s``: (k, 2) velocities of ``slots`` and their (k, 2, 2)
@@ -43,9 +45,12 @@ class PastWalks:
         i = self._next % len(self._t)
         self._next += 1
         self._t[i] = t_s
-        self._v[:, i], self._cov[:, i] = 0.0, np.inf
+        self._v[:, i], self._info[:, i] = 0.0, 0.0
         self._v[slots, i] = v
-        self._cov[slots, i] = np.inf if cov is None else cov
+        if cov is not None:
+            known = np.isfinite(cov).all(axis=(1, 2))
+            inverse = ridge_inverse(np.where(known[:, None, None], cov, np.eye(2)), 1e-12)
+            self._info[slots, i] = np.where(known[:, None, None], inverse, 0.0)
 
     def at(self, t_s: float, slots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(k, 2) the velocities of ``slots`` at the newest round made by ``t_s`` (the
@@ -57,7 +62,4 @@ class PastWalks:
             j = int(np.argmax(np.where(old, self._t, -np.inf)))
         else:
             j = int(np.argmin(np.where(kept, self._t, np.inf)))
-        cov = self._cov[slots, j]
-        known = np.isfinite(cov).all(axis=(1, 2))
-        inverse = ridge_inverse(np.where(known[:, None, None], cov, np.eye(2)), 1e-12)
-        return self._v[slots, j], np.where(known[:, None, None], inverse, 0.0)
+        return self._v[slots, j], self._info[slots, j]
